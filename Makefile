@@ -1,0 +1,31 @@
+# The two commands of the README: `make demo` (main job) and `make test` (whole suite).
+# Each sets up its own virtual environment in .venv on first use.
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+export MUJOCO_GL ?= egl
+
+.PHONY: demo test lint bench clean
+
+$(BIN)/activate: pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	# a CPU build of torch first: an unpinned torch (from stable-baselines3) would pull a multi-GB CUDA build
+	$(BIN)/python -m pip install --quiet torch==2.13.0
+	$(BIN)/python -m pip install --quiet -e ".[dev,rl,experiments]"
+	touch $(BIN)/activate
+
+demo: $(BIN)/activate
+	$(BIN)/silenv track --out runs/demo
+
+test: $(BIN)/activate
+	$(BIN)/python -m pytest -q
+
+lint: $(BIN)/activate
+	$(BIN)/ruff check silenv optimizers tests experiments
+
+bench: $(BIN)/activate
+	$(BIN)/python experiments/bench_renderers.py --json runs/bench.json
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache

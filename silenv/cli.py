@@ -1,0 +1,134 @@
+"""The ``silenv`` command line: ``render``, ``bench``, ``track``; ``silenv <command> --help`` for each."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main"]
+
+
+def _add_scene_args(p: argparse.ArgumentParser, cameras_default: str = "1") -> None:
+    p.add_argument("--scene", default="hand", help="built-in scene name, scene .json or MJCF .xml (default: hand)")
+    p.add_argument("--cameras", default=cameras_default,
+                   help="1, 2 or 3 cameras of the scene's rig, comma-separated names, 'mjcf', or a calibration file")
+    p.add_argument("--backend", default="raycast", help="renderer backend (default: raycast)")
+    p.add_argument("--resolution", default="160x120", help="WIDTHxHEIGHT (default: 160x120)")
+
+
+def _cameras_arg(text: str):
+    if text.isdigit():
+        return int(text)
+    if "," in text:
+        return [t.strip() for t in text.split(",") if t.strip()]
+    return text
+
+
+def _parse_pose(text: str, space, seed: int) -> np.ndarray:
+    if text == "default":
+        return space.default.copy()
+    if text == "random":
+        return space.sample(np.random.default_rng(seed))
+    try:
+        values = json.loads(Path(text).read_text() if Path(text).is_file() else text)
+    except (json.JSONDecodeError, OSError):
+        raise SystemExit(f"--pose must be 'default', 'random', a JSON list of {space.n_dof} numbers, a JSON "
+                         f"object of DOF offsets in degrees/metres, or a file with one; got {text!r}") from None
+    if isinstance(values, dict):
+        pose = space.default.copy()
+        for pattern, offset in values.items():
+            idx = space.match(pattern)
+            pose[idx] += np.where(space.is_rotation[idx], np.radians(offset), offset)
+        return pose
+    return np.asarray(values, dtype=np.float64)
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    from silenv import load_scene, make_renderer
+    from silenv.visualize import parts_image, save_png, silhouette_strip
+
+    scene = load_scene(args.scene, cameras=_cameras_arg(args.cameras))
+    renderer = make_renderer(scene, args.backend, args.resolution)
+    pose = _parse_pose(args.pose, scene.pose_space, args.seed)
+    if args.parts:
+        image = parts_image(renderer.render_parts(pose), scale=args.scale)
+    else:
+        image = silhouette_strip(renderer.render(pose), scale=args.scale)
+    save_png(args.out, image)
+    print(f"wrote {args.out}: {scene.name}, cameras {renderer.rig.names}, {renderer.width}x{renderer.height}, "
+          f"backend {args.backend}")
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from silenv.bench import format_table, run_benchmark
+    from silenv.rendering import parse_resolution
+
+    records = run_benchmark(
+        backends=args.backends.split(",") if args.backends else None,
+        scenes=args.scenes.split(","),
+        resolutions=[parse_resolution(r) for r in args.resolutions.split(",")],
+        cameras=[int(c) for c in args.cameras.split(",")],
+        batches=[int(b) for b in args.batches.split(",")],
+        n_poses=args.poses, min_seconds=args.seconds, seed=args.seed,
+        progress=lambda r: print(f"  measured {r.backend} {r.scene} {r.width}x{r.height} x{r.cameras} "
+                                 f"batch {r.batch}", file=sys.stderr),
+    )
+    print(format_table(records))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps([r.to_dict() for r in records], indent=2))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="silenv", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("render", help="write a picture of a pose's silhouettes, all cameras side by side")
+    _add_scene_args(p)
+    p.add_argument("--pose", default="default",
+                   help="'default', 'random', a JSON list of DOF values, or a JSON object of offsets {name: deg|m}")
+    p.add_argument("--seed", type=int, default=0, help="seed of --pose random")
+    p.add_argument("--parts", action="store_true", help="colour each body part instead of plain silhouettes")
+    p.add_argument("--scale", type=int, default=2, help="pixel magnification of the picture (default 2)")
+    p.add_argument("--out", required=True, help="PNG file to write")
+    p.set_defaults(func=_cmd_render)
+
+    p = sub.add_parser("bench", help="silhouettes per second of each renderer backend, side by side")
+    p.add_argument("--backends", default="", help="comma-separated backends (default: all)")
+    p.add_argument("--scenes", default="hand,body")
+    p.add_argument("--resolutions", default="80x60,160x120")
+    p.add_argument("--cameras", default="1,2,3")
+    p.add_argument("--batches", default="1,16", help="poses per render call")
+    p.add_argument("--poses", type=int, default=32, help="random poses per measurement")
+    p.add_argument("--seconds", type=float, default=0.5, help="minimum timing per measurement")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", help="also write the records to this JSON file")
+    p.set_defaults(func=_cmd_bench)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from silenv.cameras import CalibrationError
+    from silenv.pose_space import PoseError
+    from silenv.scene import SceneError
+
+    try:
+        return int(args.func(args))
+    except (SceneError, CalibrationError, PoseError, KeyError, ValueError) as exc:
+        parser.exit(2, f"silenv {args.command}: error: {exc}\n")
+    return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

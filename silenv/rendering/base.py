@@ -1,0 +1,116 @@
+"""The renderer interface every silhouette backend implements, and the backend registry."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from typing import Any, ClassVar
+
+import numpy as np
+
+from silenv.cameras import CameraRig
+from silenv.scene import Scene
+
+__all__ = ["Renderer", "register_backend", "make_renderer", "available_backends", "parse_resolution"]
+
+_BACKENDS: dict[str, type[Renderer]] = {}
+
+
+def parse_resolution(resolution: tuple[int, int] | str) -> tuple[int, int]:
+    """``(W, H)`` from a tuple or a ``"WxH"`` string; raises ValueError naming the bad value."""
+    if isinstance(resolution, str):
+        try:
+            w, h = (int(v) for v in resolution.lower().split("x"))
+        except ValueError:
+            raise ValueError(f"resolution {resolution!r} is not of the form WIDTHxHEIGHT, e.g. 80x60") from None
+    else:
+        try:
+            w, h = (int(v) for v in resolution)
+        except (TypeError, ValueError):
+            raise ValueError(f"resolution must be (width, height), got {resolution!r}") from None
+    if w <= 0 or h <= 0:
+        raise ValueError(f"resolution must be positive, got {w}x{h}")
+    return w, h
+
+
+class Renderer(ABC):
+    """Poses in, boolean silhouettes out: ``(n_dof,) -> (n_cameras, H, W)``, ``(B, n_dof) -> (B, n_cameras, H, W)``.
+
+    Backends implement :meth:`_render_parts` on a batch of ``qpos``. Heavy resources (GL contexts,
+    per-thread data) are created lazily on first use, in the process that renders, and dropped when the
+    renderer is pickled, so a renderer can be built in one process and used in another.
+    """
+
+    name: ClassVar[str]
+
+    def __init__(self, scene: Scene, resolution: tuple[int, int] | str = (80, 60)):
+        self.scene = scene
+        self.width, self.height = parse_resolution(resolution)
+        self.rig: CameraRig = scene.cameras.at_resolution(self.width, self.height)
+
+    @property
+    def n_cameras(self) -> int:
+        return len(self.rig)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """``(n_cameras, H, W)`` of one pose's silhouettes."""
+        return (self.n_cameras, self.height, self.width)
+
+    def render(self, poses: np.ndarray) -> np.ndarray:
+        """Boolean silhouettes of one pose or a batch of poses (poses outside bounds raise PoseError)."""
+        return self.render_parts(poses) >= 0
+
+    def render_parts(self, poses: np.ndarray) -> np.ndarray:
+        """Per-pixel part index into ``scene.part_names`` (``-1`` for background), ``int16``, same shapes."""
+        qpos = self.scene.pose_space.to_qpos(poses)
+        single = qpos.ndim == 1
+        qpos = np.atleast_2d(qpos)
+        out = np.empty((qpos.shape[0], *self.shape), dtype=np.int16)
+        self._render_parts(qpos, out)
+        return out[0] if single else out
+
+    @abstractmethod
+    def _render_parts(self, qpos: np.ndarray, out: np.ndarray) -> None:
+        """Fill ``out`` ``(B, n_cameras, H, W)`` with part ids for each row of ``qpos`` ``(B, nq)``."""
+
+    def close(self) -> None:
+        """Release heavy resources now (they are recreated if the renderer is used again)."""
+
+    def __getstate__(self) -> dict[str, Any]:
+        self.close()
+        return dict(self.__dict__)
+
+    def __enter__(self) -> Renderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.scene.name!r}, {self.width}x{self.height}, {self.n_cameras} cameras)"
+
+
+def register_backend(name: str) -> Callable[[type[Renderer]], type[Renderer]]:
+    """Class decorator that makes a renderer available to :func:`make_renderer` under ``name``."""
+
+    def deco(cls: type[Renderer]) -> type[Renderer]:
+        cls.name = name
+        _BACKENDS[name] = cls
+        return cls
+
+    return deco
+
+
+def available_backends() -> list[str]:
+    return sorted(_BACKENDS)
+
+
+def make_renderer(scene: Scene, backend: str = "raycast", resolution: tuple[int, int] | str = (80, 60),
+                  **options: Any) -> Renderer:
+    """A renderer of ``scene``'s cameras at ``resolution`` (W, H) with the named backend."""
+    try:
+        cls = _BACKENDS[backend]
+    except KeyError:
+        raise ValueError(f"unknown renderer backend {backend!r}; available: {available_backends()}") from None
+    return cls(scene, resolution, **options)

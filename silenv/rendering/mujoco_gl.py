@@ -1,0 +1,123 @@
+"""Silhouettes from MuJoCo's own OpenGL segmentation rendering (EGL or OSMesa when headless).
+
+Multisampling is turned off on the model (``vis.quality.offsamples = 0``) so every pixel carries exactly
+one geom id: the silhouettes are binary with no blended edges. The OpenGL camera is set from the OpenCV
+calibration (position, orientation and an off-centre frustum for the principal point). OpenGL draws a
+pinhole with square pixels, so cameras with lens distortion or ``fx != fy`` are refused: use the
+``raycast`` backend for them, or undistort the masks and calibrate with square pixels.
+
+Set ``MUJOCO_GL`` (``egl``, ``osmesa``) before ``mujoco`` is first imported; ``import silenv`` defaults it
+to ``egl`` on headless Linux.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from silenv.cameras import Camera
+from silenv.rendering.base import Renderer, register_backend
+
+__all__ = ["MujocoRenderer"]
+
+_SQUARE_PIXEL_TOL = 1e-6
+
+
+@register_backend("mujoco")
+class MujocoRenderer(Renderer):
+    """MuJoCo segmentation rendering; the GL context is made on first render, in the rendering process."""
+
+    def __init__(self, scene, resolution=(80, 60)):
+        super().__init__(scene, resolution)
+        for cam in self.rig:
+            if cam.has_distortion:
+                raise ValueError(
+                    f"camera {cam.name!r} has lens distortion, which the 'mujoco' backend cannot draw; use "
+                    "backend='raycast', or undistort the masks (cv2.undistort) and drop the coefficients"
+                )
+            if abs(cam.fx - cam.fy) > _SQUARE_PIXEL_TOL * cam.fy:
+                raise ValueError(
+                    f"camera {cam.name!r} has fx={cam.fx:.4f} != fy={cam.fy:.4f}; OpenGL renders square pixels. "
+                    "Use backend='raycast' for this calibration."
+                )
+        extent = float(scene.model.stat.extent) or 1.0
+        self._near = 0.02 * extent
+        self._far = 100.0 * extent + max(float(np.linalg.norm(c.center)) for c in self.rig)
+        self._ctx = None
+
+    def _setup(self) -> None:
+        m = self.scene.model
+        m.vis.global_.offwidth = max(m.vis.global_.offwidth, self.width)
+        m.vis.global_.offheight = max(m.vis.global_.offheight, self.height)
+        m.vis.quality.offsamples = 0
+        try:
+            gl = mujoco.GLContext(self.width, self.height)
+            gl.make_current()
+        except Exception as exc:  # the GL backends raise a variety of errors
+            raise RuntimeError(
+                f"could not create an OpenGL context for the 'mujoco' backend ({exc}). On a headless machine set "
+                "MUJOCO_GL=egl (or osmesa) before importing mujoco, and install libegl1 libegl-mesa0 "
+                "libgl1-mesa-dri; or use backend='raycast', which needs no OpenGL."
+            ) from exc
+        self._gl = gl
+        self._ctx = mujoco.MjrContext(m, mujoco.mjtFontScale.mjFONTSCALE_100)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+        self._scn = mujoco.MjvScene(m, maxgeom=max(100, 2 * m.ngeom))
+        for flag in (mujoco.mjtRndFlag.mjRND_SEGMENT, mujoco.mjtRndFlag.mjRND_IDCOLOR):
+            self._scn.flags[flag] = 1
+        for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
+                     mujoco.mjtRndFlag.mjRND_SKYBOX, mujoco.mjtRndFlag.mjRND_FOG, mujoco.mjtRndFlag.mjRND_HAZE):
+            self._scn.flags[flag] = 0
+        self._opt = mujoco.MjvOption()
+        self._free_cam = mujoco.MjvCamera()
+        self._data = mujoco.MjData(m)
+        self._rect = mujoco.MjrRect(0, 0, self.width, self.height)
+        self._rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
+
+    def _set_camera(self, cam: Camera) -> None:
+        n = self._near
+        top = n * (cam.cy + 0.5) / cam.fy
+        bottom = -n * (cam.height - 0.5 - cam.cy) / cam.fy
+        center = n * ((cam.width - 1) / 2 - cam.cx) / cam.fx
+        for gl_cam in (self._scn.camera[0], self._scn.camera[1]):
+            gl_cam.pos[:] = cam.center
+            gl_cam.forward[:] = cam.R[2]
+            gl_cam.up[:] = -cam.R[1]
+            gl_cam.frustum_near = n
+            gl_cam.frustum_far = self._far
+            gl_cam.frustum_top = top
+            gl_cam.frustum_bottom = bottom
+            gl_cam.frustum_center = center
+            gl_cam.frustum_width = 0.5 * n * cam.width / cam.fx
+            gl_cam.orthographic = 0
+
+    def _render_parts(self, qpos: np.ndarray, out: np.ndarray) -> None:
+        if self._ctx is None:
+            self._setup()
+        self._gl.make_current()
+        m, d, scn, rgb = self.scene.model, self._data, self._scn, self._rgb
+        for b in range(qpos.shape[0]):
+            d.qpos[:] = qpos[b]
+            mujoco.mj_kinematics(m, d)
+            mujoco.mjv_updateScene(m, d, self._opt, None, self._free_cam, mujoco.mjtCatBit.mjCAT_DYNAMIC, scn)
+            # scene geom segid + 1 -> part id (0 is the background colour)
+            lut = np.full(scn.ngeom + 1, -1, dtype=np.int16)
+            for g in scn.geoms[: scn.ngeom]:
+                if g.objtype == mujoco.mjtObj.mjOBJ_GEOM and g.segid >= 0:
+                    lut[g.segid + 1] = self.scene.geom_part[g.objid]
+            for c, cam in enumerate(self.rig):
+                self._set_camera(cam)
+                mujoco.mjr_render(self._rect, scn, self._ctx)
+                mujoco.mjr_readPixels(rgb, None, self._rect, self._ctx)
+                seg = rgb[::-1, :, 0].astype(np.int32)
+                seg |= rgb[::-1, :, 1].astype(np.int32) << 8
+                seg |= rgb[::-1, :, 2].astype(np.int32) << 16
+                out[b, c] = lut[seg]
+
+    def close(self) -> None:
+        if self._ctx is not None:
+            self._ctx.free()
+            self._gl.free()
+        self._ctx = None
+        for attr in ("_gl", "_scn", "_opt", "_free_cam", "_data", "_rect", "_rgb"):
+            self.__dict__.pop(attr, None)

@@ -1,0 +1,224 @@
+"""Scenes: an MJCF model, its pose space, its silhouette parts, its shape parameters and its cameras.
+
+``load_scene`` accepts a built-in name (``hand``, ``body``: a scene description under ``scenes/``), a
+scene description ``.json``, or any MJCF ``.xml``. A scene description is data: the MJCF file, pose-space
+overrides (bounds and steps in degrees or metres, levels as name patterns), shape segments, a camera rig
+and scripted motions. A bare MJCF gets derived bounds and levels, one segment per body, and an automatic
+rig around the model.
+
+What counts as silhouette: geoms in groups 0-2 (MuJoCo's visible default) with non-zero alpha on bodies
+that move (not welded to the world), so floors and scenery never show in a silhouette.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from silenv.cameras import CalibrationError, Camera, CameraRig, rig_from_mjcf
+from silenv.pose_space import PoseSpace
+from silenv.shape import ShapeParameters
+
+__all__ = ["Scene", "load_scene", "available_scenes", "SceneError"]
+
+_CALIBRATION_SUFFIXES = {".yaml", ".yml", ".xml", ".json", ".gz"}
+_SILHOUETTE_GROUPS = (0, 1, 2)
+
+
+class SceneError(ValueError):
+    """A scene name, description or MJCF that cannot be loaded."""
+
+
+def _scenes_dir() -> Path:
+    return Path(str(resources.files("scenes")))
+
+
+def available_scenes() -> list[str]:
+    """Names of the built-in scenes (scene descriptions shipped in ``scenes/``)."""
+    return sorted(p.stem for p in _scenes_dir().glob("*.json"))
+
+
+class Scene:
+    """A loaded model with everything needed to pose it and see it."""
+
+    def __init__(self, model: mujoco.MjModel, name: str, description: Mapping[str, Any] | None = None,
+                 mjcf_path: Path | None = None):
+        description = dict(description or {})
+        self.name = name
+        self.model = model
+        self.mjcf_path = mjcf_path
+        self.description = description
+        self.pose_space = PoseSpace(model, description.get("dofs"))
+        segments = description.get("segments") or {
+            model.body(b).name: [model.body(b).name]
+            for b in range(1, model.nbody)
+            if model.body(b).name and np.any(model.geom_bodyid == b)
+        }
+        self.shape = ShapeParameters(model, segments)
+        self.sequences: dict[str, Any] = dict(description.get("sequences", {}))
+        self._data = mujoco.MjData(model)
+        self._init_parts()
+        self._rig = self._default_rig()
+        self.cameras: CameraRig = self._rig
+
+    # --- silhouette parts ------------------------------------------------------------------------------
+    def _init_parts(self) -> None:
+        m = self.model
+        moving = m.body_weldid[m.geom_bodyid] != 0
+        visible = np.isin(m.geom_group, _SILHOUETTE_GROUPS) & (m.geom_rgba[:, 3] > 0)
+        self.silhouette_geoms = moving & visible
+        bodies = sorted({int(b) for b in m.geom_bodyid[self.silhouette_geoms]})
+        if not bodies:
+            raise SceneError(f"scene {self.name!r} has no moving visible geoms, so it has no silhouette")
+        self.part_names = [m.body(b).name or f"body{b}" for b in bodies]
+        part_of_body = np.full(m.nbody, -1, dtype=np.int16)
+        part_of_body[bodies] = np.arange(len(bodies))
+        self.geom_part = np.where(self.silhouette_geoms, part_of_body[m.geom_bodyid], -1).astype(np.int16)
+
+    # --- cameras -------------------------------------------------------------------------------------
+    def _default_rig(self) -> CameraRig:
+        desc = self.description.get("cameras")
+        width, height = self.description.get("image_size", (160, 120))
+        if desc:
+            cams = []
+            for c in desc:
+                c = dict(c)
+                try:
+                    cams.append(Camera.look_at(width=width, height=height, **c))
+                except TypeError as exc:
+                    raise SceneError(f"scene {self.name!r}: bad camera entry {c}: {exc}") from exc
+            return CameraRig(cams)
+        return self.auto_rig(width, height)
+
+    def auto_rig(self, width: int = 160, height: int = 120, fovy_deg: float = 45.0) -> CameraRig:
+        """Three cameras around the model at its default pose: front (-y), then 75 deg to each side."""
+        lo, hi = self.bounding_box(self.pose_space.default)
+        center = (lo + hi) / 2
+        radius = 0.5 * float(np.linalg.norm(hi - lo))
+        dist = 1.15 * radius / np.tan(np.radians(fovy_deg) / 2)
+        cams = []
+        for name, az in (("front", 0.0), ("left", 75.0), ("right", -75.0)):
+            a = np.radians(az)
+            eye = center + dist * np.array([np.sin(a), -np.cos(a), 0.15])
+            cams.append(Camera.look_at(name, eye, center, width, height, fovy_deg=fovy_deg))
+        return CameraRig(cams)
+
+    def select_cameras(self, cameras: int | str | Path | Sequence[str] | CameraRig) -> CameraRig:
+        """Resolve the ``cameras=`` argument of :func:`load_scene` to a rig."""
+        if isinstance(cameras, CameraRig):
+            return cameras
+        if isinstance(cameras, (bool, np.bool_)):
+            raise SceneError(f"cameras must be 1, 2, 3, names, a CameraRig or a calibration file; got {cameras!r}")
+        if isinstance(cameras, (int, np.integer)):
+            return self._rig.select(int(cameras))
+        if isinstance(cameras, (str, Path)):
+            text = str(cameras)
+            if text == "mjcf":
+                return rig_from_mjcf(self.model, self.model.qpos0, self._rig.width, self._rig.height)
+            if text.isdigit():
+                return self._rig.select(int(text))
+            if Path(text).suffix.lower() in _CALIBRATION_SUFFIXES or Path(text).exists():
+                return CameraRig.load(text)
+            return self._named_cameras([text])
+        return self._named_cameras(list(cameras))
+
+    def _named_cameras(self, names: list[str]) -> CameraRig:
+        if all(n in self._rig.names for n in names):
+            return self._rig.select(names)
+        mjcf_names = [self.model.camera(i).name for i in range(self.model.ncam)]
+        if all(n in mjcf_names for n in names):
+            return rig_from_mjcf(self.model, self.model.qpos0, self._rig.width, self._rig.height, names)
+        raise CalibrationError(
+            f"unknown camera(s) {[n for n in names if n not in self._rig.names]}; scene {self.name!r} has "
+            f"rig cameras {self._rig.names} and MJCF cameras {mjcf_names}"
+        )
+
+    # --- kinematics -------------------------------------------------------------------------------------
+    def _posed(self, pose: np.ndarray) -> mujoco.MjData:
+        self._data.qpos[:] = self.pose_space.to_qpos(pose)
+        mujoco.mj_kinematics(self.model, self._data)
+        return self._data
+
+    @property
+    def keypoint_names(self) -> list[str]:
+        """Bodies (joint centres) then sites (e.g. fingertips): the points of the 3D joint error."""
+        m = self.model
+        return [m.body(b).name or f"body{b}" for b in range(1, m.nbody)] + [
+            m.site(s).name or f"site{s}" for s in range(m.nsite)
+        ]
+
+    def keypoints(self, poses: np.ndarray) -> np.ndarray:
+        """World positions ``(n_keypoints, 3)`` or ``(B, n_keypoints, 3)`` of :attr:`keypoint_names`."""
+        arr, single = self.pose_space.validate(poses, check_bounds=False)
+        arr = self.pose_space.clip(arr)
+        out = np.empty((arr.shape[0], self.model.nbody - 1 + self.model.nsite, 3))
+        for i, p in enumerate(arr):
+            d = self._posed(p)
+            out[i, : self.model.nbody - 1] = d.xpos[1:]
+            out[i, self.model.nbody - 1 :] = d.site_xpos
+        return out[0] if single else out
+
+    def bounding_box(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned world box around the silhouette geoms' bounding spheres at ``pose``."""
+        d = self._posed(pose)
+        g = self.silhouette_geoms
+        r = self.model.geom_rbound[g][:, None]
+        return (d.geom_xpos[g] - r).min(axis=0), (d.geom_xpos[g] + r).max(axis=0)
+
+    def set_shape(self, values: Mapping[str, float] | None = None, **scales: float) -> None:
+        """Change shape parameters (``scale`` and segment names) in place; renderers see it at once."""
+        self.shape.apply({**(values or {}), **scales})
+
+    def __repr__(self) -> str:
+        return (f"Scene({self.name!r}, {self.pose_space.n_dof} DOF, {len(self.part_names)} parts, "
+                f"cameras {self.cameras!r})")
+
+
+def _load_mjcf(path: Path) -> mujoco.MjModel:
+    if not path.is_file():
+        raise SceneError(f"MJCF file {path} does not exist")
+    try:
+        return mujoco.MjModel.from_xml_path(str(path))
+    except ValueError as exc:
+        raise SceneError(f"could not load MJCF {path}: {exc}. Check that it is valid MuJoCo XML.") from exc
+
+
+def _load_description(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise SceneError(f"scene description {path} is not valid JSON: {exc}") from exc
+
+
+def load_scene(scene: str | Path = "hand",
+               cameras: int | str | Path | Sequence[str] | CameraRig = 1) -> Scene:
+    """Load a scene by built-in name, scene-description JSON or MJCF path, with its cameras selected.
+
+    ``cameras``: ``1``, ``2`` or ``3`` (the first cameras of the scene's rig), camera names, ``"mjcf"``
+    (the MJCF's own cameras), a :class:`~silenv.cameras.CameraRig`, or an OpenCV calibration file.
+    """
+    text = str(scene)
+    path = Path(text)
+    if path.suffix.lower() == ".json" and path.is_file():
+        desc = _load_description(path)
+        mjcf = (path.parent / desc["mjcf"]).resolve()
+        loaded = Scene(_load_mjcf(mjcf), desc.get("name", path.stem), desc, mjcf)
+    elif path.suffix.lower() == ".xml" or path.is_file():
+        loaded = Scene(_load_mjcf(path), path.stem, None, path)
+    elif text in available_scenes():
+        desc_path = _scenes_dir() / f"{text}.json"
+        desc = _load_description(desc_path)
+        mjcf = desc_path.parent / desc["mjcf"]
+        loaded = Scene(_load_mjcf(mjcf), text, desc, mjcf)
+    else:
+        raise SceneError(
+            f"unknown scene {text!r}: use one of {available_scenes()}, a scene description .json or an MJCF .xml path"
+        )
+    loaded.cameras = loaded.select_cameras(cameras)
+    return loaded

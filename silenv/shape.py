@@ -1,0 +1,119 @@
+"""Shape parameters: a global scale and per-segment length scales, applied to a loaded model in place.
+
+A *segment* is a list of bodies (the palm, the three phalanges of a finger, an arm). Scaling a segment by
+``s`` moves the child bodies of its bodies ``s`` times further along their offsets, moves its geoms and
+sites likewise, and lengthens its geoms: capsules and cylinders along their axis (radius kept), boxes,
+ellipsoids and spheres in every dimension. The global ``scale`` multiplies every offset and size.
+
+Only primitive geoms can be rescaled at run time: a mesh geom in a scaled segment raises ``ValueError``.
+The model's bounding data (``geom_rbound``, ``geom_aabb``), which ray casting relies on, is kept in step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import mujoco
+import numpy as np
+
+__all__ = ["ShapeParameters"]
+
+_SPHERE, _CAPSULE, _ELLIPSOID, _CYLINDER, _BOX, _MESH = (
+    int(g) for g in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_ELLIPSOID,
+                     mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_MESH)
+)
+_AXIAL = (_CAPSULE, _CYLINDER)
+_UNIFORM = (_BOX, _ELLIPSOID, _SPHERE)
+
+
+class ShapeParameters:
+    """Names and current values of a model's shape parameters; ``apply`` rewrites the model geometry."""
+
+    def __init__(self, model: mujoco.MjModel, segments: Mapping[str, Sequence[str]]):
+        self._model = model
+        self._base = {
+            key: getattr(model, key).copy()
+            for key in ("body_pos", "geom_pos", "geom_size", "site_pos", "geom_rbound", "geom_aabb")
+        }
+        self.segments: dict[str, np.ndarray] = {}
+        for seg, bodies in segments.items():
+            if seg == "scale":
+                raise ValueError("'scale' is the global shape parameter; a segment cannot be called so")
+            ids = []
+            for b in bodies:
+                bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b)
+                if bid < 0:
+                    raise ValueError(f"shape segment {seg!r} names body {b!r}, which the model does not have")
+                ids.append(bid)
+            self.segments[seg] = np.asarray(ids, dtype=np.int64)
+        self._values = {name: 1.0 for name in self.names}
+
+    @property
+    def names(self) -> list[str]:
+        return ["scale", *self.segments]
+
+    @property
+    def values(self) -> dict[str, float]:
+        return dict(self._values)
+
+    def apply(self, values: Mapping[str, float]) -> None:
+        """Set some parameters (others keep their value) and rewrite the model's geometry from its base."""
+        unknown = sorted(set(values) - set(self.names))
+        if unknown:
+            raise KeyError(f"unknown shape parameter(s) {unknown}; this scene has {self.names}")
+        for name, v in values.items():
+            if not np.isfinite(v) or v <= 0:
+                raise ValueError(f"shape parameter {name!r} must be a positive finite scale, got {v}")
+        new = {**self._values, **{k: float(v) for k, v in values.items()}}
+        m, base = self._model, self._base
+        body_pos = base["body_pos"] * new["scale"]
+        geom_pos = base["geom_pos"] * new["scale"]
+        geom_size = base["geom_size"] * new["scale"]
+        site_pos = base["site_pos"] * new["scale"]
+        for seg, bodies in self.segments.items():
+            s = new[seg]
+            if s == 1.0:
+                continue
+            children = np.isin(m.body_parentid, bodies)
+            children[0] = False
+            body_pos[children] *= s
+            geoms = np.isin(m.geom_bodyid, bodies)
+            if np.any(m.geom_type[geoms] == _MESH):
+                raise ValueError(f"segment {seg!r} has mesh geoms, which cannot be rescaled at run time")
+            geom_pos[geoms] *= s
+            axial = geoms & np.isin(m.geom_type, _AXIAL)
+            uniform = geoms & np.isin(m.geom_type, _UNIFORM)
+            geom_size[axial, 1] *= s
+            geom_size[uniform] *= s
+            site_pos[np.isin(m.site_bodyid, bodies)] *= s
+        if new["scale"] != 1.0 and np.any(m.geom_type == _MESH):
+            raise ValueError("this model has mesh geoms, which cannot be rescaled at run time")
+        m.body_pos[:] = body_pos
+        m.geom_pos[:] = geom_pos
+        m.geom_size[:] = geom_size
+        m.site_pos[:] = site_pos
+        self._update_bounds(geom_size)
+        self._values = new
+
+    def _update_bounds(self, size: np.ndarray) -> None:
+        m = self._model
+        rbound = self._base["geom_rbound"].copy()
+        aabb = self._base["geom_aabb"].copy()
+        t = m.geom_type
+        r, h = size[:, 0], size[:, 1]
+        sel = t == _SPHERE
+        rbound[sel] = r[sel]
+        aabb[sel, 3:] = r[sel, None]
+        sel = t == _CAPSULE
+        rbound[sel] = r[sel] + h[sel]
+        aabb[sel, 3:] = np.stack([r[sel], r[sel], r[sel] + h[sel]], axis=1)
+        sel = t == _CYLINDER
+        rbound[sel] = np.hypot(r[sel], h[sel])
+        aabb[sel, 3:] = np.stack([r[sel], r[sel], h[sel]], axis=1)
+        sel = (t == _BOX) | (t == _ELLIPSOID)
+        rbound[sel] = np.linalg.norm(size[sel], axis=1) if np.any(sel) else rbound[sel]
+        aabb[sel, 3:] = size[sel]
+        sel = t == _ELLIPSOID
+        rbound[sel] = size[sel].max(axis=1) if np.any(sel) else rbound[sel]
+        m.geom_rbound[:] = rbound
+        m.geom_aabb[:] = aabb

@@ -1,0 +1,38 @@
+"""Shared fixtures. Rendering runs headless (MUJOCO_GL=egl unless set); 80x60 keeps the suite fast."""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import silenv  # noqa: E402
+
+RES = (80, 60)
+
+
+@pytest.fixture(scope="session")
+def hand3():
+    return silenv.load_scene("hand", cameras=3)
+
+
+@pytest.fixture(scope="session")
+def body3():
+    return silenv.load_scene("body", cameras=3)
+
+
+@pytest.fixture(scope="session")
+def gl_ok():
+    """Skip where no OpenGL context can be made (the raycast backend still runs there)."""
+    scene = silenv.load_scene("hand", cameras=1)
+    try:
+        silenv.make_renderer(scene, "mujoco", RES).render(scene.pose_space.default)
+    except RuntimeError as exc:
+        pytest.skip(f"no OpenGL context here: {exc}")
+    return True
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(1234)

@@ -1,0 +1,40 @@
+import json
+
+import cv2
+import pytest
+
+from silenv.cli import main
+
+
+def test_render_writes_all_cameras_side_by_side(tmp_path):
+    out = tmp_path / "hand.png"
+    assert main(["render", "--scene", "hand", "--cameras", "3", "--pose", "random", "--resolution", "80x60",
+                 "--scale", "2", "--out", str(out)]) == 0
+    img = cv2.imread(str(out))
+    assert img.shape == (120, 3 * 160 + 2 * 2, 3)
+    assert img.max() == 255
+
+
+def test_render_with_offsets_and_parts(tmp_path):
+    out = tmp_path / "body.png"
+    assert main(["render", "--scene", "body", "--pose", '{"left_shoulder_abd": 80}', "--parts",
+                 "--resolution", "80x60", "--scale", "1", "--out", str(out)]) == 0
+    assert cv2.imread(str(out)).shape == (60, 80, 3)
+
+
+def test_bench_prints_and_writes_records(tmp_path, capsys):
+    path = tmp_path / "bench.json"
+    assert main(["bench", "--backends", "raycast", "--scenes", "hand", "--resolutions", "80x60", "--cameras", "1",
+                 "--batches", "4", "--poses", "4", "--seconds", "0.05", "--json", str(path)]) == 0
+    assert "sil/s" in capsys.readouterr().out
+    (rec,) = json.loads(path.read_text())
+    for key in ("backend", "scene", "width", "height", "cameras", "batch", "silhouettes_per_s", "iou_vs_mujoco"):
+        assert key in rec
+    assert rec["silhouettes_per_s"] > 0 and rec["batch"] == 4
+
+
+def test_bad_input_exits_with_a_message(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["render", "--scene", "dog", "--out", str(tmp_path / "x.png")])
+    assert exc.value.code == 2
+    assert "unknown scene 'dog'" in capsys.readouterr().err

@@ -1,0 +1,70 @@
+import multiprocessing
+import pickle
+
+import numpy as np
+import pytest
+
+import silenv
+from silenv.errors import iou
+from silenv.pose_space import PoseError
+
+RES = (80, 60)
+
+
+def test_shapes_and_dtypes_single_and_batch(hand3, rng):
+    r = silenv.make_renderer(hand3, "raycast", RES)
+    one = r.render(hand3.pose_space.default)
+    assert one.shape == (3, 60, 80) and one.dtype == bool
+    batch = r.render(hand3.pose_space.sample(rng, 4))
+    assert batch.shape == (4, 3, 60, 80)
+    parts = r.render_parts(hand3.pose_space.default)
+    assert parts.dtype == np.int16 and parts.shape == (3, 60, 80)
+    assert parts.min() == -1 and parts.max() < len(hand3.part_names)
+    np.testing.assert_array_equal(parts >= 0, one)
+
+
+def test_unknown_backend_and_bad_poses(hand3):
+    with pytest.raises(ValueError, match=r"unknown renderer backend 'vulkan'; available: \['mujoco', 'raycast'\]"):
+        silenv.make_renderer(hand3, "vulkan")
+    r = silenv.make_renderer(hand3, "raycast", RES)
+    with pytest.raises(PoseError, match="21 DOFs"):
+        r.render(np.zeros(7))
+    with pytest.raises(PoseError, match="NaN"):
+        r.render(np.full(21, np.nan))
+
+
+@pytest.mark.parametrize("scene_name", ["hand", "body"])
+def test_backends_agree_on_random_poses(scene_name, gl_ok, hand3, body3, rng):
+    scene = hand3 if scene_name == "hand" else body3
+    poses = scene.pose_space.sample(rng, 12)
+    for res in [(80, 60), (160, 120)]:
+        a = silenv.make_renderer(scene, "raycast", res).render_parts(poses)
+        b = silenv.make_renderer(scene, "mujoco", res).render_parts(poses)
+        assert np.all(iou(a >= 0, b >= 0) >= 0.99)
+        assert np.mean(a == b) > 0.995  # the same parts where they agree
+
+
+def test_mujoco_silhouettes_are_exactly_binary(hand3, gl_ok, rng):
+    """No blended ids at edges: every pixel is background or a real part of the scene."""
+    parts = silenv.make_renderer(hand3, "mujoco", (160, 120)).render_parts(hand3.pose_space.sample(rng, 6))
+    assert set(np.unique(parts)) <= set(range(-1, len(hand3.part_names)))
+    assert hand3.model.vis.quality.offsamples == 0
+
+
+def _render_in_child(payload: bytes) -> np.ndarray:
+    renderer, pose = pickle.loads(payload)
+    return renderer.render(pose)
+
+
+@pytest.mark.parametrize("backend", ["raycast", "mujoco"])
+def test_renderers_pickle_and_render_in_another_process(hand3, backend, request):
+    if backend == "mujoco":
+        request.getfixturevalue("gl_ok")
+    r = silenv.make_renderer(hand3, backend, RES)
+    pose = hand3.pose_space.default
+    here = r.render(pose)  # the context exists in this process; pickling drops it
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(1) as pool:
+        there = pool.apply(_render_in_child, (pickle.dumps((r, pose)),))
+    np.testing.assert_array_equal(here, there)
+    np.testing.assert_array_equal(r.render(pose), here)

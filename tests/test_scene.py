@@ -1,0 +1,63 @@
+import numpy as np
+import pytest
+
+import silenv
+from silenv.cameras import CalibrationError
+from silenv.scene import SceneError
+
+
+def test_unknown_scene_lists_the_builtin_ones():
+    with pytest.raises(SceneError, match=r"unknown scene 'hnd'.*\['body', 'hand'\]"):
+        silenv.load_scene("hnd")
+
+
+def test_missing_and_malformed_mjcf(tmp_path):
+    with pytest.raises(SceneError, match="does not exist"):
+        silenv.load_scene(tmp_path / "nothing.xml")
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco><worldbody><body><geom type='sphere'/></body></worldbody>")
+    with pytest.raises(SceneError, match="could not load MJCF .*bad.xml"):
+        silenv.load_scene(bad)
+
+
+def test_camera_selection_errors(hand3):
+    with pytest.raises(CalibrationError, match="asked for 4 cameras; this rig has 1 to 3"):
+        silenv.load_scene("hand", cameras=4)
+    with pytest.raises(CalibrationError, match="unknown camera"):
+        silenv.load_scene("hand", cameras=["front", "back"])
+    assert silenv.load_scene("hand", cameras=["side", "front"]).cameras.names == ["side", "front"]
+    assert hand3.cameras.names == ["front", "side", "top"]
+
+
+def test_shape_parameters_change_the_silhouette_and_reset_exactly():
+    scene = silenv.load_scene("hand", cameras=1)
+    renderer = silenv.make_renderer(scene, "raycast", (160, 120))
+    pose = scene.pose_space.default
+    base = renderer.render(pose)
+    scene.set_shape(index=1.3)
+    longer = renderer.render(pose)
+    assert longer.sum() > base.sum() + 10
+    assert np.all(longer[base])  # the longer finger covers the original one
+    scene.set_shape(scale=1.1, index=1.0)
+    bigger = renderer.render(pose)
+    assert bigger.sum() > 1.15 * base.sum()
+    tips_before = scene.keypoints(pose)
+    scene.set_shape(scale=1.0)
+    np.testing.assert_array_equal(renderer.render(pose), base)
+    assert not np.allclose(scene.keypoints(pose), tips_before)
+    assert scene.shape.names == ["scale", "palm", "thumb", "index", "middle", "ring", "little"]
+
+
+def test_shape_parameter_errors():
+    scene = silenv.load_scene("body", cameras=1)
+    with pytest.raises(KeyError, match="unknown shape parameter"):
+        scene.set_shape(tail=2.0)
+    with pytest.raises(ValueError, match="positive finite"):
+        scene.set_shape(left_arm=0.0)
+
+
+def test_keypoints_are_joint_centres_and_sites(body3):
+    pts = body3.keypoints(body3.pose_space.default)
+    assert pts.shape == (len(body3.keypoint_names), 3)
+    head_top = pts[body3.keypoint_names.index("head_top")]
+    assert 1.70 < head_top[2] < 1.80  # an adult of about 1.75 m
