@@ -1,0 +1,197 @@
+"""The optimiser interface: ask/tell over a bounded DOF vector, with a hierarchy and a render budget.
+
+An optimiser knows a :class:`Problem` (bounds, step sizes, hierarchy levels as index groups) and nothing
+of what the DOFs mean. Per video frame the driver calls ``start(x0, f0, rng)`` with the pose carried in
+and its error, then alternates ``ask()`` (a batch of candidates, rows inside the bounds, or ``None`` when
+the optimiser has nothing left worth trying this frame) and ``tell(X, f)``. When the frame's budget runs
+out mid-batch the driver tells only the evaluated leading rows; the optimiser keeps its best but its
+search state is not updated, since the next ``start`` begins a new frame anyway.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Generator, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+__all__ = ["Problem", "Optimizer", "SequentialOptimizer", "OptionError"]
+
+
+class OptionError(ValueError):
+    """An unknown or invalid optimiser option, or a budget the optimiser cannot work with."""
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Bounds ``lower``/``upper``, default ``steps`` and hierarchy ``levels`` (DOF index arrays, root first)."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+    steps: np.ndarray
+    levels: tuple[np.ndarray, ...] = field(default=())
+    names: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        lower, upper, steps = (np.asarray(v, dtype=np.float64).copy() for v in (self.lower, self.upper, self.steps))
+        if not (lower.shape == upper.shape == steps.shape) or lower.ndim != 1:
+            raise ValueError("lower, upper and steps must be 1-D arrays of one length")
+        if np.any(lower >= upper) or np.any(steps <= 0):
+            raise ValueError("bounds must have lower < upper and steps must be positive")
+        levels = tuple(np.asarray(lv, dtype=np.int64) for lv in self.levels) or (np.arange(lower.size),)
+        covered = np.sort(np.concatenate(levels))
+        if not np.array_equal(covered, np.arange(lower.size)):
+            raise ValueError("levels must cover every DOF index exactly once")
+        object.__setattr__(self, "lower", lower)
+        object.__setattr__(self, "upper", upper)
+        object.__setattr__(self, "steps", steps)
+        object.__setattr__(self, "levels", levels)
+
+    @property
+    def n_dof(self) -> int:
+        return self.lower.size
+
+    def clip(self, x: np.ndarray) -> np.ndarray:
+        return np.clip(x, self.lower, self.upper)
+
+
+class Optimizer(ABC):
+    """Base of every optimiser: options, presets, best-so-far bookkeeping and ask/tell checking.
+
+    Subclasses set ``defaults`` (every option with its default) and optionally ``presets``, and implement
+    ``_start``, ``_ask`` and ``_tell``.
+    """
+
+    name: ClassVar[str] = ""
+    defaults: ClassVar[dict[str, Any]] = {}
+    presets: ClassVar[dict[str, dict[str, Any]]] = {}
+
+    def __init__(self, preset: str | None = None, **options: Any):
+        if preset is not None and preset not in self.presets:
+            raise OptionError(f"{self.name}: unknown preset {preset!r}; presets: {sorted(self.presets) or 'none'}")
+        unknown = sorted(set(options) - set(self.defaults))
+        if unknown:
+            raise OptionError(f"{self.name}: unknown option(s) {unknown}; options: {sorted(self.defaults)}")
+        self.options: dict[str, Any] = {**self.defaults, **(self.presets.get(preset, {}) if preset else {}), **options}
+        self.preset = preset
+        self.problem: Problem | None = None
+        self.budget: int | None = None
+        self.best_x: np.ndarray | None = None
+        self.best_f = np.inf
+        self._pending: np.ndarray | None = None
+
+    # --- lifecycle ----------------------------------------------------------------------------------------
+    def setup(self, problem: Problem, budget: int | None = None) -> None:
+        """Bind to a problem and a per-frame render budget (None: unlimited); refuses budgets too small."""
+        need = self.min_budget(problem)
+        if budget is not None and budget < need:
+            raise OptionError(
+                f"{self.name} needs a budget of at least {need} renders per frame for this problem of "
+                f"{problem.n_dof} DOFs ({self.budget_reason(problem)}); got {budget}. Raise the budget or pick "
+                "another optimiser."
+            )
+        self.problem, self.budget = problem, budget
+
+    def min_budget(self, problem: Problem) -> int:
+        """The fewest renders per frame this optimiser can do anything useful with."""
+        return 1
+
+    def budget_reason(self, problem: Problem) -> str:
+        return "one evaluation"
+
+    def start(self, x0: np.ndarray, f0: float, rng: np.random.Generator) -> None:
+        """Begin a frame from ``x0`` (inside the bounds) whose error is ``f0``."""
+        if self.problem is None:
+            raise RuntimeError(f"{self.name}: call setup(problem, budget) before start()")
+        x0 = np.asarray(x0, dtype=np.float64)
+        if x0.shape != (self.problem.n_dof,):
+            raise ValueError(f"{self.name}: x0 must have shape ({self.problem.n_dof},), got {x0.shape}")
+        self.best_x, self.best_f = x0.copy(), float(f0)
+        self._pending = None
+        self.rng = rng
+        self._start(x0.copy(), float(f0))
+
+    def ask(self) -> np.ndarray | None:
+        """Candidates ``(k, n_dof)`` inside the bounds, or None when there is nothing left to try."""
+        if self.best_x is None:
+            raise RuntimeError(f"{self.name}: call start() before ask()")
+        X = self._ask()
+        if X is None:
+            self._pending = None
+            return None
+        X = self.problem.clip(np.atleast_2d(np.asarray(X, dtype=np.float64)))
+        self._pending = X
+        return X.copy()
+
+    def tell(self, X: np.ndarray, f: np.ndarray) -> None:
+        """Errors ``f`` of the asked candidates ``X`` (all of them, or a leading part when the frame ended)."""
+        if self._pending is None:
+            raise RuntimeError(f"{self.name}: tell() without a pending ask()")
+        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        f = np.atleast_1d(np.asarray(f, dtype=np.float64))
+        k = X.shape[0]
+        if f.shape != (k,) or k > self._pending.shape[0] or not np.allclose(X, self._pending[:k], atol=1e-9):
+            raise ValueError(f"{self.name}: tell() must get the asked candidates (or a leading part) and one error each")
+        i = int(np.argmin(f)) if k else 0
+        if k and f[i] < self.best_f:
+            self.best_x, self.best_f = X[i].copy(), float(f[i])
+        complete = k == self._pending.shape[0]
+        pending, self._pending = self._pending, None
+        if complete:
+            self._tell(pending, f)
+
+    # --- for subclasses ---------------------------------------------------------------------------------
+    @abstractmethod
+    def _start(self, x0: np.ndarray, f0: float) -> None: ...
+
+    @abstractmethod
+    def _ask(self) -> np.ndarray | None: ...
+
+    @abstractmethod
+    def _tell(self, X: np.ndarray, f: np.ndarray) -> None: ...
+
+    def close(self) -> None:
+        """Release resources (threads); the optimiser can be started again afterwards."""
+
+    def __repr__(self) -> str:
+        shown = {k: v for k, v in self.options.items() if v != self.defaults.get(k)}
+        preset = f"preset={self.preset!r}, " if self.preset else ""
+        return f"{type(self).__name__}({preset}{', '.join(f'{k}={v!r}' for k, v in shown.items())})"
+
+
+Search = Generator[np.ndarray, float, None]
+
+
+class SequentialOptimizer(Optimizer):
+    """An optimiser written as a generator: ``yield`` one candidate, receive its error, repeat.
+
+    This keeps a sequential search (such as the paper's greedy descent) readable as plain loops while
+    still speaking ask/tell. The generator returning means "nothing left to try this frame".
+    """
+
+    def _start(self, x0: np.ndarray, f0: float) -> None:
+        self._search_gen = self._search(x0, f0)
+        self._candidate = next(self._search_gen, None)
+
+    def _ask(self) -> np.ndarray | None:
+        return None if self._candidate is None else self._candidate[None]
+
+    def _tell(self, X: np.ndarray, f: np.ndarray) -> None:
+        try:
+            self._candidate = self._search_gen.send(float(f[0]))
+        except StopIteration:
+            self._candidate = None
+
+    @abstractmethod
+    def _search(self, x: np.ndarray, fx: float) -> Search:
+        """Yield candidates (1-D, inside the bounds); each ``yield`` returns the candidate's error."""
+
+
+def check_positive(name: str, options: Mapping[str, Any], keys: Sequence[str]) -> None:
+    """Raise OptionError for any of ``keys`` that is not a positive number."""
+    for key in keys:
+        value = options[key]
+        if not isinstance(value, (int, float, np.integer, np.floating)) or not value > 0:
+            raise OptionError(f"{name}: option {key!r} must be a positive number, got {value!r}")

@@ -1,0 +1,117 @@
+"""The hierarchical greedy search of De La Rivière and Guitton (2004, section 2.4), and its flat ablation.
+
+Levels are visited from the root of the parameter tree down. Within a level each DOF is tried one step
+up and one step down; if the better of the two lowers the error the DOF keeps moving that way, one step
+at a time, while the error falls. A level is re-iterated while a pass over it still lowers the error,
+then the next level follows. When all levels are done the sweep restarts from the root. A sweep that
+lowers nothing has converged: every probe it would make again was already evaluated, so the search
+returns and the frame's remaining budget is left (under the real-time clock the frame simply ends).
+
+Options beyond the paper, all off in the ``paper`` preset (the default):
+``probe="first"`` moves on the first improving direction without trying the other; ``refine`` halves
+the steps after a sweep that found nothing, down to ``min_step`` of the original; ``momentum`` first
+tries the pose extrapolated from the last two frame starts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from optimizers.base import OptionError, Problem, Search, SequentialOptimizer, check_positive
+from optimizers.registry import register
+
+__all__ = ["HierarchicalGreedy", "CoordinateDescent"]
+
+
+@register("hierarchical-greedy")
+class HierarchicalGreedy(SequentialOptimizer):
+    """Greedy descent DOF by DOF, level by level from the root, restarting from the root (paper 2.4)."""
+
+    defaults = {"step_scale": 1.0, "probe": "both", "reiterate_levels": True, "restart": True, "refine": False,
+                "min_step": 0.125, "momentum": False}
+    presets = {"paper": {}, "fast": {"refine": True, "momentum": True, "probe": "first"}}
+
+    def __init__(self, preset: str | None = None, **options):
+        super().__init__(preset, **options)
+        check_positive(self.name, self.options, ["step_scale", "min_step"])
+        if self.options["probe"] not in ("both", "first"):
+            raise OptionError(f"{self.name}: probe must be 'both' or 'first', got {self.options['probe']!r}")
+        self._previous_start: np.ndarray | None = None
+
+    def min_budget(self, problem: Problem) -> int:
+        return 2 * problem.n_dof
+
+    def budget_reason(self, problem: Problem) -> str:
+        return f"one step up and one down for each of the {problem.n_dof} DOFs, to probe every DOF once"
+
+    def setup(self, problem: Problem, budget: int | None = None) -> None:
+        super().setup(problem, budget)
+        self._previous_start = None
+
+    def _levels(self) -> tuple[np.ndarray, ...]:
+        return self.problem.levels
+
+    def _search(self, x: np.ndarray, fx: float) -> Search:
+        o, p = self.options, self.problem
+        previous, self._previous_start = self._previous_start, x.copy()
+        if o["momentum"] and previous is not None:
+            y = p.clip(2 * x - previous)
+            if not np.array_equal(y, x):
+                fy = yield y
+                if fy < fx:
+                    x, fx = y, fy
+        base_steps = p.steps * o["step_scale"]
+        steps = base_steps.copy()
+        while True:
+            sweep_improved = False
+            for level in self._levels():
+                while True:
+                    level_improved = False
+                    for i in level:
+                        moved, x, fx = yield from self._descend(x, fx, int(i), float(steps[i]))
+                        level_improved |= moved
+                    sweep_improved |= level_improved
+                    if not (level_improved and o["reiterate_levels"]):
+                        break
+            if not sweep_improved:
+                if not o["refine"] or np.all(steps / 2 < o["min_step"] * base_steps):
+                    return
+                steps = steps / 2
+            elif not o["restart"]:
+                return
+
+    def _descend(self, x: np.ndarray, fx: float, i: int, step: float):
+        """Probe DOF ``i`` both ways, then keep moving the better way while the error falls."""
+        lo, hi = self.problem.lower[i], self.problem.upper[i]
+        best = None
+        for direction in (1.0, -1.0):
+            y = x.copy()
+            y[i] = min(max(x[i] + direction * step, lo), hi)
+            if y[i] == x[i]:
+                continue  # at the bound
+            fy = yield y
+            if fy < fx and (best is None or fy < best[2]):
+                best = (direction, y, fy)
+                if self.options["probe"] == "first":
+                    break
+        if best is None:
+            return False, x, fx
+        direction, x, fx = best
+        while True:
+            z = x.copy()
+            z[i] = min(max(x[i] + direction * step, lo), hi)
+            if z[i] == x[i]:
+                break
+            fz = yield z
+            if not fz < fx:
+                break
+            x, fx = z, fz
+        return True, x, fx
+
+
+@register("coordinate-descent")
+class CoordinateDescent(HierarchicalGreedy):
+    """The same greedy descent over all DOFs as one level: the ablation without the hierarchy."""
+
+    def _levels(self) -> tuple[np.ndarray, ...]:
+        return (np.arange(self.problem.n_dof),)

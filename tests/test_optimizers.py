@@ -1,0 +1,123 @@
+import threading
+
+import numpy as np
+import pytest
+
+import optimizers
+from optimizers import OptionError, Problem
+
+
+def quadratic(target):
+    return lambda X: ((np.atleast_2d(X) - target) ** 2).sum(axis=1)
+
+
+def run(opt, problem, f, x0, budget, seed=0):
+    """A minimal driver: what the Tracker does, on a plain function."""
+    opt.setup(problem, budget)
+    opt.start(x0, float(f(x0)[0]), np.random.default_rng(seed))
+    asked, used = [], 0
+    while used < budget:
+        X = opt.ask()
+        if X is None:
+            break
+        X = X[: budget - used]
+        used += len(X)
+        asked.append(X)
+        opt.tell(X, f(X))
+    opt.close()
+    return np.concatenate(asked) if asked else np.empty((0, problem.n_dof)), used
+
+
+PROBLEM = Problem(-np.ones(4), np.ones(4), np.full(4, 0.1), levels=[[0, 1], [2, 3]])
+
+
+def test_registry_lists_every_family():
+    assert optimizers.available() == ["cma-es", "coordinate-descent", "hierarchical-greedy", "nelder-mead", "pso",
+                                      "random-search"]
+    with pytest.raises(OptionError, match="unknown optimiser 'sgd'; available: cma-es, coordinate-descent"):
+        optimizers.make("sgd")
+    with pytest.raises(OptionError, match=r"unknown option\(s\) \['stepsize'\]"):
+        optimizers.make("hierarchical-greedy", stepsize=2)
+    with pytest.raises(OptionError, match="unknown preset 'turbo'"):
+        optimizers.make("hierarchical-greedy", preset="turbo")
+    assert optimizers.make("hierarchical-greedy", preset="paper").options == optimizers.make("hierarchical-greedy").options
+    assert "presets" in optimizers.describe("pso")
+
+
+def test_problem_validates_levels_and_bounds():
+    with pytest.raises(ValueError, match="cover every DOF"):
+        Problem(np.zeros(3), np.ones(3), np.ones(3), levels=[[0], [1]])
+    with pytest.raises(ValueError, match="lower < upper"):
+        Problem(np.ones(2), np.ones(2), np.ones(2))
+
+
+def test_greedy_reaches_a_grid_minimum_exactly_then_stops():
+    target = np.array([0.3, -0.5, 0.2, 0.0])
+    opt = optimizers.make("hierarchical-greedy")
+    _, used = run(opt, PROBLEM, quadratic(target), np.zeros(4), 1000)
+    assert used < 1000  # converged: it stopped asking
+    np.testing.assert_allclose(opt.best_x, target, atol=1e-12)
+
+
+def test_greedy_visits_levels_from_the_root_and_probes_both_ways():
+    target = np.array([0.2, 0.0, -0.3, 0.1])
+    asked, _ = run(optimizers.make("hierarchical-greedy"), PROBLEM, quadratic(target), np.zeros(4), 1000)
+    first_deep = next(i for i, x in enumerate(asked) if np.any(x[2:] != 0))
+    assert np.all(asked[:first_deep, 2:] == 0)  # level 1 is untouched until level 0 is done
+    # DOF 0 first: +0.1 and -0.1 both probed, then it keeps going up while the error falls
+    np.testing.assert_allclose(asked[0], [0.1, 0, 0, 0])
+    np.testing.assert_allclose(asked[1], [-0.1, 0, 0, 0])
+    np.testing.assert_allclose(asked[2], [0.2, 0, 0, 0])
+    np.testing.assert_allclose(asked[3], [0.3, 0, 0, 0])  # worse than 0.2: it stops there
+    np.testing.assert_allclose(asked[4], [0.2, 0.1, 0, 0])  # then DOF 1, from where DOF 0 stopped
+
+
+def test_greedy_refuses_a_budget_below_one_probe_per_dof():
+    problem = Problem(-np.ones(21), np.ones(21), np.full(21, 0.1))
+    with pytest.raises(OptionError, match="needs a budget of at least 42 renders per frame .* got 30"):
+        optimizers.make("hierarchical-greedy").setup(problem, 30)
+
+
+def test_greedy_respects_bounds():
+    target = np.array([2.0, 0.0, 0.0, 0.0])  # outside the box: the best is the bound
+    opt = optimizers.make("hierarchical-greedy")
+    asked, _ = run(opt, PROBLEM, quadratic(target), np.zeros(4), 1000)
+    assert np.all(asked <= 1.0) and opt.best_x[0] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("name", ["cma-es", "pso", "random-search", "nelder-mead", "coordinate-descent",
+                                  "hierarchical-greedy"])
+def test_every_optimizer_improves_and_is_deterministic(name):
+    target = np.array([0.35, -0.42, 0.18, -0.27])
+    f = quadratic(target)
+    first = optimizers.make(name)
+    a, _ = run(first, PROBLEM, f, np.zeros(4), 150, seed=7)
+    b, _ = run(optimizers.make(name), PROBLEM, f, np.zeros(4), 150, seed=7)
+    np.testing.assert_array_equal(a, b)
+    assert first.best_f < 0.2 * f(np.zeros(4))[0]
+    assert np.all(a >= PROBLEM.lower) and np.all(a <= PROBLEM.upper)
+
+
+def test_tell_checks_what_was_asked_and_accepts_a_leading_part():
+    opt = optimizers.make("pso", particles=6)
+    opt.setup(PROBLEM, 150)
+    opt.start(np.zeros(4), 10.0, np.random.default_rng(0))
+    X = opt.ask()
+    with pytest.raises(ValueError, match="asked candidates"):
+        opt.tell(X + 1, np.zeros(6))
+    opt.tell(X[:2], np.array([3.0, 1.0]))  # the budget ran out after two
+    assert opt.best_f == 1.0 and np.array_equal(opt.best_x, X[1])
+    with pytest.raises(RuntimeError, match="without a pending ask"):
+        opt.tell(X[:1], np.array([0.0]))
+
+
+def test_nelder_mead_threads_stop_on_restart_and_close():
+    before = threading.active_count()
+    opt = optimizers.make("nelder-mead")
+    opt.setup(PROBLEM, 100)
+    for _ in range(3):
+        opt.start(np.zeros(4), 1.0, np.random.default_rng(0))
+        X = opt.ask()
+        opt.tell(X, quadratic(np.ones(4) * 0.2)(X))
+    opt.close()
+    assert threading.active_count() == before
