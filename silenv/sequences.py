@@ -1,0 +1,181 @@
+"""Target sequences: per-frame silhouettes to track, with the true pose where it is known.
+
+Synthetic sequences are a DOF trajectory rendered through the scene's cameras, optionally with seeded
+segmentation noise. Their trajectories come from:
+
+- a scene's scripted motions (``scene.sequences``, e.g. the hand's ``abduction``, ``flexion``,
+  ``rotation``, ``occlusion``; the body's ``arm-raise``, ``arms-cross``, ``walk``): keyframes at fractions
+  ``t`` of ``duration_s``, each a pose given as offsets from the default pose (degrees, metres; DOFs left
+  out stay at the default), interpolated with monotone cubic (PCHIP) splines, so they never overshoot;
+- ``random``: smooth random motion of every DOF (a sum of three slow sinusoids per DOF, seeded), starting
+  at the default pose and kept inside the bounds by clipping;
+- ``static``: the default pose held still.
+
+``speed`` scales how fast the motion plays. A motion that ends where it starts loops when more frames are
+asked for than it lasts; one that does not (``walk``) holds its last pose.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+
+import numpy as np
+from scipy.interpolate import PchipInterpolator
+
+from silenv.noise import SegmentationNoise, make_noise
+from silenv.rendering import Renderer
+from silenv.scene import Scene
+
+__all__ = ["Sequence", "SyntheticSequence", "make_sequence", "available_sequences", "scripted_trajectory",
+           "random_trajectory"]
+
+BUILTIN = ("random", "static")
+_DEFAULT_DURATION_S = 4.0
+
+
+class Sequence(ABC):
+    """Frames of target silhouettes ``(n_cameras, H, W)``; ``truth(i)`` is the true pose or None."""
+
+    name: str
+    fps: float
+
+    @property
+    @abstractmethod
+    def n_frames(self) -> int: ...
+
+    @abstractmethod
+    def target(self, frame: int) -> np.ndarray: ...
+
+    def truth(self, frame: int) -> np.ndarray | None:
+        return None
+
+    @property
+    def has_ground_truth(self) -> bool:
+        return False
+
+    def reseed(self, seed: int) -> None:
+        """Re-draw any randomness in the targets (noise) from ``seed``."""
+
+    def __len__(self) -> int:
+        return self.n_frames
+
+    def _check(self, frame: int) -> int:
+        if not 0 <= frame < self.n_frames:
+            raise IndexError(f"frame {frame} is outside sequence {self.name!r} of {self.n_frames} frames")
+        return int(frame)
+
+
+class SyntheticSequence(Sequence):
+    """A known trajectory ``(n_frames, n_dof)`` rendered by ``renderer``; noise is re-drawn per frame."""
+
+    def __init__(self, renderer: Renderer, trajectory: np.ndarray, name: str = "custom", fps: float = 25.0,
+                 noise: None | str | Mapping | SegmentationNoise = None, seed: int = 0):
+        traj, _ = renderer.scene.pose_space.validate(trajectory)
+        if fps <= 0:
+            raise ValueError(f"fps must be positive, got {fps}")
+        self.renderer = renderer
+        self.trajectory = traj
+        self.name = name
+        self.fps = float(fps)
+        self.noise = make_noise(noise)
+        self.seed = int(seed)
+        self._clean: dict[int, np.ndarray] = {}
+
+    @property
+    def n_frames(self) -> int:
+        return self.trajectory.shape[0]
+
+    @property
+    def has_ground_truth(self) -> bool:
+        return True
+
+    def reseed(self, seed: int) -> None:
+        self.seed = int(seed)
+
+    def truth(self, frame: int) -> np.ndarray:
+        return self.trajectory[self._check(frame)].copy()
+
+    def clean_target(self, frame: int) -> np.ndarray:
+        """The noise-free silhouettes of the true pose."""
+        frame = self._check(frame)
+        if frame not in self._clean:
+            self._clean[frame] = self.renderer.render(self.trajectory[frame])
+        return self._clean[frame]
+
+    def target(self, frame: int) -> np.ndarray:
+        clean = self.clean_target(frame)
+        if not self.noise.active:
+            return clean
+        return self.noise.apply(clean, np.random.default_rng([self.seed, frame]))
+
+
+def available_sequences(scene: Scene) -> list[str]:
+    return [*scene.sequences, *BUILTIN]
+
+
+def _frame_times(frames: int, fps: float, speed: float) -> np.ndarray:
+    if speed <= 0:
+        raise ValueError(f"speed must be positive, got {speed}")
+    return np.arange(frames) / fps * speed
+
+
+def scripted_trajectory(scene: Scene, name: str, frames: int | None = None, fps: float = 25.0,
+                        speed: float = 1.0) -> np.ndarray:
+    """The scene's scripted motion ``name`` sampled at ``fps``: ``(frames, n_dof)``."""
+    spec = scene.sequences[name]
+    space = scene.pose_space
+    duration = float(spec.get("duration_s", _DEFAULT_DURATION_S))
+    keys = spec["keyframes"]
+    times = np.array([float(k["t"]) for k in keys]) * duration
+    if len(keys) < 2 or np.any(np.diff(times) <= 0):
+        raise ValueError(f"sequence {name!r}: needs at least two keyframes with increasing t")
+    poses = np.repeat(space.default[None], len(keys), axis=0)
+    for row, key in zip(poses, keys, strict=True):
+        for pattern, offset in key["pose"].items():
+            idx = space.match(pattern)
+            row[idx] += np.where(space.is_rotation[idx], np.radians(offset), offset)
+    out_of_bounds = (poses < space.lower) | (poses > space.upper)
+    if np.any(out_of_bounds):
+        k, i = np.argwhere(out_of_bounds)[0]
+        raise ValueError(f"sequence {name!r}, keyframe {k}: DOF {space.names[i]!r} leaves its bounds")
+    if frames is None:
+        frames = int(round(duration * fps / speed)) + 1
+    t = _frame_times(frames, fps, speed)
+    periodic = np.allclose(poses[0], poses[-1])
+    t = np.mod(t, duration) if periodic else np.minimum(t, duration)
+    return np.clip(PchipInterpolator(times, poses, axis=0)(t), space.lower, space.upper)
+
+
+def random_trajectory(scene: Scene, frames: int, fps: float = 25.0, speed: float = 1.0, seed: int = 0,
+                      amplitude: float = 0.1) -> np.ndarray:
+    """Smooth random motion of all DOFs from the default pose: ``(frames, n_dof)``.
+
+    Each DOF moves by up to about ``2 * amplitude`` of its span, at frequencies of 0.1-0.4 Hz.
+    """
+    space = scene.pose_space
+    rng = np.random.default_rng(seed)
+    t = _frame_times(frames, fps, speed)[:, None, None]
+    freq = rng.uniform(0.1, 0.4, (1, space.n_dof, 3))
+    phase = rng.uniform(0, 2 * np.pi, (1, space.n_dof, 3))
+    weight = rng.dirichlet(np.ones(3), space.n_dof)[None]
+    wave = (weight * (np.sin(2 * np.pi * freq * t + phase) - np.sin(phase))).sum(axis=2)
+    return space.clip(space.default + amplitude * space.span * wave)
+
+
+def make_sequence(name: str, renderer: Renderer, frames: int | None = None, fps: float = 25.0,
+                  speed: float = 1.0, noise: None | str | Mapping | SegmentationNoise = None, seed: int = 0,
+                  amplitude: float = 0.1) -> SyntheticSequence:
+    """A synthetic sequence by name for ``renderer``'s scene and cameras; see the module docstring."""
+    scene = renderer.scene
+    if frames is not None and int(frames) < 1:
+        raise ValueError(f"frames must be at least 1, got {frames}")
+    if name in scene.sequences:
+        traj = scripted_trajectory(scene, name, frames, fps, speed)
+    elif name == "random":
+        traj = random_trajectory(scene, frames or int(_DEFAULT_DURATION_S * fps), fps, speed, seed, amplitude)
+    elif name == "static":
+        traj = np.repeat(scene.pose_space.default[None], frames or int(_DEFAULT_DURATION_S * fps), axis=0)
+    else:
+        raise ValueError(f"unknown sequence {name!r} for scene {scene.name!r}; available: {available_sequences(scene)}")
+    return SyntheticSequence(renderer, traj, name=name, fps=fps, noise=noise, seed=seed)
