@@ -87,6 +87,33 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_track(args: argparse.Namespace) -> int:
+    import optimizers
+    from silenv import Tracker, load_scene, make_renderer, make_sequence
+    from silenv.report import write_report
+
+    scene = load_scene(args.scene, cameras=_cameras_arg(args.cameras))
+    renderer = make_renderer(scene, args.backend, args.resolution)
+    sequence = make_sequence(args.sequence, renderer, frames=args.frames, fps=args.fps, speed=args.speed,
+                             noise=args.noise, seed=args.seed)
+    options = json.loads(args.options) if args.options else {}
+    tracker = Tracker(renderer, args.optimizer, renders_per_frame=args.budget, error=args.error,
+                      realtime_hz=args.realtime_hz, seed=args.seed, preset=args.preset, **options)
+    result = tracker.run(sequence, init_noise=args.init_noise, progress=not args.quiet)
+    written = write_report(result, renderer, args.out, video=not args.no_video)
+    summary = result.summary()
+    keys = ["frames", "mean_dof_error_deg", "median_dof_error_deg", "mean_joint_error_mm", "mean_iou",
+            "tracking_loss_rate", "mean_renders_used", "frames_per_second"]
+    print(f"{scene.name} / {sequence.name}, {len(renderer.rig)} cameras {renderer.width}x{renderer.height}, "
+          f"{optimizers.make(args.optimizer, args.preset, **options)!r}, {args.budget} renders per frame")
+    for k in keys:
+        if k in summary:
+            v = summary[k]
+            print(f"  {k:<22} {v:.3f}" if isinstance(v, float) else f"  {k:<22} {v}")
+    print("wrote " + ", ".join(str(p) for p in written.values()))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="silenv", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -112,6 +139,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", help="also write the records to this JSON file")
     p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser("track", help="track a synthetic sequence and write metrics, a plot and a video")
+    _add_scene_args(p, cameras_default="2")
+    p.set_defaults(resolution="80x60")
+    p.add_argument("--sequence", default="flexion", help="scripted motion of the scene, 'random' or 'static'")
+    p.add_argument("--frames", type=int, default=60, help="frames to track (default 60)")
+    p.add_argument("--fps", type=float, default=25.0, help="frame rate of the sequence (default 25)")
+    p.add_argument("--speed", type=float, default=1.0, help="motion speed factor (default 1)")
+    p.add_argument("--noise", default=None, help="segmentation noise: none, low, medium, high")
+    p.add_argument("--optimizer", default="hierarchical-greedy", help="optimiser name (see --list-optimizers)")
+    p.add_argument("--preset", default=None, help="optimiser preset, e.g. paper")
+    p.add_argument("--options", default="", help='optimiser options as JSON, e.g. \'{"refine": true}\'')
+    p.add_argument("--budget", type=int, default=150, help="renders per frame (default 150, as in the paper)")
+    p.add_argument("--realtime-hz", type=float, default=None, help="advance frames on wall-clock time instead")
+    p.add_argument("--error", default="xor", help="error measure: xor, normalized, iou, chamfer")
+    p.add_argument("--init-noise", type=float, default=0.0, help="initial pose offset, std in steps per DOF")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-video", action="store_true", help="skip the video")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--out", default="runs/track", help="output folder (default runs/track)")
+    p.set_defaults(func=_cmd_track)
     return parser
 
 
@@ -125,7 +173,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         return int(args.func(args))
-    except (SceneError, CalibrationError, PoseError, KeyError, ValueError) as exc:
+    except (SceneError, CalibrationError, PoseError, KeyError, ValueError) as exc:  # OptionError is a ValueError
         parser.exit(2, f"silenv {args.command}: error: {exc}\n")
     return 1
 

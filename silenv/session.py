@@ -1,0 +1,131 @@
+"""The budget clock shared by the Gymnasium env and the Tracker: one sequence, one objective, one counter.
+
+A :class:`TrackingSession` shows the target of the current frame and evaluates poses against it. The
+frame is over when its render budget is spent (the objective's counter), or, with ``realtime_hz``, when
+its wall-clock slot has passed. ``advance()`` then records the frame's estimate (the best pose evaluated
+in it) and shows the next frame, the model carrying that estimate in; in real-time mode frames whose slot
+passed while the tracker was busy are skipped, and recorded with the carried pose.
+
+Whoever drives the session (``env.step`` or a batch optimiser in the Tracker) sees the same clock, so the
+same search through either door yields the same poses.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from optimizers import Problem
+from silenv.errors import ErrorMeasure
+from silenv.objective import Objective
+from silenv.pose_space import PoseSpace
+from silenv.rendering import Renderer
+from silenv.sequences import Sequence
+
+__all__ = ["TrackingSession", "FrameRecord", "problem_from_pose_space"]
+
+
+def problem_from_pose_space(space: PoseSpace) -> Problem:
+    """The optimiser's view of a pose space: bounds, steps and levels, no meaning attached."""
+    return Problem(space.lower, space.upper, space.steps, tuple(space.levels), tuple(space.names))
+
+
+@dataclass
+class FrameRecord:
+    """What the tracker made of one frame."""
+
+    frame: int
+    pose: np.ndarray
+    error: float
+    iou: float
+    renders: int
+    evaluations: int
+    seconds: float
+    truth: np.ndarray | None
+    skipped: bool = False
+
+
+class TrackingSession:
+    """Targets frame by frame, an objective under ``renders_per_frame`` (or ``realtime_hz``), and the records."""
+
+    def __init__(self, sequence: Sequence, renderer: Renderer, renders_per_frame: int = 150,
+                 error: str | ErrorMeasure = "xor", realtime_hz: float | None = None):
+        if realtime_hz is not None and realtime_hz <= 0:
+            raise ValueError(f"realtime_hz must be positive (frames per second), got {realtime_hz}")
+        self.sequence = sequence
+        self.renderer = renderer
+        self.realtime_hz = realtime_hz
+        self.objective = Objective(renderer, error, None if realtime_hz else renders_per_frame)
+        self.renders_per_frame = renders_per_frame
+        self.records: list[FrameRecord] = []
+        self.frame = -1
+        self.done = True
+        self.pose: np.ndarray | None = None
+        self.error = np.inf
+
+    # --- the clock ----------------------------------------------------------------------------------------
+    def start(self, initial_pose: np.ndarray) -> float:
+        """Show frame 0 and evaluate the initial pose (one render); returns its error."""
+        pose, _ = self.renderer.scene.pose_space.validate(initial_pose)
+        if self.realtime_hz:
+            for i in range(self.sequence.n_frames):  # the camera's work, not the tracker's: done before the clock
+                self.sequence.target(i)
+        self.records, self.done = [], False
+        self._show(0, carry=None)
+        self.error = self.objective.evaluate(pose[0])
+        self.pose = pose[0].copy()
+        self._t0 = self._frame_start
+        return self.error
+
+    def _show(self, frame: int, carry: np.ndarray | None) -> None:
+        self.frame = frame
+        self.objective.set_target(self.sequence.target(frame), carry=carry)
+        self._frame_start = time.perf_counter()
+
+    @property
+    def frame_over(self) -> bool:
+        if self.realtime_hz:
+            return time.perf_counter() >= self._t0 + (self.frame + 1) / self.realtime_hz
+        return self.objective.exhausted
+
+    @property
+    def budget_left(self) -> float:
+        """Fraction of the frame's budget (renders, or wall-clock time in real-time mode) still left."""
+        if self.realtime_hz:
+            end = self._t0 + (self.frame + 1) / self.realtime_hz
+            return float(np.clip((end - time.perf_counter()) * self.realtime_hz, 0.0, 1.0))
+        return self.objective.renders_left / self.objective.renders_per_frame
+
+    def evaluate(self, poses: np.ndarray) -> np.ndarray | float:
+        if self.done:
+            raise RuntimeError("the sequence is over; start() the session again")
+        return self.objective.evaluate(poses)
+
+    def truth(self) -> np.ndarray | None:
+        return self.sequence.truth(self.frame) if self.sequence.has_ground_truth else None
+
+    def advance(self) -> bool:
+        """Close the current frame, carrying its best pose into the next; False when the sequence is over."""
+        obj = self.objective
+        best = obj.best_pose if obj.best_pose is not None else self.pose
+        self.records.append(FrameRecord(
+            self.frame, best.copy(), float(obj.best_error), obj.iou(best), obj.renders_used, obj.evaluations,
+            time.perf_counter() - self._frame_start, self.truth(),
+        ))
+        following = self.frame + 1
+        if self.realtime_hz:
+            following = max(following, int((time.perf_counter() - self._t0) * self.realtime_hz))
+        for skipped in range(self.frame + 1, min(following, self.sequence.n_frames)):
+            self._show(skipped, carry=best)
+            err = float(obj.evaluate(best))
+            self.records.append(FrameRecord(skipped, best.copy(), err, obj.iou(best), 0, 0, 0.0, self.truth(), True))
+        if following >= self.sequence.n_frames:
+            self.done = True
+            self.pose, self.error = best, float(obj.evaluate(best))
+            return False
+        self._show(following, carry=best)
+        self.pose = best.copy()
+        self.error = float(obj.evaluate(best))  # free: its silhouettes were carried
+        return True

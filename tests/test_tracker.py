@@ -1,0 +1,120 @@
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+import optimizers
+import silenv
+from optimizers import OptionError
+from silenv.cli import main
+from silenv.objective import Objective
+from silenv.report import write_report
+from silenv.sequences import make_sequence
+
+RES = (80, 60)
+
+
+@pytest.fixture(scope="module")
+def hand2():
+    return silenv.make_renderer(silenv.load_scene("hand", cameras=2), "raycast", RES)
+
+
+def _perturbed(space, offsets):
+    pose = space.default.copy()
+    for name, value in offsets.items():
+        i = space.index(name)
+        pose[i] += np.radians(value) if space.is_rotation[i] else value
+    return pose
+
+
+@pytest.mark.parametrize("name", optimizers.available())
+def test_every_registered_optimizer_lowers_the_error_on_a_static_frame(hand2, name):
+    space = hand2.scene.pose_space
+    seq = make_sequence("static", hand2, frames=1)
+    start = _perturbed(space, {"root_tx": 0.006, "root_rz": 6, "index_flex1": 12, "little_abd": -8})
+    obj = Objective(hand2, "xor", None)
+    obj.set_target(seq.target(0))
+    start_error = obj.evaluate(start)
+    options = {"particles": 10} if name == "pso" else {}
+    result = silenv.Tracker(hand2, name, renders_per_frame=150, **options).run(seq, start=start)
+    assert result.records[0].error < 0.8 * start_error
+    assert result.records[0].renders <= 150
+
+
+def test_greedy_recovers_a_static_pose_from_a_perturbation(hand2):
+    space = hand2.scene.pose_space
+    seq = make_sequence("static", hand2, frames=3)
+    start = _perturbed(space, {"root_tx": 0.004, "root_rz": 4, "index_flex1": 8, "middle_abd": -4, "little_abd": 6})
+    result = silenv.Tracker(hand2, "hierarchical-greedy").run(seq, start=start)
+    last = result.records[-1]
+    assert last.error == 0 and last.iou == 1.0
+    np.testing.assert_allclose(space.difference(last.pose, last.truth), 0.0, atol=1e-9)
+
+
+def test_tracking_accuracy_on_a_slow_hand_sequence(hand2):
+    """Measured here (raycast, 80x60, 2 cameras, flexion at half speed, 30 frames): 1.47 deg, 0.94 mm."""
+    seq = make_sequence("flexion", hand2, frames=30, speed=0.5)
+    summary = silenv.Tracker(hand2, "hierarchical-greedy", renders_per_frame=150).run(seq).summary()
+    assert summary["mean_dof_error_deg"] < 2.0
+    assert summary["mean_joint_error_mm"] < 1.5
+    assert summary["mean_iou"] > 0.98
+    assert summary["frames"] == 30 and summary["tracking_loss_rate"] == 0.0
+
+
+def test_tracking_is_deterministic_with_a_seed(hand2):
+    seq = make_sequence("random", hand2, frames=4, seed=2)
+    runs = [silenv.Tracker(hand2, "pso", renders_per_frame=48, seed=s, particles=8).run(seq).poses for s in (1, 1, 2)]
+    np.testing.assert_array_equal(runs[0], runs[1])
+    assert not np.array_equal(runs[0], runs[2])
+
+
+def test_a_budget_too_small_for_the_greedy_search_is_refused(hand2):
+    with pytest.raises(OptionError, match="needs a budget of at least 42 renders per frame for this problem of 21"):
+        silenv.Tracker(hand2, "hierarchical-greedy", renders_per_frame=30)
+
+
+def test_realtime_mode_records_every_frame(hand2):
+    seq = make_sequence("flexion", hand2, frames=10)
+    result = silenv.Tracker(hand2, "random-search", realtime_hz=200.0).run(seq)
+    assert [r.frame for r in result.records] == list(range(10))
+    assert result.summary()["realtime_hz"] == 200.0
+
+
+def test_report_files(hand2, tmp_path):
+    seq = make_sequence("abduction", hand2, frames=6)
+    result = silenv.Tracker(hand2).run(seq)
+    written = write_report(result, hand2, tmp_path / "run")
+    lines = written["metrics"].read_text().splitlines()
+    header = lines[0].split(",")
+    assert len(lines) == 7
+    assert {"frame", "error", "iou", "joint_error_mm", "err_deg_index_abd", "err_mm_root_tx"} <= set(header)
+    summary = json.loads(written["summary"].read_text())
+    for key in ("mean_dof_error_deg", "median_dof_error_deg", "mean_joint_error_mm", "mean_iou", "frames",
+                "renders_per_frame", "frames_per_second"):
+        assert key in summary
+    assert summary["frames"] == 6 and summary["renders_per_frame"] == 150
+    assert cv2.imread(str(written["plot"])) is not None
+    video = cv2.VideoCapture(str(written["video"]))
+    assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == 6
+
+
+def test_track_command_writes_the_report(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["track", "--scene", "hand", "--sequence", "flexion", "--cameras", "2", "--frames", "5",
+                 "--budget", "60", "--quiet", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "mean_dof_error_deg" in text and "frames_per_second" in text
+    assert {p.name for p in out.iterdir()} == {"metrics.csv", "summary.json", "angles.png", "video.mp4"}
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--optimizer", "adam"], "unknown optimiser 'adam'; available: cma-es"),
+    (["--sequence", "wave"], "unknown sequence 'wave'"),
+    (["--budget", "10"], "needs a budget of at least 42"),
+])
+def test_track_command_explains_bad_input(tmp_path, capsys, args, message):
+    with pytest.raises(SystemExit) as exc:
+        main(["track", "--frames", "2", "--quiet", "--out", str(tmp_path / "x"), *args])
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
