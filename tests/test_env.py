@@ -1,0 +1,193 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import silenv
+from silenv.env import SilhouetteTrackingEnv
+from silenv.policies import OptimizerPolicy
+
+SMALL = {"resolution": (80, 60), "frames": 6}
+
+
+def make(**kw):
+    return SilhouetteTrackingEnv(**{**SMALL, **kw})
+
+
+@pytest.mark.filterwarnings("ignore:.*symmetric and normalized.*")  # actions are in DOF units by design
+@pytest.mark.parametrize("env_id, cameras", [("silenv/HandTracking-v0", 2), ("silenv/BodyTracking-v0", 1)])
+def test_gymnasium_and_sb3_checkers_pass(env_id, cameras):
+    env = gym.make(env_id, cameras=cameras, render_mode="rgb_array", noise="low", **SMALL)
+    check_env(env.unwrapped, skip_render_check=False)
+    sb3_check_env(gym.make(env_id, cameras=cameras, **SMALL).unwrapped, warn=False)
+
+
+def test_registered_ids_take_make_kwargs():
+    env = gym.make("silenv/HandTracking-v0", cameras=3, sequence="abduction", renders_per_frame=20, frames=4)
+    obs, info = env.reset(seed=0)
+    assert obs["target"].shape == (3, 60, 80) and obs["target"].dtype == np.uint8
+    assert set(np.unique(obs["target"])) <= {0, 255}
+    assert obs["pose"].shape == (21,) and obs["budget_left"].shape == (1,)
+    assert env.unwrapped.scene.name == "hand" and env.unwrapped.renders_per_frame == 20
+    body = gym.make("silenv/BodyTracking-v0", sequence="walk", frames=3)
+    assert body.action_space.shape == (28,)
+
+
+def test_action_space_is_dof_increments_bounded_by_span():
+    env = make()
+    space = env.scene.pose_space
+    np.testing.assert_allclose(env.action_space.high, space.span.astype(np.float32))
+    env.reset(seed=0)
+    big = np.zeros(space.n_dof)
+    big[space.index("index_flex1")] = 10.0  # far more than the span: the pose stops at the bound
+    *_, info = env.step(big)
+    assert info["pose"][space.index("index_flex1")] == space.upper[space.index("index_flex1")]
+
+
+def test_bad_actions_are_refused():
+    env = make()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action must be 21 DOF increments, shape \(21,\); got \(20,\)"):
+        env.step(np.zeros(20))
+    bad = np.zeros(21)
+    bad[4] = np.nan
+    with pytest.raises(ValueError, match="NaN or infinity at DOF 'root_ry'"):
+        env.step(bad)
+
+
+def test_reset_is_deterministic_with_a_seed():
+    def first_steps(seed):
+        env = make(noise="medium", init_noise=2.0)
+        env.action_space.seed(5)
+        obs, info = env.reset(seed=seed)
+        out = [obs["target"], obs["model"], info["pose"]]
+        for _ in range(3):
+            obs, r, *_ = env.step(env.action_space.sample() * 0.01)
+            out += [obs["model"], np.array([r])]
+        return out
+
+    a = first_steps(11)
+    b = first_steps(11)
+    c = first_steps(12)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert not all(np.array_equal(x, y) for x, y in zip(a[:3], c[:3], strict=True))
+
+
+def _step_to(env, pose, info):
+    return env.step(pose - info["pose"])
+
+
+def test_the_budget_clock_advances_frames_exactly():
+    env = make(renders_per_frame=5)
+    space = env.scene.pose_space
+    obs, info = env.reset(seed=0)
+    assert info["renders_used"] == 1 and info["frame"] == 0  # the initial pose
+    poses = [space.default.copy() for _ in range(9)]
+    for k, p in enumerate(poses):
+        p[space.index("index_flex1")] = np.radians(2 * (k + 1))
+    for p in poses[:3]:
+        obs, r, term, trunc, info = _step_to(env, p, info)
+        assert info["frame"] == 0
+    assert info["renders_used"] == 4 and obs["budget_left"][0] == pytest.approx(0.2)
+    obs, r, term, trunc, info = _step_to(env, poses[3], info)  # the fifth render ends frame 0
+    assert info["frame"] == 1 and info["renders_used"] == 0 and obs["budget_left"][0] == 1.0
+    best = env.session.records[0].pose
+    np.testing.assert_array_equal(info["pose"], best)  # the frame's best pose is carried in
+    assert env.session.records[0].renders == 5
+
+
+def test_revisits_are_free_and_cannot_stall_an_episode():
+    env = make(renders_per_frame=5, max_steps_per_frame=12)
+    space = env.scene.pose_space
+    obs, info = env.reset(seed=0)
+    here = info["pose"].copy()
+    there = here.copy()
+    there[space.index("middle_abd")] += np.radians(3)
+    for k in range(10):  # back and forth: one new pose only
+        obs, r, term, trunc, info = _step_to(env, there if k % 2 == 0 else here, info)
+    assert info["frame"] == 0 and info["renders_used"] == 2
+    obs, r, term, trunc, info = _step_to(env, there, info)
+    obs, r, term, trunc, info = _step_to(env, here, info)  # step 12: the step guard moves the frame on
+    assert info["frame"] == 1
+
+
+def test_a_zero_action_waits_for_the_next_frame():
+    env = make()
+    obs, info = env.reset(seed=0)
+    obs, r, term, trunc, info = env.step(np.zeros(21))
+    assert info["frame"] == 1 and r == 0.0 and env.session.records[0].renders == 1
+
+
+def test_reward_is_the_decrease_of_the_error_and_info_has_the_truth():
+    env = make(sequence="flexion", init_noise=3.0)
+    space = env.scene.pose_space
+    obs, info = env.reset(seed=2)
+    assert info["error"] > 0
+    truth = info["true_pose"]
+    before = info["error"]
+    obs, r, term, trunc, info = _step_to(env, truth, info)
+    assert info["error"] == 0.0 and r == pytest.approx(before)
+    assert info["iou"] == 1.0 and info["pixel_error"] == 0
+    np.testing.assert_allclose(info["dof_error"], np.abs(space.difference(info["pose"], info["true_pose"])))
+
+
+def test_episode_is_truncated_after_the_last_frame():
+    env = make(frames=3)
+    obs, info = env.reset(seed=0)
+    flags = [env.step(np.zeros(21))[3] for _ in range(3)]
+    assert flags == [False, False, True]
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(np.zeros(21))
+
+
+def test_rgb_render_shows_input_model_and_overlay_per_camera():
+    env = make(cameras=2, render_mode="rgb_array", render_scale=2, init_noise=3.0)
+    env.reset(seed=0)
+    img = env.render()
+    assert img.dtype == np.uint8 and img.shape == (2 * 120 + 2, 3 * 160 + 2 * 2, 3)
+    overlay = img[:120, 2 * 162 :]
+    colours = {tuple(c) for c in overlay.reshape(-1, 3)}
+    assert (255, 255, 255) in colours and len(colours) >= 3  # overlap plus input-only / model-only pixels
+
+
+def test_greedy_through_env_step_equals_the_tracker():
+    env = make(cameras=2, sequence="flexion", frames=8, init_noise=2.0)
+    policy = OptimizerPolicy(env, "hierarchical-greedy")
+    obs, info = env.reset(seed=4)
+    start = info["pose"].copy()
+    truncated = False
+    while not truncated:
+        obs, r, term, truncated, info = env.step(policy(obs, info))
+    through_env = env.session.records
+    tracker = silenv.Tracker(env.renderer, "hierarchical-greedy", renders_per_frame=150, error="xor")
+    through_tracker = tracker.run(env.sequence, start=start).records
+    assert len(through_env) == len(through_tracker) == 8
+    for a, b in zip(through_env, through_tracker, strict=True):
+        assert a.renders == b.renders
+        np.testing.assert_allclose(a.pose, b.pose, atol=1e-9)
+
+
+def test_any_optimizer_drives_the_env():
+    env = make(cameras=2, sequence="static", frames=2, init_noise=3.0, renders_per_frame=40)
+    for name in ("pso", "cma-es", "nelder-mead"):
+        policy = OptimizerPolicy(env, name, **({"particles": 8} if name == "pso" else {}))
+        obs, info = env.reset(seed=1)
+        start_error, truncated = info["error"], False
+        while not truncated:
+            obs, r, term, truncated, info = env.step(policy(obs, info))
+        assert env.session.records[0].error < start_error
+        policy.optimizer.close()
+
+
+def test_stable_baselines3_trains_on_the_env():
+    from stable_baselines3 import PPO
+
+    # SB3 prefers actions in [-1, 1]: the standard wrapper maps them onto DOF increments
+    env = gym.wrappers.RescaleAction(make(frames=3, renders_per_frame=8), np.float32(-1), np.float32(1))
+    model = PPO("MultiInputPolicy", env, n_steps=16, batch_size=16, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=32)
+    obs, _ = env.reset(seed=0)
+    action, _ = model.predict(obs, deterministic=True)
+    assert action.shape == (21,)
