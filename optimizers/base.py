@@ -133,7 +133,9 @@ class Optimizer(ABC):
         f = np.atleast_1d(np.asarray(f, dtype=np.float64))
         k = X.shape[0]
         if f.shape != (k,) or k > self._pending.shape[0] or not np.allclose(X, self._pending[:k], atol=1e-9):
-            raise ValueError(f"{self.name}: tell() must get the asked candidates (or a leading part) and one error each")
+            raise ValueError(
+                f"{self.name}: tell() must get the asked candidates (or a leading part of them) and one error each"
+            )
         i = int(np.argmin(f)) if k else 0
         if k and f[i] < self.best_f:
             self.best_x, self.best_f = X[i].copy(), float(f[i])

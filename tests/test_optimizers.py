@@ -40,7 +40,8 @@ def test_registry_lists_every_family():
         optimizers.make("hierarchical-greedy", stepsize=2)
     with pytest.raises(OptionError, match="unknown preset 'turbo'"):
         optimizers.make("hierarchical-greedy", preset="turbo")
-    assert optimizers.make("hierarchical-greedy", preset="paper").options == optimizers.make("hierarchical-greedy").options
+    paper = optimizers.make("hierarchical-greedy", preset="paper")
+    assert paper.options == optimizers.make("hierarchical-greedy").options
     assert "presets" in optimizers.describe("pso")
 
 
