@@ -40,11 +40,7 @@ def _parse_pose(text: str, space, seed: int) -> np.ndarray:
         raise SystemExit(f"--pose must be 'default', 'random', a JSON list of {space.n_dof} numbers, a JSON "
                          f"object of DOF offsets in degrees/metres, or a file with one; got {text!r}") from None
     if isinstance(values, dict):
-        pose = space.default.copy()
-        for pattern, offset in values.items():
-            idx = space.match(pattern)
-            pose[idx] += np.where(space.is_rotation[idx], np.radians(offset), offset)
-        return pose
+        return space.offset(values)
     return np.asarray(values, dtype=np.float64)
 
 

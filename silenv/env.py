@@ -17,9 +17,9 @@ from gymnasium import spaces
 
 from silenv.errors import xor_count
 from silenv.noise import SegmentationNoise
-from silenv.rendering import make_renderer
+from silenv.rendering import Renderer, make_renderer
 from silenv.scene import load_scene
-from silenv.sequences import Sequence, make_sequence
+from silenv.sequences import Sequence, SyntheticSequence, make_sequence
 from silenv.session import TrackingSession
 from silenv.tracker import initial_pose
 from silenv.visualize import comparison_panel
@@ -56,6 +56,8 @@ class SilhouetteTrackingEnv(gym.Env):
     **Settings** (``gymnasium.make`` kwargs): ``scene``, ``cameras``, ``resolution``, ``sequence`` (a name
     or a :class:`~silenv.sequences.Sequence` built for this scene and resolution), ``frames``, ``fps``,
     ``speed``, ``renders_per_frame`` (150, as in the paper), ``realtime_hz``, ``noise``, ``backend``,
+    ``renderer`` (the model's renderer; by default a synthetic sequence's own, else one built from
+    ``scene``, ``cameras``, ``backend`` and ``resolution``),
     ``init_noise`` (initial pose offset from the true first pose: Gaussian, in step units), ``error``,
     ``max_steps_per_frame`` (default 4 x renders_per_frame), ``render_mode`` (``"rgb_array"``: per camera
     the input, the model and their overlay side by side).
@@ -68,22 +70,26 @@ class SilhouetteTrackingEnv(gym.Env):
                  frames: int | None = None, fps: float = 25.0, speed: float = 1.0, renders_per_frame: int = 150,
                  realtime_hz: float | None = None, noise: None | str | Mapping | SegmentationNoise = None,
                  backend: str = "raycast", init_noise: float = 0.0, error: str = "normalized",
-                 max_steps_per_frame: int | None = None, render_mode: str | None = None, render_scale: int = 2):
+                 max_steps_per_frame: int | None = None, render_mode: str | None = None, render_scale: int = 2,
+                 renderer: Renderer | None = None):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         if int(renders_per_frame) < 1:
             raise ValueError(f"renders_per_frame must be at least 1, got {renders_per_frame}")
         if init_noise < 0:
             raise ValueError(f"init_noise must be >= 0 (a standard deviation in step units), got {init_noise}")
+        if renderer is None and isinstance(sequence, SyntheticSequence):
+            renderer = sequence.renderer
+        if renderer is None:
+            renderer = make_renderer(load_scene(scene, cameras=cameras), backend, resolution)
+        self.renderer = renderer
         if isinstance(sequence, Sequence):
-            self.renderer = sequence.renderer if hasattr(sequence, "renderer") else None
-            if self.renderer is None:
-                raise ValueError("a Sequence object passed as `sequence` must carry the renderer of its targets")
             self.sequence = sequence
+            if sequence.target(0).shape != renderer.shape:
+                raise ValueError(f"the sequence's targets have shape {sequence.target(0).shape} but the model renders "
+                                 f"{renderer.shape} (cameras, H, W); give a renderer with the sequence's cameras")
         else:
-            scene_obj = load_scene(scene, cameras=cameras)
-            self.renderer = make_renderer(scene_obj, backend, resolution)
-            self.sequence = make_sequence(sequence, self.renderer, frames=frames, fps=fps, speed=speed, noise=noise)
+            self.sequence = make_sequence(sequence, renderer, frames=frames, fps=fps, speed=speed, noise=noise)
         self.scene = self.renderer.scene
         self.render_mode = render_mode
         self.render_scale = int(render_scale)

@@ -287,6 +287,14 @@ class PoseSpace:
                 )
         return arr, single
 
+    def offset(self, offsets: Mapping[str, float], base: np.ndarray | None = None) -> np.ndarray:
+        """``base`` (default: the default pose) moved by ``{name pattern: offset}`` in degrees or metres."""
+        pose = (self.default if base is None else np.asarray(base, dtype=np.float64)).copy()
+        for pattern, value in offsets.items():
+            idx = self.match(pattern)
+            pose[idx] += self._to_internal(idx, value)
+        return pose
+
     def sample(self, rng: np.random.Generator, n: int | None = None, spread: float = 0.3) -> np.ndarray:
         """Random poses around the default: each DOF uniform within ``+-spread`` of its span, clipped."""
         shape = (self.n_dof,) if n is None else (n, self.n_dof)

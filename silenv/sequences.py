@@ -130,11 +130,7 @@ def scripted_trajectory(scene: Scene, name: str, frames: int | None = None, fps:
     times = np.array([float(k["t"]) for k in keys]) * duration
     if len(keys) < 2 or np.any(np.diff(times) <= 0):
         raise ValueError(f"sequence {name!r}: needs at least two keyframes with increasing t")
-    poses = np.repeat(space.default[None], len(keys), axis=0)
-    for row, key in zip(poses, keys, strict=True):
-        for pattern, offset in key["pose"].items():
-            idx = space.match(pattern)
-            row[idx] += np.where(space.is_rotation[idx], np.radians(offset), offset)
+    poses = np.stack([space.offset(key["pose"]) for key in keys])
     out_of_bounds = (poses < space.lower) | (poses > space.upper)
     if np.any(out_of_bounds):
         k, i = np.argwhere(out_of_bounds)[0]

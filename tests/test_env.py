@@ -1,3 +1,5 @@
+import time
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -150,6 +152,36 @@ def test_rgb_render_shows_input_model_and_overlay_per_camera():
     overlay = img[:120, 2 * 162 :]
     colours = {tuple(c) for c in overlay.reshape(-1, 3)}
     assert (255, 255, 255) in colours and len(colours) >= 3  # overlap plus input-only / model-only pixels
+
+
+def test_sequence_objects_and_their_renderer():
+    renderer = silenv.make_renderer(silenv.load_scene("body", cameras=2), "raycast", (80, 60))
+    seq = silenv.make_sequence("arms-cross", renderer, frames=3)
+    env = SilhouetteTrackingEnv(sequence=seq)
+    assert env.scene.name == "body" and env.renderer is renderer
+    other = silenv.make_renderer(silenv.load_scene("body", cameras=1), "raycast", (80, 60))
+    with pytest.raises(ValueError, match=r"targets have shape \(2, 60, 80\) but the model renders \(1, 60, 80\)"):
+        SilhouetteTrackingEnv(sequence=seq, renderer=other)
+
+
+def test_realtime_clock_advances_on_wall_time():
+    env = make(realtime_hz=1000.0, frames=5)
+    obs, info = env.reset(seed=0)
+    time.sleep(0.003)
+    obs, r, term, trunc, info = env.step(np.full(21, 1e-3))
+    assert info["frame"] >= 1 and info["renders_left"] is None
+
+
+def test_vector_envs_build_their_renderers_in_the_workers():
+    envs = gym.make_vec("silenv/HandTracking-v0", num_envs=2, vectorization_mode="async", frames=3,
+                        vector_kwargs={"context": "spawn"})
+    try:
+        obs, info = envs.reset(seed=0)
+        assert obs["model"].shape == (2, 1, 60, 80)
+        obs, *_ = envs.step(np.zeros((2, 21), dtype=np.float32))
+        assert list(obs["budget_left"][:, 0]) == [1.0, 1.0]
+    finally:
+        envs.close()
 
 
 def test_greedy_through_env_step_equals_the_tracker():

@@ -63,6 +63,13 @@ def test_pose_qpos_round_trip(hand3, body3, rng):
         np.testing.assert_allclose(space.to_qpos(space.from_qpos(qpos)), qpos, atol=1e-9)
 
 
+def test_offsets_are_in_degrees_and_metres(hand3):
+    space = hand3.pose_space
+    pose = space.offset({"index_flex*": 10, "root_tz": 0.01})
+    np.testing.assert_allclose(pose[space.match("index_flex*")], np.radians(10))
+    assert pose[space.index("root_tz")] == 0.01 and np.count_nonzero(pose) == 3
+
+
 def test_bounds_are_refused_and_clip_is_explicit(hand3):
     space = hand3.pose_space
     pose = space.default.copy()

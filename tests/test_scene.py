@@ -56,6 +56,13 @@ def test_shape_parameter_errors():
         scene.set_shape(left_arm=0.0)
 
 
+def test_fingers_separate_at_160x120(hand3):
+    """Across the middle phalanges the front camera sees four fingers, plus the thumb lower down."""
+    sil = silenv.make_renderer(hand3, "raycast", (160, 120)).render(hand3.pose_space.default)[0]
+    runs = [int(np.sum(np.diff(np.concatenate([[0], row.astype(int), [0]])) == 1)) for row in sil]
+    assert max(runs) == 5 and runs.count(4) >= 8
+
+
 def test_keypoints_are_joint_centres_and_sites(body3):
     pts = body3.keypoints(body3.pose_space.default)
     assert pts.shape == (len(body3.keypoint_names), 3)

@@ -20,19 +20,11 @@ def hand2():
     return silenv.make_renderer(silenv.load_scene("hand", cameras=2), "raycast", RES)
 
 
-def _perturbed(space, offsets):
-    pose = space.default.copy()
-    for name, value in offsets.items():
-        i = space.index(name)
-        pose[i] += np.radians(value) if space.is_rotation[i] else value
-    return pose
-
-
 @pytest.mark.parametrize("name", optimizers.available())
 def test_every_registered_optimizer_lowers_the_error_on_a_static_frame(hand2, name):
     space = hand2.scene.pose_space
     seq = make_sequence("static", hand2, frames=1)
-    start = _perturbed(space, {"root_tx": 0.006, "root_rz": 6, "index_flex1": 12, "little_abd": -8})
+    start = space.offset({"root_tx": 0.006, "root_rz": 6, "index_flex1": 12, "little_abd": -8})
     obj = Objective(hand2, "xor", None)
     obj.set_target(seq.target(0))
     start_error = obj.evaluate(start)
@@ -45,7 +37,7 @@ def test_every_registered_optimizer_lowers_the_error_on_a_static_frame(hand2, na
 def test_greedy_recovers_a_static_pose_from_a_perturbation(hand2):
     space = hand2.scene.pose_space
     seq = make_sequence("static", hand2, frames=3)
-    start = _perturbed(space, {"root_tx": 0.004, "root_rz": 4, "index_flex1": 8, "middle_abd": -4, "little_abd": 6})
+    start = space.offset({"root_tx": 0.004, "root_rz": 4, "index_flex1": 8, "middle_abd": -4, "little_abd": 6})
     result = silenv.Tracker(hand2, "hierarchical-greedy").run(seq, start=start)
     last = result.records[-1]
     assert last.error == 0 and last.iou == 1.0
