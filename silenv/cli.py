@@ -84,7 +84,6 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_track(args: argparse.Namespace) -> int:
-    import optimizers
     from silenv import Tracker, load_scene, make_renderer, make_sequence
     from silenv.report import write_report
 
@@ -101,7 +100,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
     keys = ["frames", "mean_dof_error_deg", "median_dof_error_deg", "mean_joint_error_mm", "mean_iou",
             "tracking_loss_rate", "mean_renders_used", "frames_per_second"]
     print(f"{scene.name} / {sequence.name}, {len(renderer.rig)} cameras {renderer.width}x{renderer.height}, "
-          f"{optimizers.make(args.optimizer, args.preset, **options)!r}, {args.budget} renders per frame")
+          f"{tracker.optimizer!r}, {args.budget} renders per frame")
     for k in keys:
         if k in summary:
             v = summary[k]

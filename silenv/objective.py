@@ -126,7 +126,10 @@ class Objective:
 
     def _store(self, poses: np.ndarray, sils: np.ndarray, errs: np.ndarray) -> None:
         if self.renders_per_frame is None and len(self._cache) + len(poses) > _UNBUDGETED_CACHE:
-            self._cache.clear()
+            best = self._cache.get(_key(self.best_pose)) if self.best_pose is not None else None
+            self._cache.clear()  # no budget bounds it: forget all but the best pose
+            if best is not None:
+                self._cache[_key(best[0])] = best
         for p, s, e in zip(poses, sils, errs, strict=True):
             self._cache[_key(p)] = (p.copy(), s, float(e))
             if e < self.best_error:

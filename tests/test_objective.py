@@ -90,3 +90,18 @@ def test_error_measures_on_a_small_known_case():
     np.testing.assert_allclose(chamfer.score(model, chamfer.prepare(target)), [0, 3 * 1 + 3 * 2 + 3 * 1])
     with pytest.raises(ValueError, match="unknown error measure 'l2'"):
         make_error("l2")
+
+
+def test_without_a_budget_the_cache_is_bounded_but_keeps_the_best(setup, monkeypatch):
+    import silenv.objective as objective_module
+
+    renderer, space, target_pose, target = setup
+    monkeypatch.setattr(objective_module, "_UNBUDGETED_CACHE", 3)
+    obj = Objective(renderer, renders_per_frame=None)
+    obj.set_target(target)
+    obj.evaluate(target_pose)
+    for deg in (5, 10, 15, 20):
+        obj.evaluate(_moved(space, "index_flex1", deg))
+    assert len(obj._cache) <= 3
+    np.testing.assert_array_equal(obj.silhouettes(target_pose), target)  # the best survives
+    assert obj.iou(obj.best_pose) == 1.0
