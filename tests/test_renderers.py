@@ -68,3 +68,35 @@ def test_renderers_pickle_and_render_in_another_process(hand3, backend, request)
         there = pool.apply(_render_in_child, (pickle.dumps((r, pose)),))
     np.testing.assert_array_equal(here, there)
     np.testing.assert_array_equal(r.render(pose), here)
+
+
+def _render_forked(renderer, pose, queue):
+    try:
+        queue.put(renderer.render(pose))
+    except RuntimeError as exc:
+        queue.put(str(exc))
+
+
+def _fork_and_render(renderer, pose):
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.Queue()
+    child = ctx.Process(target=_render_forked, args=(renderer, pose, queue))
+    child.start()
+    result = queue.get(timeout=60)
+    child.join(timeout=60)
+    return result
+
+
+def test_a_used_raycast_renderer_works_in_a_forked_child(hand3):
+    r = silenv.make_renderer(hand3, "raycast", RES)
+    pose = hand3.pose_space.default
+    here = r.render(np.stack([pose, pose]))[0]  # its thread pool now exists in this process
+    np.testing.assert_array_equal(_fork_and_render(r, pose), here)
+
+
+def test_opengl_after_fork_is_refused_with_an_explanation(hand3, gl_ok):
+    r = silenv.make_renderer(hand3, "mujoco", RES)
+    pose = hand3.pose_space.default
+    r.render(pose)  # an OpenGL context now exists in this process
+    message = _fork_and_render(r, pose)
+    assert isinstance(message, str) and "EGL cannot be used across fork" in message and "'spawn'" in message

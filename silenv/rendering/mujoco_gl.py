@@ -12,6 +12,8 @@ to ``egl`` on headless Linux.
 
 from __future__ import annotations
 
+import os
+
 import mujoco
 import numpy as np
 
@@ -21,6 +23,7 @@ from silenv.rendering.base import Renderer, register_backend
 __all__ = ["MujocoRenderer"]
 
 _SQUARE_PIXEL_TOL = 1e-6
+_gl_process: int | None = None  # the process that made the first OpenGL context
 
 
 @register_backend("mujoco")
@@ -44,8 +47,17 @@ class MujocoRenderer(Renderer):
         self._near = 0.02 * extent
         self._far = 100.0 * extent + max(float(np.linalg.norm(c.center)) for c in self.rig)
         self._ctx = None
+        self._pid = os.getpid()
 
     def _setup(self) -> None:
+        global _gl_process
+        if _gl_process is not None and _gl_process != os.getpid():
+            raise RuntimeError(
+                f"this process was forked from process {_gl_process} after that one made an OpenGL context, and "
+                "EGL cannot be used across fork (it hangs or draws garbage). Start workers with the 'spawn' method "
+                "(multiprocessing.get_context('spawn'); gymnasium: vector_kwargs={'context': 'spawn'}), or fork "
+                "before the first 'mujoco' render; the 'raycast' backend has no such limit."
+            )
         m = self.scene.model
         m.vis.global_.offwidth = max(m.vis.global_.offwidth, self.width)
         m.vis.global_.offheight = max(m.vis.global_.offheight, self.height)
@@ -59,7 +71,8 @@ class MujocoRenderer(Renderer):
                 "MUJOCO_GL=egl (or osmesa) before importing mujoco, and install libegl1 libegl-mesa0 "
                 "libgl1-mesa-dri; or use backend='raycast', which needs no OpenGL."
             ) from exc
-        self._gl = gl
+        self._gl, self._pid = gl, os.getpid()
+        _gl_process = self._pid
         self._ctx = mujoco.MjrContext(m, mujoco.mjtFontScale.mjFONTSCALE_100)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
         self._scn = mujoco.MjvScene(m, maxgeom=max(100, 2 * m.ngeom))
@@ -92,7 +105,7 @@ class MujocoRenderer(Renderer):
             gl_cam.orthographic = 0
 
     def _render_parts(self, qpos: np.ndarray, out: np.ndarray) -> None:
-        if self._ctx is None:
+        if self._ctx is None or self._pid != os.getpid():  # first use, or a forked child
             self._setup()
         self._gl.make_current()
         m, d, scn, rgb = self.scene.model, self._data, self._scn, self._rgb
@@ -115,7 +128,7 @@ class MujocoRenderer(Renderer):
                 out[b, c] = lut[seg]
 
     def close(self) -> None:
-        if self._ctx is not None:
+        if self._ctx is not None and self._pid == os.getpid():
             self._ctx.free()
             self._gl.free()
         self._ctx = None

@@ -39,10 +39,11 @@ class RaycastRenderer(Renderer):
         self._part_of_geom = np.concatenate([[-1], scene.geom_part]).astype(np.int16)
         self._local: threading.local | None = None
         self._pool: ThreadPoolExecutor | None = None
+        self._pid = os.getpid()
 
     def _render_parts(self, qpos: np.ndarray, out: np.ndarray) -> None:
-        if self._local is None:
-            self._local = threading.local()
+        if self._local is None or self._pid != os.getpid():  # first use, or a forked child: threads are not inherited
+            self._local, self._pool, self._pid = threading.local(), None, os.getpid()
         units = [(b, c) for b in range(qpos.shape[0]) for c in range(self.n_cameras)]
         workers = min(self.threads, len(units))
         if workers == 1:
