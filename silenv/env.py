@@ -137,11 +137,8 @@ class SilhouetteTrackingEnv(gym.Env):
         waiting = not np.any(action)
         reward = 0.0
         if not waiting:
-            pose = space.clip(session.pose + action)
             before = session.error
-            session.error = float(session.evaluate(pose))
-            session.pose = pose
-            reward = before - session.error
+            reward = before - session.move(space.clip(session.pose + action))
         self._steps_in_frame += 1
         truncated = False
         if waiting or session.frame_over or self._steps_in_frame >= self.max_steps_per_frame:

@@ -103,6 +103,12 @@ class TrackingSession:
             raise RuntimeError("the sequence is over; start() the session again")
         return self.objective.evaluate(poses)
 
+    def move(self, pose: np.ndarray) -> float:
+        """Evaluate ``pose`` and make it the model's current pose (what ``env.step`` does); returns its error."""
+        self.error = float(self.evaluate(pose))
+        self.pose = np.array(pose, dtype=np.float64)
+        return self.error
+
     def truth(self) -> np.ndarray | None:
         return self.sequence.truth(self.frame) if self.sequence.has_ground_truth else None
 
