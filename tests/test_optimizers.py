@@ -122,3 +122,17 @@ def test_nelder_mead_threads_stop_on_restart_and_close():
         opt.tell(X, quadratic(np.ones(4) * 0.2)(X))
     opt.close()
     assert threading.active_count() == before
+
+
+def test_fast_preset_refines_steps_and_extrapolates_motion():
+    target = np.array([0.33, -0.47, 0.21, 0.04])  # off the 0.1 grid
+    f = quadratic(target)
+    paper = optimizers.make("hierarchical-greedy", preset="paper")
+    fast = optimizers.make("hierarchical-greedy", preset="fast")
+    run(paper, PROBLEM, f, np.zeros(4), 1000)
+    run(fast, PROBLEM, f, np.zeros(4), 1000)
+    assert fast.best_f < 0.1 * paper.best_f  # half, quarter, eighth steps get closer than the grid
+    fast.setup(PROBLEM, 1000)
+    fast.start(np.zeros(4), 1.0, np.random.default_rng(0))
+    fast.start(np.full(4, 0.1), 1.0, np.random.default_rng(0))  # the next frame starts 0.1 further on
+    np.testing.assert_allclose(fast.ask()[0], np.full(4, 0.2))  # so momentum tries 0.2 first
