@@ -4,7 +4,8 @@ A :class:`TrackingSession` shows the target of the current frame and evaluates p
 frame is over when its render budget is spent (the objective's counter), or, with ``realtime_hz``, when
 its wall-clock slot has passed. ``advance()`` then records the frame's estimate (the best pose evaluated
 in it) and shows the next frame, the model carrying that estimate in; in real-time mode frames whose slot
-passed while the tracker was busy are skipped, and recorded with the carried pose.
+passed while the tracker was busy are skipped, and recorded with the carried pose, while a tracker done
+early waits for the next frame's slot to begin.
 
 Whoever drives the session (``env.step`` or a batch optimiser in the Tracker) sees the same clock, so the
 same search through either door yields the same poses.
@@ -122,7 +123,10 @@ class TrackingSession:
         ))
         following = self.frame + 1
         if self.realtime_hz:
-            following = max(following, int((time.perf_counter() - self._t0) * self.realtime_hz))
+            now = time.perf_counter() - self._t0
+            following = max(following, int(now * self.realtime_hz))
+            if following < self.sequence.n_frames and now < following / self.realtime_hz:
+                time.sleep(following / self.realtime_hz - now)  # the next frame has not been filmed yet
         for skipped in range(self.frame + 1, min(following, self.sequence.n_frames)):
             self._show(skipped, carry=best)
             err = float(obj.evaluate(best))

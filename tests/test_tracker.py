@@ -73,6 +73,13 @@ def test_realtime_mode_records_every_frame(hand2):
     assert result.summary()["realtime_hz"] == 200.0
 
 
+def test_realtime_mode_waits_for_frames_it_is_early_for(hand2):
+    seq = make_sequence("static", hand2, frames=5)
+    result = silenv.Tracker(hand2, "hierarchical-greedy", realtime_hz=50.0).run(seq)  # converges at once
+    assert [r.frame for r in result.records] == list(range(5)) and not any(r.skipped for r in result.records)
+    assert result.wall_seconds >= 4 / 50
+
+
 def test_report_files(hand2, tmp_path):
     seq = make_sequence("abduction", hand2, frames=6)
     result = silenv.Tracker(hand2).run(seq)
