@@ -143,7 +143,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, default=25.0, help="frame rate of the sequence (default 25)")
     p.add_argument("--speed", type=float, default=1.0, help="motion speed factor (default 1)")
     p.add_argument("--noise", default=None, help="segmentation noise: none, low, medium, high")
-    p.add_argument("--optimizer", default="hierarchical-greedy", help="optimiser name (see --list-optimizers)")
+    p.add_argument("--optimizer", default="hierarchical-greedy",
+                   help="optimiser name, e.g. hierarchical-greedy, cma-es, pso (a wrong name lists them all)")
     p.add_argument("--preset", default=None, help="optimiser preset, e.g. paper")
     p.add_argument("--options", default="", help='optimiser options as JSON, e.g. \'{"refine": true}\'')
     p.add_argument("--budget", type=int, default=150, help="renders per frame (default 150, as in the paper)")

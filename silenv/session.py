@@ -131,11 +131,9 @@ class TrackingSession:
             self._show(skipped, carry=best)
             err = float(obj.evaluate(best))
             self.records.append(FrameRecord(skipped, best.copy(), err, obj.iou(best), 0, 0, 0.0, self.truth(), True))
-        if following >= self.sequence.n_frames:
-            self.done = True
-            self.pose, self.error = best, float(obj.evaluate(best))
-            return False
-        self._show(following, carry=best)
+        self.done = following >= self.sequence.n_frames
+        if not self.done:
+            self._show(following, carry=best)
         self.pose = best.copy()
-        self.error = float(obj.evaluate(best))  # free: its silhouettes were carried
-        return True
+        self.error = float(obj.evaluate(best))  # free: evaluated in this frame, or carried into the next
+        return not self.done

@@ -96,7 +96,8 @@ class Tracker:
         self.realtime_hz = realtime_hz
         self.seed = seed
         self.problem = problem_from_pose_space(renderer.scene.pose_space)
-        self.optimizer.setup(self.problem, None if realtime_hz else self.renders_per_frame)
+        self.budget = None if realtime_hz else self.renders_per_frame  # what the optimiser may plan with
+        self.optimizer.setup(self.problem, self.budget)  # refuses a budget it cannot use, before any run
 
     def run(self, sequence: Sequence, start: np.ndarray | None = None, init_noise: float = 0.0,
             progress: bool = False) -> TrackingResult:
@@ -106,7 +107,7 @@ class Tracker:
         if start is None:
             start = initial_pose(scene, sequence, rng, init_noise)
         session = TrackingSession(sequence, self.renderer, self.renders_per_frame, self.error, self.realtime_hz)
-        self.optimizer.setup(self.problem, None if self.realtime_hz else self.renders_per_frame)
+        self.optimizer.setup(self.problem, self.budget)  # a fresh search state (momentum history) per run
         bar = tqdm(total=sequence.n_frames, desc=f"tracking {sequence.name}", unit="frame", disable=not progress)
         t0 = time.perf_counter()
         session.start(start)
