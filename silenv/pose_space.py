@@ -25,6 +25,8 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from silenv.kinematics import first_invalid, poses_to_qpos
+
 __all__ = ["PoseSpace", "PoseError", "TRANSLATION", "ROTATION"]
 
 TRANSLATION = "translation"
@@ -127,6 +129,7 @@ class PoseSpace:
         self._simple_dof_arr = np.asarray(self._simple_dof, dtype=np.int64)
         self._simple_adr_arr = np.asarray(self._simple_adr, dtype=np.int64)
         self._couplings = self._order_couplings(couplings)
+        self._pack_mapping()
         self.steps = np.where(self.is_rotation, np.radians(3.0), 0.01 * extent)
         self.default = np.clip(self.from_qpos(self._qpos0), self.lower, self.upper)
         self.level = self._derive_levels(model)
@@ -165,6 +168,16 @@ class PoseSpace:
                 done.add(c.dependent)
                 pending.remove(c)
         return ordered
+
+    def _pack_mapping(self) -> None:
+        """The DOF -> qpos mapping as arrays for the compiled :func:`~silenv.kinematics.poses_to_qpos`."""
+        self._map_simple = np.stack([self._simple_dof_arr, self._simple_adr_arr], axis=1).reshape(-1, 2)
+        self._map_free = np.asarray(self._free, dtype=np.int64).reshape(-1, 2)
+        self._map_ball = np.asarray(self._ball, dtype=np.int64).reshape(-1, 2)
+        self._map_coupling_idx = np.array([[c.dependent, c.source] for c in self._couplings],
+                                          dtype=np.int64).reshape(-1, 2)
+        self._map_coupling_f = np.array([[c.dependent_ref, c.source_ref, *c.coefficients] for c in self._couplings],
+                                        dtype=np.float64).reshape(-1, 7)
 
     def _derive_levels(self, model: mujoco.MjModel) -> np.ndarray:
         dof_bodies = {int(model.jnt_bodyid[j]) for j in self.joint_of_dof}
@@ -272,19 +285,15 @@ class PoseSpace:
                 f"a pose has {self.n_dof} DOFs ({', '.join(self.names[:4])}, ...): expected shape ({self.n_dof},) "
                 f"or (B, {self.n_dof}), got {np.shape(poses)}"
             )
-        if not np.all(np.isfinite(arr)):
-            rows, cols = np.nonzero(~np.isfinite(arr))
-            raise PoseError(f"pose contains NaN or infinity at DOF {self.names[cols[0]]!r} (pose {rows[0]})")
-        if check_bounds:
-            low = arr < self.lower - _BOUND_TOL
-            high = arr > self.upper + _BOUND_TOL
-            if np.any(low | high):
-                rows, cols = np.nonzero(low | high)
-                i = cols[0]
-                raise PoseError(
-                    f"DOF {self.names[i]!r} = {arr[rows[0], i]:.6g} is outside its bounds "
-                    f"[{self.lower[i]:.6g}, {self.upper[i]:.6g}]; clip with PoseSpace.clip() first"
-                )
+        arr = np.ascontiguousarray(arr)
+        row, i, code = first_invalid(arr, self.lower, self.upper, _BOUND_TOL, check_bounds)
+        if code == 1:
+            raise PoseError(f"pose contains NaN or infinity at DOF {self.names[i]!r} (pose {row})")
+        if code == 2:
+            raise PoseError(
+                f"DOF {self.names[i]!r} = {arr[row, i]:.6g} is outside its bounds "
+                f"[{self.lower[i]:.6g}, {self.upper[i]:.6g}]; clip with PoseSpace.clip() first"
+            )
         return arr, single
 
     def offset(self, offsets: Mapping[str, float], base: np.ndarray | None = None) -> np.ndarray:
@@ -307,17 +316,13 @@ class PoseSpace:
     def to_qpos(self, poses: np.ndarray) -> np.ndarray:
         """``qpos`` for poses ``(n_dof,)`` or ``(B, n_dof)``; out-of-bounds poses raise PoseError."""
         arr, single = self.validate(poses)
-        qpos = np.repeat(self._qpos0[None], arr.shape[0], axis=0)
-        qpos[:, self._simple_adr_arr] = arr[:, self._simple_dof_arr]
-        for first, adr in self._free:
-            qpos[:, adr : adr + 3] = arr[:, first : first + 3]
-            qpos[:, adr + 3 : adr + 7] = _euler_to_quat(arr[:, first + 3 : first + 6])
-        for first, adr in self._ball:
-            qpos[:, adr : adr + 4] = _euler_to_quat(arr[:, first : first + 3])
-        for c in self._couplings:
-            x = qpos[:, c.source] - c.source_ref
-            qpos[:, c.dependent] = c.dependent_ref + np.polynomial.polynomial.polyval(x, c.coefficients)
+        qpos = self.qpos_of_valid(arr)
         return qpos[0] if single else qpos
+
+    def qpos_of_valid(self, poses: np.ndarray) -> np.ndarray:
+        """``qpos (B, nq)`` of poses ``(B, n_dof)`` that :meth:`validate` has already accepted."""
+        return poses_to_qpos(poses, self._qpos0, self._map_simple, self._map_free, self._map_ball,
+                             self._map_coupling_idx, self._map_coupling_f)
 
     def from_qpos(self, qpos: np.ndarray) -> np.ndarray:
         """Poses for ``qpos`` ``(nq,)`` or ``(B, nq)``; coupled joints are read from their sources only."""
@@ -352,10 +357,6 @@ class PoseSpace:
             )
         rows.append("(rotations in degrees, translations in metres)")
         return "\n".join(rows)
-
-
-def _euler_to_quat(angles: np.ndarray) -> np.ndarray:
-    return Rotation.from_euler(_EULER, angles).as_quat(scalar_first=True)
 
 
 def _quat_to_euler(quats: np.ndarray) -> np.ndarray:

@@ -22,6 +22,7 @@ import mujoco
 import numpy as np
 
 from silenv.cameras import CalibrationError, Camera, CameraRig, rig_from_mjcf
+from silenv.kinematics import Kinematics
 from silenv.pose_space import PoseSpace
 from silenv.shape import ShapeParameters
 
@@ -61,6 +62,7 @@ class Scene:
             if model.body(b).name and np.any(model.geom_bodyid == b)
         }
         self.shape = ShapeParameters(model, segments)
+        self.kinematics = Kinematics(model, shape=self.shape)
         self.sequences: dict[str, Any] = dict(description.get("sequences", {}))
         self._data = mujoco.MjData(model)
         self._init_parts()

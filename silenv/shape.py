@@ -47,6 +47,7 @@ class ShapeParameters:
                 ids.append(bid)
             self.segments[seg] = np.asarray(ids, dtype=np.int64)
         self._values = {name: 1.0 for name in self.names}
+        self.version = 0  # bumped by every apply(): anything derived from the geometry compares it
 
     @property
     def names(self) -> list[str]:
@@ -94,6 +95,7 @@ class ShapeParameters:
         m.site_pos[:] = site_pos
         self._update_bounds(geom_size)
         self._values = new
+        self.version += 1
 
     def _update_bounds(self, size: np.ndarray) -> None:
         m = self._model
