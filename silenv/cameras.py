@@ -167,18 +167,23 @@ class Camera:
         uv, _ = cv2.projectPoints(pts, rvec, self.t, self.K, self.dist)
         return uv.reshape(-1, 2)
 
-    def pixel_rays(self) -> np.ndarray:
-        """Unit ray directions in world coordinates through every pixel centre, ``(H * W, 3)`` row-major.
+    def normalized_coordinates(self) -> np.ndarray:
+        """Undistorted normalised coordinates ``(x/z, y/z)`` of every pixel centre, ``(H, W, 2)``.
 
-        Distortion is inverted with ``cv2.undistortPoints``, so a ray through pixel (u, v) hits the world
-        points that ``project`` maps to (u, v).
+        Distortion is inverted with ``cv2.undistortPoints``, so the ray ``(x/z, y/z, 1)`` through pixel
+        (u, v) hits the world points that ``project`` maps to (u, v).
         """
         u, v = np.meshgrid(np.arange(self.width, dtype=np.float64), np.arange(self.height, dtype=np.float64))
-        pix = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
         if self.has_distortion:
-            norm = cv2.undistortPoints(pix, self.K, self.dist).reshape(-1, 2)
+            pix = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
+            norm = cv2.undistortPoints(pix, self.K, self.dist).reshape(self.height, self.width, 2)
         else:
-            norm = np.stack([(pix[:, 0, 0] - self.cx) / self.fx, (pix[:, 0, 1] - self.cy) / self.fy], axis=1)
+            norm = np.stack([(u - self.cx) / self.fx, (v - self.cy) / self.fy], axis=2)
+        return norm
+
+    def pixel_rays(self) -> np.ndarray:
+        """Unit ray directions in world coordinates through every pixel centre, ``(H * W, 3)`` row-major."""
+        norm = self.normalized_coordinates().reshape(-1, 2)
         dirs_cam = np.concatenate([norm, np.ones((norm.shape[0], 1))], axis=1)
         dirs_cam /= np.linalg.norm(dirs_cam, axis=1, keepdims=True)
         return dirs_cam @ self.R  # (R^T d)^T for each row

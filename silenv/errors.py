@@ -1,7 +1,9 @@
-"""Silhouette error measures between model silhouettes and a target, vectorised over a batch.
+"""Silhouette error measures between model silhouettes and a target, computed from pixel counts.
 
-Each measure is prepared once per target frame (``prepare``), then scores a batch of model silhouettes
-``(B, n_cameras, H, W)`` against it, summing over cameras:
+A measure prepares each target frame once (``prepare``: a :class:`Target`), then turns per-camera
+:class:`PixelCounts` of model silhouettes into errors, summed over cameras. Counts are all a measure
+needs, so a renderer that counts inside its kernel (the ``fast`` backend) never has to write an image;
+``score`` gives the same errors from images, through :func:`count_pixels`.
 
 - ``xor``: the number of pixels that differ (the paper's error);
 - ``normalized``: ``xor`` divided by the number of target pixels (1.0 = as wrong as the target is big);
@@ -14,12 +16,14 @@ Each measure is prepared once per target frame (``prepare``), then scores a batc
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any, ClassVar
+from dataclasses import dataclass
+from typing import ClassVar
 
 import cv2
 import numpy as np
 
-__all__ = ["ErrorMeasure", "make_error", "available_errors", "xor_count", "iou"]
+__all__ = ["ErrorMeasure", "Target", "PixelCounts", "count_pixels", "make_error", "available_errors", "xor_count",
+           "iou"]
 
 
 def xor_count(models: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -40,48 +44,115 @@ def iou(models: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.where(union > 0, inter / np.maximum(union, 1), 1.0)
 
 
+@dataclass(frozen=True)
+class Target:
+    """A target frame prepared for counting: its silhouettes and, for weighted measures, a weight map.
+
+    ``mask`` ``(C, H, W)`` bool; ``area`` ``(C,)`` its pixels per camera; ``weights`` ``(C, H, W)``
+    float32 or None: summed over the model's pixels into :attr:`PixelCounts.weighted`; ``offset`` is a
+    constant of the measure (e.g. the cost of a model that covers nothing).
+    """
+
+    mask: np.ndarray
+    area: np.ndarray
+    weights: np.ndarray | None = None
+    offset: float = 0.0
+
+    @classmethod
+    def of(cls, mask: np.ndarray, weights: np.ndarray | None = None, offset: float = 0.0) -> Target:
+        mask = np.ascontiguousarray(mask, dtype=bool)
+        area = np.count_nonzero(mask.reshape(mask.shape[0], -1), axis=1).astype(np.int64)
+        if weights is not None:
+            weights = np.ascontiguousarray(weights, dtype=np.float32)
+        return cls(mask, area, weights, float(offset))
+
+
+@dataclass(frozen=True)
+class PixelCounts:
+    """Per pose and camera ``(B, C)``: model pixels ``area``, model-and-target pixels ``inter``, and
+    ``weighted``, the target's weights summed over model pixels (None for a target without weights)."""
+
+    area: np.ndarray
+    inter: np.ndarray
+    target_area: np.ndarray
+    weighted: np.ndarray | None = None
+
+    @property
+    def xor(self) -> np.ndarray:
+        """Differing pixels per pose, summed over cameras, ``(B,)`` int64."""
+        return (self.target_area.sum() + self.area.sum(axis=1) - 2 * self.inter.sum(axis=1)).astype(np.int64)
+
+    @property
+    def iou(self) -> np.ndarray:
+        """IoU per pose over all cameras' pixels ``(B,)`` (1.0 when model and target are both empty)."""
+        inter = self.inter.sum(axis=1)
+        union = self.target_area.sum() + self.area.sum(axis=1) - inter
+        return np.where(union > 0, inter / np.maximum(union, 1), 1.0)
+
+    def __getitem__(self, rows) -> PixelCounts:
+        return PixelCounts(self.area[rows], self.inter[rows], self.target_area,
+                           None if self.weighted is None else self.weighted[rows])
+
+
+def count_pixels(models: np.ndarray, target: Target) -> PixelCounts:
+    """The counts of model silhouettes ``(B, C, H, W)`` against ``target``, from the images (numpy)."""
+    models = np.asarray(models, dtype=bool)
+    b, c = models.shape[:2]
+    flat = models.reshape(b, c, -1)
+    area = np.count_nonzero(flat, axis=2).astype(np.int64)
+    inter = np.count_nonzero(flat & target.mask.reshape(1, c, -1), axis=2).astype(np.int64)
+    weighted = None
+    if target.weights is not None:
+        weighted = (flat * target.weights.reshape(1, c, -1)).sum(axis=2, dtype=np.float64)
+    return PixelCounts(area, inter, target.area, weighted)
+
+
 class ErrorMeasure(ABC):
-    """A silhouette error; ``prepare(target)`` once per frame, then ``score(models, prepared)``."""
+    """A silhouette error; ``prepare(target)`` once per frame, then ``from_counts`` (or ``score`` on images)."""
 
     name: ClassVar[str]
 
-    def prepare(self, target: np.ndarray) -> Any:
-        return target
+    def prepare(self, target: np.ndarray) -> Target:
+        """The target silhouettes ``(C, H, W)`` ready for counting."""
+        return Target.of(target)
 
     @abstractmethod
-    def score(self, models: np.ndarray, prepared: Any) -> np.ndarray:
-        """Errors ``(B,)`` for model silhouettes ``(B, C, H, W)``."""
+    def from_counts(self, counts: PixelCounts, prepared: Target) -> np.ndarray:
+        """Errors ``(B,)`` from the counts of a batch of model silhouettes."""
+
+    def score(self, models: np.ndarray, prepared: Target | np.ndarray) -> np.ndarray:
+        """Errors ``(B,)`` for model silhouettes ``(B, C, H, W)`` against a prepared or a plain target."""
+        if not isinstance(prepared, Target):
+            prepared = self.prepare(prepared)
+        return self.from_counts(count_pixels(models, prepared), prepared)
 
 
 class XorError(ErrorMeasure):
     name = "xor"
 
-    def score(self, models: np.ndarray, prepared: np.ndarray) -> np.ndarray:
-        return xor_count(models, prepared).astype(np.float64)
+    def from_counts(self, counts: PixelCounts, prepared: Target) -> np.ndarray:
+        return counts.xor.astype(np.float64)
 
 
 class NormalizedError(ErrorMeasure):
     name = "normalized"
 
-    def prepare(self, target: np.ndarray) -> tuple[np.ndarray, int]:
-        return target, max(int(np.count_nonzero(target)), 1)
-
-    def score(self, models: np.ndarray, prepared: tuple[np.ndarray, int]) -> np.ndarray:
-        target, area = prepared
-        return xor_count(models, target) / area
+    def from_counts(self, counts: PixelCounts, prepared: Target) -> np.ndarray:
+        return counts.xor / max(int(prepared.area.sum()), 1)
 
 
 class IouError(ErrorMeasure):
     name = "iou"
 
-    def score(self, models: np.ndarray, prepared: np.ndarray) -> np.ndarray:
-        return 1.0 - iou(models, prepared)
+    def from_counts(self, counts: PixelCounts, prepared: Target) -> np.ndarray:
+        return 1.0 - counts.iou
 
 
 class ChamferError(ErrorMeasure):
     name = "chamfer"
 
-    def prepare(self, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def prepare(self, target: np.ndarray) -> Target:
+        target = np.asarray(target, dtype=bool)
         outside = np.empty(target.shape, dtype=np.float32)  # distance to the nearest target pixel
         inside = np.empty(target.shape, dtype=np.float32)  # distance to the nearest background pixel
         for c, mask in enumerate(target):
@@ -91,12 +162,12 @@ class ChamferError(ErrorMeasure):
             else:
                 outside[c] = float(max(mask.shape))
             inside[c] = cv2.distanceTransform(m8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-        return target, np.where(target, inside, outside)
+        # a model pixel outside the target costs its distance; one inside saves the cost of missing it
+        weights = np.where(target, -inside, outside)
+        return Target.of(target, weights, offset=float(inside[target].sum(dtype=np.float64)))
 
-    def score(self, models: np.ndarray, prepared: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-        target, weight = prepared
-        diff = np.not_equal(models, target[None])
-        return (diff * weight[None]).reshape(diff.shape[0], -1).sum(axis=1, dtype=np.float64)
+    def from_counts(self, counts: PixelCounts, prepared: Target) -> np.ndarray:
+        return prepared.offset + counts.weighted.sum(axis=1)
 
 
 _MEASURES: dict[str, type[ErrorMeasure]] = {c.name: c for c in (XorError, NormalizedError, IouError, ChamferError)}

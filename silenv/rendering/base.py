@@ -9,6 +9,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from silenv.cameras import CameraRig
+from silenv.errors import PixelCounts, Target, count_pixels
+from silenv.kinematics import GeomFrames
 from silenv.scene import Scene
 
 __all__ = ["Renderer", "register_backend", "make_renderer", "available_backends", "parse_resolution"]
@@ -36,9 +38,12 @@ def parse_resolution(resolution: tuple[int, int] | str) -> tuple[int, int]:
 class Renderer(ABC):
     """Poses in, boolean silhouettes out: ``(n_dof,) -> (n_cameras, H, W)``, ``(B, n_dof) -> (B, n_cameras, H, W)``.
 
-    Backends implement :meth:`_render_parts` on a batch of ``qpos``. Heavy resources (GL contexts,
-    per-thread data) are created lazily on first use, in the process that renders, and dropped when the
-    renderer is pickled, so a renderer can be built in one process and used in another.
+    Poses are validated and posed once per call by the scene's compiled :class:`~silenv.kinematics.Kinematics`;
+    backends implement :meth:`_render_parts` on the resulting :class:`~silenv.kinematics.GeomFrames`, and
+    may override :meth:`_render_masks` and :meth:`_count` when they can do those more cheaply than by
+    drawing part ids. Heavy resources (GL contexts, per-thread data) are created lazily on first use, in
+    the process that renders, and dropped when the renderer is pickled, so a renderer can be built in
+    one process and used in another.
     """
 
     name: ClassVar[str]
@@ -57,22 +62,51 @@ class Renderer(ABC):
         """``(n_cameras, H, W)`` of one pose's silhouettes."""
         return (self.n_cameras, self.height, self.width)
 
+    def pose(self, poses: np.ndarray) -> tuple[GeomFrames, bool]:
+        """Validated poses posed by the scene's kinematics, and whether a single pose was given."""
+        space = self.scene.pose_space
+        arr, single = space.validate(poses)
+        return self.scene.kinematics.frames(space.qpos_of_valid(arr)), single
+
     def render(self, poses: np.ndarray) -> np.ndarray:
         """Boolean silhouettes of one pose or a batch of poses (poses outside bounds raise PoseError)."""
-        return self.render_parts(poses) >= 0
+        frames, single = self.pose(poses)
+        out = np.empty((len(frames), *self.shape), dtype=bool)
+        self._render_masks(frames, out)
+        return out[0] if single else out
 
     def render_parts(self, poses: np.ndarray) -> np.ndarray:
         """Per-pixel part index into ``scene.part_names`` (``-1`` for background), ``int16``, same shapes."""
-        qpos = self.scene.pose_space.to_qpos(poses)
-        single = qpos.ndim == 1
-        qpos = np.atleast_2d(qpos)
-        out = np.empty((qpos.shape[0], *self.shape), dtype=np.int16)
-        self._render_parts(qpos, out)
+        frames, single = self.pose(poses)
+        out = np.empty((len(frames), *self.shape), dtype=np.int16)
+        self._render_parts(frames, out)
         return out[0] if single else out
 
+    def count(self, poses: np.ndarray, target: Target, images: bool = False) -> tuple[PixelCounts, np.ndarray | None]:
+        """Pixel counts of a batch of poses ``(B, n_dof)`` against ``target``, and their silhouettes if asked.
+
+        The counts are what every error measure is computed from (:mod:`silenv.errors`); with
+        ``images=False`` a backend that counts in its kernel writes no image at all.
+        """
+        frames, _ = self.pose(np.atleast_2d(poses))
+        if target.mask.shape != self.shape:
+            raise ValueError(f"the target has shape {target.mask.shape}; this renderer draws {self.shape}")
+        return self._count(frames, target, images)
+
     @abstractmethod
-    def _render_parts(self, qpos: np.ndarray, out: np.ndarray) -> None:
-        """Fill ``out`` ``(B, n_cameras, H, W)`` with part ids for each row of ``qpos`` ``(B, nq)``."""
+    def _render_parts(self, frames: GeomFrames, out: np.ndarray) -> None:
+        """Fill ``out`` ``(B, n_cameras, H, W)`` with part ids for each pose of ``frames``."""
+
+    def _render_masks(self, frames: GeomFrames, out: np.ndarray) -> None:
+        """Fill ``out`` ``(B, n_cameras, H, W)`` with silhouettes; by default from the part ids."""
+        parts = np.empty(out.shape, dtype=np.int16)
+        self._render_parts(frames, parts)
+        np.greater_equal(parts, 0, out=out)
+
+    def _count(self, frames: GeomFrames, target: Target, images: bool) -> tuple[PixelCounts, np.ndarray | None]:
+        sils = np.empty((len(frames), *self.shape), dtype=bool)
+        self._render_masks(frames, sils)
+        return count_pixels(sils, target), (sils if images else None)
 
     def close(self) -> None:
         """Release heavy resources now (they are recreated if the renderer is used again)."""

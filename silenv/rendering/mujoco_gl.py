@@ -18,6 +18,7 @@ import mujoco
 import numpy as np
 
 from silenv.cameras import Camera
+from silenv.kinematics import GeomFrames
 from silenv.rendering.base import Renderer, register_backend
 
 __all__ = ["MujocoRenderer"]
@@ -104,13 +105,13 @@ class MujocoRenderer(Renderer):
             gl_cam.frustum_width = 0.5 * n * cam.width / cam.fx
             gl_cam.orthographic = 0
 
-    def _render_parts(self, qpos: np.ndarray, out: np.ndarray) -> None:
+    def _render_parts(self, frames: GeomFrames, out: np.ndarray) -> None:
         if self._ctx is None or self._pid != os.getpid():  # first use, or a forked child
             self._setup()
         self._gl.make_current()
         m, d, scn, rgb = self.scene.model, self._data, self._scn, self._rgb
-        for b in range(qpos.shape[0]):
-            d.qpos[:] = qpos[b]
+        for b in range(len(frames)):
+            d.qpos[:] = frames.qpos[b]
             mujoco.mj_kinematics(m, d)
             mujoco.mjv_updateScene(m, d, self._opt, None, self._free_cam, mujoco.mjtCatBit.mjCAT_DYNAMIC, scn)
             # scene geom segid + 1 -> part id (0 is the background colour)

@@ -17,6 +17,7 @@ from concurrent.futures import ThreadPoolExecutor
 import mujoco
 import numpy as np
 
+from silenv.kinematics import GeomFrames
 from silenv.rendering.base import Renderer, register_backend
 
 __all__ = ["RaycastRenderer"]
@@ -41,22 +42,22 @@ class RaycastRenderer(Renderer):
         self._pool: ThreadPoolExecutor | None = None
         self._pid = os.getpid()
 
-    def _render_parts(self, qpos: np.ndarray, out: np.ndarray) -> None:
+    def _render_parts(self, frames: GeomFrames, out: np.ndarray) -> None:
         if self._local is None or self._pid != os.getpid():  # first use, or a forked child: threads are not inherited
             self._local, self._pool, self._pid = threading.local(), None, os.getpid()
-        units = [(b, c) for b in range(qpos.shape[0]) for c in range(self.n_cameras)]
+        units = [(b, c) for b in range(len(frames)) for c in range(self.n_cameras)]
         workers = min(self.threads, len(units))
         if workers == 1:
-            self._cast(qpos, out, units)
+            self._cast(frames, out, units)
             return
         if self._pool is None:
             self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="silenv-raycast")
         chunks = np.array_split(np.arange(len(units)), workers)
-        jobs = [self._pool.submit(self._cast, qpos, out, [units[i] for i in chunk]) for chunk in chunks]
+        jobs = [self._pool.submit(self._cast, frames, out, [units[i] for i in chunk]) for chunk in chunks]
         for job in jobs:
             job.result()
 
-    def _cast(self, qpos: np.ndarray, out: np.ndarray, units: list[tuple[int, int]]) -> None:
+    def _cast(self, frames: GeomFrames, out: np.ndarray, units: list[tuple[int, int]]) -> None:
         m, local = self.scene.model, self._local
         if not hasattr(local, "data"):
             local.data = mujoco.MjData(m)
@@ -65,8 +66,8 @@ class RaycastRenderer(Renderer):
         d, geomid, dist = local.data, local.geomid, local.dist
         posed = -1
         for b, c in units:
-            if b != posed:
-                d.qpos[:] = qpos[b]
+            if b != posed:  # mj_multiRay culls with body frames too: let MuJoCo pose all of its data
+                d.qpos[:] = frames.qpos[b]
                 mujoco.mj_kinematics(m, d)
                 posed = b
             mujoco.mj_multiRay(m, d, self._origins[c], self._rays[c], _GEOMGROUP, 0, -1, geomid, dist, None,
