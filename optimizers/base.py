@@ -20,6 +20,9 @@ import numpy as np
 __all__ = ["Problem", "Optimizer", "SequentialOptimizer", "OptionError"]
 
 
+_TELL_TOLERANCE = 1e-9  # how far a told candidate may be from the asked one (a driver's rounding)
+
+
 class OptionError(ValueError):
     """An unknown or invalid optimiser option, or a budget the optimiser cannot work with."""
 
@@ -121,7 +124,8 @@ class Optimizer(ABC):
         if X is None:
             self._pending = None
             return None
-        X = self.problem.clip(np.atleast_2d(np.asarray(X, dtype=np.float64)))
+        X = np.asarray(X, dtype=np.float64)
+        X = self.problem.clip(X[None] if X.ndim == 1 else X)
         self._pending = X
         return X.copy()
 
@@ -129,10 +133,12 @@ class Optimizer(ABC):
         """Errors ``f`` of the asked candidates ``X`` (all of them, or a leading part when the frame ended)."""
         if self._pending is None:
             raise RuntimeError(f"{self.name}: tell() without a pending ask()")
-        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
-        f = np.atleast_1d(np.asarray(f, dtype=np.float64))
+        X = np.asarray(X, dtype=np.float64)
+        X = X[None] if X.ndim == 1 else X
+        f = np.asarray(f, dtype=np.float64).reshape(-1)
         k = X.shape[0]
-        if f.shape != (k,) or k > self._pending.shape[0] or not np.allclose(X, self._pending[:k], atol=1e-9):
+        if (f.shape != (k,) or k > self._pending.shape[0] or X.shape[1:] != self._pending.shape[1:]
+                or (k and np.abs(X - self._pending[:k]).max() > _TELL_TOLERANCE)):
             raise ValueError(
                 f"{self.name}: tell() must get the asked candidates (or a leading part of them) and one error each"
             )
@@ -163,14 +169,16 @@ class Optimizer(ABC):
         return f"{type(self).__name__}({preset}{', '.join(f'{k}={v!r}' for k, v in shown.items())})"
 
 
-Search = Generator[np.ndarray, float, None]
+Search = Generator[np.ndarray, float | np.ndarray, None]
 
 
 class SequentialOptimizer(Optimizer):
-    """An optimiser written as a generator: ``yield`` one candidate, receive its error, repeat.
+    """An optimiser written as a generator: ``yield`` a candidate, receive its error, repeat.
 
     This keeps a sequential search (such as the paper's greedy descent) readable as plain loops while
-    still speaking ask/tell. The generator returning means "nothing left to try this frame".
+    still speaking ask/tell. Yielding one candidate ``(n_dof,)`` returns its error as a float; yielding a
+    batch ``(k, n_dof)`` returns their errors ``(k,)``. The generator returning means "nothing left to
+    try this frame".
     """
 
     def _start(self, x0: np.ndarray, f0: float) -> None:
@@ -178,17 +186,17 @@ class SequentialOptimizer(Optimizer):
         self._candidate = next(self._search_gen, None)
 
     def _ask(self) -> np.ndarray | None:
-        return None if self._candidate is None else self._candidate[None]
+        return self._candidate
 
     def _tell(self, X: np.ndarray, f: np.ndarray) -> None:
         try:
-            self._candidate = self._search_gen.send(float(f[0]))
+            self._candidate = self._search_gen.send(f if self._candidate.ndim == 2 else float(f[0]))
         except StopIteration:
             self._candidate = None
 
     @abstractmethod
     def _search(self, x: np.ndarray, fx: float) -> Search:
-        """Yield candidates (1-D, inside the bounds); each ``yield`` returns the candidate's error."""
+        """Yield candidates or batches of them (inside the bounds) and receive their errors."""
 
 
 def check_positive(name: str, options: Mapping[str, Any], keys: Sequence[str]) -> None:

@@ -81,18 +81,32 @@ class HierarchicalGreedy(SequentialOptimizer):
                 return
 
     def _descend(self, x: np.ndarray, fx: float, i: int, step: float):
-        """Probe DOF ``i`` both ways, then keep moving the better way while the error falls."""
+        """Probe DOF ``i`` both ways, then keep moving the better way while the error falls.
+
+        With ``probe="both"`` the two probes are asked for as one batch (a renderer draws them in one
+        call); the choice between them is the same as probing one after the other: the lower error
+        below ``fx`` wins, the upward probe on a tie.
+        """
         lo, hi = self.problem.lower[i], self.problem.upper[i]
-        best = None
+        probes = []
         for direction in (1.0, -1.0):
             y = x.copy()
             y[i] = min(max(x[i] + direction * step, lo), hi)
-            if y[i] == x[i]:
-                continue  # at the bound
-            fy = yield y
-            if fy < fx and (best is None or fy < best[2]):
-                best = (direction, y, fy)
-                if self.options["probe"] == "first":
+            if y[i] != x[i]:  # not at the bound
+                probes.append((direction, y))
+        if not probes:
+            return False, x, fx
+        best = None
+        if self.options["probe"] == "both":
+            errors = yield np.stack([y for _, y in probes])
+            for (direction, y), fy in zip(probes, errors, strict=True):
+                if fy < fx and (best is None or fy < best[2]):
+                    best = (direction, y, float(fy))
+        else:
+            for direction, y in probes:
+                fy = yield y
+                if fy < fx:
+                    best = (direction, y, fy)
                     break
         if best is None:
             return False, x, fx

@@ -15,7 +15,6 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from silenv.errors import xor_count
 from silenv.noise import SegmentationNoise
 from silenv.rendering import Renderer, make_renderer
 from silenv.scene import load_scene
@@ -168,9 +167,8 @@ class SilhouetteTrackingEnv(gym.Env):
 
     def _info(self) -> dict[str, Any]:
         s, obj = self.session, self.session.objective
-        sil = obj.silhouettes(s.pose)
         info = {
-            "error": s.error, "pixel_error": int(xor_count(sil[None], obj.target)[0]), "iou": obj.iou(s.pose),
+            "error": s.error, "pixel_error": obj.pixel_error(s.pose), "iou": obj.iou(s.pose),
             "frame": s.frame, "renders_used": obj.renders_used, "renders_left": obj.renders_left,
             "steps_in_frame": self._steps_in_frame, "pose": s.pose.copy(),
         }

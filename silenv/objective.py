@@ -3,31 +3,36 @@
 One :class:`Objective` serves one frame at a time (``set_target`` starts the next). It is the budget
 clock's counter: every pose it has not seen in this frame costs one render, a pose already evaluated in
 this frame (to within 1e-9 in every DOF) costs none, and asking for more renders than are left raises
-:class:`BudgetExhausted` before anything is rendered. The pose a tracker carries into a new frame keeps
-its silhouettes, so evaluating it again in the new frame is free too.
+:class:`BudgetExhausted` before anything is rendered. The pose a tracker carries into a new frame is
+free to evaluate in the new frame too.
+
+What it keeps per evaluated pose is the error and the pixel counts (model pixels, overlap with the
+target), from which IoU and the XOR count follow; silhouette images are kept only for poses evaluated
+with ``keep_silhouettes=True`` (a few per frame). :meth:`silhouettes` of any other pose evaluated in
+the frame draws it again, which costs time but no budget.
 """
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
-from silenv.errors import ErrorMeasure, iou, make_error
+from silenv.errors import ErrorMeasure, make_error
 from silenv.rendering import Renderer
 
 __all__ = ["Objective", "BudgetExhausted"]
 
 _KEY_QUANTUM = 1e-9
 _UNBUDGETED_CACHE = 4096  # entries kept when there is no per-frame budget to bound the cache
+_KEPT_IMAGES = 8  # silhouette images kept per frame, most recent first
 
 
 class BudgetExhausted(RuntimeError):
     """More renders were asked for than the frame's budget has left."""
 
 
-def _key(pose: np.ndarray) -> bytes:
-    return np.round(pose / _KEY_QUANTUM).astype(np.int64).tobytes()
+def _keys(poses: np.ndarray) -> list[bytes]:
+    quantised = np.round(poses / _KEY_QUANTUM).astype(np.int64)
+    return [row.tobytes() for row in quantised]
 
 
 class Objective:
@@ -41,37 +46,45 @@ class Objective:
         self.measure = make_error(error)
         self.renders_per_frame = None if renders_per_frame is None else int(renders_per_frame)
         self.target: np.ndarray | None = None
-        self._prepared: Any = None
-        self._cache: dict[bytes, tuple[np.ndarray, np.ndarray, float]] = {}
+        self._prepared = None
+        self._target_area = 0
+        # key -> (pose, error, model pixels, overlap pixels), all cameras summed
+        self._cache: dict[bytes, tuple[np.ndarray, float, int, int]] = {}
+        self._images: dict[bytes, np.ndarray] = {}
         self.renders_used = 0
         self.total_renders = 0
         self.evaluations = 0
         self.best_pose: np.ndarray | None = None
         self.best_error = np.inf
+        self._best_key: bytes | None = None
 
     # --- frames ------------------------------------------------------------------------------------------
     def set_target(self, target: np.ndarray, carry: np.ndarray | None = None) -> None:
         """Start a frame with ``target`` silhouettes ``(n_cameras, H, W)``; reset the counter and the cache.
 
-        ``carry``: a pose evaluated in the previous frame whose silhouettes are kept (free to evaluate).
+        ``carry``: a pose evaluated in the previous frame; it is evaluated against the new target at no
+        cost to the budget.
         """
         target = np.asarray(target)
         if target.shape != self.renderer.shape:
             raise ValueError(
                 f"target silhouettes must have shape {self.renderer.shape} (cameras, H, W), got {target.shape}"
             )
-        kept = None
+        carried = None
         if carry is not None:
-            kept = self._cache.get(_key(np.asarray(carry, dtype=np.float64)))
+            carry = np.asarray(carry, dtype=np.float64)
+            if _keys(carry[None])[0] in self._cache:
+                carried = carry
         self.target = target.astype(bool, copy=False)
         self._prepared = self.measure.prepare(self.target)
+        self._target_area = int(self._prepared.area.sum())
         self._cache = {}
+        self._images = {}
         self.renders_used = 0
         self.evaluations = 0
-        self.best_pose, self.best_error = None, np.inf
-        if kept is not None:
-            pose, sil, _ = kept
-            self._store(pose[None], sil[None], self.measure.score(sil[None], self._prepared))
+        self.best_pose, self.best_error, self._best_key = None, np.inf, None
+        if carried is not None:
+            self._render(carried[None], _keys(carried[None]), False)
 
     @property
     def renders_left(self) -> int | None:
@@ -91,57 +104,102 @@ class Objective:
                 rows.append(i)
         return rows
 
+    def _affordable(self, new: list[int], n: int) -> int:
+        left = self.renders_left
+        return n if left is None or len(new) <= left else new[left]
+
     def affordable(self, poses: np.ndarray) -> int:
         """How many leading poses of a batch can be evaluated with the renders left."""
         arr, _ = self.pose_space.validate(poses, check_bounds=False)
-        left = self.renders_left
-        if left is None:
-            return arr.shape[0]
-        keys = [_key(p) for p in arr]
-        new = self._new_rows(keys)
-        return arr.shape[0] if len(new) <= left else new[left]
+        keys = _keys(arr)
+        return self._affordable(self._new_rows(keys), len(keys))
 
-    def evaluate(self, poses: np.ndarray) -> np.ndarray | float:
-        """Errors of one pose (a float) or a batch ``(B,)``; renders only poses new to this frame."""
-        if self.target is None:
-            raise RuntimeError("no target: call set_target() before evaluate()")
-        arr, single = self.pose_space.validate(poses)
-        keys = [_key(p) for p in arr]
-        new = self._new_rows(keys)
+    def evaluate(self, poses: np.ndarray, keep_silhouettes: bool = False) -> np.ndarray | float:
+        """Errors of one pose (a float) or a batch ``(B,)``; renders only poses new to this frame.
+
+        ``keep_silhouettes``: keep the poses' images for :meth:`silhouettes` (the env's observations).
+        """
+        arr, single, keys, new = self._prepare_batch(poses)
         left = self.renders_left
         if left is not None and len(new) > left:
             raise BudgetExhausted(
                 f"this batch needs {len(new)} new renders but the frame has {left} of {self.renders_per_frame} "
                 "left; evaluate fewer poses (see Objective.affordable) or wait for the next frame"
             )
-        if new:
-            sils = self.renderer.render(arr[new])
-            errs = self.measure.score(sils, self._prepared)
-            self._store(arr[new], sils, errs)
-            self.renders_used += len(new)
-            self.total_renders += len(new)
-        self.evaluations += arr.shape[0]
-        out = np.array([self._cache[k][2] for k in keys])
+        out = self._finish(arr, keys, new, keep_silhouettes)
         return float(out[0]) if single else out
 
-    def _store(self, poses: np.ndarray, sils: np.ndarray, errs: np.ndarray) -> None:
-        if self.renders_per_frame is None and len(self._cache) + len(poses) > _UNBUDGETED_CACHE:
-            best = self._cache.get(_key(self.best_pose)) if self.best_pose is not None else None
+    def evaluate_affordable(self, poses: np.ndarray) -> np.ndarray:
+        """Errors of the leading poses of a batch that the renders left pay for (maybe none): ``(n,)``."""
+        arr, _, keys, new = self._prepare_batch(poses)
+        n = self._affordable(new, len(keys))
+        return self._finish(arr[:n], keys[:n], [i for i in new if i < n], False)
+
+    def _prepare_batch(self, poses: np.ndarray) -> tuple[np.ndarray, bool, list[bytes], list[int]]:
+        if self.target is None:
+            raise RuntimeError("no target: call set_target() before evaluate()")
+        arr, single = self.pose_space.validate(poses)
+        keys = _keys(arr)
+        return arr, single, keys, self._new_rows(keys)
+
+    def _finish(self, arr: np.ndarray, keys: list[bytes], new: list[int], keep: bool) -> np.ndarray:
+        if new:
+            self._render(arr[new], [keys[i] for i in new], keep)
+            self.renders_used += len(new)
+            self.total_renders += len(new)
+        if keep:
+            for k, p in zip(keys, arr, strict=True):
+                if k not in self._images:
+                    self._keep_image(k, self.renderer.render(p))
+        self.evaluations += len(keys)
+        cache = self._cache
+        return np.array([cache[k][1] for k in keys])
+
+    def _render(self, poses: np.ndarray, keys: list[bytes], keep: bool) -> None:
+        """Render and score poses (not counted here), and remember them."""
+        counts, images = self.renderer.count(poses, self._prepared, images=keep)
+        errors = self.measure.from_counts(counts, self._prepared)
+        area, inter = counts.area.sum(axis=1).tolist(), counts.inter.sum(axis=1).tolist()
+        if self.renders_per_frame is None and len(self._cache) + len(keys) > _UNBUDGETED_CACHE:
+            best = self._cache.get(self._best_key) if self._best_key is not None else None
             self._cache.clear()  # no budget bounds it: forget all but the best pose
             if best is not None:
-                self._cache[_key(best[0])] = best
-        for p, s, e in zip(poses, sils, errs, strict=True):
-            self._cache[_key(p)] = (p.copy(), s, float(e))
+                self._cache[self._best_key] = best
+        for i, (k, e) in enumerate(zip(keys, errors.tolist(), strict=True)):
+            pose = poses[i].copy()
+            self._cache[k] = (pose, e, area[i], inter[i])
+            if keep:
+                self._keep_image(k, images[i])
             if e < self.best_error:
-                self.best_error, self.best_pose = float(e), p.copy()
+                self.best_error, self.best_pose, self._best_key = e, pose, k
 
-    def silhouettes(self, pose: np.ndarray) -> np.ndarray:
-        """Silhouettes ``(n_cameras, H, W)`` of a pose already evaluated in this frame."""
+    def _keep_image(self, key: bytes, image: np.ndarray) -> None:
+        self._images[key] = image
+        if len(self._images) > _KEPT_IMAGES:
+            del self._images[next(iter(self._images))]
+
+    # --- what is known of evaluated poses ----------------------------------------------------------------
+    def _entry(self, pose: np.ndarray) -> tuple[bytes, tuple[np.ndarray, float, int, int]]:
+        key = _keys(np.asarray(pose, dtype=np.float64)[None])[0]
         try:
-            return self._cache[_key(np.asarray(pose, dtype=np.float64))][1]
+            return key, self._cache[key]
         except KeyError:
             raise KeyError("this pose has not been evaluated in the current frame; call evaluate() first") from None
 
+    def silhouettes(self, pose: np.ndarray) -> np.ndarray:
+        """Silhouettes ``(n_cameras, H, W)`` of a pose already evaluated in this frame (drawn again if not kept)."""
+        key, (stored, *_) = self._entry(pose)
+        if key not in self._images:
+            self._keep_image(key, self.renderer.render(stored))
+        return self._images[key]
+
     def iou(self, pose: np.ndarray) -> float:
         """IoU between an evaluated pose's silhouettes and the target, over all cameras."""
-        return float(iou(self.silhouettes(pose)[None], self.target)[0])
+        _, (_, _, area, inter) = self._entry(pose)
+        union = self._target_area + area - inter
+        return inter / union if union > 0 else 1.0
+
+    def pixel_error(self, pose: np.ndarray) -> int:
+        """Pixels where an evaluated pose's silhouettes and the target differ, summed over cameras."""
+        _, (_, _, area, inter) = self._entry(pose)
+        return self._target_area + area - 2 * inter

@@ -99,14 +99,22 @@ class TrackingSession:
             return float(np.clip((end - time.perf_counter()) * self.realtime_hz, 0.0, 1.0))
         return self.objective.renders_left / self.objective.renders_per_frame
 
-    def evaluate(self, poses: np.ndarray) -> np.ndarray | float:
+    def evaluate(self, poses: np.ndarray, keep_silhouettes: bool = False) -> np.ndarray | float:
+        self._check_running()
+        return self.objective.evaluate(poses, keep_silhouettes)
+
+    def evaluate_affordable(self, poses: np.ndarray) -> np.ndarray:
+        """Errors of the leading poses of a batch that the frame's renders left pay for (maybe none)."""
+        self._check_running()
+        return self.objective.evaluate_affordable(poses)
+
+    def _check_running(self) -> None:
         if self.done:
             raise RuntimeError("the sequence is over; start() the session again")
-        return self.objective.evaluate(poses)
 
     def move(self, pose: np.ndarray) -> float:
         """Evaluate ``pose`` and make it the model's current pose (what ``env.step`` does); returns its error."""
-        self.error = float(self.evaluate(pose))
+        self.error = float(self.evaluate(pose, keep_silhouettes=True))
         self.pose = np.array(pose, dtype=np.float64)
         return self.error
 

@@ -139,7 +139,7 @@ class Tracker:
             X = opt.ask()
             if X is None:
                 return  # converged: nothing new to try in this frame
-            n = session.objective.affordable(X)
-            if n == 0:
+            errors = session.evaluate_affordable(X)
+            if errors.size == 0:
                 return
-            opt.tell(X[:n], session.evaluate(X[:n]))
+            opt.tell(X[: errors.size], errors)
