@@ -36,8 +36,12 @@ _Z_NEAR = 1e-7  # metres: geometry closer to the camera plane than this counts a
 _PIXEL_MARGIN = 1e-3  # widen culling rectangles by this much of a pixel: culling must never drop a pixel
 
 
-# --- per-pixel tests, in the geom's frame; o: camera centre, d: ray direction (camera z component 1) ------
-# Each is inlined into a loop over one pixel row that holds no other branch, so LLVM vectorises it.
+# --- per-pixel tests, in the geom's frame ----------------------------------------------------------------
+# o is the point where the pixel's ray crosses the plane parallel to the image through the geom's centre
+# (so it is as small as the geom, and single precision stays exact whatever the camera distance), d the
+# ray's direction (camera-frame z component 1). The ray is o + t d; the camera is at t = tmin < 0, and the
+# camera depth of the point at t is t - tmin. Each test is inlined into a loop over one pixel row that
+# holds no other branch, so LLVM vectorises it.
 @njit(cache=True, inline="always", fastmath=_FM)
 def _safe(d):
     return d if (d >= _TINY or d <= -_TINY) else _TINY
@@ -101,42 +105,42 @@ def _cylinder_interval(ox, oy, oz, dx, dy, dz, r2, h):
 
 
 @njit(cache=True, inline="always", fastmath=_FM)
-def _first_hit(t0, t1):
-    """Entry parameter of the interval ``[t0, t1]`` clipped to ``t >= 0``, or BIG when empty."""
-    return max(t0, np.float32(0.0)) if (t0 <= t1) & (t1 >= 0) else _BIG
+def _first_hit(t0, t1, tmin):
+    """Entry parameter of the interval ``[t0, t1]`` clipped to ``t >= tmin`` (in front of the camera), or BIG."""
+    return max(t0, tmin) if (t0 <= t1) & (t1 >= tmin) else _BIG
 
 
 @njit(cache=True, inline="always", fastmath=_FM)
-def _ellipsoid_depth(ox, oy, oz, dx, dy, dz):
+def _ellipsoid_depth(ox, oy, oz, dx, dy, dz, tmin):
     t0, t1 = _sphere_interval(ox, oy, oz, dx, dy, dz, np.float32(1.0))
-    return _first_hit(t0, t1)
+    return _first_hit(t0, t1, tmin)
 
 
 @njit(cache=True, inline="always", fastmath=_FM)
-def _capsule_depth(ox, oy, oz, dx, dy, dz, r2, h):
+def _capsule_depth(ox, oy, oz, dx, dy, dz, r2, h, tmin):
     t0, t1 = _cylinder_interval(ox, oy, oz, dx, dy, dz, r2, h)
-    best = _first_hit(t0, t1)
+    best = _first_hit(t0, t1, tmin)
     t0, t1 = _sphere_interval(ox, oy, oz - h, dx, dy, dz, r2)
-    best = min(best, _first_hit(t0, t1))
+    best = min(best, _first_hit(t0, t1, tmin))
     t0, t1 = _sphere_interval(ox, oy, oz + h, dx, dy, dz, r2)
-    return min(best, _first_hit(t0, t1))
+    return min(best, _first_hit(t0, t1, tmin))
 
 
 @njit(cache=True, inline="always", fastmath=_FM)
-def _cylinder_depth(ox, oy, oz, dx, dy, dz, r2, h):
+def _cylinder_depth(ox, oy, oz, dx, dy, dz, r2, h, tmin):
     t0, t1 = _cylinder_interval(ox, oy, oz, dx, dy, dz, r2, h)
-    return _first_hit(t0, t1)
+    return _first_hit(t0, t1, tmin)
 
 
 @njit(cache=True, inline="always", fastmath=_FM)
-def _box_depth(ox, oy, oz, dx, dy, dz, sx, sy, sz):
+def _box_depth(ox, oy, oz, dx, dy, dz, sx, sy, sz, tmin):
     ix, iy, iz = np.float32(1.0) / _safe(dx), np.float32(1.0) / _safe(dy), np.float32(1.0) / _safe(dz)
     ax, bx = (-sx - ox) * ix, (sx - ox) * ix
     ay, by = (-sy - oy) * iy, (sy - oy) * iy
     az, bz = (-sz - oz) * iz, (sz - oz) * iz
     t0 = max(min(ax, bx), min(ay, by), min(az, bz))
     t1 = min(max(ax, bx), max(ay, by), max(az, bz))
-    return _first_hit(t0, t1)
+    return _first_hit(t0, t1, tmin)
 
 
 # --- culling ----------------------------------------------------------------------------------------------
@@ -173,17 +177,33 @@ def _rects(c, xmin, xmax, ymin, ymax, whole, cam_lin, tiles, height, width, rect
 
 # --- rasterising one geom ---------------------------------------------------------------------------------
 @njit(cache=True, inline="always", fastmath=_FM)
-def _primitive(typ, s0, s1, s2, o, m, front, mode, part, rects, n_rects, c, xn, yn, mask, depth, parts):
+def _ray(m, xc, yc, tc, ob, x, y):
+    """Origin and direction, in the geom frame, of the ray through normalised coordinates (x, y).
+
+    The origin is ``tc * (d - d(xc, yc)) + ob``: for a geom in front of the camera (``ob = 0``) the point
+    at the geom centre's depth ``tc``, computed from offsets to the centre's projection ``(xc, yc)``; for
+    one reaching behind the camera (``tc = xc = yc = 0``) the camera centre ``ob``.
+    """
+    ex, ey = x - xc, y - yc
+    wx, wy, wz = m[0, 0] * ex + m[0, 1] * ey, m[1, 0] * ex + m[1, 1] * ey, m[2, 0] * ex + m[2, 1] * ey
+    dcx = m[0, 0] * xc + m[0, 1] * yc + m[0, 2]
+    dcy = m[1, 0] * xc + m[1, 1] * yc + m[1, 2]
+    dcz = m[2, 0] * xc + m[2, 1] * yc + m[2, 2]
+    return tc * wx + ob[0], tc * wy + ob[1], tc * wz + ob[2], dcx + wx, dcy + wy, dcz + wz
+
+
+@njit(cache=True, inline="always", fastmath=_FM)
+def _primitive(typ, s0, s1, s2, m, xc, yc, tc, ob, front, mode, part, rects, n_rects, c, xn, yn, mask, depth,
+               parts):
     """Test every pixel of the rectangles against one primitive, in camera ``c``'s normalised grids.
 
-    ``o`` is the camera centre and ``m`` ``(3, 3)`` maps camera-frame directions ``(x/z, y/z, 1)`` to
-    directions, both in the geom's frame; for spheres and ellipsoids both arrive divided by the semi-axes.
-    Pixel loops index with unsigned integers (no negative-index checks, no array views), so they vectorise.
+    ``m`` ``(3, 3)`` maps camera-frame directions ``(x/z, y/z, 1)`` to the geom's frame (for spheres and
+    ellipsoids also divided by the semi-axes); ``xc, yc, tc, ob`` place the rays' origins (see :func:`_ray`).
+    Pixel loops index with unsigned integers (no negative-index checks,
+    no array views), so they vectorise.
     """
-    ox, oy, oz = o[0], o[1], o[2]
-    m00, m01, m02, m10, m11, m12, m20, m21, m22 = (m[0, 0], m[0, 1], m[0, 2], m[1, 0], m[1, 1], m[1, 2],
-                                                   m[2, 0], m[2, 1], m[2, 2])
     r2 = s0 * s0
+    tmin = -tc
     ellipsoid = typ == SPHERE or typ == ELLIPSOID
     cc = uintp(c)
     for k in range(n_rects):
@@ -193,66 +213,56 @@ def _primitive(typ, s0, s1, s2, o, m, front, mode, part, rects, n_rects, c, xn, 
             if mode == PARTS:
                 if ellipsoid:
                     for u in range(u0, u1):
-                        x, y = xn[cc, v, u], yn[cc, v, u]
-                        t = _ellipsoid_depth(ox, oy, oz, m00 * x + m01 * y + m02, m10 * x + m11 * y + m12,
-                                             m20 * x + m21 * y + m22)
+                        ox, oy, oz, dx, dy, dz = _ray(m, xc, yc, tc, ob, xn[cc, v, u], yn[cc, v, u])
+                        t = tc + _ellipsoid_depth(ox, oy, oz, dx, dy, dz, tmin)
                         closer = t < depth[v, u]
                         depth[v, u] = t if closer else depth[v, u]
                         parts[v, u] = part if closer else parts[v, u]
                 elif typ == CAPSULE:
                     for u in range(u0, u1):
-                        x, y = xn[cc, v, u], yn[cc, v, u]
-                        t = _capsule_depth(ox, oy, oz, m00 * x + m01 * y + m02, m10 * x + m11 * y + m12,
-                                           m20 * x + m21 * y + m22, r2, s1)
+                        ox, oy, oz, dx, dy, dz = _ray(m, xc, yc, tc, ob, xn[cc, v, u], yn[cc, v, u])
+                        t = tc + _capsule_depth(ox, oy, oz, dx, dy, dz, r2, s1, tmin)
                         closer = t < depth[v, u]
                         depth[v, u] = t if closer else depth[v, u]
                         parts[v, u] = part if closer else parts[v, u]
                 elif typ == CYLINDER:
                     for u in range(u0, u1):
-                        x, y = xn[cc, v, u], yn[cc, v, u]
-                        t = _cylinder_depth(ox, oy, oz, m00 * x + m01 * y + m02, m10 * x + m11 * y + m12,
-                                            m20 * x + m21 * y + m22, r2, s1)
+                        ox, oy, oz, dx, dy, dz = _ray(m, xc, yc, tc, ob, xn[cc, v, u], yn[cc, v, u])
+                        t = tc + _cylinder_depth(ox, oy, oz, dx, dy, dz, r2, s1, tmin)
                         closer = t < depth[v, u]
                         depth[v, u] = t if closer else depth[v, u]
                         parts[v, u] = part if closer else parts[v, u]
                 else:
                     for u in range(u0, u1):
-                        x, y = xn[cc, v, u], yn[cc, v, u]
-                        t = _box_depth(ox, oy, oz, m00 * x + m01 * y + m02, m10 * x + m11 * y + m12,
-                                       m20 * x + m21 * y + m22, s0, s1, s2)
+                        ox, oy, oz, dx, dy, dz = _ray(m, xc, yc, tc, ob, xn[cc, v, u], yn[cc, v, u])
+                        t = tc + _box_depth(ox, oy, oz, dx, dy, dz, s0, s1, s2, tmin)
                         closer = t < depth[v, u]
                         depth[v, u] = t if closer else depth[v, u]
                         parts[v, u] = part if closer else parts[v, u]
             elif front and ellipsoid:
                 for u in range(u0, u1):
-                    x, y = xn[cc, v, u], yn[cc, v, u]
-                    mask[v, u] |= _ellipsoid_line(ox, oy, oz, m00 * x + m01 * y + m02, m10 * x + m11 * y + m12,
-                                                  m20 * x + m21 * y + m22)
+                    ox, oy, oz, dx, dy, dz = _ray(m, xc, yc, tc, ob, xn[cc, v, u], yn[cc, v, u])
+                    mask[v, u] |= _ellipsoid_line(ox, oy, oz, dx, dy, dz)
             elif front and typ == CAPSULE:
                 for u in range(u0, u1):
-                    x, y = xn[cc, v, u], yn[cc, v, u]
-                    mask[v, u] |= _capsule_line(ox, oy, oz, m00 * x + m01 * y + m02, m10 * x + m11 * y + m12,
-                                                m20 * x + m21 * y + m22, r2, s1)
+                    ox, oy, oz, dx, dy, dz = _ray(m, xc, yc, tc, ob, xn[cc, v, u], yn[cc, v, u])
+                    mask[v, u] |= _capsule_line(ox, oy, oz, dx, dy, dz, r2, s1)
             elif ellipsoid:
                 for u in range(u0, u1):
-                    x, y = xn[cc, v, u], yn[cc, v, u]
-                    mask[v, u] |= _ellipsoid_depth(ox, oy, oz, m00 * x + m01 * y + m02, m10 * x + m11 * y + m12,
-                                                   m20 * x + m21 * y + m22) < _BIG
+                    ox, oy, oz, dx, dy, dz = _ray(m, xc, yc, tc, ob, xn[cc, v, u], yn[cc, v, u])
+                    mask[v, u] |= _ellipsoid_depth(ox, oy, oz, dx, dy, dz, tmin) < _BIG
             elif typ == CAPSULE:
                 for u in range(u0, u1):
-                    x, y = xn[cc, v, u], yn[cc, v, u]
-                    mask[v, u] |= _capsule_depth(ox, oy, oz, m00 * x + m01 * y + m02, m10 * x + m11 * y + m12,
-                                                 m20 * x + m21 * y + m22, r2, s1) < _BIG
+                    ox, oy, oz, dx, dy, dz = _ray(m, xc, yc, tc, ob, xn[cc, v, u], yn[cc, v, u])
+                    mask[v, u] |= _capsule_depth(ox, oy, oz, dx, dy, dz, r2, s1, tmin) < _BIG
             elif typ == CYLINDER:
                 for u in range(u0, u1):
-                    x, y = xn[cc, v, u], yn[cc, v, u]
-                    mask[v, u] |= _cylinder_depth(ox, oy, oz, m00 * x + m01 * y + m02, m10 * x + m11 * y + m12,
-                                                  m20 * x + m21 * y + m22, r2, s1) < _BIG
+                    ox, oy, oz, dx, dy, dz = _ray(m, xc, yc, tc, ob, xn[cc, v, u], yn[cc, v, u])
+                    mask[v, u] |= _cylinder_depth(ox, oy, oz, dx, dy, dz, r2, s1, tmin) < _BIG
             else:
                 for u in range(u0, u1):
-                    x, y = xn[cc, v, u], yn[cc, v, u]
-                    mask[v, u] |= _box_depth(ox, oy, oz, m00 * x + m01 * y + m02, m10 * x + m11 * y + m12,
-                                             m20 * x + m21 * y + m22, s0, s1, s2) < _BIG
+                    ox, oy, oz, dx, dy, dz = _ray(m, xc, yc, tc, ob, xn[cc, v, u], yn[cc, v, u])
+                    mask[v, u] |= _box_depth(ox, oy, oz, dx, dy, dz, s0, s1, s2, tmin) < _BIG
 
 
 @njit(cache=True, fastmath=_FM)
@@ -345,8 +355,8 @@ def _unit(b, c, gpos, gmat, gtype, gpar, gpart, gmesh, mesh_vert, mesh_face, cam
     tri = np.empty((1, 3, 3))
     q = np.empty((3, 3))  # geom frame -> camera frame
     pc = np.empty(3)  # geom centre in the camera frame
-    o = np.empty(3, dtype=np.float32)
     mloc = np.empty((3, 3), dtype=np.float32)
+    ob = np.empty(3, dtype=np.float32)
     lo_v, hi_v, lo_u, hi_u = height, -1, width, -1
     for g in range(gtype.shape[0]):
         for i in range(3):
@@ -396,8 +406,8 @@ def _unit(b, c, gpos, gmat, gtype, gpar, gpart, gmesh, mesh_vert, mesh_face, cam
                 _clip_and_raster(pcs, mode, gpart[g], c, cam_lin, tiles, height, width, rects, xn, yn, mask, depth,
                                  parts, tri)
             continue
-        # camera centre -q^T pc and directions q^T (x, y, 1) in the geom frame; spheres and ellipsoids are
-        # tested in coordinates divided by their semi-axes, where they are the unit sphere
+        # directions q^T (x, y, 1) in the geom frame; spheres and ellipsoids are tested in coordinates
+        # divided by their semi-axes, where they are the unit sphere
         if typ == SPHERE:
             inv = (1.0 / s0, 1.0 / s0, 1.0 / s0)
         elif typ == ELLIPSOID:
@@ -405,11 +415,17 @@ def _unit(b, c, gpos, gmat, gtype, gpar, gpart, gmesh, mesh_vert, mesh_face, cam
         else:
             inv = (1.0, 1.0, 1.0)
         for i in range(3):
-            o[i] = -(q[0, i] * pc[0] + q[1, i] * pc[1] + q[2, i] * pc[2]) * inv[i]
             for j in range(3):
                 mloc[i, j] = q[j, i] * inv[i]
-        _primitive(typ, np.float32(s0), np.float32(s1), np.float32(s2), o, mloc, front, mode, gpart[g], rects,
-                   n_rects, c, xn, yn, mask, depth, parts)
+        if front:  # rays start on the plane through the geom's centre, parallel to the image
+            tc, xc, yc = pc[2], pc[0] / pc[2], pc[1] / pc[2]
+            ob[:] = 0.0
+        else:  # the geom reaches behind the camera, so it has no projected centre: rays start at the camera
+            tc, xc, yc = 0.0, 0.0, 0.0
+            for i in range(3):
+                ob[i] = -(q[0, i] * pc[0] + q[1, i] * pc[1] + q[2, i] * pc[2]) * inv[i]
+        _primitive(typ, np.float32(s0), np.float32(s1), np.float32(s2), mloc, np.float32(xc), np.float32(yc),
+                   np.float32(tc), ob, front, mode, gpart[g], rects, n_rects, c, xn, yn, mask, depth, parts)
     if mode == PARTS:
         out_parts[b, c] = parts
         return
