@@ -17,7 +17,9 @@ def _add_scene_args(p: argparse.ArgumentParser, cameras_default: str = "1") -> N
     p.add_argument("--scene", default="hand", help="built-in scene name, scene .json or MJCF .xml (default: hand)")
     p.add_argument("--cameras", default=cameras_default,
                    help="1, 2 or 3 cameras of the scene's rig, comma-separated names, 'mjcf', or a calibration file")
-    p.add_argument("--backend", default="raycast", help="renderer backend (default: raycast)")
+    p.add_argument("--backend", default="auto",
+                   help="renderer backend: auto (fast where it draws the scene, else raycast), fast, raycast or mujoco "
+                        "(default: auto)")
     p.add_argument("--resolution", default="160x120", help="WIDTHxHEIGHT (default: 160x120)")
 
 

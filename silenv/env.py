@@ -68,7 +68,7 @@ class SilhouetteTrackingEnv(gym.Env):
                  resolution: tuple[int, int] | str = (80, 60), sequence: str | Sequence = "random",
                  frames: int | None = None, fps: float = 25.0, speed: float = 1.0, renders_per_frame: int = 150,
                  realtime_hz: float | None = None, noise: None | str | Mapping | SegmentationNoise = None,
-                 backend: str = "raycast", init_noise: float = 0.0, error: str = "normalized",
+                 backend: str = "auto", init_noise: float = 0.0, error: str = "normalized",
                  max_steps_per_frame: int | None = None, render_mode: str | None = None, render_scale: int = 2,
                  renderer: Renderer | None = None):
         if render_mode not in (None, "rgb_array"):

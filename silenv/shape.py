@@ -6,7 +6,10 @@ sites likewise, and lengthens its geoms: capsules and cylinders along their axis
 ellipsoids and spheres in every dimension. The global ``scale`` multiplies every offset and size.
 
 Only primitive geoms can be rescaled at run time: a mesh geom in a scaled segment raises ``ValueError``.
-The model's bounding data (``geom_rbound``, ``geom_aabb``), which ray casting relies on, is kept in step.
+The model's bounding data (``geom_rbound``, ``geom_aabb``), which ray casting relies on, is kept in step,
+and so are the bodies' inertial frames (``body_ipos``). MuJoCo's compiler marks geoms and sites that sit
+on their body's frame or inertial frame (``geom_sameframe``, ``site_sameframe``) and then ignores their
+offsets; those marks are cleared when the parameters are made, so scaled offsets always count.
 """
 
 from __future__ import annotations
@@ -33,8 +36,10 @@ class ShapeParameters:
         self._model = model
         self._base = {
             key: getattr(model, key).copy()
-            for key in ("body_pos", "geom_pos", "geom_size", "site_pos", "geom_rbound", "geom_aabb")
+            for key in ("body_pos", "body_ipos", "geom_pos", "geom_size", "site_pos", "geom_rbound", "geom_aabb")
         }
+        model.geom_sameframe[:] = 0  # the same frames, computed from the offsets (see the module docstring)
+        model.site_sameframe[:] = 0
         self.segments: dict[str, np.ndarray] = {}
         for seg, bodies in segments.items():
             if seg == "scale":
@@ -68,6 +73,7 @@ class ShapeParameters:
         new = {**self._values, **{k: float(v) for k, v in values.items()}}
         m, base = self._model, self._base
         body_pos = base["body_pos"] * new["scale"]
+        body_ipos = base["body_ipos"] * new["scale"]
         geom_pos = base["geom_pos"] * new["scale"]
         geom_size = base["geom_size"] * new["scale"]
         site_pos = base["site_pos"] * new["scale"]
@@ -78,6 +84,7 @@ class ShapeParameters:
             children = np.isin(m.body_parentid, bodies)
             children[0] = False
             body_pos[children] *= s
+            body_ipos[bodies] *= s
             geoms = np.isin(m.geom_bodyid, bodies)
             if np.any(m.geom_type[geoms] == _MESH):
                 raise ValueError(f"segment {seg!r} has mesh geoms, which cannot be rescaled at run time")
@@ -90,6 +97,7 @@ class ShapeParameters:
         if new["scale"] != 1.0 and np.any(m.geom_type == _MESH):
             raise ValueError("this model has mesh geoms, which cannot be rescaled at run time")
         m.body_pos[:] = body_pos
+        m.body_ipos[:] = body_ipos
         m.geom_pos[:] = geom_pos
         m.geom_size[:] = geom_size
         m.site_pos[:] = site_pos

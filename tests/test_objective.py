@@ -6,9 +6,9 @@ from silenv.errors import make_error
 from silenv.objective import BudgetExhausted, Objective
 
 
-@pytest.fixture
-def setup(hand3):
-    renderer = silenv.make_renderer(hand3, "raycast", (80, 60))
+@pytest.fixture(params=["fast", "raycast"])
+def setup(hand3, request):
+    renderer = silenv.make_renderer(hand3, request.param, (80, 60))
     space = hand3.pose_space
     target_pose = space.default
     return renderer, space, target_pose, renderer.render(target_pose)
@@ -105,3 +105,34 @@ def test_without_a_budget_the_cache_is_bounded_but_keeps_the_best(setup, monkeyp
     assert len(obj._cache) <= 3
     np.testing.assert_array_equal(obj.silhouettes(target_pose), target)  # the best survives
     assert obj.iou(obj.best_pose) == 1.0
+
+
+def test_images_are_kept_only_when_asked_and_redrawn_for_free(setup):
+    renderer, space, target_pose, target = setup
+    obj = Objective(renderer, renders_per_frame=4)
+    obj.set_target(target)
+    pose = _moved(space, "index_flex1", 30)
+    err = obj.evaluate(pose)
+    assert obj._images == {}  # counts only: no image was written
+    np.testing.assert_array_equal(obj.silhouettes(pose), renderer.render(pose))  # drawn again, no render charged
+    assert obj.renders_used == 1
+    assert obj.pixel_error(pose) == err == np.count_nonzero(renderer.render(pose) != target)
+    inter = np.count_nonzero(renderer.render(pose) & target)
+    assert obj.iou(pose) == pytest.approx(inter / np.count_nonzero(renderer.render(pose) | target))
+    other = _moved(space, "thumb_abd", 10)
+    obj.evaluate(other, keep_silhouettes=True)
+    assert len(obj._images) == 2 and obj.renders_used == 2
+    with pytest.raises(KeyError, match="has not been evaluated in the current frame"):
+        obj.silhouettes(_moved(space, "ring_abd", 5))
+
+
+def test_evaluate_affordable_stops_at_the_budget(setup):
+    renderer, space, target_pose, target = setup
+    obj = Objective(renderer, renders_per_frame=3)
+    obj.set_target(target)
+    obj.evaluate(target_pose)
+    batch = np.stack([_moved(space, "index_flex1", d) for d in (5, 10, 15, 20)])
+    errors = obj.evaluate_affordable(np.concatenate([target_pose[None], batch]))
+    assert errors.shape == (3,) and errors[0] == 0 and obj.exhausted  # the revisit was free
+    assert obj.evaluate_affordable(batch[2:]).shape == (0,)
+    assert obj.evaluate_affordable(batch[:2]).shape == (2,)  # revisits only: still free

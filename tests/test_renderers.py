@@ -24,7 +24,7 @@ def test_shapes_and_dtypes_single_and_batch(hand3, rng):
 
 
 def test_unknown_backend_and_bad_poses(hand3):
-    with pytest.raises(ValueError, match=r"backend 'vulkan'; available: \['fast', 'mujoco', 'raycast'\]"):
+    with pytest.raises(ValueError, match=r"backend 'vulkan'; available: \['auto', 'fast', 'mujoco', 'raycast'\]"):
         silenv.make_renderer(hand3, "vulkan")
     r = silenv.make_renderer(hand3, "raycast", RES)
     with pytest.raises(PoseError, match="21 DOFs"):

@@ -1,4 +1,5 @@
 import json
+import os
 
 import cv2
 import numpy as np
@@ -13,6 +14,7 @@ from silenv.report import write_report
 from silenv.sequences import make_sequence
 
 RES = (80, 60)
+REFERENCE = os.path.join(os.path.dirname(__file__), "data", "greedy_paper_reference.npz")
 
 
 @pytest.fixture(scope="module")
@@ -117,3 +119,20 @@ def test_track_command_explains_bad_input(tmp_path, capsys, args, message):
         main(["track", "--frames", "2", "--quiet", "--out", str(tmp_path / "x"), *args])
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("backend", ["raycast", "fast"])
+@pytest.mark.parametrize("scene_name, sequence, frames", [("hand", "flexion", 16), ("body", "arms-cross", 8)])
+def test_the_paper_preset_finds_the_poses_it_found_before_the_fast_engine(scene_name, sequence, frames, backend):
+    """``data/greedy_paper_reference.npz`` holds what commit aaefe96 (one probe per evaluation, images kept
+    per pose) tracked with the raycast backend: 2 cameras, 80x60, 150 renders, ``speed=2``, low noise with
+    seed 3, ``init_noise=1``. Asking for both probes at once and counting pixels in the kernel must change
+    nothing: the same poses, renders per frame and errors (many frames end on the budget)."""
+    ref = np.load(REFERENCE)
+    renderer = silenv.make_renderer(silenv.load_scene(scene_name, cameras=2), backend, RES)
+    seq = make_sequence(sequence, renderer, frames=frames, speed=2.0, noise="low", seed=3)
+    result = silenv.Tracker(renderer, "hierarchical-greedy", renders_per_frame=150, seed=0).run(seq, init_noise=1.0)
+    np.testing.assert_array_equal(result.poses, ref[f"{scene_name}_poses"])
+    np.testing.assert_array_equal(result.renders, ref[f"{scene_name}_renders"])
+    np.testing.assert_array_equal(result.errors, ref[f"{scene_name}_errors"])
+    assert 150 in result.renders  # the budget-cut path is exercised

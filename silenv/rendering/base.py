@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import Any, ClassVar
@@ -13,7 +14,8 @@ from silenv.errors import PixelCounts, Target, count_pixels
 from silenv.kinematics import GeomFrames
 from silenv.scene import Scene
 
-__all__ = ["Renderer", "register_backend", "make_renderer", "available_backends", "parse_resolution"]
+__all__ = ["Renderer", "register_backend", "make_renderer", "available_backends", "parse_resolution", "resolve_backend",
+           "BackendFallbackWarning"]
 
 _BACKENDS: dict[str, type[Renderer]] = {}
 
@@ -140,11 +142,39 @@ def available_backends() -> list[str]:
     return sorted(_BACKENDS)
 
 
-def make_renderer(scene: Scene, backend: str = "raycast", resolution: tuple[int, int] | str = (80, 60),
+class BackendFallbackWarning(UserWarning):
+    """``backend="auto"`` could not use the ``fast`` backend for a scene and used ``raycast`` instead."""
+
+
+_fallbacks_reported: set[str] = set()
+
+
+def resolve_backend(scene: Scene, backend: str = "auto") -> str:
+    """The backend ``make_renderer`` uses: ``auto`` is ``fast`` where it draws the scene, else ``raycast``.
+
+    A fallback is reported once per reason with a :class:`BackendFallbackWarning`.
+    """
+    if backend != "auto":
+        if backend not in _BACKENDS:
+            raise ValueError(f"unknown renderer backend {backend!r}; available: {['auto', *available_backends()]}")
+        return backend
+    from silenv.rendering.fast import unsupported_reason
+
+    reason = unsupported_reason(scene)
+    if reason is None:
+        return "fast"
+    if reason not in _fallbacks_reported:
+        _fallbacks_reported.add(reason)
+        warnings.warn(f"scene {scene.name!r}: {reason}; rendering with the slower 'raycast' backend instead",
+                      BackendFallbackWarning, stacklevel=3)
+    return "raycast"
+
+
+def make_renderer(scene: Scene, backend: str = "auto", resolution: tuple[int, int] | str = (80, 60),
                   **options: Any) -> Renderer:
-    """A renderer of ``scene``'s cameras at ``resolution`` (W, H) with the named backend."""
-    try:
-        cls = _BACKENDS[backend]
-    except KeyError:
-        raise ValueError(f"unknown renderer backend {backend!r}; available: {available_backends()}") from None
-    return cls(scene, resolution, **options)
+    """A renderer of ``scene``'s cameras at ``resolution`` (W, H) with the named backend.
+
+    ``backend="auto"`` (the default) picks ``fast`` wherever it supports the scene, otherwise ``raycast``
+    with a warning that says why; see :func:`resolve_backend`.
+    """
+    return _BACKENDS[resolve_backend(scene, backend)](scene, resolution, **options)

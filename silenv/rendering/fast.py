@@ -9,6 +9,9 @@ counts every error measure needs without writing an image.
 Batches of at least ``parallel_units`` (pose, camera) images are spread over numba's threads
 (``threads``, default all cores); smaller ones run in the calling thread, which is cheaper for the
 one- and two-pose calls of a greedy search. Calls from several Python threads at once are serialised.
+A process forked after its parent ran numba's GNU OpenMP threads (vector-env workers started with
+``fork``) renders in its own thread only, since OpenMP cannot start threads there; its parallelism is
+the other worker processes.
 
 Compiled code is cached on disk by numba (next to the package, or in ``NUMBA_CACHE_DIR``); the first
 use in a fresh environment compiles for a few tens of seconds, later processes load it in well under
@@ -20,6 +23,7 @@ geoms in the silhouette, and camera-relative details the other backends do not h
 
 from __future__ import annotations
 
+import os
 import threading
 
 import mujoco
@@ -42,7 +46,20 @@ _TYPES = {
     int(mujoco.mjtGeom.mjGEOM_BOX): _raster.BOX,
     int(mujoco.mjtGeom.mjGEOM_MESH): _raster.MESH,
 }
-_LOCK = threading.Lock()  # numba's default thread pool must not be entered from two threads at once
+_LOCK = threading.Lock()  # numba's workqueue thread pool must not be entered from two threads at once
+_threads_started = False  # this process has launched numba's threads
+_serial_only = False  # this process was forked after its parent launched GNU OpenMP threads
+
+
+def _after_fork_in_child() -> None:
+    """GNU OpenMP (numba's usual layer on Linux) cannot start threads in a process forked after it ran."""
+    global _serial_only, _threads_started
+    if _threads_started and numba.threading_layer() == "omp":
+        _serial_only = True
+    _threads_started = False
+
+
+os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
 def unsupported_reason(scene: Scene) -> str | None:
@@ -137,10 +154,12 @@ class FastRenderer(Renderer):
         args = (gpos, gmat, self._gtype, self._gpar, self._gpart, self._gmesh, self._mesh_vert, self._mesh_face,
                 self._cam_r, self._cam_t, self._cam_lin, self._xn, self._yn, self._tiles, mode, tmask, weights,
                 counts, weighted, images, parts)
-        if self.threads > 1 and n * c >= self.parallel_units:
+        if self.threads > 1 and n * c >= self.parallel_units and not _serial_only:
+            global _threads_started
             with _LOCK:
                 if numba.get_num_threads() != self.threads:
                     numba.set_num_threads(self.threads)
+                _threads_started = True
                 _raster.render_parallel(*args)
         else:
             _raster.render_serial(*args)
