@@ -1,15 +1,34 @@
-"""Renderer benchmark: silhouettes per second and agreement with MuJoCo's renderer, side by side.
+"""The speed benchmark: every renderer backend side by side, agreement, tracking and env.step rates.
 
-For every backend x scene x resolution x camera count x batch size it renders the same random poses
-(``PoseSpace.sample``, seeded) and reports camera images per second, kinematics and pose mapping
-included, and the IoU of its silhouettes against the ``mujoco`` backend's on those poses.
+One run measures, on the same seeded random poses (``PoseSpace.sample``):
+
+- ``render`` records: camera images per second of every backend x scene x resolution x camera count x
+  batch size (kinematics and pose validation included), and the mean IoU against ``mujoco``;
+- ``agreement`` records: each backend against ``mujoco`` (mean and minimum IoU per pose) and against
+  ``raycast`` (differing pixels) over ``agreement_poses`` random poses per scene and resolution;
+- ``tracking`` records: frames per second of the paper's greedy search on the main job's setting
+  (hand, ``flexion``, 2 cameras, 80x60, 150 renders per frame, 60 frames, targets drawn beforehand);
+- ``env`` records: ``env.step`` calls per second of one env (hand, 2 cameras, 80x60) driven by the
+  greedy search through :class:`~silenv.policies.OptimizerPolicy`;
+- ``compile`` records: how long the first ``fast`` render took in this process and whether numba
+  loaded the compiled code from its disk cache; with ``cold_compile``, also ``import silenv`` and a
+  first render in a fresh process with an empty cache (the one-time compilation).
+
+:func:`check_targets` compares the records with the speed targets of the fast engine and says, for
+each, the figure reached.
 """
 
 from __future__ import annotations
 
+import os
+import platform
+import subprocess
+import sys
+import tempfile
 import time
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -17,27 +36,44 @@ from silenv.errors import iou
 from silenv.rendering import available_backends, make_renderer
 from silenv.scene import load_scene
 
-__all__ = ["BenchRecord", "run_benchmark", "format_table"]
+__all__ = ["BenchRecord", "run_benchmark", "check_targets", "format_report", "format_markdown", "machine",
+           "ENV_STEPS_BEFORE"]
 
 _REFERENCE = "mujoco"
+# env.step calls per second before the fast engine (commit aaefe96, raycast backend, the greedy search
+# through OptimizerPolicy, hand, 2 cameras, 80x60), measured on the development machine
+ENV_STEPS_BEFORE = 782.0
 
 
 @dataclass
 class BenchRecord:
+    """One measurement; which fields are filled depends on ``kind``."""
+
+    kind: str  # render | agreement | tracking | env | compile | machine
     backend: str
-    scene: str
-    width: int
-    height: int
-    cameras: int
-    batch: int
-    poses: int
-    seconds: float
-    silhouettes_per_s: float
-    iou_vs_mujoco: float | None
+    scene: str = ""
+    width: int = 0
+    height: int = 0
+    cameras: int = 0
+    batch: int = 0
+    poses: int = 0
+    seconds: float = 0.0
+    silhouettes_per_s: float | None = None
+    iou_vs_mujoco: float | None = None
+    iou_min_vs_mujoco: float | None = None
+    pixels_differing_from_raycast: int | None = None
+    tracking_fps: float | None = None
+    renders_per_frame: int | None = None
+    renders_used_per_frame: float | None = None
+    env_steps_per_s: float | None = None
+    first_call_s: float | None = None
+    cache: str | None = None
+    description: str | None = None
     error: str | None = None
 
-    def to_dict(self) -> dict:
-        return asdict(self)
+    def to_dict(self) -> dict[str, Any]:
+        """The measured fields (those left at None are left out)."""
+        return {k: v for k, v in asdict(self).items() if v is not None}
 
 
 def _time_renders(renderer, poses: np.ndarray, batch: int, min_seconds: float) -> tuple[np.ndarray, float, int]:
@@ -54,15 +90,60 @@ def _time_renders(renderer, poses: np.ndarray, batch: int, min_seconds: float) -
             return first, elapsed, rendered
 
 
-def run_benchmark(backends: Sequence[str] | None = None, scenes: Sequence[str] = ("hand", "body"),
-                  resolutions: Sequence[tuple[int, int]] = ((80, 60), (160, 120)),
-                  cameras: Sequence[int] = (1, 2, 3), batches: Sequence[int] = (1, 16), n_poses: int = 32,
-                  min_seconds: float = 0.5, seed: int = 0, progress=None) -> list[BenchRecord]:
-    """Measure every combination; a backend that fails to start yields records with ``error`` set."""
-    backends = list(backends or available_backends())
-    if _REFERENCE in backends:  # the reference goes first so the others can be compared with it
-        backends.remove(_REFERENCE)
-        backends.insert(0, _REFERENCE)
+_FIRST_RENDER = """
+import time
+start = time.perf_counter()
+import silenv
+scene = silenv.load_scene("hand", cameras=2)
+renderer = silenv.make_renderer(scene, "fast", (80, 60))
+renderer.render(scene.pose_space.default)
+renderer.render(scene.pose_space.sample(__import__("numpy").random.default_rng(0), 4))
+print(time.perf_counter() - start)
+"""
+
+
+def _cold_compile_record() -> BenchRecord:
+    """Time ``import silenv`` and a first ``fast`` render in a fresh process whose numba cache is empty."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        done = subprocess.run([sys.executable, "-c", _FIRST_RENDER], env=env, capture_output=True, text=True,
+                              check=False)
+    if done.returncode != 0:
+        return BenchRecord("compile", "fast", cache="empty", error=done.stderr.strip().splitlines()[-1])
+    return BenchRecord("compile", "fast", first_call_s=float(done.stdout.split()[-1]),
+                       cache="empty: import and compile in a fresh process")
+
+
+def machine() -> str:
+    """The CPU model, its core count and whether a GPU is visible to MuJoCo's EGL (for the report)."""
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            names = [line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")]
+        model = names[0] if names else model
+    except OSError:
+        pass
+    system = f"{platform.system()} {platform.release()}"
+    return f"{os.cpu_count()} cores, {model}, {system}, Python {platform.python_version()}"
+
+
+def _compile_record() -> BenchRecord:
+    """Time the first ``fast`` render of this process (numba compiles, or loads its disk cache)."""
+    from silenv.rendering import _raster
+
+    scene = load_scene("hand", cameras=2)
+    kernels = [_raster.render_serial, _raster.render_parallel]
+    misses = sum(sum(k.stats.cache_misses.values()) for k in kernels)
+    start = time.perf_counter()
+    renderer = make_renderer(scene, "fast", (80, 60))
+    renderer.render(scene.pose_space.default)
+    renderer.render(scene.pose_space.sample(np.random.default_rng(0), 4))
+    elapsed = time.perf_counter() - start
+    compiled = sum(sum(k.stats.cache_misses.values()) for k in kernels) > misses
+    return BenchRecord("compile", "fast", first_call_s=elapsed, cache="miss: compiled" if compiled else "hit: loaded")
+
+
+def _render_records(backends, scenes, resolutions, cameras, batches, n_poses, min_seconds, seed, step):
     records: list[BenchRecord] = []
     for scene_name in scenes:
         for n_cam in cameras:
@@ -72,13 +153,13 @@ def run_benchmark(backends: Sequence[str] | None = None, scenes: Sequence[str] =
                 reference = None
                 for backend in backends:
                     for batch in batches:
-                        rec = BenchRecord(backend, scene_name, width, height, n_cam, batch, 0, 0.0, 0.0, None)
+                        rec = BenchRecord("render", backend, scene_name, width, height, n_cam, batch)
                         try:
                             with make_renderer(scene, backend, (width, height)) as renderer:
                                 sils, elapsed, rendered = _time_renders(renderer, poses, batch, min_seconds)
                         except Exception as exc:  # a backend that cannot run here is reported, not fatal
                             rec.error = f"{type(exc).__name__}: {exc}"
-                            records.append(rec)
+                            records.append(step(rec))
                             continue
                         if backend == _REFERENCE and reference is None:
                             reference = sils
@@ -86,21 +167,272 @@ def run_benchmark(backends: Sequence[str] | None = None, scenes: Sequence[str] =
                         rec.silhouettes_per_s = rendered * n_cam / elapsed
                         if reference is not None:
                             rec.iou_vs_mujoco = float(np.mean(iou(sils, reference)))
-                        records.append(rec)
-                        if progress is not None:
-                            progress(rec)
+                        records.append(step(rec))
     return records
 
 
-def format_table(records: Sequence[BenchRecord]) -> str:
-    head = f"{'backend':<9} {'scene':<5} {'res':>8} {'cams':>4} {'batch':>5} {'sil/s':>9} {'IoU vs mujoco':>13}"
-    lines = [head, "-" * len(head)]
-    for r in records:
+def _agreement_records(backends, scenes, resolutions, n_poses, seed, step):
+    records: list[BenchRecord] = []
+    for scene_name in scenes:
+        scene = load_scene(scene_name, cameras=3)
+        poses = scene.pose_space.sample(np.random.default_rng(seed + 1), n_poses)
+        for width, height in resolutions:
+            try:
+                parts = {b: make_renderer(scene, b, (width, height)).render_parts(poses) for b in backends}
+            except Exception as exc:
+                records.append(step(BenchRecord("agreement", ",".join(backends), scene_name, width, height, 3,
+                                                error=f"{type(exc).__name__}: {exc}")))
+                continue
+            for backend in backends:
+                rec = BenchRecord("agreement", backend, scene_name, width, height, 3, poses=n_poses)
+                if _REFERENCE in parts:
+                    per_pose = iou(parts[backend] >= 0, parts[_REFERENCE] >= 0)
+                    rec.iou_vs_mujoco, rec.iou_min_vs_mujoco = float(per_pose.mean()), float(per_pose.min())
+                if "raycast" in parts:
+                    rec.pixels_differing_from_raycast = int(np.count_nonzero((parts[backend] >= 0)
+                                                                             != (parts["raycast"] >= 0)))
+                records.append(step(rec))
+    return records
+
+
+def _tracking_record(backend: str, frames: int) -> BenchRecord:
+    from silenv.sequences import make_sequence
+    from silenv.tracker import Tracker
+
+    renderer = make_renderer(load_scene("hand", cameras=2), backend, (80, 60))
+    sequence = make_sequence("flexion", renderer, frames=frames)
+    for i in range(frames):
+        sequence.target(i)  # the cameras' work, not the tracker's
+    tracker = Tracker(renderer, "hierarchical-greedy", renders_per_frame=150, preset="paper")
+    tracker.run(make_sequence("flexion", renderer, frames=2))  # warm-up
+    result = tracker.run(sequence)
+    return BenchRecord("tracking", backend, "hand", 80, 60, 2, poses=frames, seconds=result.wall_seconds,
+                       tracking_fps=frames / result.wall_seconds, renders_per_frame=150,
+                       renders_used_per_frame=float(result.renders.mean()))
+
+
+def _env_record(backend: str, min_seconds: float) -> BenchRecord:
+    from silenv.env import SilhouetteTrackingEnv
+    from silenv.policies import OptimizerPolicy
+
+    env = SilhouetteTrackingEnv(scene="hand", cameras=2, resolution=(80, 60), sequence="flexion", frames=60,
+                                backend=backend)
+    obs, info = env.reset(seed=0)
+    policy = OptimizerPolicy(env, "hierarchical-greedy")
+    steps, start = 0, time.perf_counter()
+    while True:
+        for _ in range(100):
+            obs, _, _, truncated, info = env.step(policy(obs, info))
+            if truncated:
+                obs, info = env.reset(seed=0)
+        steps += 100
+        elapsed = time.perf_counter() - start
+        if elapsed >= min_seconds:
+            env.close()
+            return BenchRecord("env", backend, "hand", 80, 60, 2, poses=steps, seconds=elapsed,
+                               env_steps_per_s=steps / elapsed)
+
+
+def run_benchmark(backends: Sequence[str] | None = None, scenes: Sequence[str] = ("hand", "body"),
+                  resolutions: Sequence[tuple[int, int]] = ((80, 60), (160, 120)),
+                  cameras: Sequence[int] = (1, 2, 3), batches: Sequence[int] = (1, 16, 64), n_poses: int = 64,
+                  min_seconds: float = 0.5, seed: int = 0, agreement_poses: int = 200, tracking_frames: int = 60,
+                  env_seconds: float = 2.0, cold_compile: bool = False,
+                  progress: Callable[[BenchRecord], None] | None = None) -> list[BenchRecord]:
+    """Measure everything listed in the module docstring; a backend that fails yields records with ``error``."""
+    backends = list(backends or available_backends())
+    if _REFERENCE in backends:  # the reference goes first so the others can be compared with it
+        backends.remove(_REFERENCE)
+        backends.insert(0, _REFERENCE)
+
+    def step(rec: BenchRecord) -> BenchRecord:
+        if progress is not None:
+            progress(rec)
+        return rec
+
+    records = [BenchRecord("machine", "", description=machine())]
+    if "fast" in backends:
+        records.append(step(_compile_record()))
+    if cold_compile and "fast" in backends:
+        records.append(step(_cold_compile_record()))
+    records += _render_records(backends, scenes, resolutions, cameras, batches, n_poses, min_seconds, seed, step)
+    if agreement_poses:
+        records += _agreement_records(backends, scenes, resolutions, agreement_poses, seed, step)
+    for backend in backends:
+        for measure in ((lambda b: _tracking_record(b, tracking_frames)) if tracking_frames else None,
+                        (lambda b: _env_record(b, env_seconds)) if env_seconds else None):
+            if measure is None:
+                continue
+            try:
+                records.append(step(measure(backend)))
+            except Exception as exc:
+                records.append(step(BenchRecord("tracking/env", backend, error=f"{type(exc).__name__}: {exc}")))
+    return records
+
+
+# --- targets -------------------------------------------------------------------------------------------
+@dataclass
+class Target:
+    """One target of the fast engine: what it asks, the figure reached (None if not measured), passed?"""
+
+    what: str
+    wanted: str
+    reached: float | None
+    passed: bool | None
+    unit: str = ""
+    detail: str = field(default="")
+
+    def reached_text(self) -> str:
+        if self.reached is None:
+            return "not measured"
+        if self.unit == "x":
+            return f"{self.reached:,.1f}x"
+        return f"{self.reached:,.0f} {self.unit}" if self.reached >= 100 else f"{self.reached:.4f} {self.unit}"
+
+
+def _best_rate(records, backend, scene, res, cams=None) -> float | None:
+    rates = [r.silhouettes_per_s for r in records if r.kind == "render" and r.backend == backend and r.scene == scene
+             and (r.width, r.height) == res and (cams is None or r.cameras == cams) and r.silhouettes_per_s]
+    return max(rates) if rates else None
+
+
+def check_targets(records: Sequence[BenchRecord]) -> list[Target]:
+    """The fast engine's targets, each with the figure these records reach."""
+    out: list[Target] = []
+
+    def add(what, wanted, reached, ok, unit, detail=""):
+        out.append(Target(what, wanted, reached, None if reached is None else bool(ok), unit, detail))
+
+    hand80 = _best_rate(records, "fast", "hand", (80, 60), 3)
+    add("fast, hand 80x60, 3 cameras, batched", ">= 100,000 images/s", hand80, hand80 and hand80 >= 100_000,
+        "images/s")
+    for other, factor in (("mujoco", 100), ("raycast", 50)):
+        rate = _best_rate(records, other, "hand", (80, 60), 3)
+        ratio = hand80 / rate if hand80 and rate else None
+        add(f"fast / {other}, hand 80x60, same run", f">= {factor}x", ratio, ratio and ratio >= factor, "x",
+            f"{other}: {rate:,.0f} images/s" if rate else "")
+    hand160 = _best_rate(records, "fast", "hand", (160, 120), 3)
+    add("fast, hand 160x120, 3 cameras, batched", ">= 30,000 images/s", hand160, hand160 and hand160 >= 30_000,
+        "images/s")
+    body80 = _best_rate(records, "fast", "body", (80, 60), 3)
+    ratio = body80 / hand80 if body80 and hand80 else None
+    add("fast, body / hand, 80x60", ">= 0.9x", ratio, ratio and ratio >= 0.9, "x",
+        f"body: {body80:,.0f} images/s" if body80 else "")
+    agreement = [r for r in records if r.kind == "agreement" and r.backend == "fast" and r.iou_vs_mujoco is not None]
+    for r in agreement:
+        add(f"fast vs mujoco IoU, {r.scene} {r.width}x{r.height}, {r.poses} poses", ">= 0.99 mean, >= 0.97 min",
+            r.iou_vs_mujoco, r.iou_vs_mujoco >= 0.99 and r.iou_min_vs_mujoco >= 0.97, "mean",
+            f"min {r.iou_min_vs_mujoco:.4f}; {r.pixels_differing_from_raycast} pixels differ from raycast")
+    tracking = [r for r in records if r.kind == "tracking" and r.backend == "fast"]
+    fps = tracking[0].tracking_fps if tracking else None
+    add("tracking, paper preset, hand, 2 cameras, 80x60, 150 renders/frame", ">= 100 frames/s", fps,
+        fps and fps >= 100, "frames/s")
+    env = [r for r in records if r.kind == "env" and r.backend == "fast"]
+    steps = env[0].env_steps_per_s if env else None
+    ratio = steps / ENV_STEPS_BEFORE if steps else None
+    add("env.step, hand, 2 cameras, 80x60 (vs before the fast engine)", ">= 10x", ratio, ratio and ratio >= 10, "x",
+        f"{steps:,.0f} steps/s vs {ENV_STEPS_BEFORE:,.0f}" if steps else "")
+    return out
+
+
+# --- text ----------------------------------------------------------------------------------------------
+def format_report(records: Sequence[BenchRecord]) -> str:
+    """Tables of the records, with each backend as a ratio of ``mujoco``'s rate, then the targets."""
+    lines: list[str] = []
+    compile_recs = [r for r in records if r.kind == "compile"]
+    for r in compile_recs:
+        if r.error:
+            lines.append(f"fast backend, first render with an empty numba cache failed: {r.error}")
+        else:
+            lines.append(f"fast backend, first render: {r.first_call_s:.2f} s (numba cache {r.cache})")
+    head = (f"{'backend':<8} {'scene':<5} {'res':>8} {'cams':>4} {'batch':>5} {'images/s':>10} {'x mujoco':>9} "
+            f"{'IoU vs mujoco':>13}")
+    lines += ["", head, "-" * len(head)]
+    renders = [r for r in records if r.kind == "render"]
+    for r in renders:
         res = f"{r.width}x{r.height}"
         if r.error:
-            lines.append(f"{r.backend:<9} {r.scene:<5} {res:>8} {r.cameras:>4} {r.batch:>5}   unavailable: {r.error}")
+            lines.append(f"{r.backend:<8} {r.scene:<5} {res:>8} {r.cameras:>4} {r.batch:>5}   unavailable: {r.error}")
             continue
+        ref = _best_rate(renders, _REFERENCE, r.scene, (r.width, r.height), r.cameras)
+        ratio = f"{r.silhouettes_per_s / ref:.1f}" if ref else "-"
         iou_text = "-" if r.iou_vs_mujoco is None else f"{r.iou_vs_mujoco:.4f}"
-        lines.append(f"{r.backend:<9} {r.scene:<5} {res:>8} {r.cameras:>4} {r.batch:>5} "
-                     f"{r.silhouettes_per_s:>9.0f} {iou_text:>13}")
+        lines.append(f"{r.backend:<8} {r.scene:<5} {res:>8} {r.cameras:>4} {r.batch:>5} "
+                     f"{r.silhouettes_per_s:>10,.0f} {ratio:>9} {iou_text:>13}")
+    agreement = [r for r in records if r.kind == "agreement"]
+    if agreement:
+        head = (f"{'backend':<8} {'scene':<5} {'res':>8} {'poses':>5} {'IoU mean':>9} {'IoU min':>8} "
+                f"{'px != raycast':>13}")
+        lines += ["", "agreement (3 cameras)", head, "-" * len(head)]
+        for r in agreement:
+            if r.error:
+                lines.append(f"{r.backend:<8} {r.scene:<5}   unavailable: {r.error}")
+                continue
+            mean = "-" if r.iou_vs_mujoco is None else f"{r.iou_vs_mujoco:.4f}"
+            low = "-" if r.iou_min_vs_mujoco is None else f"{r.iou_min_vs_mujoco:.4f}"
+            diff = "-" if r.pixels_differing_from_raycast is None else f"{r.pixels_differing_from_raycast}"
+            lines.append(f"{r.backend:<8} {r.scene:<5} {f'{r.width}x{r.height}':>8} {r.poses:>5} {mean:>9} {low:>8} "
+                         f"{diff:>13}")
+    loops = [r for r in records if r.kind in ("tracking", "env", "tracking/env")]
+    if loops:
+        lines += ["", "loops (hand, 2 cameras, 80x60)"]
+        for r in loops:
+            if r.error:
+                lines.append(f"  {r.backend:<8} unavailable: {r.error}")
+            elif r.kind == "tracking":
+                lines.append(f"  {r.backend:<8} tracking {r.tracking_fps:8.1f} frames/s  (paper preset, "
+                             f"{r.renders_used_per_frame:.1f} of {r.renders_per_frame} renders per frame used)")
+            else:
+                lines.append(f"  {r.backend:<8} env.step {r.env_steps_per_s:8,.0f} steps/s")
+    lines += ["", "targets"]
+    for t in check_targets(records):
+        mark = {True: "PASS", False: "MISS", None: "n/a "}[t.passed]
+        lines.append(f"  {mark} {t.what}: {t.reached_text()} (wanted {t.wanted}){'; ' + t.detail if t.detail else ''}")
     return "\n".join(lines)
+
+
+def format_markdown(records: Sequence[BenchRecord]) -> str:
+    """The README's speed section: rates per backend (3 cameras, best batch), agreement, loops and targets."""
+    renders = [r for r in records if r.kind == "render" and not r.error]
+    columns = sorted({(r.scene, r.width, r.height) for r in renders}, key=lambda k: (k[0] != "hand", k[0], k[1]))
+    backends = list(dict.fromkeys(r.backend for r in renders))
+    lines = []
+    machines = [r.description for r in records if r.kind == "machine"]
+    if machines:
+        lines += [f"Measured on: {machines[0]}.", ""]
+    lines.append("| backend | " + " | ".join(f"{s} {w}x{h}" for s, w, h in columns) + " |")
+    lines.append("| --- |" + " --- |" * len(columns))
+    for backend in backends:
+        cells = []
+        for scene, w, h in columns:
+            rate = _best_rate(renders, backend, scene, (w, h), 3)
+            ref = _best_rate(renders, _REFERENCE, scene, (w, h), 3)
+            ratio = f" ({rate / ref:,.0f}x)" if rate and ref and backend != _REFERENCE else ""
+            cells.append("-" if rate is None else f"{rate:,.0f}{ratio}")
+        lines.append(f"| `{backend}` | " + " | ".join(cells) + " |")
+    agreement = [r for r in records if r.kind == "agreement" and not r.error]
+    if agreement:
+        lines += ["", "| backend | scene | resolution | poses | IoU vs mujoco, mean | min | pixels differing from "
+                      "raycast |", "| --- | --- | --- | --- | --- | --- | --- |"]
+        for r in agreement:
+            if r.backend == _REFERENCE:
+                continue
+            lines.append(f"| `{r.backend}` | {r.scene} | {r.width}x{r.height} | {r.poses} | {r.iou_vs_mujoco:.4f} | "
+                         f"{r.iou_min_vs_mujoco:.4f} | {r.pixels_differing_from_raycast} of "
+                         f"{r.poses * 3 * r.width * r.height:,} |")
+    loops = {r.backend: r for r in records if r.kind == "tracking" and not r.error}
+    envs = {r.backend: r for r in records if r.kind == "env" and not r.error}
+    if loops or envs:
+        lines += ["", "| backend | tracking, frames/s | env.step, steps/s |", "| --- | --- | --- |"]
+        for backend in backends:
+            fps = f"{loops[backend].tracking_fps:,.1f}" if backend in loops else "-"
+            steps = f"{envs[backend].env_steps_per_s:,.0f}" if backend in envs else "-"
+            lines.append(f"| `{backend}` | {fps} | {steps} |")
+    lines += ["", "| target | wanted | reached |", "| --- | --- | --- |"]
+    for t in check_targets(records):
+        mark = {True: " (yes)", False: " (**no**)", None: ""}[t.passed]
+        lines.append(f"| {t.what} | {t.wanted} | {t.reached_text()}{mark} |")
+    compiles = [r for r in records if r.kind == "compile" and not r.error]
+    for r in compiles:
+        lines += ["", f"First `fast` render: {r.first_call_s:.2f} s (numba cache {r.cache})."]
+    return "\n".join(lines) + "\n"

@@ -64,24 +64,37 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from silenv.bench import format_table, run_benchmark
+    from tqdm.auto import tqdm
+
+    from silenv.bench import format_markdown, format_report, run_benchmark
     from silenv.rendering import parse_resolution
 
+    out = Path(args.json) if args.json else None
+    markdown = Path(args.markdown) if args.markdown else None
+    for flag, path in (("--json", out), ("--markdown", markdown)):
+        if path is not None:  # fail now, not after minutes of measuring
+            if path.is_dir():
+                raise ValueError(f"{flag} {path} is a folder; give a file name, e.g. {path / 'bench.json'}")
+            path.parent.mkdir(parents=True, exist_ok=True)
+    bar = tqdm(desc="benchmark", unit="measurement", disable=args.quiet)
     records = run_benchmark(
         backends=args.backends.split(",") if args.backends else None,
         scenes=args.scenes.split(","),
         resolutions=[parse_resolution(r) for r in args.resolutions.split(",")],
         cameras=[int(c) for c in args.cameras.split(",")],
         batches=[int(b) for b in args.batches.split(",")],
-        n_poses=args.poses, min_seconds=args.seconds, seed=args.seed,
-        progress=lambda r: print(f"  measured {r.backend} {r.scene} {r.width}x{r.height} x{r.cameras} "
-                                 f"batch {r.batch}", file=sys.stderr),
+        n_poses=args.poses, min_seconds=args.seconds, seed=args.seed, agreement_poses=args.agreement_poses,
+        tracking_frames=args.tracking_frames, env_seconds=args.env_seconds, cold_compile=args.cold_compile,
+        progress=lambda r: (bar.update(), bar.set_postfix_str(f"{r.kind} {r.backend} {r.scene}".strip())),
     )
-    print(format_table(records))
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps([r.to_dict() for r in records], indent=2))
-        print(f"wrote {args.json}")
+    bar.close()
+    print(format_report(records))
+    if out is not None:
+        out.write_text(json.dumps([r.to_dict() for r in records], indent=2) + "\n")
+        print(f"wrote {out}")
+    if markdown is not None:
+        markdown.write_text(format_markdown(records))
+        print(f"wrote {markdown}")
     return 0
 
 
@@ -125,16 +138,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="PNG file to write")
     p.set_defaults(func=_cmd_render)
 
-    p = sub.add_parser("bench", help="silhouettes per second of each renderer backend, side by side")
+    p = sub.add_parser("bench", help="speed of every renderer backend side by side, agreement, tracking and env.step "
+                                     "rates, and the fast engine's targets")
     p.add_argument("--backends", default="", help="comma-separated backends (default: all)")
     p.add_argument("--scenes", default="hand,body")
     p.add_argument("--resolutions", default="80x60,160x120")
     p.add_argument("--cameras", default="1,2,3")
-    p.add_argument("--batches", default="1,16", help="poses per render call")
-    p.add_argument("--poses", type=int, default=32, help="random poses per measurement")
+    p.add_argument("--batches", default="1,16,64", help="poses per render call")
+    p.add_argument("--poses", type=int, default=64, help="random poses per measurement")
     p.add_argument("--seconds", type=float, default=0.5, help="minimum timing per measurement")
+    p.add_argument("--agreement-poses", type=int, default=200, help="random poses compared across backends (0: skip)")
+    p.add_argument("--tracking-frames", type=int, default=60, help="frames of the tracking measurement (0: skip)")
+    p.add_argument("--env-seconds", type=float, default=2.0, help="duration of the env.step measurement (0: skip)")
+    p.add_argument("--cold-compile", action="store_true",
+                   help="also time the one-time compilation: a fresh process with an empty numba cache")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", help="also write the records to this JSON file")
+    p.add_argument("--markdown", help="also write the README's speed tables to this Markdown file")
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("track", help="track a synthetic sequence and write metrics, a plot and a video")
@@ -161,10 +182,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _announce_compilation() -> None:
+    from silenv.rendering.fast import needs_compilation
+
+    if needs_compilation():
+        print("silenv: compiling the 'fast' renderer for this machine (about 30 s on 2 cores, once; later runs load "
+              "it from numba's cache)", file=sys.stderr, flush=True)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    _announce_compilation()
     from silenv.cameras import CalibrationError
     from silenv.pose_space import PoseError
     from silenv.scene import SceneError

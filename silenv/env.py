@@ -108,6 +108,7 @@ class SilhouetteTrackingEnv(gym.Env):
             "budget_left": spaces.Box(0.0, 1.0, (1,), dtype=np.float32),
         })
         self._steps_in_frame = 0
+        self._target_image: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
 
     # --- gymnasium API ------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -158,9 +159,11 @@ class SilhouetteTrackingEnv(gym.Env):
     def _observation(self) -> dict[str, np.ndarray]:
         obj, s = self.session.objective, self.session
         space = self.observation_space["pose"]
+        if self._target_image[0] is not obj.target:  # the target changes once per frame
+            self._target_image = (obj.target, obj.target.view(np.uint8) * np.uint8(255))
         return {
-            "target": obj.target.astype(np.uint8) * 255,
-            "model": obj.silhouettes(s.pose).astype(np.uint8) * 255,
+            "target": self._target_image[1].copy(),
+            "model": obj.silhouettes(s.pose).view(np.uint8) * np.uint8(255),
             "pose": np.clip(s.pose.astype(np.float32), space.low, space.high),
             "budget_left": np.array([s.budget_left], dtype=np.float32),
         }

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from functools import cached_property
 from typing import ClassVar
 
 import cv2
@@ -77,17 +78,26 @@ class PixelCounts:
     target_area: np.ndarray
     weighted: np.ndarray | None = None
 
+    @cached_property
+    def total_area(self) -> np.ndarray:
+        """Model pixels per pose, all cameras, ``(B,)``."""
+        return self.area.sum(axis=1)
+
+    @cached_property
+    def total_inter(self) -> np.ndarray:
+        """Model-and-target pixels per pose, all cameras, ``(B,)``."""
+        return self.inter.sum(axis=1)
+
     @property
     def xor(self) -> np.ndarray:
         """Differing pixels per pose, summed over cameras, ``(B,)`` int64."""
-        return (self.target_area.sum() + self.area.sum(axis=1) - 2 * self.inter.sum(axis=1)).astype(np.int64)
+        return int(self.target_area.sum()) + self.total_area - 2 * self.total_inter
 
     @property
     def iou(self) -> np.ndarray:
         """IoU per pose over all cameras' pixels ``(B,)`` (1.0 when model and target are both empty)."""
-        inter = self.inter.sum(axis=1)
-        union = self.target_area.sum() + self.area.sum(axis=1) - inter
-        return np.where(union > 0, inter / np.maximum(union, 1), 1.0)
+        union = int(self.target_area.sum()) + self.total_area - self.total_inter
+        return np.where(union > 0, self.total_inter / np.maximum(union, 1), 1.0)
 
     def __getitem__(self, rows) -> PixelCounts:
         return PixelCounts(self.area[rows], self.inter[rows], self.target_area,

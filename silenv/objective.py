@@ -57,6 +57,7 @@ class Objective:
         self.best_pose: np.ndarray | None = None
         self.best_error = np.inf
         self._best_key: bytes | None = None
+        self._last_lookup: tuple[bytes, bytes] = (b"", b"")
 
     # --- frames ------------------------------------------------------------------------------------------
     def set_target(self, target: np.ndarray, carry: np.ndarray | None = None) -> None:
@@ -159,7 +160,7 @@ class Objective:
         """Render and score poses (not counted here), and remember them."""
         counts, images = self.renderer.count(poses, self._prepared, images=keep)
         errors = self.measure.from_counts(counts, self._prepared)
-        area, inter = counts.area.sum(axis=1).tolist(), counts.inter.sum(axis=1).tolist()
+        area, inter = counts.total_area.tolist(), counts.total_inter.tolist()
         if self.renders_per_frame is None and len(self._cache) + len(keys) > _UNBUDGETED_CACHE:
             best = self._cache.get(self._best_key) if self._best_key is not None else None
             self._cache.clear()  # no budget bounds it: forget all but the best pose
@@ -180,7 +181,11 @@ class Objective:
 
     # --- what is known of evaluated poses ----------------------------------------------------------------
     def _entry(self, pose: np.ndarray) -> tuple[bytes, tuple[np.ndarray, float, int, int]]:
-        key = _keys(np.asarray(pose, dtype=np.float64)[None])[0]
+        pose = np.asarray(pose, dtype=np.float64)
+        raw = pose.tobytes()
+        if raw != self._last_lookup[0]:  # callers ask about one pose several times in a row
+            self._last_lookup = (raw, _keys(pose[None])[0])
+        key = self._last_lookup[1]
         try:
             return key, self._cache[key]
         except KeyError:

@@ -36,7 +36,7 @@ from silenv.rendering import _raster
 from silenv.rendering.base import Renderer, register_backend
 from silenv.scene import Scene
 
-__all__ = ["FastRenderer", "unsupported_reason"]
+__all__ = ["FastRenderer", "unsupported_reason", "needs_compilation"]
 
 _TYPES = {
     int(mujoco.mjtGeom.mjGEOM_SPHERE): _raster.SPHERE,
@@ -60,6 +60,19 @@ def _after_fork_in_child() -> None:
 
 
 os.register_at_fork(after_in_child=_after_fork_in_child)
+
+
+def needs_compilation() -> bool:
+    """Whether the first ``fast`` render of this process will compile (numba has no usable disk cache).
+
+    Only for telling people about the wait: it reads numba's cache index through private attributes and
+    answers False when it cannot tell.
+    """
+    try:
+        return all(not kernel._cache._cache_file._load_index()
+                   for kernel in (_raster.render_serial, _raster.render_parallel))
+    except Exception:  # numba's internals moved: say nothing rather than fail
+        return False
 
 
 def unsupported_reason(scene: Scene) -> str | None:
