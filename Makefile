@@ -25,7 +25,7 @@ lint: $(BIN)/activate
 	$(BIN)/ruff check silenv optimizers tests experiments
 
 bench: $(BIN)/activate
-	$(BIN)/python experiments/bench_renderers.py --json runs/bench.json
+	$(BIN)/python experiments/bench_renderers.py --json runs/bench.json --markdown runs/bench.md
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -1,6 +1,7 @@
-"""Benchmark the silhouette renderers: ``python experiments/bench_renderers.py [--json FILE]``.
+"""Benchmark the renderers and the loops around them: ``python experiments/bench_renderers.py [--json FILE]``.
 
-The same measurement as ``silenv bench`` (all its options apply); kept here with the other studies.
+The same measurement as ``silenv bench`` (all its options apply; ``--markdown FILE`` writes the README's
+speed tables); kept here with the other studies. ``make bench`` runs it into ``runs/``.
 """
 
 import sys

@@ -3,13 +3,14 @@
 One run measures, on the same seeded random poses (``PoseSpace.sample``):
 
 - ``render`` records: camera images per second of every backend x scene x resolution x camera count x
-  batch size (kinematics and pose validation included), and the mean IoU against ``mujoco``;
+  batch size (kinematics and pose validation included; the fastest of repeated passes over the poses),
+  and the mean IoU against ``mujoco``;
 - ``agreement`` records: each backend against ``mujoco`` (mean and minimum IoU per pose) and against
   ``raycast`` (differing pixels) over ``agreement_poses`` random poses per scene and resolution;
 - ``tracking`` records: frames per second of the paper's greedy search on the main job's setting
   (hand, ``flexion``, 2 cameras, 80x60, 150 renders per frame, 60 frames, targets drawn beforehand);
 - ``env`` records: ``env.step`` calls per second of one env (hand, 2 cameras, 80x60) driven by the
-  greedy search through :class:`~silenv.policies.OptimizerPolicy`;
+  greedy search through :class:`~silenv.policies.OptimizerPolicy` (the fastest window of 200 steps);
 - ``compile`` records: how long the first ``fast`` render took in this process and whether numba
   loaded the compiled code from its disk cache; with ``cold_compile``, also ``import silenv`` and a
   first render in a fresh process with an empty cache (the one-time compilation).
@@ -77,17 +78,21 @@ class BenchRecord:
 
 
 def _time_renders(renderer, poses: np.ndarray, batch: int, min_seconds: float) -> tuple[np.ndarray, float, int]:
-    """Render ``poses`` in calls of ``batch``, repeating until ``min_seconds``; returns the first pass too."""
+    """Render ``poses`` in calls of ``batch``, pass after pass until ``min_seconds``.
+
+    Returns the first pass's silhouettes and the time and pose count of the fastest pass: on a shared
+    machine the fastest pass is the rate the code can reach, the others also measure the neighbours.
+    """
     renderer.render(poses[:batch])  # warm-up: contexts, threads, caches
     first = np.concatenate([renderer.render(poses[i : i + batch]) for i in range(0, len(poses), batch)])
-    start, rendered = time.perf_counter(), 0
+    start, best = time.perf_counter(), np.inf
     while True:
+        begin = time.perf_counter()
         for i in range(0, len(poses), batch):
             renderer.render(poses[i : i + batch])
-        rendered += len(poses)
-        elapsed = time.perf_counter() - start
-        if elapsed >= min_seconds:
-            return first, elapsed, rendered
+        best = min(best, time.perf_counter() - begin)
+        if time.perf_counter() - start >= min_seconds:
+            return first, best, len(poses)
 
 
 _FIRST_RENDER = """
@@ -219,18 +224,18 @@ def _env_record(backend: str, min_seconds: float) -> BenchRecord:
                                 backend=backend)
     obs, info = env.reset(seed=0)
     policy = OptimizerPolicy(env, "hierarchical-greedy")
-    steps, start = 0, time.perf_counter()
-    while True:
-        for _ in range(100):
+    window, best, start = 200, np.inf, time.perf_counter()
+    while True:  # the fastest window of steps, as for renders
+        begin = time.perf_counter()
+        for _ in range(window):
             obs, _, _, truncated, info = env.step(policy(obs, info))
             if truncated:
                 obs, info = env.reset(seed=0)
-        steps += 100
-        elapsed = time.perf_counter() - start
-        if elapsed >= min_seconds:
+        best = min(best, time.perf_counter() - begin)
+        if time.perf_counter() - start >= min_seconds:
             env.close()
-            return BenchRecord("env", backend, "hand", 80, 60, 2, poses=steps, seconds=elapsed,
-                               env_steps_per_s=steps / elapsed)
+            return BenchRecord("env", backend, "hand", 80, 60, 2, poses=window, seconds=best,
+                               env_steps_per_s=window / best)
 
 
 def run_benchmark(backends: Sequence[str] | None = None, scenes: Sequence[str] = ("hand", "body"),
@@ -417,9 +422,11 @@ def format_markdown(records: Sequence[BenchRecord]) -> str:
         for r in agreement:
             if r.backend == _REFERENCE:
                 continue
-            lines.append(f"| `{r.backend}` | {r.scene} | {r.width}x{r.height} | {r.poses} | {r.iou_vs_mujoco:.4f} | "
-                         f"{r.iou_min_vs_mujoco:.4f} | {r.pixels_differing_from_raycast} of "
-                         f"{r.poses * 3 * r.width * r.height:,} |")
+            mean, low = (("-", "-") if r.iou_vs_mujoco is None else
+                         (f"{r.iou_vs_mujoco:.4f}", f"{r.iou_min_vs_mujoco:.4f}"))
+            diff = ("-" if r.pixels_differing_from_raycast is None else
+                    f"{r.pixels_differing_from_raycast} of {r.poses * 3 * r.width * r.height:,}")
+            lines.append(f"| `{r.backend}` | {r.scene} | {r.width}x{r.height} | {r.poses} | {mean} | {low} | {diff} |")
     loops = {r.backend: r for r in records if r.kind == "tracking" and not r.error}
     envs = {r.backend: r for r in records if r.kind == "env" and not r.error}
     if loops or envs:

@@ -158,13 +158,12 @@ class SilhouetteTrackingEnv(gym.Env):
     # --- helpers ------------------------------------------------------------------------------------------
     def _observation(self) -> dict[str, np.ndarray]:
         obj, s = self.session.objective, self.session
-        space = self.observation_space["pose"]
         if self._target_image[0] is not obj.target:  # the target changes once per frame
             self._target_image = (obj.target, obj.target.view(np.uint8) * np.uint8(255))
         return {
             "target": self._target_image[1].copy(),
             "model": obj.silhouettes(s.pose).view(np.uint8) * np.uint8(255),
-            "pose": np.clip(s.pose.astype(np.float32), space.low, space.high),
+            "pose": s.pose.astype(np.float32),  # inside the bounds, which float32 rounding keeps in order
             "budget_left": np.array([s.budget_left], dtype=np.float32),
         }
 

@@ -59,6 +59,11 @@ class Target:
     weights: np.ndarray | None = None
     offset: float = 0.0
 
+    @cached_property
+    def total_area(self) -> int:
+        """Target pixels over all cameras."""
+        return int(self.area.sum())
+
     @classmethod
     def of(cls, mask: np.ndarray, weights: np.ndarray | None = None, offset: float = 0.0) -> Target:
         mask = np.ascontiguousarray(mask, dtype=bool)
@@ -79,6 +84,10 @@ class PixelCounts:
     weighted: np.ndarray | None = None
 
     @cached_property
+    def _target_total(self) -> int:
+        return int(self.target_area.sum())
+
+    @cached_property
     def total_area(self) -> np.ndarray:
         """Model pixels per pose, all cameras, ``(B,)``."""
         return self.area.sum(axis=1)
@@ -91,12 +100,12 @@ class PixelCounts:
     @property
     def xor(self) -> np.ndarray:
         """Differing pixels per pose, summed over cameras, ``(B,)`` int64."""
-        return int(self.target_area.sum()) + self.total_area - 2 * self.total_inter
+        return self._target_total + self.total_area - 2 * self.total_inter
 
     @property
     def iou(self) -> np.ndarray:
         """IoU per pose over all cameras' pixels ``(B,)`` (1.0 when model and target are both empty)."""
-        union = int(self.target_area.sum()) + self.total_area - self.total_inter
+        union = self._target_total + self.total_area - self.total_inter
         return np.where(union > 0, self.total_inter / np.maximum(union, 1), 1.0)
 
     def __getitem__(self, rows) -> PixelCounts:
@@ -148,7 +157,7 @@ class NormalizedError(ErrorMeasure):
     name = "normalized"
 
     def from_counts(self, counts: PixelCounts, prepared: Target) -> np.ndarray:
-        return counts.xor / max(int(prepared.area.sum()), 1)
+        return counts.xor / max(prepared.total_area, 1)
 
 
 class IouError(ErrorMeasure):

@@ -78,7 +78,7 @@ class Objective:
                 carried = carry
         self.target = target.astype(bool, copy=False)
         self._prepared = self.measure.prepare(self.target)
-        self._target_area = int(self._prepared.area.sum())
+        self._target_area = self._prepared.total_area
         self._cache = {}
         self._images = {}
         self.renders_used = 0

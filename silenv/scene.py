@@ -62,10 +62,11 @@ class Scene:
             if model.body(b).name and np.any(model.geom_bodyid == b)
         }
         self.shape = ShapeParameters(model, segments)
-        self.kinematics = Kinematics(model, shape=self.shape)
         self.sequences: dict[str, Any] = dict(description.get("sequences", {}))
         self._data = mujoco.MjData(model)
         self._init_parts()
+        # the compiled kinematics every renderer poses batches with: the silhouette geoms' world frames
+        self.kinematics = Kinematics(model, geoms=np.flatnonzero(self.silhouette_geoms), shape=self.shape)
         self._rig = self._default_rig()
         self.cameras: CameraRig = self._rig
 

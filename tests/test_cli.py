@@ -25,12 +25,14 @@ def test_render_with_offsets_and_parts(tmp_path):
 def test_bench_prints_and_writes_records(tmp_path, capsys):
     path = tmp_path / "bench.json"
     assert main(["bench", "--backends", "raycast", "--scenes", "hand", "--resolutions", "80x60", "--cameras", "1",
-                 "--batches", "4", "--poses", "4", "--seconds", "0.05", "--json", str(path)]) == 0
-    assert "sil/s" in capsys.readouterr().out
-    (rec,) = json.loads(path.read_text())
-    for key in ("backend", "scene", "width", "height", "cameras", "batch", "silhouettes_per_s", "iou_vs_mujoco"):
+                 "--batches", "4", "--poses", "4", "--seconds", "0.05", "--agreement-poses", "0",
+                 "--tracking-frames", "0", "--env-seconds", "0", "--quiet", "--json", str(path)]) == 0
+    assert "images/s" in capsys.readouterr().out
+    machine, rec = json.loads(path.read_text())
+    assert machine["kind"] == "machine" and "cores" in machine["description"]
+    for key in ("kind", "backend", "scene", "width", "height", "cameras", "batch", "silhouettes_per_s"):
         assert key in rec
-    assert rec["silhouettes_per_s"] > 0 and rec["batch"] == 4
+    assert rec["silhouettes_per_s"] > 0 and rec["batch"] == 4 and "iou_vs_mujoco" not in rec  # no mujoco here
 
 
 def test_bad_input_exits_with_a_message(tmp_path, capsys):

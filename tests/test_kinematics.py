@@ -37,13 +37,16 @@ def test_compiled_qpos_and_geom_frames_equal_mujoco(name, rng):
     poses = space.sample(rng, 40, spread=0.5)
     qpos = space.to_qpos(poses)
     np.testing.assert_array_equal(qpos, _reference_qpos(space, poses))
-    frames = scene.kinematics.frames(qpos)
+    every = Kinematics(scene.model).frames(qpos)  # all geoms, static ones too
+    silhouette = scene.kinematics.frames(qpos)  # what renderers get: the silhouette geoms
+    np.testing.assert_array_equal(silhouette.geoms, np.flatnonzero(scene.silhouette_geoms))
     data = mujoco.MjData(scene.model)
     for b in range(len(poses)):
         data.qpos[:] = qpos[b]
         mujoco.mj_kinematics(scene.model, data)
-        np.testing.assert_allclose(frames.pos[b], data.geom_xpos, atol=1e-12)
-        np.testing.assert_allclose(frames.mat[b].reshape(-1, 9), data.geom_xmat, atol=1e-12)
+        np.testing.assert_allclose(every.pos[b], data.geom_xpos, atol=1e-12)
+        np.testing.assert_allclose(every.mat[b].reshape(-1, 9), data.geom_xmat, atol=1e-12)
+        np.testing.assert_allclose(silhouette.pos[b], data.geom_xpos[silhouette.geoms], atol=1e-12)
 
 
 def test_mixed_model_has_ball_slide_and_coupled_joints():

@@ -106,7 +106,7 @@ class FastRenderer(Renderer):
             raise ValueError(f"parallel_units must be at least 1, got {parallel_units}")
         self.parallel_units = int(parallel_units)
         self._pack_cameras()
-        self._geoms = np.flatnonzero(scene.silhouette_geoms)
+        self._geoms = scene.kinematics.geoms
         self._version: int | None = None
         self._no_weights = np.empty((0, 1, 1), dtype=np.float32)
         self._no_target = np.empty((self.n_cameras, 1, 1), dtype=np.uint8)
@@ -152,9 +152,9 @@ class FastRenderer(Renderer):
         if self._version != self.scene.shape.version:
             self._pack_geoms()
         n, (c, h, w) = len(frames), self.shape
-        sel = np.searchsorted(frames.geoms, self._geoms)  # frames cover every geom; keep the silhouette ones
-        gpos = np.ascontiguousarray(frames.pos[:, sel])
-        gmat = np.ascontiguousarray(frames.mat[:, sel])
+        if frames.geoms is not self._geoms and not np.array_equal(frames.geoms, self._geoms):
+            raise ValueError("frames must hold the scene's silhouette geoms (Scene.kinematics poses them)")
+        gpos, gmat = frames.pos, frames.mat
         counts = np.zeros((n, c, 2), dtype=np.int64)
         weighted = np.zeros((n, c))
         images = np.empty((n, c, h, w) if mode == _raster.MASK else (1, 1, 1, 1), dtype=np.uint8)
