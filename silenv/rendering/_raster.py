@@ -199,8 +199,10 @@ def _primitive(typ, s0, s1, s2, m, xc, yc, tc, ob, front, mode, part, rects, n_r
 
     ``m`` ``(3, 3)`` maps camera-frame directions ``(x/z, y/z, 1)`` to the geom's frame (for spheres and
     ellipsoids also divided by the semi-axes); ``xc, yc, tc, ob`` place the rays' origins (see :func:`_ray`).
-    Pixel loops index with unsigned integers (no negative-index checks,
-    no array views), so they vectorise.
+    Pixel loops index with unsigned integers (no negative-index checks, no array views), so they vectorise.
+    The loops are written out once per primitive type and mode on purpose: a type switch inside a pixel
+    loop stops LLVM vectorising it, and one shared loop with a switch made even the other loops of this
+    function 1.5-2x slower (measured).
     """
     r2 = s0 * s0
     tmin = -tc
