@@ -20,7 +20,8 @@ import numpy as np
 __all__ = ["Problem", "Optimizer", "SequentialOptimizer", "OptionError"]
 
 
-_TELL_TOLERANCE = 1e-9  # how far a told candidate may be from the asked one (a driver's rounding)
+# how far a told candidate may be from the asked one, as np.allclose: a driver may have rounded it
+_TELL_ATOL, _TELL_RTOL = 1e-9, 1e-5
 
 
 class OptionError(ValueError):
@@ -137,8 +138,10 @@ class Optimizer(ABC):
         X = X[None] if X.ndim == 1 else X
         f = np.asarray(f, dtype=np.float64).reshape(-1)
         k = X.shape[0]
+        asked = self._pending[:k]
         if (f.shape != (k,) or k > self._pending.shape[0] or X.shape[1:] != self._pending.shape[1:]
-                or (k and np.abs(X - self._pending[:k]).max() > _TELL_TOLERANCE)):
+                or not (np.array_equal(X, asked)
+                        or np.all(np.abs(X - asked) <= _TELL_ATOL + _TELL_RTOL * np.abs(asked)))):
             raise ValueError(
                 f"{self.name}: tell() must get the asked candidates (or a leading part of them) and one error each"
             )

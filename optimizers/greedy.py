@@ -15,6 +15,9 @@ tries the pose extrapolated from the last two frame starts.
 
 from __future__ import annotations
 
+from collections.abc import Generator
+from typing import Any
+
 import numpy as np
 
 from optimizers.base import OptionError, Problem, Search, SequentialOptimizer, check_positive
@@ -80,7 +83,8 @@ class HierarchicalGreedy(SequentialOptimizer):
             elif not o["restart"]:
                 return
 
-    def _descend(self, x: np.ndarray, fx: float, i: int, step: float):
+    def _descend(self, x: np.ndarray, fx: float, i: int,
+                 step: float) -> Generator[np.ndarray, Any, tuple[bool, np.ndarray, float]]:
         """Probe DOF ``i`` both ways, then keep moving the better way while the error falls.
 
         With ``probe="both"`` the two probes are asked for as one batch (a renderer draws them in one

@@ -245,6 +245,24 @@ def run_benchmark(backends: Sequence[str] | None = None, scenes: Sequence[str] =
                   env_seconds: float = 2.0, cold_compile: bool = False,
                   progress: Callable[[BenchRecord], None] | None = None) -> list[BenchRecord]:
     """Measure everything listed in the module docstring; a backend that fails yields records with ``error``."""
+    # names as the CLI's flags, then the keyword: the same message serves both doors
+    for name, values in (("--batches (batches)", batches), ("--cameras (cameras)", cameras)):
+        if not values or any(int(v) != v or v < 1 for v in values):
+            raise ValueError(f"{name} must be whole numbers of at least 1, got {list(values)}")
+    for name, value, least in (("--poses (n_poses)", n_poses, 1), ("--agreement-poses (agreement_poses)",
+                                                                    agreement_poses, 0),
+                               ("--tracking-frames (tracking_frames)", tracking_frames, 0)):
+        if int(value) != value or value < least:
+            skip = " (0 skips that measurement)" if least == 0 else ""
+            raise ValueError(f"{name} must be a whole number of at least {least}{skip}, got {value}")
+    if not (np.isfinite(min_seconds) and min_seconds > 0):
+        raise ValueError(f"--seconds (min_seconds) must be a finite number of seconds above 0, got {min_seconds}")
+    if not (np.isfinite(env_seconds) and env_seconds >= 0):
+        raise ValueError(f"--env-seconds (env_seconds) must be a finite number of seconds, 0 to skip, got "
+                         f"{env_seconds}")
+    unknown = sorted(set(backends or ()) - set(available_backends()))
+    if unknown:
+        raise ValueError(f"unknown backend(s) {unknown}; available: {available_backends()}")
     backends = list(backends or available_backends())
     if _REFERENCE in backends:  # the reference goes first so the others can be compared with it
         backends.remove(_REFERENCE)
@@ -277,7 +295,7 @@ def run_benchmark(backends: Sequence[str] | None = None, scenes: Sequence[str] =
 
 # --- targets -------------------------------------------------------------------------------------------
 @dataclass
-class Target:
+class SpeedTarget:
     """One target of the fast engine: what it asks, the figure reached (None if not measured), passed?"""
 
     what: str
@@ -301,12 +319,12 @@ def _best_rate(records, backend, scene, res, cams=None) -> float | None:
     return max(rates) if rates else None
 
 
-def check_targets(records: Sequence[BenchRecord]) -> list[Target]:
+def check_targets(records: Sequence[BenchRecord]) -> list[SpeedTarget]:
     """The fast engine's targets, each with the figure these records reach."""
-    out: list[Target] = []
+    out: list[SpeedTarget] = []
 
-    def add(what, wanted, reached, ok, unit, detail=""):
-        out.append(Target(what, wanted, reached, None if reached is None else bool(ok), unit, detail))
+    def add(what: str, wanted: str, reached: float | None, ok: object, unit: str, detail: str = "") -> None:
+        out.append(SpeedTarget(what, wanted, reached, None if reached is None else bool(ok), unit, detail))
 
     hand80 = _best_rate(records, "fast", "hand", (80, 60), 3)
     add("fast, hand 80x60, 3 cameras, batched", ">= 100,000 images/s", hand80, hand80 and hand80 >= 100_000,
@@ -332,11 +350,12 @@ def check_targets(records: Sequence[BenchRecord]) -> list[Target]:
     fps = tracking[0].tracking_fps if tracking else None
     add("tracking, paper preset, hand, 2 cameras, 80x60, 150 renders/frame", ">= 100 frames/s", fps,
         fps and fps >= 100, "frames/s")
-    env = [r for r in records if r.kind == "env" and r.backend == "fast"]
-    steps = env[0].env_steps_per_s if env else None
+    env = {r.backend: r.env_steps_per_s for r in records if r.kind == "env" and r.env_steps_per_s}
+    steps = env.get("fast")
     ratio = steps / ENV_STEPS_BEFORE if steps else None
+    same_run = f"; {steps / env['raycast']:.1f}x raycast in this run" if steps and "raycast" in env else ""
     add("env.step, hand, 2 cameras, 80x60 (vs before the fast engine)", ">= 10x", ratio, ratio and ratio >= 10, "x",
-        f"{steps:,.0f} steps/s vs {ENV_STEPS_BEFORE:,.0f}" if steps else "")
+        f"{steps:,.0f} steps/s vs {ENV_STEPS_BEFORE:,.0f} on the development machine{same_run}" if steps else "")
     return out
 
 

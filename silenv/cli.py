@@ -182,10 +182,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _announce_compilation() -> None:
+def _announce_compilation(args: argparse.Namespace) -> None:
+    """Say so before the first run's compilation of the fast backend, when this command will use it."""
+    if args.command == "bench":
+        uses_fast = not args.backends or "fast" in args.backends.split(",")
+    else:
+        uses_fast = args.backend in ("auto", "fast")
     from silenv.rendering.fast import needs_compilation
 
-    if needs_compilation():
+    if uses_fast and needs_compilation():
         print("silenv: compiling the 'fast' renderer for this machine (about 30 s on 2 cores, once; later runs load "
               "it from numba's cache)", file=sys.stderr, flush=True)
 
@@ -194,7 +199,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    _announce_compilation()
+    _announce_compilation(args)
     from silenv.cameras import CalibrationError
     from silenv.pose_space import PoseError
     from silenv.scene import SceneError

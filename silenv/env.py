@@ -163,7 +163,7 @@ class SilhouetteTrackingEnv(gym.Env):
         return {
             "target": self._target_image[1].copy(),
             "model": obj.silhouettes(s.pose).view(np.uint8) * np.uint8(255),
-            "pose": s.pose.astype(np.float32),  # inside the bounds, which float32 rounding keeps in order
+            "pose": s.pose.astype(np.float32),  # the session keeps it in bounds; float32 rounding keeps order
             "budget_left": np.array([s.budget_left], dtype=np.float32),
         }
 

@@ -15,22 +15,35 @@ needs, so a renderer that counts inside its kernel (the ``fast`` backend) never 
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from functools import cached_property
 from typing import ClassVar
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = ["ErrorMeasure", "Target", "PixelCounts", "count_pixels", "make_error", "available_errors", "xor_count",
-           "iou"]
+           "iou", "xor_from_counts", "iou_from_counts"]
+
+
+def xor_from_counts(target_area: ArrayLike, area: ArrayLike, inter: ArrayLike) -> np.ndarray:
+    """Differing pixels from the target's pixels, the model's pixels and their overlap (the one definition)."""
+    return np.asarray(target_area) + np.asarray(area) - 2 * np.asarray(inter)
+
+
+def iou_from_counts(target_area: ArrayLike, area: ArrayLike, inter: ArrayLike) -> np.ndarray:
+    """Intersection over union from the same counts; 1.0 when model and target are both empty."""
+    inter = np.asarray(inter)
+    union = np.asarray(target_area) + np.asarray(area) - inter
+    return np.where(union > 0, inter / np.maximum(union, 1), 1.0)
 
 
 def xor_count(models: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Differing pixels per pose, summed over cameras: ``(B, C, H, W), (C, H, W) -> (B,)`` int64."""
-    diff = np.not_equal(models, target[None])
-    return np.count_nonzero(diff.reshape(diff.shape[0], -1), axis=1).astype(np.int64)
+    m = models.reshape(models.shape[0], -1)
+    t = target.reshape(1, -1)
+    return xor_from_counts(np.count_nonzero(t), np.count_nonzero(m, axis=1), np.count_nonzero(m & t, axis=1))
 
 
 def iou(models: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -40,9 +53,7 @@ def iou(models: np.ndarray, target: np.ndarray) -> np.ndarray:
     """
     m = models.reshape(models.shape[0], -1)
     t = target.reshape(-1 if target.ndim == models.ndim else 1, m.shape[1])
-    inter = np.count_nonzero(m & t, axis=1)
-    union = np.count_nonzero(m | t, axis=1)
-    return np.where(union > 0, inter / np.maximum(union, 1), 1.0)
+    return iou_from_counts(np.count_nonzero(t, axis=1), np.count_nonzero(m, axis=1), np.count_nonzero(m & t, axis=1))
 
 
 @dataclass(frozen=True)
@@ -64,9 +75,26 @@ class Target:
         """Target pixels over all cameras."""
         return int(self.area.sum())
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.mask, np.ndarray) or self.mask.dtype != bool or self.mask.ndim != 3:
+            raise ValueError(f"a Target's mask must be a bool array (cameras, H, W), got "
+                             f"{getattr(self.mask, 'dtype', type(self.mask))} {np.shape(self.mask)}; build one "
+                             "with Target.of(mask) or ErrorMeasure.prepare(mask)")
+        if not self.mask.flags.c_contiguous:
+            raise ValueError("a Target's mask must be C-contiguous; build one with Target.of(mask)")
+        if np.shape(self.area) != self.mask.shape[:1]:
+            raise ValueError(f"a Target's area must hold one count per camera, shape {self.mask.shape[:1]}")
+        if self.weights is not None and (self.weights.shape != self.mask.shape or self.weights.dtype != np.float32
+                                         or not self.weights.flags.c_contiguous):
+            raise ValueError(f"a Target's weights must be a C-contiguous float32 array of the mask's shape "
+                             f"{self.mask.shape}, got {self.weights.dtype} {self.weights.shape}")
+
     @classmethod
     def of(cls, mask: np.ndarray, weights: np.ndarray | None = None, offset: float = 0.0) -> Target:
-        mask = np.ascontiguousarray(mask, dtype=bool)
+        """A target from silhouettes ``(C, H, W)`` (anything non-zero is foreground) and optional weights."""
+        mask = np.ascontiguousarray(np.asarray(mask) != 0)
+        if mask.ndim != 3:
+            raise ValueError(f"target silhouettes must be (cameras, H, W), got shape {mask.shape}")
         area = np.count_nonzero(mask.reshape(mask.shape[0], -1), axis=1).astype(np.int64)
         if weights is not None:
             weights = np.ascontiguousarray(weights, dtype=np.float32)
@@ -100,17 +128,12 @@ class PixelCounts:
     @property
     def xor(self) -> np.ndarray:
         """Differing pixels per pose, summed over cameras, ``(B,)`` int64."""
-        return self._target_total + self.total_area - 2 * self.total_inter
+        return xor_from_counts(self._target_total, self.total_area, self.total_inter)
 
     @property
     def iou(self) -> np.ndarray:
         """IoU per pose over all cameras' pixels ``(B,)`` (1.0 when model and target are both empty)."""
-        union = self._target_total + self.total_area - self.total_inter
-        return np.where(union > 0, self.total_inter / np.maximum(union, 1), 1.0)
-
-    def __getitem__(self, rows) -> PixelCounts:
-        return PixelCounts(self.area[rows], self.inter[rows], self.target_area,
-                           None if self.weighted is None else self.weighted[rows])
+        return iou_from_counts(self._target_total, self.total_area, self.total_inter)
 
 
 def count_pixels(models: np.ndarray, target: Target) -> PixelCounts:
@@ -126,8 +149,12 @@ def count_pixels(models: np.ndarray, target: Target) -> PixelCounts:
     return PixelCounts(area, inter, target.area, weighted)
 
 
-class ErrorMeasure(ABC):
-    """A silhouette error; ``prepare(target)`` once per frame, then ``from_counts`` (or ``score`` on images)."""
+class ErrorMeasure:
+    """A silhouette error; ``prepare(target)`` once per frame, then ``from_counts`` (or ``score`` on images).
+
+    A measure implements :meth:`from_counts` (then renderers that count in their kernel need not draw
+    images), :meth:`score` (it sees the model's silhouettes), or both. :attr:`uses_counts` tells which.
+    """
 
     name: ClassVar[str]
 
@@ -135,14 +162,22 @@ class ErrorMeasure(ABC):
         """The target silhouettes ``(C, H, W)`` ready for counting."""
         return Target.of(target)
 
-    @abstractmethod
+    @property
+    def uses_counts(self) -> bool:
+        """Whether this measure works from pixel counts alone (it overrides :meth:`from_counts`)."""
+        return type(self).from_counts is not ErrorMeasure.from_counts
+
     def from_counts(self, counts: PixelCounts, prepared: Target) -> np.ndarray:
         """Errors ``(B,)`` from the counts of a batch of model silhouettes."""
+        raise NotImplementedError(f"error measure {self.name!r} works on images: use score()")
 
     def score(self, models: np.ndarray, prepared: Target | np.ndarray) -> np.ndarray:
         """Errors ``(B,)`` for model silhouettes ``(B, C, H, W)`` against a prepared or a plain target."""
         if not isinstance(prepared, Target):
             prepared = self.prepare(prepared)
+        if not self.uses_counts:
+            raise NotImplementedError(f"error measure {type(self).__name__} implements neither from_counts() nor "
+                                      "score()")
         return self.from_counts(count_pixels(models, prepared), prepared)
 
 

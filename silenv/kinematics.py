@@ -1,23 +1,31 @@
 """Compiled, batched kinematics: DOF vectors -> ``qpos`` -> world frames of the geoms, for any MJCF.
 
 One stage shared by every renderer backend: poses are mapped to ``qpos`` and posed once per batch by
-numba-compiled code that follows ``mj_kinematics`` (free, ball, hinge and slide joints, any tree), so a
-backend receives geom positions and orientations and never runs its own per-pose loop. The results
+numba-compiled code that follows ``mj_kinematics`` (free, ball, hinge and slide joints, any tree), so the
+``fast`` backend receives geom positions and orientations without a per-pose Python loop. The results
 equal MuJoCo's to rounding (tested against ``mujoco.mj_kinematics``).
 
 The model's geometry (body and geom offsets) is packed into arrays when a :class:`Kinematics` is made
-and packed again whenever the scene's shape parameters change (``ShapeParameters.version``). Code that
-edits ``model.body_pos`` and friends directly, bypassing ``Scene.set_shape``, must call
-:meth:`Kinematics.refresh`.
+and packed again whenever the scene's geometry version changes (``ShapeParameters.version``, bumped
+by ``Scene.set_shape``). Code that edits ``model.body_pos`` and friends directly must call
+``Scene.geometry_changed()``, which every cache derived from the geometry (this one, the ``fast``
+backend's, cached targets) checks.
+
+The ``raycast`` and ``mujoco`` backends use the batched ``qpos`` from here but pose their own ``MjData``
+with ``mj_kinematics``: MuJoCo's ray casting and scene update read body frames too.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from functools import cached_property
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 from numba import njit
+
+if TYPE_CHECKING:
+    from silenv.shape import ShapeParameters
 
 __all__ = ["Kinematics", "GeomFrames", "poses_to_qpos", "first_invalid"]
 
@@ -203,14 +211,26 @@ def geom_frames(qpos: np.ndarray, body_i: np.ndarray, body_f: np.ndarray, jnt_i:
 
 
 # --- the stage ------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
 class GeomFrames:
-    """Posed geoms of a batch: ``qpos (B, nq)``, ``pos (B, G, 3)``, ``mat (B, G, 3, 3)`` for ``geoms (G,)``."""
+    """A posed batch: ``qpos (B, nq)`` and, computed on first use, the world frames of ``geoms (G,)``:
+    ``pos (B, G, 3)`` and ``mat (B, G, 3, 3)``."""
 
-    qpos: np.ndarray
-    geoms: np.ndarray
-    pos: np.ndarray
-    mat: np.ndarray
+    def __init__(self, qpos: np.ndarray, kinematics: Kinematics):
+        self.qpos = qpos
+        self.geoms = kinematics.geoms
+        self._kinematics = kinematics
+
+    @cached_property
+    def _frames(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._kinematics.compute(self.qpos)
+
+    @property
+    def pos(self) -> np.ndarray:
+        return self._frames[0]
+
+    @property
+    def mat(self) -> np.ndarray:
+        return self._frames[1]
 
     def __len__(self) -> int:
         return self.qpos.shape[0]
@@ -219,7 +239,7 @@ class GeomFrames:
 class Kinematics:
     """Poses -> geom frames of one model, batched and compiled; ``geoms`` defaults to all of them."""
 
-    def __init__(self, model: mujoco.MjModel, geoms: np.ndarray | None = None, shape=None):
+    def __init__(self, model: mujoco.MjModel, geoms: np.ndarray | None = None, shape: ShapeParameters | None = None):
         self.model = model
         self.geoms = np.arange(model.ngeom, dtype=np.int64) if geoms is None else np.asarray(geoms, dtype=np.int64)
         self._shape = shape
@@ -227,7 +247,7 @@ class Kinematics:
         self.refresh()
 
     def refresh(self) -> None:
-        """Re-read the model's offsets (done automatically after ``Scene.set_shape``)."""
+        """Re-read the model's offsets (done automatically when the geometry version changes)."""
         m = self.model
         self._body_i = np.stack([m.body_parentid, m.body_jntadr, m.body_jntnum], axis=1).astype(np.int64)
         self._body_f = np.concatenate([m.body_pos, m.body_quat], axis=1).astype(np.float64)
@@ -243,7 +263,11 @@ class Kinematics:
             self.refresh()
 
     def frames(self, qpos: np.ndarray) -> GeomFrames:
-        """Geom frames for ``qpos`` ``(B, nq)``."""
+        """The batch ``qpos`` ``(B, nq)`` posed: its geom frames are computed when first read."""
+        return GeomFrames(np.ascontiguousarray(qpos, dtype=np.float64), self)
+
+    def compute(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World positions ``(B, G, 3)`` and rotations ``(B, G, 3, 3)`` of :attr:`geoms` for ``qpos``."""
         self._check_version()
         qpos = np.ascontiguousarray(qpos, dtype=np.float64)
         n, g = qpos.shape[0], self.geoms.shape[0]
@@ -251,4 +275,4 @@ class Kinematics:
         mat = np.empty((n, g, 3, 3))
         geom_frames(qpos, self._body_i, self._body_f, self._jnt_i, self._jnt_f, self._qpos0, self._geom_body,
                     self._geom_f, self.geoms, pos, mat)
-        return GeomFrames(qpos, self.geoms, pos, mat)
+        return pos, mat

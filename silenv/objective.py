@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from silenv.errors import ErrorMeasure, make_error
+from silenv.errors import ErrorMeasure, iou_from_counts, make_error, xor_from_counts
 from silenv.rendering import Renderer
 
 __all__ = ["Objective", "BudgetExhausted"]
@@ -144,6 +144,10 @@ class Objective:
         return arr, single, keys, self._new_rows(keys)
 
     def _finish(self, arr: np.ndarray, keys: list[bytes], new: list[int], keep: bool) -> np.ndarray:
+        if self.renders_per_frame is None and len(self._cache) + len(new) > _UNBUDGETED_CACHE:
+            # no budget bounds the cache: forget all but the best pose and this batch's revisits
+            kept = {*keys, self._best_key}
+            self._cache = {k: v for k, v in self._cache.items() if k in kept}
         if new:
             self._render(arr[new], [keys[i] for i in new], keep)
             self.renders_used += len(new)
@@ -158,14 +162,13 @@ class Objective:
 
     def _render(self, poses: np.ndarray, keys: list[bytes], keep: bool) -> None:
         """Render and score poses (not counted here), and remember them."""
-        counts, images = self.renderer.count(poses, self._prepared, images=keep)
-        errors = self.measure.from_counts(counts, self._prepared)
+        measure = self.measure
+        counts, images = self.renderer.count(poses, self._prepared, images=keep or not measure.uses_counts)
+        if measure.uses_counts:
+            errors = measure.from_counts(counts, self._prepared)
+        else:  # a measure that needs the silhouettes themselves
+            errors = np.asarray(measure.score(images, self._prepared), dtype=np.float64)
         area, inter = counts.total_area.tolist(), counts.total_inter.tolist()
-        if self.renders_per_frame is None and len(self._cache) + len(keys) > _UNBUDGETED_CACHE:
-            best = self._cache.get(self._best_key) if self._best_key is not None else None
-            self._cache.clear()  # no budget bounds it: forget all but the best pose
-            if best is not None:
-                self._cache[self._best_key] = best
         for i, (k, e) in enumerate(zip(keys, errors.tolist(), strict=True)):
             pose = poses[i].copy()
             self._cache[k] = (pose, e, area[i], inter[i])
@@ -201,10 +204,9 @@ class Objective:
     def iou(self, pose: np.ndarray) -> float:
         """IoU between an evaluated pose's silhouettes and the target, over all cameras."""
         _, (_, _, area, inter) = self._entry(pose)
-        union = self._target_area + area - inter
-        return inter / union if union > 0 else 1.0
+        return float(iou_from_counts(self._target_area, area, inter))
 
     def pixel_error(self, pose: np.ndarray) -> int:
         """Pixels where an evaluated pose's silhouettes and the target differ, summed over cameras."""
         _, (_, _, area, inter) = self._entry(pose)
-        return self._target_area + area - 2 * inter
+        return int(xor_from_counts(self._target_area, area, inter))

@@ -178,6 +178,11 @@ class Scene:
         """Change shape parameters (``scale`` and segment names) in place; renderers see it at once."""
         self.shape.apply({**(values or {}), **scales})
 
+    def geometry_changed(self) -> None:
+        """Call after editing the model's geometry directly (``model.geom_size`` and the like), so that the
+        kinematics, the renderers' packed geometry and cached targets are made again."""
+        self.shape.touch()
+
     def __repr__(self) -> str:
         return (f"Scene({self.name!r}, {self.pose_space.n_dof} DOF, {len(self.part_names)} parts, "
                 f"cameras {self.cameras!r})")

@@ -68,8 +68,13 @@ class TrackingSession:
 
     # --- the clock ----------------------------------------------------------------------------------------
     def start(self, initial_pose: np.ndarray) -> float:
-        """Show frame 0 and evaluate the initial pose (one render); returns its error."""
-        pose, _ = self.renderer.scene.pose_space.validate(initial_pose)
+        """Show frame 0 and evaluate the initial pose (one render); returns its error.
+
+        The pose is clipped into the bounds (validation lets it be 1e-9 outside), so every pose the session
+        holds is inside them.
+        """
+        space = self.renderer.scene.pose_space
+        pose = space.clip(space.validate(initial_pose)[0])
         if self.realtime_hz:
             for i in range(self.sequence.n_frames):  # the camera's work, not the tracker's: done before the clock
                 self.sequence.target(i)

@@ -6,8 +6,9 @@ sites likewise, and lengthens its geoms: capsules and cylinders along their axis
 ellipsoids and spheres in every dimension. The global ``scale`` multiplies every offset and size.
 
 Only primitive geoms can be rescaled at run time: a mesh geom in a scaled segment raises ``ValueError``.
-The model's bounding data (``geom_rbound``, ``geom_aabb``), which ray casting relies on, is kept in step,
-and so are the bodies' inertial frames (``body_ipos``). MuJoCo's compiler marks geoms and sites that sit
+The model's bounding data (``geom_rbound``, ``geom_aabb`` and the bodies' bounding-volume hierarchies
+``bvh_aabb``), which ray casting culls with, is kept in step, and so are the bodies' inertial frames
+(``body_ipos``). MuJoCo's compiler marks geoms and sites that sit
 on their body's frame or inertial frame (``geom_sameframe``, ``site_sameframe``) and then ignores their
 offsets; those marks are cleared when the parameters are made, so scaled offsets always count.
 """
@@ -58,6 +59,11 @@ class ShapeParameters:
     def names(self) -> list[str]:
         return ["scale", *self.segments]
 
+    def touch(self) -> None:
+        """Record that the model's geometry was edited outside :meth:`apply` (bumps :attr:`version`)."""
+        update_bvh(self._model)
+        self.version += 1
+
     @property
     def values(self) -> dict[str, float]:
         return dict(self._values)
@@ -102,6 +108,7 @@ class ShapeParameters:
         m.geom_size[:] = geom_size
         m.site_pos[:] = site_pos
         self._update_bounds(geom_size)
+        update_bvh(m)
         self._values = new
         self.version += 1
 
@@ -127,3 +134,36 @@ class ShapeParameters:
         rbound[sel] = size[sel].max(axis=1) if np.any(sel) else rbound[sel]
         m.geom_rbound[:] = rbound
         m.geom_aabb[:] = aabb
+
+
+def update_bvh(model: mujoco.MjModel) -> None:
+    """Recompute ``model.bvh_aabb`` from the current geom offsets and boxes, as MuJoCo's compiler does.
+
+    A body's hierarchy lives in its inertial frame; a leaf bounds one geom's box (``geom_aabb``), an inner
+    node the union of its two children (``bvh_child``, indices relative to the body's first node).
+    """
+    m = model
+    for body in np.flatnonzero(m.body_bvhnum > 0):
+        first = int(m.body_bvhadr[body])
+        r_inertial = np.empty(9)
+        mujoco.mju_quat2Mat(r_inertial, m.body_iquat[body])
+        r_inertial = r_inertial.reshape(3, 3)
+
+        def node_box(node: int, body=body, first=first, r_inertial=r_inertial) -> tuple[np.ndarray, np.ndarray]:
+            geom = int(m.bvh_nodeid[node])
+            if geom >= 0:
+                r_geom = np.empty(9)
+                mujoco.mju_quat2Mat(r_geom, m.geom_quat[geom])
+                rot = r_inertial.T @ r_geom.reshape(3, 3)
+                centre = rot @ m.geom_aabb[geom, :3] + r_inertial.T @ (m.geom_pos[geom] - m.body_ipos[body])
+                half = np.abs(rot) @ m.geom_aabb[geom, 3:]
+                lo, hi = centre - half, centre + half
+            else:
+                boxes = [node_box(first + int(child)) for child in m.bvh_child[node] if child >= 0]
+                lo = np.min([b[0] for b in boxes], axis=0)
+                hi = np.max([b[1] for b in boxes], axis=0)
+            m.bvh_aabb[node, :3] = (lo + hi) / 2
+            m.bvh_aabb[node, 3:] = (hi - lo) / 2
+            return lo, hi
+
+        node_box(first)

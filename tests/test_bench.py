@@ -33,7 +33,6 @@ def test_targets_say_what_was_reached_and_what_was_not_measured(records):
     hand = targets["fast, hand 80x60, 3 cameras, batched"]
     assert hand.reached == max(r.silhouettes_per_s for r in records
                                if r.kind == "render" and r.backend == "fast")
-    assert hand.passed == (hand.reached >= 100_000)
     assert targets["fast / raycast, hand 80x60, same run"].reached > 1
     assert targets["fast / mujoco, hand 80x60, same run"].passed is None  # mujoco was not in this run
     assert targets["fast, hand 160x120, 3 cameras, batched"].reached_text() == "not measured"

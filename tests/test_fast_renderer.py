@@ -176,3 +176,91 @@ def test_renders_in_other_processes_after_parallel_use(hand3, method, rng):
     with multiprocessing.get_context(method).Pool(1) as pool:
         there = pool.apply(_render_in_child, (pickle.dumps((renderer, poses)),))
     np.testing.assert_array_equal(here, there)
+
+
+@pytest.mark.parametrize("aspect", [300, 1000])
+def test_very_flat_ellipsoids_agree_with_raycast(tmp_path, aspect):
+    (tmp_path / "flat.xml").write_text(f"""<mujoco><compiler boundmass="1e-6" boundinertia="1e-12"/><worldbody>
+<body name="disc"><freejoint/><geom type="ellipsoid" size="0.3 0.3 {0.3 / aspect}"/></body></worldbody></mujoco>""")
+    cam = Camera.look_at("c", (0.05, -0.8, 0.1), (0.0, 0.0, 0.0), 320, 240, fovy_deg=60)
+    scene = silenv.load_scene(tmp_path / "flat.xml", cameras=CameraRig([cam]))
+    poses = np.repeat(scene.pose_space.default[None], 12, axis=0)
+    poses[:, 3:6] = np.random.default_rng(5).uniform(-1.5, 1.5, (12, 3))
+    fast = silenv.make_renderer(scene, "fast", (320, 240))
+    ray = silenv.make_renderer(scene, "raycast", (320, 240)).render_parts(poses)
+    assert _edge_pixels(fast.render_parts(poses), ray) <= 4
+    np.testing.assert_array_equal(fast.render(poses), fast.render_parts(poses) >= 0)
+
+
+MULTI_GEOM = """<mujoco><worldbody><body name="a" pos="0 0 0.5"><freejoint/><geom type="box" size="0.05 0.05 0.05"/>
+<body name="b" pos="0.2 0 0"><joint type="ball"/><geom type="sphere" size="0.05" pos="0.02 0 0"/>
+<geom type="ellipsoid" size="0.02 0.04 0.06" pos="0 0.1 0" euler="30 0 60"/></body></body></worldbody></mujoco>"""
+
+
+def test_raycast_culls_with_scaled_bounding_volumes(tmp_path):
+    """mj_multiRay culls with each body's bounding-volume hierarchy, which set_shape must keep in step."""
+    from silenv.shape import update_bvh
+
+    (tmp_path / "multi.xml").write_text(MULTI_GEOM)
+    cam = Camera.look_at("c", (0.0, -1.2, 0.6), (0.1, 0.0, 0.5), 160, 120, fovy_deg=50)
+    scene = silenv.load_scene(tmp_path / "multi.xml", cameras=CameraRig([cam]))
+    compiled = scene.model.bvh_aabb.copy()
+    assert scene.model.nbvh > 0
+    update_bvh(scene.model)
+    np.testing.assert_allclose(scene.model.bvh_aabb, compiled, atol=1e-12)  # the compiler's boxes, recomputed
+    scene.set_shape(scale=1.3)
+    poses = scene.pose_space.sample(np.random.default_rng(0), 12, spread=0.5)
+    ray = silenv.make_renderer(scene, "raycast", (160, 120)).render_parts(poses)
+    assert _edge_pixels(silenv.make_renderer(scene, "fast", (160, 120)).render_parts(poses), ray) <= 2
+
+
+def test_direct_geometry_edits_are_seen_after_geometry_changed():
+    scene = silenv.load_scene("hand", cameras=1)
+    fast = silenv.make_renderer(scene, "fast", (160, 120))
+    pose = scene.pose_space.default
+    before = np.count_nonzero(fast.render(pose))
+    scene.model.geom_size[:, 0] *= 1.5
+    scene.model.geom_rbound[:] *= 1.5
+    scene.model.geom_aabb[:, 3:] *= 1.5
+    scene.geometry_changed()
+    after = fast.render_parts(pose)
+    assert np.count_nonzero(after >= 0) > 1.3 * before
+    assert _edge_pixels(after, silenv.make_renderer(scene, "raycast", (160, 120)).render_parts(pose)) <= 2
+
+
+@pytest.mark.parametrize("backend", ["fast", "raycast"])
+def test_empty_batches(hand3, backend):
+    renderer = silenv.make_renderer(hand3, backend, (80, 60))
+    none = np.zeros((0, hand3.pose_space.n_dof))
+    assert renderer.render(none).shape == (0, 3, 60, 80) and renderer.render_parts(none).shape == (0, 3, 60, 80)
+    counts, images = renderer.count(none, make_error("xor").prepare(renderer.render(hand3.pose_space.default)),
+                                    images=True)
+    assert counts.xor.shape == (0,) and images.shape == (0, 3, 60, 80)
+
+
+def test_count_refuses_targets_it_cannot_read(hand3):
+    from silenv.errors import Target
+
+    renderer = silenv.make_renderer(hand3, "fast", (80, 60))
+    sil = renderer.render(hand3.pose_space.default)
+    with pytest.raises(TypeError, match="needs a prepared Target"):
+        renderer.count(hand3.pose_space.default, sil)
+    with pytest.raises(ValueError, match="weights must be a C-contiguous float32 array of the mask's shape"):
+        Target.of(sil, weights=np.ones((1, 1, 1)))
+    with pytest.raises(ValueError, match="mask must be a bool array"):
+        Target(sil.astype(np.int64), np.zeros(3, dtype=np.int64))
+    with pytest.raises(ValueError, match=r"the target has shape \(1, 60, 80\); this renderer draws \(3, 60, 80\)"):
+        renderer.count(hand3.pose_space.default, Target.of(sil[:1]))
+
+
+def test_backend_options_are_checked_after_the_fallback(tmp_path, hand3):
+    xml = tmp_path / "hfield.xml"
+    xml.write_text("""<mujoco><asset><hfield name="h" nrow="3" ncol="3" size="0.1 0.1 0.02 0.01"/></asset>
+<worldbody><body name="b"><freejoint/><geom type="hfield" hfield="h"/></body></worldbody></mujoco>""")
+    scene = silenv.load_scene(xml)
+    silenv.rendering.base._fallbacks_reported.clear()  # this test wants to see the warning
+    with pytest.warns(BackendFallbackWarning):
+        with pytest.raises(ValueError, match=r"no option\(s\) \['parallel_units'\] \(backend 'auto' fell back"):
+            silenv.make_renderer(scene, parallel_units=2)
+    with pytest.raises(ValueError, match="threads must be a whole number, got 1.5"):
+        silenv.make_renderer(hand3, "fast", threads=1.5)

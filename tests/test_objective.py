@@ -136,3 +136,37 @@ def test_evaluate_affordable_stops_at_the_budget(setup):
     assert errors.shape == (3,) and errors[0] == 0 and obj.exhausted  # the revisit was free
     assert obj.evaluate_affordable(batch[2:]).shape == (0,)
     assert obj.evaluate_affordable(batch[:2]).shape == (2,)  # revisits only: still free
+
+
+def test_a_measure_that_only_scores_images_still_works(setup):
+    from silenv.errors import ErrorMeasure
+
+    class MissedPixels(ErrorMeasure):
+        """Target pixels the model misses: a user's measure written on images only."""
+
+        name = "missed"
+
+        def score(self, models, prepared):
+            return np.count_nonzero(prepared.mask[None] & ~models, axis=(1, 2, 3)).astype(float)
+
+    renderer, space, target_pose, target = setup
+    assert not MissedPixels().uses_counts
+    obj = Objective(renderer, MissedPixels(), renders_per_frame=5)
+    obj.set_target(target)
+    pose = _moved(space, "index_flex1", 40)
+    assert obj.evaluate(target_pose) == 0
+    assert obj.evaluate(pose) == np.count_nonzero(target & ~renderer.render(pose)) > 0
+    assert obj.renders_used == 2
+
+
+def test_without_a_budget_a_batch_at_the_cache_bound_keeps_its_revisits(setup, monkeypatch):
+    import silenv.objective as objective_module
+
+    renderer, space, target_pose, target = setup
+    monkeypatch.setattr(objective_module, "_UNBUDGETED_CACHE", 3)
+    obj = Objective(renderer, renders_per_frame=None)
+    obj.set_target(target)
+    seen = [_moved(space, "index_flex1", d) for d in (5, 10, 15)]
+    obj.evaluate(np.stack(seen))
+    errors = obj.evaluate(np.stack([seen[0], _moved(space, "index_flex1", 20), _moved(space, "index_flex1", 25)]))
+    assert errors.shape == (3,) and len(obj._cache) <= 5

@@ -136,3 +136,12 @@ def test_fast_preset_refines_steps_and_extrapolates_motion():
     fast.start(np.zeros(4), 1.0, np.random.default_rng(0))
     fast.start(np.full(4, 0.1), 1.0, np.random.default_rng(0))  # the next frame starts 0.1 further on
     np.testing.assert_allclose(fast.ask()[0], np.full(4, 0.2))  # so momentum tries 0.2 first
+
+
+def test_tell_accepts_candidates_a_driver_rounded():
+    opt = optimizers.make("pso", particles=4)
+    opt.setup(PROBLEM, 150)
+    opt.start(np.zeros(4), 10.0, np.random.default_rng(0))
+    X = opt.ask()
+    opt.tell(X.astype(np.float32), np.arange(4.0))  # float32 actions, as an env's action space gives
+    assert opt.best_f == 0.0

@@ -57,11 +57,10 @@ def _capsule_line(ox, oy, oz, dx, dy, dz, r2, h):
     top = dzb < (oz - h) * a  # the closest point on the axis lies beyond +h: test the +h end sphere
     bottom = dzb > (oz + h) * a
     qz = oz - h if top else oz + h
-    qd = b + qz * dz
-    q2 = ox * ox + oy * oy + qz * qz
-    end_hit = q2 * dd - qd * qd <= r2 * dd
-    cr = oy * dx - ox * dy
-    side_hit = cr * cr <= r2 * a
+    # squared distances as |q x d|^2 (Lagrange's identity), which cancels far less than |q|^2|d|^2 - (q.d)^2
+    ex, ey, ez = oy * dz - qz * dy, qz * dx - ox * dz, ox * dy - oy * dx
+    end_hit = ex * ex + ey * ey + ez * ez <= r2 * dd
+    side_hit = ez * ez <= r2 * a
     return end_hit if (top | bottom | (a <= np.float32(1e-12) * dd)) else side_hit
 
 
@@ -69,17 +68,16 @@ def _capsule_line(ox, oy, oz, dx, dy, dz, r2, h):
 def _ellipsoid_line(ox, oy, oz, dx, dy, dz):
     """Whether the line meets the unit sphere (coordinates already divided by the semi-axes)."""
     dd = dx * dx + dy * dy + dz * dz
-    qd = ox * dx + oy * dy + oz * dz
-    q2 = ox * ox + oy * oy + oz * oz
-    return q2 * dd - qd * qd <= dd
+    ex, ey, ez = oy * dz - oz * dy, oz * dx - ox * dz, ox * dy - oy * dx  # |o x d|^2 = distance^2 |d|^2
+    return ex * ex + ey * ey + ez * ez <= dd
 
 
 @njit(cache=True, inline="always", fastmath=_FM)
 def _sphere_interval(qx, qy, qz, dx, dy, dz, r2):
     dd = dx * dx + dy * dy + dz * dz
     b = qx * dx + qy * dy + qz * dz
-    c = qx * qx + qy * qy + qz * qz - r2
-    disc = b * b - dd * c
+    ex, ey, ez = qy * dz - qz * dy, qz * dx - qx * dz, qx * dy - qy * dx
+    disc = dd * r2 - (ex * ex + ey * ey + ez * ez)  # b^2 - dd (|q|^2 - r^2), without the cancellation
     sq = np.sqrt(max(disc, np.float32(0.0)))
     t0, t1 = (-b - sq) / dd, (-b + sq) / dd
     return (t0, t1) if disc >= 0 else (_BIG, -_BIG)
@@ -91,7 +89,8 @@ def _cylinder_interval(ox, oy, oz, dx, dy, dz, r2, h):
     a = dx * dx + dy * dy
     b = ox * dx + oy * dy
     c = ox * ox + oy * oy - r2
-    disc = b * b - a * c
+    cr = ox * dy - oy * dx
+    disc = a * r2 - cr * cr  # b^2 - a c, without the cancellation
     sq = np.sqrt(max(disc, np.float32(0.0)))
     ia = np.float32(1.0) / max(a, _TINY)
     t0, t1 = (-b - sq) * ia, (-b + sq) * ia
@@ -433,13 +432,17 @@ def _unit(b, c, gpos, gmat, gtype, gpar, gpart, gmesh, mesh_vert, mesh_face, cam
         return
     area, inter = 0, 0
     wsum = 0.0
-    use_w = weights.shape[0] > 0
+    # no target (plain silhouettes) or no weights: those arrays are placeholders and must not be read
+    use_t = target.shape[1] == height and target.shape[2] == width
+    use_w = use_t and weights.shape[0] > 0
     cc = uintp(c)
     for vs in range(lo_v, hi_v + 1):
         v = uintp(vs)
         for u in range(uintp(lo_u), uintp(hi_u + 1)):
             area += mask[v, u]
-            inter += mask[v, u] & target[cc, v, u]
+        if use_t:
+            for u in range(uintp(lo_u), uintp(hi_u + 1)):
+                inter += mask[v, u] & target[cc, v, u]
         if use_w:
             for u in range(uintp(lo_u), uintp(hi_u + 1)):
                 wsum += mask[v, u] * weights[cc, v, u]

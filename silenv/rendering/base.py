@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -74,14 +75,16 @@ class Renderer(ABC):
         """Boolean silhouettes of one pose or a batch of poses (poses outside bounds raise PoseError)."""
         frames, single = self.pose(poses)
         out = np.empty((len(frames), *self.shape), dtype=bool)
-        self._render_masks(frames, out)
+        if len(frames):
+            self._render_masks(frames, out)
         return out[0] if single else out
 
     def render_parts(self, poses: np.ndarray) -> np.ndarray:
         """Per-pixel part index into ``scene.part_names`` (``-1`` for background), ``int16``, same shapes."""
         frames, single = self.pose(poses)
         out = np.empty((len(frames), *self.shape), dtype=np.int16)
-        self._render_parts(frames, out)
+        if len(frames):
+            self._render_parts(frames, out)
         return out[0] if single else out
 
     def count(self, poses: np.ndarray, target: Target, images: bool = False) -> tuple[PixelCounts, np.ndarray | None]:
@@ -90,9 +93,16 @@ class Renderer(ABC):
         The counts are what every error measure is computed from (:mod:`silenv.errors`); with
         ``images=False`` a backend that counts in its kernel writes no image at all.
         """
-        frames, _ = self.pose(np.atleast_2d(poses))
+        if not isinstance(target, Target):
+            raise TypeError(f"count() needs a prepared Target (Target.of(silhouettes) or ErrorMeasure.prepare), got "
+                            f"{type(target).__name__}")
         if target.mask.shape != self.shape:
             raise ValueError(f"the target has shape {target.mask.shape}; this renderer draws {self.shape}")
+        frames, _ = self.pose(np.atleast_2d(poses))
+        if not len(frames):
+            empty = np.zeros((0, self.n_cameras), dtype=np.int64)
+            return (PixelCounts(empty, empty, target.area, None if target.weights is None else empty.astype(float)),
+                    np.zeros((0, *self.shape), dtype=bool) if images else None)
         return self._count(frames, target, images)
 
     @abstractmethod
@@ -177,4 +187,12 @@ def make_renderer(scene: Scene, backend: str = "auto", resolution: tuple[int, in
     ``backend="auto"`` (the default) picks ``fast`` wherever it supports the scene, otherwise ``raycast``
     with a warning that says why; see :func:`resolve_backend`.
     """
-    return _BACKENDS[resolve_backend(scene, backend)](scene, resolution, **options)
+    chosen = resolve_backend(scene, backend)
+    cls = _BACKENDS[chosen]
+    accepted = set(inspect.signature(cls.__init__).parameters) - {"self", "scene", "resolution"}
+    unknown = sorted(set(options) - accepted)
+    if unknown:
+        why = f" (backend 'auto' fell back to {chosen!r} for this scene)" if backend != chosen else ""
+        raise ValueError(f"backend {chosen!r} has no option(s) {unknown}{why}; its options: "
+                         f"{sorted(accepted) or 'none'}")
+    return cls(scene, resolution, **options)

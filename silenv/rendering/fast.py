@@ -93,12 +93,16 @@ def unsupported_reason(scene: Scene) -> str | None:
 class FastRenderer(Renderer):
     """Compiled analytic rasteriser; see the module docstring."""
 
-    def __init__(self, scene: Scene, resolution=(80, 60), threads: int | None = None, parallel_units: int = 4):
+    def __init__(self, scene: Scene, resolution: tuple[int, int] | str = (80, 60), threads: int | None = None,
+                 parallel_units: int = 4):
         super().__init__(scene, resolution)
         reason = unsupported_reason(scene)
         if reason is not None:
             raise ValueError(f"{reason}; use backend='raycast' or 'mujoco' for this scene")
         cores = numba.config.NUMBA_NUM_THREADS
+        for name, value in (("threads", threads), ("parallel_units", parallel_units)):
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer))):
+                raise ValueError(f"{name} must be a whole number, got {value!r}")
         self.threads = cores if threads is None else int(threads)
         if not 1 <= self.threads <= cores:
             raise ValueError(f"threads must be between 1 and {cores} (numba's thread count), got {threads}")

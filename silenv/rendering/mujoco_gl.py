@@ -20,6 +20,7 @@ import numpy as np
 from silenv.cameras import Camera
 from silenv.kinematics import GeomFrames
 from silenv.rendering.base import Renderer, register_backend
+from silenv.scene import Scene
 
 __all__ = ["MujocoRenderer"]
 
@@ -31,7 +32,7 @@ _gl_process: int | None = None  # the process that made the first OpenGL context
 class MujocoRenderer(Renderer):
     """MuJoCo segmentation rendering; the GL context is made on first render, in the rendering process."""
 
-    def __init__(self, scene, resolution=(80, 60)):
+    def __init__(self, scene: Scene, resolution: tuple[int, int] | str = (80, 60)):
         super().__init__(scene, resolution)
         for cam in self.rig:
             if cam.has_distortion:

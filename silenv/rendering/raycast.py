@@ -19,6 +19,7 @@ import numpy as np
 
 from silenv.kinematics import GeomFrames
 from silenv.rendering.base import Renderer, register_backend
+from silenv.scene import Scene
 
 __all__ = ["RaycastRenderer"]
 
@@ -30,7 +31,7 @@ _CUTOFF = 1e6
 class RaycastRenderer(Renderer):
     """Ray casting through every pixel; cost grows with pixels x cameras, not with scene complexity."""
 
-    def __init__(self, scene, resolution=(80, 60), threads: int | None = None):
+    def __init__(self, scene: Scene, resolution: tuple[int, int] | str = (80, 60), threads: int | None = None):
         super().__init__(scene, resolution)
         self.threads = max(1, min(4, os.cpu_count() or 1) if threads is None else int(threads))
         self._origins = [np.ascontiguousarray(c.center, dtype=np.float64) for c in self.rig]
