@@ -17,15 +17,13 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from silenv.exceptions import OptionError, UsageError
+
 __all__ = ["Problem", "Optimizer", "SequentialOptimizer", "OptionError"]
 
 
 # how far a told candidate may be from the asked one, as np.allclose: a driver may have rounded it
 _TELL_ATOL, _TELL_RTOL = 1e-9, 1e-5
-
-
-class OptionError(ValueError):
-    """An unknown or invalid optimiser option, or a budget the optimiser cannot work with."""
 
 
 @dataclass(frozen=True)
@@ -41,13 +39,13 @@ class Problem:
     def __post_init__(self) -> None:
         lower, upper, steps = (np.asarray(v, dtype=np.float64).copy() for v in (self.lower, self.upper, self.steps))
         if not (lower.shape == upper.shape == steps.shape) or lower.ndim != 1:
-            raise ValueError("lower, upper and steps must be 1-D arrays of one length")
+            raise OptionError("lower, upper and steps must be 1-D arrays of one length")
         if np.any(lower >= upper) or np.any(steps <= 0):
-            raise ValueError("bounds must have lower < upper and steps must be positive")
+            raise OptionError("bounds must have lower < upper and steps must be positive")
         levels = tuple(np.asarray(lv, dtype=np.int64) for lv in self.levels) or (np.arange(lower.size),)
         covered = np.sort(np.concatenate(levels))
         if not np.array_equal(covered, np.arange(lower.size)):
-            raise ValueError("levels must cover every DOF index exactly once")
+            raise OptionError("levels must cover every DOF index exactly once")
         object.__setattr__(self, "lower", lower)
         object.__setattr__(self, "upper", upper)
         object.__setattr__(self, "steps", steps)
@@ -108,10 +106,10 @@ class Optimizer(ABC):
     def start(self, x0: np.ndarray, f0: float, rng: np.random.Generator) -> None:
         """Begin a frame from ``x0`` (inside the bounds) whose error is ``f0``."""
         if self.problem is None:
-            raise RuntimeError(f"{self.name}: call setup(problem, budget) before start()")
+            raise UsageError(f"{self.name}: call setup(problem, budget) before start()")
         x0 = np.asarray(x0, dtype=np.float64)
         if x0.shape != (self.problem.n_dof,):
-            raise ValueError(f"{self.name}: x0 must have shape ({self.problem.n_dof},), got {x0.shape}")
+            raise OptionError(f"{self.name}: x0 must have shape ({self.problem.n_dof},), got {x0.shape}")
         self.best_x, self.best_f = x0.copy(), float(f0)
         self._pending = None
         self.rng = rng
@@ -120,7 +118,7 @@ class Optimizer(ABC):
     def ask(self) -> np.ndarray | None:
         """Candidates ``(k, n_dof)`` inside the bounds, or None when there is nothing left to try."""
         if self.best_x is None:
-            raise RuntimeError(f"{self.name}: call start() before ask()")
+            raise UsageError(f"{self.name}: call start() before ask()")
         X = self._ask()
         if X is None:
             self._pending = None
@@ -133,7 +131,7 @@ class Optimizer(ABC):
     def tell(self, X: np.ndarray, f: np.ndarray) -> None:
         """Errors ``f`` of the asked candidates ``X`` (all of them, or a leading part when the frame ended)."""
         if self._pending is None:
-            raise RuntimeError(f"{self.name}: tell() without a pending ask()")
+            raise UsageError(f"{self.name}: tell() without a pending ask()")
         X = np.asarray(X, dtype=np.float64)
         X = X[None] if X.ndim == 1 else X
         f = np.asarray(f, dtype=np.float64).reshape(-1)
@@ -142,7 +140,7 @@ class Optimizer(ABC):
         if (f.shape != (k,) or k > self._pending.shape[0] or X.shape[1:] != self._pending.shape[1:]
                 or not (np.array_equal(X, asked)
                         or np.all(np.abs(X - asked) <= _TELL_ATOL + _TELL_RTOL * np.abs(asked)))):
-            raise ValueError(
+            raise UsageError(
                 f"{self.name}: tell() must get the asked candidates (or a leading part of them) and one error each"
             )
         i = int(np.argmin(f)) if k else 0

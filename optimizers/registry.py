@@ -17,7 +17,7 @@ def register(name: str) -> Callable[[type[Optimizer]], type[Optimizer]]:
 
     def deco(cls: type[Optimizer]) -> type[Optimizer]:
         if name in _REGISTRY:
-            raise ValueError(f"an optimiser is already registered as {name!r}")
+            raise OptionError(f"an optimiser is already registered as {name!r}")
         cls.name = name
         _REGISTRY[name] = cls
         return cls

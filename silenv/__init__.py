@@ -1,11 +1,19 @@
 """silenv: model-based tracking of articulated objects (hand, body) from binary silhouettes.
 
-``load_scene`` -> ``make_renderer`` -> ``make_sequence`` -> ``Tracker(...).run(sequence)``; or the
-Gymnasium environments ``silenv/HandTracking-v0`` and ``silenv/BodyTracking-v0``, registered on import.
+``RunConfig`` -> ``build`` -> ``Run.track()``; or by hand ``load_scene`` -> ``make_renderer`` ->
+``make_sequence`` -> ``Tracker(...).run(sequence)``; or the Gymnasium environments
+``silenv/HandTracking-v0`` and ``silenv/BodyTracking-v0``, registered on import.
+
+Importing silenv is cheap: the names below are loaded from their modules on first use, so that
+:mod:`silenv.exceptions` can be imported by any part of the project without cycles.
 """
 
+from __future__ import annotations
+
+import importlib
 import os
 import sys
+from typing import TYPE_CHECKING, Any
 
 if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
     os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the first `import mujoco`
@@ -13,23 +21,69 @@ if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
 from gymnasium.envs.registration import register as _register  # noqa: E402
 from gymnasium.envs.registration import registry as _registry  # noqa: E402
 
-from silenv.cameras import CalibrationError, Camera, CameraRig  # noqa: E402
-from silenv.objective import BudgetExhausted, Objective  # noqa: E402
-from silenv.pose_space import PoseError, PoseSpace  # noqa: E402
-from silenv.rendering import Renderer, available_backends, make_renderer  # noqa: E402
-from silenv.scene import Scene, SceneError, available_scenes, load_scene  # noqa: E402
-from silenv.sequences import Sequence, SyntheticSequence, available_sequences, make_sequence  # noqa: E402
-from silenv.session import TrackingSession  # noqa: E402
-from silenv.tracker import Tracker, TrackingResult  # noqa: E402
-
 __version__ = "0.1.0"
 
 for _id, _scene in (("silenv/HandTracking-v0", "hand"), ("silenv/BodyTracking-v0", "body")):
     if _id not in _registry:
         _register(id=_id, entry_point="silenv.env:SilhouetteTrackingEnv", kwargs={"scene": _scene})
 
-__all__ = [
-    "BudgetExhausted", "CalibrationError", "Camera", "CameraRig", "Objective", "PoseError", "PoseSpace", "Renderer",
-    "Scene", "SceneError", "Sequence", "SyntheticSequence", "Tracker", "TrackingResult", "TrackingSession",
-    "available_backends", "available_scenes", "available_sequences", "load_scene", "make_renderer", "make_sequence",
+_LAZY = {
+    "silenv.exceptions": ["SilenvError", "SceneError", "CalibrationError", "PoseError", "OptionError", "InputError",
+                          "OutputError", "RendererError", "UsageError", "BudgetExhausted"],
+    "silenv.cameras": ["Camera", "CameraRig"],
+    "silenv.objective": ["Objective"],
+    "silenv.pose_space": ["PoseSpace"],
+    "silenv.rendering": ["Renderer", "available_backends", "make_renderer"],
+    "silenv.scene": ["Scene", "available_scenes", "load_scene"],
+    "silenv.sequences": ["TargetSequence", "SyntheticSequence", "available_sequences", "make_sequence"],
+    "silenv.session": ["TrackingSession"],
+    "silenv.loop": ["FrameSearch", "FrameHook"],
+    "silenv.tracker": ["Tracker", "TrackingResult"],
+    "silenv.run": ["RunConfig", "Run", "build"],
+}
+_WHERE = {name: module for module, names in _LAZY.items() for name in names}
+__all__ = [  # the same names as _LAZY (a test checks), written out for tools that read __all__
+    "BudgetExhausted", "CalibrationError", "Camera", "CameraRig", "FrameHook", "FrameSearch", "InputError",
+    "Objective", "OptionError", "OutputError", "PoseError", "PoseSpace", "Renderer", "RendererError", "Run",
+    "RunConfig", "Scene", "SceneError", "SilenvError", "SyntheticSequence", "TargetSequence", "Tracker",
+    "TrackingResult", "TrackingSession", "UsageError", "available_backends", "available_scenes",
+    "available_sequences", "build", "load_scene", "make_renderer", "make_sequence",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module 'silenv' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})
+
+
+if TYPE_CHECKING:
+    from silenv.cameras import Camera, CameraRig
+    from silenv.exceptions import (
+        BudgetExhausted,
+        CalibrationError,
+        InputError,
+        OptionError,
+        OutputError,
+        PoseError,
+        RendererError,
+        SceneError,
+        SilenvError,
+        UsageError,
+    )
+    from silenv.loop import FrameHook, FrameSearch
+    from silenv.objective import Objective
+    from silenv.pose_space import PoseSpace
+    from silenv.rendering import Renderer, available_backends, make_renderer
+    from silenv.run import Run, RunConfig, build
+    from silenv.scene import Scene, available_scenes, load_scene
+    from silenv.sequences import SyntheticSequence, TargetSequence, available_sequences, make_sequence
+    from silenv.session import TrackingSession
+    from silenv.tracker import Tracker, TrackingResult

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from silenv.errors import iou
+from silenv.measures import iou
 from silenv.rendering import available_backends, make_renderer
 from silenv.scene import load_scene
 

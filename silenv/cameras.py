@@ -20,11 +20,9 @@ import cv2
 import mujoco
 import numpy as np
 
+from silenv.exceptions import CalibrationError, OutputError
+
 __all__ = ["Camera", "CameraRig", "CalibrationError"]
-
-
-class CalibrationError(ValueError):
-    """A calibration file or camera description is missing fields or is inconsistent."""
 
 
 def _as_matrix(value: object, shape: tuple[int, ...], what: str) -> np.ndarray:
@@ -251,7 +249,8 @@ class CameraRig(Sequence[Camera]):
         """Write the rig as an OpenCV FileStorage file (format from the extension: .yaml, .yml, .xml, .json)."""
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
         if not fs.isOpened():
-            raise OSError(f"cannot open {path} for writing")
+            raise OutputError(f"cannot open calibration file {path} for writing; check that its folder exists and is "
+                              "writable")
         fs.write("camera_count", len(self))
         fs.startWriteStruct("cameras", cv2.FileNode_SEQ)
         for cam in self._cameras:

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from silenv.exceptions import InputError, OutputError, SilenvError
+
 __all__ = ["main"]
 
 
@@ -39,7 +41,7 @@ def _parse_pose(text: str, space, seed: int) -> np.ndarray:
     try:
         values = json.loads(Path(text).read_text() if Path(text).is_file() else text)
     except (json.JSONDecodeError, OSError):
-        raise SystemExit(f"--pose must be 'default', 'random', a JSON list of {space.n_dof} numbers, a JSON "
+        raise InputError(f"--pose must be 'default', 'random', a JSON list of {space.n_dof} numbers, a JSON "
                          f"object of DOF offsets in degrees/metres, or a file with one; got {text!r}") from None
     if isinstance(values, dict):
         return space.offset(values)
@@ -74,7 +76,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     for flag, path in (("--json", out), ("--markdown", markdown)):
         if path is not None:  # fail now, not after minutes of measuring
             if path.is_dir():
-                raise ValueError(f"{flag} {path} is a folder; give a file name, e.g. {path / 'bench.json'}")
+                raise OutputError(f"{flag} {path} is a folder; give a file name, e.g. {path / 'bench.json'}")
             path.parent.mkdir(parents=True, exist_ok=True)
     bar = tqdm(desc="benchmark", unit="measurement", disable=args.quiet)
     records = run_benchmark(
@@ -200,13 +202,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     _announce_compilation(args)
-    from silenv.cameras import CalibrationError
-    from silenv.pose_space import PoseError
-    from silenv.scene import SceneError
-
     try:
         return int(args.func(args))
-    except (SceneError, CalibrationError, PoseError, KeyError, ValueError) as exc:  # OptionError is a ValueError
+    except SilenvError as exc:  # the user's mistake: one line; anything else is a bug and shows its traceback
         parser.exit(2, f"silenv {args.command}: error: {exc}\n")
     return 1
 

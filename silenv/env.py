@@ -15,12 +15,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from silenv.exceptions import InputError, OptionError, PoseError, UsageError
 from silenv.noise import SegmentationNoise
 from silenv.rendering import Renderer, make_renderer
 from silenv.scene import load_scene
-from silenv.sequences import Sequence, SyntheticSequence, make_sequence
-from silenv.session import TrackingSession
-from silenv.tracker import initial_pose
+from silenv.sequences import SyntheticSequence, TargetSequence, make_sequence
+from silenv.session import TrackingSession, initial_pose
 from silenv.visualize import comparison_panel
 
 __all__ = ["SilhouetteTrackingEnv"]
@@ -53,7 +53,7 @@ class SilhouetteTrackingEnv(gym.Env):
     ``true_pose`` and ``dof_error`` (absolute per DOF, rotations wrapped).
 
     **Settings** (``gymnasium.make`` kwargs): ``scene``, ``cameras``, ``resolution``, ``sequence`` (a name
-    or a :class:`~silenv.sequences.Sequence` built for this scene and resolution), ``frames``, ``fps``,
+    or a :class:`~silenv.sequences.TargetSequence` built for this scene and resolution), ``frames``, ``fps``,
     ``speed``, ``renders_per_frame`` (150, as in the paper), ``realtime_hz``, ``noise``, ``backend``,
     ``renderer`` (the model's renderer; by default a synthetic sequence's own, else one built from
     ``scene``, ``cameras``, ``backend`` and ``resolution``),
@@ -65,28 +65,28 @@ class SilhouetteTrackingEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
 
     def __init__(self, scene: str | Path = "hand", cameras: int | str | list[str] = 1,
-                 resolution: tuple[int, int] | str = (80, 60), sequence: str | Sequence = "random",
+                 resolution: tuple[int, int] | str = (80, 60), sequence: str | TargetSequence = "random",
                  frames: int | None = None, fps: float = 25.0, speed: float = 1.0, renders_per_frame: int = 150,
                  realtime_hz: float | None = None, noise: None | str | Mapping | SegmentationNoise = None,
                  backend: str = "auto", init_noise: float = 0.0, error: str = "normalized",
                  max_steps_per_frame: int | None = None, render_mode: str | None = None, render_scale: int = 2,
                  renderer: Renderer | None = None):
         if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+            raise OptionError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         if int(renders_per_frame) < 1:
-            raise ValueError(f"renders_per_frame must be at least 1, got {renders_per_frame}")
+            raise OptionError(f"renders_per_frame must be at least 1, got {renders_per_frame}")
         if init_noise < 0:
-            raise ValueError(f"init_noise must be >= 0 (a standard deviation in step units), got {init_noise}")
+            raise OptionError(f"init_noise must be >= 0 (a standard deviation in step units), got {init_noise}")
         if renderer is None and isinstance(sequence, SyntheticSequence):
             renderer = sequence.renderer
         if renderer is None:
             renderer = make_renderer(load_scene(scene, cameras=cameras), backend, resolution)
         self.renderer = renderer
-        if isinstance(sequence, Sequence):
+        if isinstance(sequence, TargetSequence):
             self.sequence = sequence
-            if sequence.target(0).shape != renderer.shape:
-                raise ValueError(f"the sequence's targets have shape {sequence.target(0).shape} but the model renders "
-                                 f"{renderer.shape} (cameras, H, W); give a renderer with the sequence's cameras")
+            if sequence.target(0).shape != renderer.image_shape:
+                raise InputError(f"the sequence's targets have shape {sequence.target(0).shape} but the model renders "
+                                 f"{renderer.image_shape} (cameras, H, W); give a renderer with the sequence's cameras")
         else:
             self.sequence = make_sequence(sequence, renderer, frames=frames, fps=fps, speed=speed, noise=noise)
         self.scene = self.renderer.scene
@@ -98,7 +98,7 @@ class SilhouetteTrackingEnv(gym.Env):
         self.max_steps_per_frame = int(max_steps_per_frame or 4 * self.renders_per_frame)
         self.session = TrackingSession(self.sequence, self.renderer, self.renders_per_frame, error, realtime_hz)
         space = self.scene.pose_space
-        n_cam, h, w = self.renderer.shape
+        n_cam, h, w = self.renderer.image_shape
         span = space.span.astype(np.float32)
         self.action_space = spaces.Box(-span, span, dtype=np.float32)
         self.observation_space = spaces.Dict({
@@ -125,14 +125,14 @@ class SilhouetteTrackingEnv(gym.Env):
 
     def step(self, action):
         if self.session.done:
-            raise RuntimeError("the episode is over (truncated); call reset()")
+            raise UsageError("the episode is over (truncated); call reset()")
         space = self.scene.pose_space
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (space.n_dof,):
-            raise ValueError(f"action must be {space.n_dof} DOF increments, shape ({space.n_dof},); got {action.shape}")
+            raise PoseError(f"action must be {space.n_dof} DOF increments, shape ({space.n_dof},); got {action.shape}")
         if not np.all(np.isfinite(action)):
             bad = space.names[int(np.argmin(np.isfinite(action)))]
-            raise ValueError(f"action contains NaN or infinity at DOF {bad!r}")
+            raise PoseError(f"action contains NaN or infinity at DOF {bad!r}")
         session = self.session
         waiting = not np.any(action)
         reward = 0.0
@@ -142,7 +142,8 @@ class SilhouetteTrackingEnv(gym.Env):
         self._steps_in_frame += 1
         truncated = False
         if waiting or session.frame_over or self._steps_in_frame >= self.max_steps_per_frame:
-            truncated = not session.advance()
+            session.advance()
+            truncated = session.done
             self._steps_in_frame = 0
         return self._observation(), float(reward), False, truncated, self._info()
 

@@ -16,6 +16,8 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
+from silenv.exceptions import OptionError
+
 __all__ = ["SegmentationNoise", "make_noise"]
 
 _LEVELS = {
@@ -35,11 +37,11 @@ class SegmentationNoise:
 
     def __post_init__(self) -> None:
         if self.boundary < 0 or self.missing_blobs < 0:
-            raise ValueError("noise boundary and missing_blobs must be >= 0")
+            raise OptionError("noise boundary and missing_blobs must be >= 0")
         if not 0.0 <= self.salt_pepper <= 1.0:
-            raise ValueError(f"noise salt_pepper is a fraction of pixels in [0, 1], got {self.salt_pepper}")
+            raise OptionError(f"noise salt_pepper is a fraction of pixels in [0, 1], got {self.salt_pepper}")
         if not 0.0 < self.blob_size <= 1.0:
-            raise ValueError(f"noise blob_size is a fraction of the silhouette size in (0, 1], got {self.blob_size}")
+            raise OptionError(f"noise blob_size is a fraction of the silhouette size in (0, 1], got {self.blob_size}")
 
     @property
     def active(self) -> bool:
@@ -80,13 +82,13 @@ def make_noise(spec: None | str | float | Mapping | SegmentationNoise) -> Segmen
         return spec
     if isinstance(spec, str):
         if spec not in _LEVELS:
-            raise ValueError(f"unknown noise level {spec!r}; use one of {list(_LEVELS)} or a dict of "
+            raise OptionError(f"unknown noise level {spec!r}; use one of {list(_LEVELS)} or a dict of "
                              f"{list(SegmentationNoise.__dataclass_fields__)}")
         return SegmentationNoise(**_LEVELS[spec])
     if isinstance(spec, Mapping):
         unknown = set(spec) - set(SegmentationNoise.__dataclass_fields__)
         if unknown:
-            raise ValueError(f"unknown noise setting(s) {sorted(unknown)}; known: "
+            raise OptionError(f"unknown noise setting(s) {sorted(unknown)}; known: "
                              f"{list(SegmentationNoise.__dataclass_fields__)}")
         return SegmentationNoise(**spec)
-    raise ValueError(f"noise must be None, a level name, a dict or SegmentationNoise, got {spec!r}")
+    raise OptionError(f"noise must be None, a level name, a dict or SegmentationNoise, got {spec!r}")

@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from silenv.errors import ErrorMeasure, iou_from_counts, make_error, xor_from_counts
+from silenv.exceptions import BudgetExhausted, InputError, OptionError, UsageError
+from silenv.measures import ErrorMeasure, iou_from_counts, make_error, xor_from_counts
 from silenv.rendering import Renderer
 
 __all__ = ["Objective", "BudgetExhausted"]
@@ -24,10 +25,6 @@ __all__ = ["Objective", "BudgetExhausted"]
 _KEY_QUANTUM = 1e-9
 _UNBUDGETED_CACHE = 4096  # entries kept when there is no per-frame budget to bound the cache
 _KEPT_IMAGES = 8  # silhouette images kept per frame, most recent first
-
-
-class BudgetExhausted(RuntimeError):
-    """More renders were asked for than the frame's budget has left."""
 
 
 def _keys(poses: np.ndarray) -> list[bytes]:
@@ -40,7 +37,7 @@ class Objective:
 
     def __init__(self, renderer: Renderer, error: str | ErrorMeasure = "xor", renders_per_frame: int | None = 150):
         if renders_per_frame is not None and int(renders_per_frame) < 1:
-            raise ValueError(f"renders_per_frame must be at least 1 (or None for no limit), got {renders_per_frame}")
+            raise OptionError(f"renders_per_frame must be at least 1 (or None for no limit), got {renders_per_frame}")
         self.renderer = renderer
         self.pose_space = renderer.scene.pose_space
         self.measure = make_error(error)
@@ -67,9 +64,9 @@ class Objective:
         cost to the budget.
         """
         target = np.asarray(target)
-        if target.shape != self.renderer.shape:
-            raise ValueError(
-                f"target silhouettes must have shape {self.renderer.shape} (cameras, H, W), got {target.shape}"
+        if target.shape != self.renderer.image_shape:
+            raise InputError(
+                f"target silhouettes must have shape {self.renderer.image_shape} (cameras, H, W), got {target.shape}"
             )
         carried = None
         if carry is not None:
@@ -90,6 +87,11 @@ class Objective:
     @property
     def renders_left(self) -> int | None:
         return None if self.renders_per_frame is None else self.renders_per_frame - self.renders_used
+
+    @property
+    def renders_left_fraction(self) -> float:
+        """The share of the frame's renders still left (1.0 without a budget)."""
+        return 1.0 if self.renders_per_frame is None else self.renders_left / self.renders_per_frame
 
     @property
     def exhausted(self) -> bool:
@@ -138,7 +140,7 @@ class Objective:
 
     def _prepare_batch(self, poses: np.ndarray) -> tuple[np.ndarray, bool, list[bytes], list[int]]:
         if self.target is None:
-            raise RuntimeError("no target: call set_target() before evaluate()")
+            raise UsageError("no target: call set_target() before evaluate()")
         arr, single = self.pose_space.validate(poses)
         keys = _keys(arr)
         return arr, single, keys, self._new_rows(keys)
@@ -192,7 +194,7 @@ class Objective:
         try:
             return key, self._cache[key]
         except KeyError:
-            raise KeyError("this pose has not been evaluated in the current frame; call evaluate() first") from None
+            raise UsageError("this pose has not been evaluated in the current frame; call evaluate() first") from None
 
     def silhouettes(self, pose: np.ndarray) -> np.ndarray:
         """Silhouettes ``(n_cameras, H, W)`` of a pose already evaluated in this frame (drawn again if not kept)."""

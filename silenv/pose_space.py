@@ -25,6 +25,7 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from silenv.exceptions import PoseError, SceneError
 from silenv.kinematics import first_invalid, poses_to_qpos
 
 __all__ = ["PoseSpace", "PoseError", "TRANSLATION", "ROTATION"]
@@ -33,10 +34,6 @@ TRANSLATION = "translation"
 ROTATION = "rotation"
 _EULER = "xyz"  # scipy's lower-case sequence: extrinsic rotations about x, then y, then z
 _BOUND_TOL = 1e-9
-
-
-class PoseError(ValueError):
-    """A pose of the wrong shape, with NaN, or outside the bounds."""
 
 
 @dataclass(frozen=True)
@@ -119,7 +116,7 @@ class PoseSpace:
                 joints.append(j)
 
         if not names:
-            raise ValueError("this model has no joints, so there is no pose to track; add joints to the MJCF")
+            raise SceneError("this model has no joints, so there is no pose to track; add joints to the MJCF")
         self.names: list[str] = names
         self.kinds: list[str] = kinds
         self.joint_of_dof = np.asarray(joints, dtype=np.int64)
@@ -162,7 +159,7 @@ class PoseSpace:
         while pending:
             ready = [c for c in pending if c.source not in dependents or c.source in done]
             if not ready:
-                raise ValueError("the MJCF's joint equalities form a cycle; silenv cannot turn them into a pose")
+                raise SceneError("the MJCF's joint equalities form a cycle; silenv cannot turn them into a pose")
             for c in ready:
                 ordered.append(c)
                 done.add(c.dependent)
@@ -197,7 +194,7 @@ class PoseSpace:
         """Indices of the DOFs whose names match a shell-style pattern (``*``, ``?``, ``[...]``)."""
         hits = [i for i, n in enumerate(self.names) if fnmatch.fnmatchcase(n, pattern)]
         if not hits:
-            raise KeyError(f"no DOF matches {pattern!r}; the DOFs are: {', '.join(self.names)}")
+            raise PoseError(f"no DOF matches {pattern!r}; the DOFs are: {', '.join(self.names)}")
         return np.asarray(hits, dtype=np.int64)
 
     def _to_internal(self, index: np.ndarray, value: float) -> np.ndarray:
@@ -208,7 +205,7 @@ class PoseSpace:
         known = {"bounds", "steps", "default", "levels"}
         unknown = set(overrides) - known
         if unknown:
-            raise ValueError(f"unknown pose-space setting(s) {sorted(unknown)}; known: {sorted(known)}")
+            raise SceneError(f"unknown pose-space setting(s) {sorted(unknown)}; known: {sorted(known)}")
         for pattern, (lo, hi) in overrides.get("bounds", {}).items():
             idx = self.match(pattern)
             self.lower[idx] = self._to_internal(idx, lo)
@@ -229,22 +226,22 @@ class PoseSpace:
                 idx = self.match(pattern)
                 clash = [self.names[i] for i in idx if level[i] not in (-1, depth)]
                 if clash:
-                    raise ValueError(f"DOF(s) {clash} are assigned to two hierarchy levels")
+                    raise SceneError(f"DOF(s) {clash} are assigned to two hierarchy levels")
                 level[idx] = depth
         missing = [self.names[i] for i in np.flatnonzero(level < 0)]
         if missing:
-            raise ValueError(f"the hierarchy levels leave out DOF(s) {missing}; every DOF needs a level")
+            raise SceneError(f"the hierarchy levels leave out DOF(s) {missing}; every DOF needs a level")
         return level
 
     def _check_consistent(self) -> None:
         bad = np.flatnonzero(~(self.lower < self.upper))
         if bad.size:
-            raise ValueError(f"DOF(s) {[self.names[i] for i in bad]} have lower >= upper bounds")
+            raise SceneError(f"DOF(s) {[self.names[i] for i in bad]} have lower >= upper bounds")
         bad = np.flatnonzero((self.default < self.lower) | (self.default > self.upper))
         if bad.size:
-            raise ValueError(f"default pose outside bounds for DOF(s) {[self.names[i] for i in bad]}")
+            raise SceneError(f"default pose outside bounds for DOF(s) {[self.names[i] for i in bad]}")
         if np.any(self.steps <= 0):
-            raise ValueError("step sizes must be positive")
+            raise SceneError("step sizes must be positive")
 
     # --- properties -------------------------------------------------------------------------------------
     @property
@@ -268,7 +265,7 @@ class PoseSpace:
         try:
             return self.names.index(name)
         except ValueError:
-            raise KeyError(f"unknown DOF {name!r}; the DOFs are: {', '.join(self.names)}") from None
+            raise PoseError(f"unknown DOF {name!r}; the DOFs are: {', '.join(self.names)}") from None
 
     def level_names(self) -> list[list[str]]:
         return [[self.names[i] for i in idx] for idx in self.levels]

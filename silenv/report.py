@@ -18,6 +18,7 @@ import cv2
 import matplotlib
 import numpy as np
 
+from silenv.exceptions import OutputError
 from silenv.metrics import dof_errors, joint_errors_mm
 from silenv.rendering import Renderer
 from silenv.tracker import TrackingResult
@@ -92,7 +93,7 @@ def write_video(result: TrackingResult, renderer: Renderer, path: Path, scale: i
         path = path.with_suffix(".avi")
         writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, size)
     if not writer.isOpened():
-        raise OSError(f"OpenCV cannot write a video at {path} (neither mp4v nor MJPG is available)")
+        raise OutputError(f"OpenCV cannot write a video at {path} (neither mp4v nor MJPG is available)")
     try:
         for rec, model in zip(result.records, models, strict=True):
             panel = comparison_panel(result.sequence.target(rec.frame), model, scale)

@@ -21,7 +21,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from silenv.cameras import CalibrationError, Camera, CameraRig, rig_from_mjcf
+from silenv.cameras import Camera, CameraRig, rig_from_mjcf
+from silenv.exceptions import CalibrationError, SceneError
 from silenv.kinematics import Kinematics
 from silenv.pose_space import PoseSpace
 from silenv.shape import ShapeParameters
@@ -30,10 +31,6 @@ __all__ = ["Scene", "load_scene", "available_scenes", "SceneError"]
 
 _CALIBRATION_SUFFIXES = {".yaml", ".yml", ".xml", ".json", ".gz"}
 _SILHOUETTE_GROUPS = (0, 1, 2)
-
-
-class SceneError(ValueError):
-    """A scene name, description or MJCF that cannot be loaded."""
 
 
 def _scenes_dir() -> Path:

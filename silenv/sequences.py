@@ -23,18 +23,19 @@ from collections.abc import Mapping
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
+from silenv.exceptions import InputError, OptionError, SceneError
 from silenv.noise import SegmentationNoise, make_noise
 from silenv.rendering import Renderer
 from silenv.scene import Scene
 
-__all__ = ["Sequence", "SyntheticSequence", "make_sequence", "available_sequences", "scripted_trajectory",
+__all__ = ["TargetSequence", "SyntheticSequence", "make_sequence", "available_sequences", "scripted_trajectory",
            "random_trajectory"]
 
 BUILTIN = ("random", "static")
 _DEFAULT_DURATION_S = 4.0
 
 
-class Sequence(ABC):
+class TargetSequence(ABC):
     """Frames of target silhouettes ``(n_cameras, H, W)``; ``truth(i)`` is the true pose or None."""
 
     name: str
@@ -62,18 +63,18 @@ class Sequence(ABC):
 
     def _check(self, frame: int) -> int:
         if not 0 <= frame < self.n_frames:
-            raise IndexError(f"frame {frame} is outside sequence {self.name!r} of {self.n_frames} frames")
+            raise InputError(f"frame {frame} is outside sequence {self.name!r} of {self.n_frames} frames")
         return int(frame)
 
 
-class SyntheticSequence(Sequence):
+class SyntheticSequence(TargetSequence):
     """A known trajectory ``(n_frames, n_dof)`` rendered by ``renderer``; noise is re-drawn per frame."""
 
     def __init__(self, renderer: Renderer, trajectory: np.ndarray, name: str = "custom", fps: float = 25.0,
                  noise: None | str | Mapping | SegmentationNoise = None, seed: int = 0):
         traj, _ = renderer.scene.pose_space.validate(trajectory)
         if fps <= 0:
-            raise ValueError(f"fps must be positive, got {fps}")
+            raise OptionError(f"fps must be positive, got {fps}")
         self.renderer = renderer
         self.trajectory = traj
         self.name = name
@@ -116,7 +117,7 @@ def available_sequences(scene: Scene) -> list[str]:
 
 def _frame_times(frames: int, fps: float, speed: float) -> np.ndarray:
     if speed <= 0:
-        raise ValueError(f"speed must be positive, got {speed}")
+        raise OptionError(f"speed must be positive, got {speed}")
     return np.arange(frames) / fps * speed
 
 
@@ -129,12 +130,12 @@ def scripted_trajectory(scene: Scene, name: str, frames: int | None = None, fps:
     keys = spec["keyframes"]
     times = np.array([float(k["t"]) for k in keys]) * duration
     if len(keys) < 2 or np.any(np.diff(times) <= 0):
-        raise ValueError(f"sequence {name!r}: needs at least two keyframes with increasing t")
+        raise SceneError(f"sequence {name!r}: needs at least two keyframes with increasing t")
     poses = np.stack([space.offset(key["pose"]) for key in keys])
     out_of_bounds = (poses < space.lower) | (poses > space.upper)
     if np.any(out_of_bounds):
         k, i = np.argwhere(out_of_bounds)[0]
-        raise ValueError(f"sequence {name!r}, keyframe {k}: DOF {space.names[i]!r} leaves its bounds")
+        raise SceneError(f"sequence {name!r}, keyframe {k}: DOF {space.names[i]!r} leaves its bounds")
     if frames is None:
         frames = int(round(duration * fps / speed)) + 1
     t = _frame_times(frames, fps, speed)
@@ -165,7 +166,7 @@ def make_sequence(name: str, renderer: Renderer, frames: int | None = None, fps:
     """A synthetic sequence by name for ``renderer``'s scene and cameras; see the module docstring."""
     scene = renderer.scene
     if frames is not None and int(frames) < 1:
-        raise ValueError(f"frames must be at least 1, got {frames}")
+        raise OptionError(f"frames must be at least 1, got {frames}")
     if name in scene.sequences:
         traj = scripted_trajectory(scene, name, frames, fps, speed)
     elif name == "random":
@@ -173,5 +174,6 @@ def make_sequence(name: str, renderer: Renderer, frames: int | None = None, fps:
     elif name == "static":
         traj = np.repeat(scene.pose_space.default[None], frames or int(_DEFAULT_DURATION_S * fps), axis=0)
     else:
-        raise ValueError(f"unknown sequence {name!r} for scene {scene.name!r}; available: {available_sequences(scene)}")
+        raise OptionError(f"unknown sequence {name!r} for scene {scene.name!r}; available: "
+                          f"{available_sequences(scene)}")
     return SyntheticSequence(renderer, traj, name=name, fps=fps, noise=noise, seed=seed)

@@ -14,23 +14,19 @@ same search through either door yields the same poses.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from optimizers import Problem
-from silenv.errors import ErrorMeasure
+from silenv.exceptions import OptionError, UsageError
+from silenv.measures import ErrorMeasure
 from silenv.objective import Objective
-from silenv.pose_space import PoseSpace
 from silenv.rendering import Renderer
-from silenv.sequences import Sequence
+from silenv.scene import Scene
+from silenv.sequences import TargetSequence
 
-__all__ = ["TrackingSession", "FrameRecord", "problem_from_pose_space"]
-
-
-def problem_from_pose_space(space: PoseSpace) -> Problem:
-    """The optimiser's view of a pose space: bounds, steps and levels, no meaning attached."""
-    return Problem(space.lower, space.upper, space.steps, tuple(space.levels), tuple(space.names))
+__all__ = ["TrackingSession", "FrameRecord", "initial_pose"]
 
 
 @dataclass
@@ -48,23 +44,53 @@ class FrameRecord:
     skipped: bool = False
 
 
-class TrackingSession:
-    """Targets frame by frame, an objective under ``renders_per_frame`` (or ``realtime_hz``), and the records."""
+def initial_pose(scene: Scene, sequence: TargetSequence, rng: np.random.Generator,
+                 init_noise: float = 0.0) -> np.ndarray:
+    """The true first pose if known, else the default; plus Gaussian noise of ``init_noise`` steps per DOF."""
+    space = scene.pose_space
+    if not (np.isfinite(init_noise) and init_noise >= 0):
+        raise OptionError(f"init_noise is a standard deviation in step units and must be >= 0, got {init_noise}")
+    truth = sequence.truth(0)
+    start = space.default.copy() if truth is None else truth
+    if init_noise:
+        start = start + rng.normal(0.0, init_noise, space.n_dof) * space.steps
+    return space.clip(start)
 
-    def __init__(self, sequence: Sequence, renderer: Renderer, renders_per_frame: int = 150,
-                 error: str | ErrorMeasure = "xor", realtime_hz: float | None = None):
-        if realtime_hz is not None and realtime_hz <= 0:
-            raise ValueError(f"realtime_hz must be positive (frames per second), got {realtime_hz}")
+
+class TrackingSession:
+    """Targets frame by frame, an objective under ``renders_per_frame`` (or ``realtime_hz``), and the records.
+
+    ``clock`` and ``sleep`` are the wall clock of real-time mode (``time.perf_counter`` and ``time.sleep``);
+    tests give a simulated one.
+    """
+
+    def __init__(self, sequence: TargetSequence, renderer: Renderer, renders_per_frame: int = 150,
+                 error: str | ErrorMeasure = "xor", realtime_hz: float | None = None,
+                 clock: Callable[[], float] = time.perf_counter, sleep: Callable[[float], None] = time.sleep):
+        if realtime_hz is not None and not (np.isfinite(realtime_hz) and realtime_hz > 0):
+            raise OptionError(f"realtime_hz must be a positive, finite number of frames per second, got {realtime_hz}")
         self.sequence = sequence
         self.renderer = renderer
         self.realtime_hz = realtime_hz
-        self.objective = Objective(renderer, error, None if realtime_hz else renders_per_frame)
         self.renders_per_frame = renders_per_frame
+        self.objective = Objective(renderer, error, self.budget(renders_per_frame, realtime_hz))
+        self._clock, self._sleep = clock, sleep
         self.records: list[FrameRecord] = []
         self.frame = -1
         self.done = True
-        self.pose: np.ndarray | None = None
+        self.pose = renderer.scene.pose_space.default.copy()
         self.error = np.inf
+        self._t0 = self._frame_start = 0.0
+
+    @staticmethod
+    def budget(renders_per_frame: int, realtime_hz: float | None) -> int | None:
+        """Renders per frame the objective counts and a search may plan with: none under a wall-clock rate,
+        where time ends the frame. The one place this is decided."""
+        return None if realtime_hz else int(renders_per_frame)
+
+    @property
+    def search_budget(self) -> int | None:
+        return self.objective.renders_per_frame
 
     # --- the clock ----------------------------------------------------------------------------------------
     def start(self, initial_pose: np.ndarray) -> float:
@@ -74,35 +100,38 @@ class TrackingSession:
         holds is inside them.
         """
         space = self.renderer.scene.pose_space
-        pose = space.clip(space.validate(initial_pose)[0])
+        pose = space.clip(space.validate(initial_pose)[0])[0]
         if self.realtime_hz:
             for i in range(self.sequence.n_frames):  # the camera's work, not the tracker's: done before the clock
                 self.sequence.target(i)
         self.records, self.done = [], False
         self._show(0, carry=None)
-        self.error = self.objective.evaluate(pose[0])
-        self.pose = pose[0].copy()
+        self.error = float(self.objective.evaluate(pose))
+        self.pose = pose.copy()
         self._t0 = self._frame_start
         return self.error
 
     def _show(self, frame: int, carry: np.ndarray | None) -> None:
         self.frame = frame
         self.objective.set_target(self.sequence.target(frame), carry=carry)
-        self._frame_start = time.perf_counter()
+        self._frame_start = self._clock()
+
+    def _slot_end(self) -> float:
+        assert self.realtime_hz is not None
+        return self._t0 + (self.frame + 1) / self.realtime_hz
 
     @property
     def frame_over(self) -> bool:
         if self.realtime_hz:
-            return time.perf_counter() >= self._t0 + (self.frame + 1) / self.realtime_hz
+            return self._clock() >= self._slot_end()
         return self.objective.exhausted
 
     @property
     def budget_left(self) -> float:
         """Fraction of the frame's budget (renders, or wall-clock time in real-time mode) still left."""
         if self.realtime_hz:
-            end = self._t0 + (self.frame + 1) / self.realtime_hz
-            return float(np.clip((end - time.perf_counter()) * self.realtime_hz, 0.0, 1.0))
-        return self.objective.renders_left / self.objective.renders_per_frame
+            return float(np.clip((self._slot_end() - self._clock()) * self.realtime_hz, 0.0, 1.0))
+        return self.objective.renders_left_fraction
 
     def evaluate(self, poses: np.ndarray, keep_silhouettes: bool = False) -> np.ndarray | float:
         self._check_running()
@@ -115,7 +144,7 @@ class TrackingSession:
 
     def _check_running(self) -> None:
         if self.done:
-            raise RuntimeError("the sequence is over; start() the session again")
+            raise UsageError("the sequence is over; start() the session again")
 
     def move(self, pose: np.ndarray) -> float:
         """Evaluate ``pose`` and make it the model's current pose (what ``env.step`` does); returns its error."""
@@ -124,29 +153,33 @@ class TrackingSession:
         return self.error
 
     def truth(self) -> np.ndarray | None:
-        return self.sequence.truth(self.frame) if self.sequence.has_ground_truth else None
+        return self.sequence.truth(self.frame)
 
-    def advance(self) -> bool:
-        """Close the current frame, carrying its best pose into the next; False when the sequence is over."""
+    def advance(self) -> list[FrameRecord]:
+        """Close the current frame, carrying its best pose into the next.
+
+        Returns the records this closed: the frame's own, then any frames skipped in real-time mode.
+        :attr:`done` tells whether the sequence is over.
+        """
+        self._check_running()
         obj = self.objective
         best = obj.best_pose if obj.best_pose is not None else self.pose
-        self.records.append(FrameRecord(
-            self.frame, best.copy(), float(obj.best_error), obj.iou(best), obj.renders_used, obj.evaluations,
-            time.perf_counter() - self._frame_start, self.truth(),
-        ))
+        closed = [FrameRecord(self.frame, best.copy(), float(obj.best_error), obj.iou(best), obj.renders_used,
+                              obj.evaluations, self._clock() - self._frame_start, self.truth())]
         following = self.frame + 1
         if self.realtime_hz:
-            now = time.perf_counter() - self._t0
+            now = self._clock() - self._t0
             following = max(following, int(now * self.realtime_hz))
             if following < self.sequence.n_frames and now < following / self.realtime_hz:
-                time.sleep(following / self.realtime_hz - now)  # the next frame has not been filmed yet
+                self._sleep(following / self.realtime_hz - now)  # the next frame has not been filmed yet
         for skipped in range(self.frame + 1, min(following, self.sequence.n_frames)):
             self._show(skipped, carry=best)
             err = float(obj.evaluate(best))
-            self.records.append(FrameRecord(skipped, best.copy(), err, obj.iou(best), 0, 0, 0.0, self.truth(), True))
+            closed.append(FrameRecord(skipped, best.copy(), err, obj.iou(best), 0, 0, 0.0, self.truth(), True))
+        self.records.extend(closed)
         self.done = following >= self.sequence.n_frames
         if not self.done:
             self._show(following, carry=best)
         self.pose = best.copy()
         self.error = float(obj.evaluate(best))  # free: evaluated in this frame, or carried into the next
-        return not self.done
+        return closed

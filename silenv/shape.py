@@ -20,6 +20,8 @@ from collections.abc import Mapping, Sequence
 import mujoco
 import numpy as np
 
+from silenv.exceptions import SceneError
+
 __all__ = ["ShapeParameters"]
 
 _SPHERE, _CAPSULE, _ELLIPSOID, _CYLINDER, _BOX, _MESH = (
@@ -44,12 +46,12 @@ class ShapeParameters:
         self.segments: dict[str, np.ndarray] = {}
         for seg, bodies in segments.items():
             if seg == "scale":
-                raise ValueError("'scale' is the global shape parameter; a segment cannot be called so")
+                raise SceneError("'scale' is the global shape parameter; a segment cannot be called so")
             ids = []
             for b in bodies:
                 bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b)
                 if bid < 0:
-                    raise ValueError(f"shape segment {seg!r} names body {b!r}, which the model does not have")
+                    raise SceneError(f"shape segment {seg!r} names body {b!r}, which the model does not have")
                 ids.append(bid)
             self.segments[seg] = np.asarray(ids, dtype=np.int64)
         self._values = {name: 1.0 for name in self.names}
@@ -72,10 +74,10 @@ class ShapeParameters:
         """Set some parameters (others keep their value) and rewrite the model's geometry from its base."""
         unknown = sorted(set(values) - set(self.names))
         if unknown:
-            raise KeyError(f"unknown shape parameter(s) {unknown}; this scene has {self.names}")
+            raise SceneError(f"unknown shape parameter(s) {unknown}; this scene has {self.names}")
         for name, v in values.items():
             if not np.isfinite(v) or v <= 0:
-                raise ValueError(f"shape parameter {name!r} must be a positive finite scale, got {v}")
+                raise SceneError(f"shape parameter {name!r} must be a positive finite scale, got {v}")
         new = {**self._values, **{k: float(v) for k, v in values.items()}}
         m, base = self._model, self._base
         body_pos = base["body_pos"] * new["scale"]
@@ -93,7 +95,7 @@ class ShapeParameters:
             body_ipos[bodies] *= s
             geoms = np.isin(m.geom_bodyid, bodies)
             if np.any(m.geom_type[geoms] == _MESH):
-                raise ValueError(f"segment {seg!r} has mesh geoms, which cannot be rescaled at run time")
+                raise SceneError(f"segment {seg!r} has mesh geoms, which cannot be rescaled at run time")
             geom_pos[geoms] *= s
             axial = geoms & np.isin(m.geom_type, _AXIAL)
             uniform = geoms & np.isin(m.geom_type, _UNIFORM)
@@ -101,7 +103,7 @@ class ShapeParameters:
             geom_size[uniform] *= s
             site_pos[np.isin(m.site_bodyid, bodies)] *= s
         if new["scale"] != 1.0 and np.any(m.geom_type == _MESH):
-            raise ValueError("this model has mesh geoms, which cannot be rescaled at run time")
+            raise SceneError("this model has mesh geoms, which cannot be rescaled at run time")
         m.body_pos[:] = body_pos
         m.body_ipos[:] = body_ipos
         m.geom_pos[:] = geom_pos

@@ -1,29 +1,32 @@
 """The tracker: runs a sequence frame by frame with an optimiser, within the per-frame render budget.
 
-Each frame it starts the optimiser from the pose carried out of the previous frame, alternates ask and
-evaluate until the frame's budget is spent (or the optimiser has nothing left to try, which ends the
-frame early), and records the best pose, its error and IoU, the renders used and the time taken.
+Each frame the shared frame loop (:class:`~silenv.loop.FrameSearch`) starts from the pose carried out of
+the previous frame; the tracker evaluates its asks until the frame's budget is spent (or the search has
+nothing left to try, which ends the frame early), and records the best pose, its error and IoU, the
+renders used and the time taken.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from tqdm.auto import tqdm
 
-import optimizers
 from optimizers import Optimizer
-from silenv.errors import ErrorMeasure
+from silenv.exceptions import OptionError
+from silenv.loop import FrameHook, FrameSearch
+from silenv.measures import ErrorMeasure
 from silenv.metrics import summarize
 from silenv.rendering import Renderer
 from silenv.scene import Scene
-from silenv.sequences import Sequence
-from silenv.session import FrameRecord, TrackingSession, problem_from_pose_space
+from silenv.sequences import TargetSequence
+from silenv.session import FrameRecord, TrackingSession, initial_pose
 
-__all__ = ["Tracker", "TrackingResult", "initial_pose"]
+__all__ = ["Tracker", "TrackingResult"]
 
 
 @dataclass
@@ -31,7 +34,7 @@ class TrackingResult:
     """Frame records of one tracked sequence, and the settings that produced them."""
 
     scene: Scene
-    sequence: Sequence
+    sequence: TargetSequence
     records: list[FrameRecord]
     settings: dict[str, Any] = field(default_factory=dict)
     wall_seconds: float = 0.0
@@ -72,55 +75,57 @@ class TrackingResult:
         return out
 
 
-def initial_pose(scene: Scene, sequence: Sequence, rng: np.random.Generator, init_noise: float = 0.0) -> np.ndarray:
-    """The true first pose if known, else the default; plus Gaussian noise of ``init_noise`` steps per DOF."""
-    space = scene.pose_space
-    start = sequence.truth(0) if sequence.has_ground_truth else space.default.copy()
-    if init_noise < 0:
-        raise ValueError(f"init_noise is a standard deviation in step units and must be >= 0, got {init_noise}")
-    if init_noise:
-        start = start + rng.normal(0.0, init_noise, space.n_dof) * space.steps
-    return space.clip(start)
-
-
 class Tracker:
-    """Track sequences rendered like ``renderer``'s with an optimiser (a name or an Optimizer)."""
+    """Track sequences rendered like ``renderer``'s with an optimiser (a name or an Optimizer).
+
+    The frame loop is a :class:`~silenv.loop.FrameSearch` (with any ``hooks`` between frames); the Tracker
+    evaluates its asks batch by batch through a :class:`~silenv.session.TrackingSession`.
+    """
 
     def __init__(self, renderer: Renderer, optimizer: str | Optimizer = "hierarchical-greedy",
                  renders_per_frame: int = 150, error: str | ErrorMeasure = "xor",
-                 realtime_hz: float | None = None, seed: int = 0, preset: str | None = None, **options: Any):
+                 realtime_hz: float | None = None, seed: int = 0, preset: str | None = None,
+                 hooks: Sequence[FrameHook] = (), clock: Callable[[], float] = time.perf_counter,
+                 sleep: Callable[[float], None] = time.sleep, **options: Any):
+        if isinstance(renders_per_frame, bool) or int(renders_per_frame) != renders_per_frame or renders_per_frame < 1:
+            raise OptionError(f"renders_per_frame must be a whole number of at least 1, got {renders_per_frame!r}")
         self.renderer = renderer
-        self.optimizer = optimizers.make(optimizer, preset, **options)
         self.renders_per_frame = int(renders_per_frame)
         self.error = error
         self.realtime_hz = realtime_hz
         self.seed = seed
-        self.problem = problem_from_pose_space(renderer.scene.pose_space)
-        self.budget = None if realtime_hz else self.renders_per_frame  # what the optimiser may plan with
-        self.optimizer.setup(self.problem, self.budget)  # refuses a budget it cannot use, before any run
+        self._clock, self._sleep = clock, sleep
+        # refuses an optimiser, options or budget that cannot work, before any run
+        self.search = FrameSearch(optimizer, renderer.scene.pose_space,
+                                  TrackingSession.budget(self.renders_per_frame, realtime_hz), seed, hooks, preset,
+                                  **options)
 
-    def run(self, sequence: Sequence, start: np.ndarray | None = None, init_noise: float = 0.0,
+    @property
+    def optimizer(self) -> Optimizer:
+        return self.search.optimizer
+
+    def run(self, sequence: TargetSequence, start: np.ndarray | None = None, init_noise: float = 0.0,
             progress: bool = False) -> TrackingResult:
-        """Track every frame of ``sequence`` from ``start`` (default: see :func:`initial_pose`)."""
-        rng = np.random.default_rng(self.seed)
+        """Track every frame of ``sequence`` from ``start`` (default: see :func:`~silenv.session.initial_pose`)."""
         scene = self.renderer.scene
         if start is None:
-            start = initial_pose(scene, sequence, rng, init_noise)
-        session = TrackingSession(sequence, self.renderer, self.renders_per_frame, self.error, self.realtime_hz)
-        self.optimizer.setup(self.problem, self.budget)  # a fresh search state (momentum history) per run
+            start = initial_pose(scene, sequence, np.random.default_rng(self.seed), init_noise)
+        session = TrackingSession(sequence, self.renderer, self.renders_per_frame, self.error, self.realtime_hz,
+                                  self._clock, self._sleep)
+        search = self.search
+        search.reset()  # a fresh search state (momentum history, hooks) per run
         bar = tqdm(total=sequence.n_frames, desc=f"tracking {sequence.name}", unit="frame", disable=not progress)
         t0 = time.perf_counter()
         session.start(start)
         try:
-            while True:
-                self._optimise_frame(session, rng)
-                more = session.advance()
+            while not session.done:
+                search.run_frame(session)
+                for record in session.advance():
+                    search.end_frame(record)
                 bar.update(len(session.records) - bar.n)
                 bar.set_postfix(iou=f"{session.records[-1].iou:.3f}")
-                if not more:
-                    break
         finally:
-            self.optimizer.close()
+            search.close()
             bar.close()
         settings = {
             "scene": scene.name, "sequence": sequence.name, "optimizer": self.optimizer.name,
@@ -128,18 +133,6 @@ class Tracker:
             "renders_per_frame": self.renders_per_frame, "realtime_hz": self.realtime_hz,
             "backend": self.renderer.name, "resolution": [self.renderer.width, self.renderer.height],
             "cameras": self.renderer.rig.names, "error": str(getattr(self.error, "name", self.error)),
-            "seed": self.seed,
+            "seed": self.seed, "hooks": [type(h).__name__ for h in search.hooks],
         }
         return TrackingResult(scene, sequence, session.records, settings, time.perf_counter() - t0)
-
-    def _optimise_frame(self, session: TrackingSession, rng: np.random.Generator) -> None:
-        opt = self.optimizer
-        opt.start(session.pose, session.error, rng)
-        while not session.frame_over:
-            X = opt.ask()
-            if X is None:
-                return  # converged: nothing new to try in this frame
-            errors = session.evaluate_affordable(X)
-            if errors.size == 0:
-                return
-            opt.tell(X[: errors.size], errors)

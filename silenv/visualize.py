@@ -11,6 +11,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from silenv.exceptions import OutputError
+
 __all__ = ["silhouette_strip", "parts_image", "overlay", "comparison_panel", "save_png", "BOTH", "INPUT_ONLY",
            "MODEL_ONLY"]
 
@@ -86,4 +88,4 @@ def save_png(path: str | Path, rgb: np.ndarray) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
-        raise OSError(f"could not write image {path}")
+        raise OutputError(f"could not write image {path}; check that its folder exists and is writable")

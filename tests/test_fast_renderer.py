@@ -10,7 +10,8 @@ import pytest
 
 import silenv
 from silenv.cameras import Camera, CameraRig
-from silenv.errors import count_pixels, iou, make_error, xor_count
+from silenv.exceptions import InputError
+from silenv.measures import count_pixels, iou, make_error, xor_count
 from silenv.rendering import BackendFallbackWarning, resolve_backend
 
 DATA = os.path.join(os.path.dirname(__file__), "data")
@@ -239,11 +240,11 @@ def test_empty_batches(hand3, backend):
 
 
 def test_count_refuses_targets_it_cannot_read(hand3):
-    from silenv.errors import Target
+    from silenv.measures import Target
 
     renderer = silenv.make_renderer(hand3, "fast", (80, 60))
     sil = renderer.render(hand3.pose_space.default)
-    with pytest.raises(TypeError, match="needs a prepared Target"):
+    with pytest.raises(InputError, match="needs a prepared Target"):
         renderer.count(hand3.pose_space.default, sil)
     with pytest.raises(ValueError, match="weights must be a C-contiguous float32 array of the mask's shape"):
         Target.of(sil, weights=np.ones((1, 1, 1)))

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 import silenv
-from silenv.errors import make_error
+from silenv.exceptions import UsageError
+from silenv.measures import make_error
 from silenv.objective import BudgetExhausted, Objective
 
 
@@ -122,7 +123,7 @@ def test_images_are_kept_only_when_asked_and_redrawn_for_free(setup):
     other = _moved(space, "thumb_abd", 10)
     obj.evaluate(other, keep_silhouettes=True)
     assert len(obj._images) == 2 and obj.renders_used == 2
-    with pytest.raises(KeyError, match="has not been evaluated in the current frame"):
+    with pytest.raises(UsageError, match="has not been evaluated in the current frame"):
         obj.silhouettes(_moved(space, "ring_abd", 5))
 
 
@@ -139,7 +140,7 @@ def test_evaluate_affordable_stops_at_the_budget(setup):
 
 
 def test_a_measure_that_only_scores_images_still_works(setup):
-    from silenv.errors import ErrorMeasure
+    from silenv.measures import ErrorMeasure
 
     class MissedPixels(ErrorMeasure):
         """Target pixels the model misses: a user's measure written on images only."""

@@ -5,6 +5,7 @@ import pytest
 
 import optimizers
 from optimizers import OptionError, Problem
+from silenv.exceptions import UsageError
 
 
 def quadratic(target):
@@ -104,7 +105,7 @@ def test_tell_checks_what_was_asked_and_accepts_a_leading_part():
     opt.setup(PROBLEM, 150)
     opt.start(np.zeros(4), 10.0, np.random.default_rng(0))
     X = opt.ask()
-    with pytest.raises(ValueError, match="asked candidates"):
+    with pytest.raises(UsageError, match="asked candidates"):
         opt.tell(X + 1, np.zeros(6))
     opt.tell(X[:2], np.array([3.0, 1.0]))  # the budget ran out after two
     assert opt.best_f == 1.0 and np.array_equal(opt.best_x, X[1])

@@ -127,5 +127,5 @@ def test_level_overrides_must_cover_every_dof():
     model = mujoco.MjModel.from_xml_string(BALL_XML)
     with pytest.raises(ValueError, match="leave out"):
         PoseSpace(model, {"levels": [["base_*"], ["neck_*"]]})
-    with pytest.raises(KeyError, match="no DOF matches 'nek_\\*'"):
+    with pytest.raises(PoseError, match="no DOF matches 'nek_\\*'"):
         PoseSpace(model, {"levels": [["base_*"], ["nek_*"], ["s"]]})

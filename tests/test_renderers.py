@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import silenv
-from silenv.errors import iou
+from silenv.measures import iou
 from silenv.pose_space import PoseError
 
 RES = (80, 60)

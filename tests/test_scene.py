@@ -50,7 +50,7 @@ def test_shape_parameters_change_the_silhouette_and_reset_exactly():
 
 def test_shape_parameter_errors():
     scene = silenv.load_scene("body", cameras=1)
-    with pytest.raises(KeyError, match="unknown shape parameter"):
+    with pytest.raises(SceneError, match="unknown shape parameter"):
         scene.set_shape(tail=2.0)
     with pytest.raises(ValueError, match="positive finite"):
         scene.set_shape(left_arm=0.0)

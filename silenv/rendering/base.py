@@ -11,8 +11,9 @@ from typing import Any, ClassVar
 import numpy as np
 
 from silenv.cameras import CameraRig
-from silenv.errors import PixelCounts, Target, count_pixels
+from silenv.exceptions import InputError, OptionError
 from silenv.kinematics import GeomFrames
+from silenv.measures import PixelCounts, Target, count_pixels
 from silenv.scene import Scene
 
 __all__ = ["Renderer", "register_backend", "make_renderer", "available_backends", "parse_resolution", "resolve_backend",
@@ -22,19 +23,19 @@ _BACKENDS: dict[str, type[Renderer]] = {}
 
 
 def parse_resolution(resolution: tuple[int, int] | str) -> tuple[int, int]:
-    """``(W, H)`` from a tuple or a ``"WxH"`` string; raises ValueError naming the bad value."""
+    """``(W, H)`` from a tuple or a ``"WxH"`` string; raises OptionError naming the bad value."""
     if isinstance(resolution, str):
         try:
             w, h = (int(v) for v in resolution.lower().split("x"))
         except ValueError:
-            raise ValueError(f"resolution {resolution!r} is not of the form WIDTHxHEIGHT, e.g. 80x60") from None
+            raise OptionError(f"resolution {resolution!r} is not of the form WIDTHxHEIGHT, e.g. 80x60") from None
     else:
         try:
             w, h = (int(v) for v in resolution)
         except (TypeError, ValueError):
-            raise ValueError(f"resolution must be (width, height), got {resolution!r}") from None
+            raise OptionError(f"resolution must be (width, height), got {resolution!r}") from None
     if w <= 0 or h <= 0:
-        raise ValueError(f"resolution must be positive, got {w}x{h}")
+        raise OptionError(f"resolution must be positive, got {w}x{h}")
     return w, h
 
 
@@ -61,7 +62,7 @@ class Renderer(ABC):
         return len(self.rig)
 
     @property
-    def shape(self) -> tuple[int, int, int]:
+    def image_shape(self) -> tuple[int, int, int]:
         """``(n_cameras, H, W)`` of one pose's silhouettes."""
         return (self.n_cameras, self.height, self.width)
 
@@ -74,7 +75,7 @@ class Renderer(ABC):
     def render(self, poses: np.ndarray) -> np.ndarray:
         """Boolean silhouettes of one pose or a batch of poses (poses outside bounds raise PoseError)."""
         frames, single = self.pose(poses)
-        out = np.empty((len(frames), *self.shape), dtype=bool)
+        out = np.empty((len(frames), *self.image_shape), dtype=bool)
         if len(frames):
             self._render_masks(frames, out)
         return out[0] if single else out
@@ -82,7 +83,7 @@ class Renderer(ABC):
     def render_parts(self, poses: np.ndarray) -> np.ndarray:
         """Per-pixel part index into ``scene.part_names`` (``-1`` for background), ``int16``, same shapes."""
         frames, single = self.pose(poses)
-        out = np.empty((len(frames), *self.shape), dtype=np.int16)
+        out = np.empty((len(frames), *self.image_shape), dtype=np.int16)
         if len(frames):
             self._render_parts(frames, out)
         return out[0] if single else out
@@ -90,19 +91,19 @@ class Renderer(ABC):
     def count(self, poses: np.ndarray, target: Target, images: bool = False) -> tuple[PixelCounts, np.ndarray | None]:
         """Pixel counts of a batch of poses ``(B, n_dof)`` against ``target``, and their silhouettes if asked.
 
-        The counts are what every error measure is computed from (:mod:`silenv.errors`); with
+        The counts are what every error measure is computed from (:mod:`silenv.measures`); with
         ``images=False`` a backend that counts in its kernel writes no image at all.
         """
         if not isinstance(target, Target):
-            raise TypeError(f"count() needs a prepared Target (Target.of(silhouettes) or ErrorMeasure.prepare), got "
+            raise InputError(f"count() needs a prepared Target (Target.of(silhouettes) or ErrorMeasure.prepare), got "
                             f"{type(target).__name__}")
-        if target.mask.shape != self.shape:
-            raise ValueError(f"the target has shape {target.mask.shape}; this renderer draws {self.shape}")
+        if target.mask.shape != self.image_shape:
+            raise InputError(f"the target has shape {target.mask.shape}; this renderer draws {self.image_shape}")
         frames, _ = self.pose(np.atleast_2d(poses))
         if not len(frames):
             empty = np.zeros((0, self.n_cameras), dtype=np.int64)
             return (PixelCounts(empty, empty, target.area, None if target.weights is None else empty.astype(float)),
-                    np.zeros((0, *self.shape), dtype=bool) if images else None)
+                    np.zeros((0, *self.image_shape), dtype=bool) if images else None)
         return self._count(frames, target, images)
 
     @abstractmethod
@@ -116,7 +117,7 @@ class Renderer(ABC):
         np.greater_equal(parts, 0, out=out)
 
     def _count(self, frames: GeomFrames, target: Target, images: bool) -> tuple[PixelCounts, np.ndarray | None]:
-        sils = np.empty((len(frames), *self.shape), dtype=bool)
+        sils = np.empty((len(frames), *self.image_shape), dtype=bool)
         self._render_masks(frames, sils)
         return count_pixels(sils, target), (sils if images else None)
 
@@ -166,7 +167,7 @@ def resolve_backend(scene: Scene, backend: str = "auto") -> str:
     """
     if backend != "auto":
         if backend not in _BACKENDS:
-            raise ValueError(f"unknown renderer backend {backend!r}; available: {['auto', *available_backends()]}")
+            raise OptionError(f"unknown renderer backend {backend!r}; available: {['auto', *available_backends()]}")
         return backend
     from silenv.rendering.fast import unsupported_reason
 
@@ -193,6 +194,6 @@ def make_renderer(scene: Scene, backend: str = "auto", resolution: tuple[int, in
     unknown = sorted(set(options) - accepted)
     if unknown:
         why = f" (backend 'auto' fell back to {chosen!r} for this scene)" if backend != chosen else ""
-        raise ValueError(f"backend {chosen!r} has no option(s) {unknown}{why}; its options: "
+        raise OptionError(f"backend {chosen!r} has no option(s) {unknown}{why}; its options: "
                          f"{sorted(accepted) or 'none'}")
     return cls(scene, resolution, **options)

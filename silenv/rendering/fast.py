@@ -30,8 +30,9 @@ import mujoco
 import numba
 import numpy as np
 
-from silenv.errors import PixelCounts, Target
+from silenv.exceptions import OptionError, SceneError, UsageError
 from silenv.kinematics import GeomFrames
+from silenv.measures import PixelCounts, Target
 from silenv.rendering import _raster
 from silenv.rendering.base import Renderer, register_backend
 from silenv.scene import Scene
@@ -98,16 +99,16 @@ class FastRenderer(Renderer):
         super().__init__(scene, resolution)
         reason = unsupported_reason(scene)
         if reason is not None:
-            raise ValueError(f"{reason}; use backend='raycast' or 'mujoco' for this scene")
+            raise SceneError(f"{reason}; use backend='raycast' or 'mujoco' for this scene")
         cores = numba.config.NUMBA_NUM_THREADS
         for name, value in (("threads", threads), ("parallel_units", parallel_units)):
             if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer))):
-                raise ValueError(f"{name} must be a whole number, got {value!r}")
+                raise OptionError(f"{name} must be a whole number, got {value!r}")
         self.threads = cores if threads is None else int(threads)
         if not 1 <= self.threads <= cores:
-            raise ValueError(f"threads must be between 1 and {cores} (numba's thread count), got {threads}")
+            raise OptionError(f"threads must be between 1 and {cores} (numba's thread count), got {threads}")
         if int(parallel_units) < 1:
-            raise ValueError(f"parallel_units must be at least 1, got {parallel_units}")
+            raise OptionError(f"parallel_units must be at least 1, got {parallel_units}")
         self.parallel_units = int(parallel_units)
         self._pack_cameras()
         self._geoms = scene.kinematics.geoms
@@ -155,9 +156,9 @@ class FastRenderer(Renderer):
     def _run(self, frames: GeomFrames, mode: int, target: Target | None) -> tuple[np.ndarray, ...]:
         if self._version != self.scene.shape.version:
             self._pack_geoms()
-        n, (c, h, w) = len(frames), self.shape
+        n, (c, h, w) = len(frames), self.image_shape
         if frames.geoms is not self._geoms and not np.array_equal(frames.geoms, self._geoms):
-            raise ValueError("frames must hold the scene's silhouette geoms (Scene.kinematics poses them)")
+            raise UsageError("frames must hold the scene's silhouette geoms (Scene.kinematics poses them)")
         gpos, gmat = frames.pos, frames.mat
         counts = np.zeros((n, c, 2), dtype=np.int64)
         weighted = np.zeros((n, c))

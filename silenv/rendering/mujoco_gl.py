@@ -18,6 +18,7 @@ import mujoco
 import numpy as np
 
 from silenv.cameras import Camera
+from silenv.exceptions import CalibrationError, RendererError
 from silenv.kinematics import GeomFrames
 from silenv.rendering.base import Renderer, register_backend
 from silenv.scene import Scene
@@ -36,12 +37,12 @@ class MujocoRenderer(Renderer):
         super().__init__(scene, resolution)
         for cam in self.rig:
             if cam.has_distortion:
-                raise ValueError(
+                raise CalibrationError(
                     f"camera {cam.name!r} has lens distortion, which the 'mujoco' backend cannot draw; use "
                     "backend='raycast', or undistort the masks (cv2.undistort) and drop the coefficients"
                 )
             if abs(cam.fx - cam.fy) > _SQUARE_PIXEL_TOL * cam.fy:
-                raise ValueError(
+                raise CalibrationError(
                     f"camera {cam.name!r} has fx={cam.fx:.4f} != fy={cam.fy:.4f}; OpenGL renders square pixels. "
                     "Use backend='raycast' for this calibration."
                 )
@@ -54,7 +55,7 @@ class MujocoRenderer(Renderer):
     def _setup(self) -> None:
         global _gl_process
         if _gl_process is not None and _gl_process != os.getpid():
-            raise RuntimeError(
+            raise RendererError(
                 f"this process was forked from process {_gl_process} after that one made an OpenGL context, and "
                 "EGL cannot be used across fork (it hangs or draws garbage). Start workers with the 'spawn' method "
                 "(multiprocessing.get_context('spawn'); gymnasium: vector_kwargs={'context': 'spawn'}), or fork "
@@ -68,7 +69,7 @@ class MujocoRenderer(Renderer):
             gl = mujoco.GLContext(self.width, self.height)
             gl.make_current()
         except Exception as exc:  # the GL backends raise a variety of errors
-            raise RuntimeError(
+            raise RendererError(
                 f"could not create an OpenGL context for the 'mujoco' backend ({exc}). On a headless machine set "
                 "MUJOCO_GL=egl (or osmesa) before importing mujoco, and install libegl1 libegl-mesa0 "
                 "libgl1-mesa-dri; or use backend='raycast', which needs no OpenGL."

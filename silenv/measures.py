@@ -23,6 +23,8 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike
 
+from silenv.exceptions import InputError, OptionError
+
 __all__ = ["ErrorMeasure", "Target", "PixelCounts", "count_pixels", "make_error", "available_errors", "xor_count",
            "iou", "xor_from_counts", "iou_from_counts"]
 
@@ -77,16 +79,16 @@ class Target:
 
     def __post_init__(self) -> None:
         if not isinstance(self.mask, np.ndarray) or self.mask.dtype != bool or self.mask.ndim != 3:
-            raise ValueError(f"a Target's mask must be a bool array (cameras, H, W), got "
+            raise InputError(f"a Target's mask must be a bool array (cameras, H, W), got "
                              f"{getattr(self.mask, 'dtype', type(self.mask))} {np.shape(self.mask)}; build one "
                              "with Target.of(mask) or ErrorMeasure.prepare(mask)")
         if not self.mask.flags.c_contiguous:
-            raise ValueError("a Target's mask must be C-contiguous; build one with Target.of(mask)")
+            raise InputError("a Target's mask must be C-contiguous; build one with Target.of(mask)")
         if np.shape(self.area) != self.mask.shape[:1]:
-            raise ValueError(f"a Target's area must hold one count per camera, shape {self.mask.shape[:1]}")
+            raise InputError(f"a Target's area must hold one count per camera, shape {self.mask.shape[:1]}")
         if self.weights is not None and (self.weights.shape != self.mask.shape or self.weights.dtype != np.float32
                                          or not self.weights.flags.c_contiguous):
-            raise ValueError(f"a Target's weights must be a C-contiguous float32 array of the mask's shape "
+            raise InputError(f"a Target's weights must be a C-contiguous float32 array of the mask's shape "
                              f"{self.mask.shape}, got {self.weights.dtype} {self.weights.shape}")
 
     @classmethod
@@ -94,7 +96,7 @@ class Target:
         """A target from silhouettes ``(C, H, W)`` (anything non-zero is foreground) and optional weights."""
         mask = np.ascontiguousarray(np.asarray(mask) != 0)
         if mask.ndim != 3:
-            raise ValueError(f"target silhouettes must be (cameras, H, W), got shape {mask.shape}")
+            raise InputError(f"target silhouettes must be (cameras, H, W), got shape {mask.shape}")
         area = np.count_nonzero(mask.reshape(mask.shape[0], -1), axis=1).astype(np.int64)
         if weights is not None:
             weights = np.ascontiguousarray(weights, dtype=np.float32)
@@ -238,4 +240,4 @@ def make_error(name: str | ErrorMeasure) -> ErrorMeasure:
     try:
         return _MEASURES[name]()
     except KeyError:
-        raise ValueError(f"unknown error measure {name!r}; available: {available_errors()}") from None
+        raise OptionError(f"unknown error measure {name!r}; available: {available_errors()}") from None
