@@ -128,6 +128,11 @@ class Optimizer(ABC):
         self._pending = X
         return X.copy()
 
+    @property
+    def pending(self) -> np.ndarray | None:
+        """The candidates of the last ask that have not been told yet."""
+        return self._pending
+
     def tell(self, X: np.ndarray, f: np.ndarray) -> None:
         """Errors ``f`` of the asked candidates ``X`` (all of them, or a leading part when the frame ended)."""
         if self._pending is None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 from collections.abc import Sequence
@@ -10,7 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
+import optimizers
 from silenv.exceptions import InputError, OutputError, SilenvError
+from silenv.measures import available_errors
+from silenv.rendering import available_backends
+from silenv.run import RunConfig
 
 __all__ = ["main"]
 
@@ -100,24 +105,43 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_track(args: argparse.Namespace) -> int:
-    from silenv import Tracker, load_scene, make_renderer, make_sequence
-    from silenv.report import write_report
+def _json_object(text: str) -> dict:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"not JSON ({exc.msg}); e.g. '{{\"refine\": true}}'") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError("must be a JSON object, e.g. '{\"refine\": true}'")
+    return value
 
-    scene = load_scene(args.scene, cameras=_cameras_arg(args.cameras))
-    renderer = make_renderer(scene, args.backend, args.resolution)
-    sequence = make_sequence(args.sequence, renderer, frames=args.frames, fps=args.fps, speed=args.speed,
-                             noise=args.noise, seed=args.seed)
-    options = json.loads(args.options) if args.options else {}
-    tracker = Tracker(renderer, args.optimizer, renders_per_frame=args.budget, error=args.error,
-                      realtime_hz=args.realtime_hz, seed=args.seed, preset=args.preset, **options)
-    result = tracker.run(sequence, init_noise=args.init_noise, progress=not args.quiet)
-    written = write_report(result, renderer, args.out, video=not args.no_video)
+
+# silenv track's flags (argparse dest) -> RunConfig fields
+_TRACK_FIELDS = {"scene": "scene", "cameras": "cameras", "resolution": "resolution", "backend": "backend",
+                 "sequence": "sequence", "frames": "frames", "fps": "fps", "speed": "speed", "noise": "noise",
+                 "optimizer": "optimizer", "preset": "preset", "options": "optimizer_options",
+                 "budget": "renders_per_frame", "realtime_hz": "realtime_hz", "error": "error",
+                 "init_noise": "init_noise", "seed": "seed"}
+
+
+def track_config(args: argparse.Namespace) -> RunConfig:
+    """The run ``silenv track`` was asked for: ``--config`` (or the defaults), then the flags given."""
+    base = RunConfig.from_file(args.config) if args.config else RunConfig()
+    return base.replace(**{field: getattr(args, dest) for dest, field in _TRACK_FIELDS.items() if hasattr(args, dest)})
+
+
+def _cmd_track(args: argparse.Namespace) -> int:
+    from silenv.report import write_report
+    from silenv.run import build
+
+    run = build(track_config(args))
+    result = run.track(progress=not args.quiet)
+    written = write_report(result, run.model, args.out, video=not args.no_video)
     summary = result.summary()
     keys = ["frames", "mean_dof_error_deg", "median_dof_error_deg", "mean_joint_error_mm", "mean_iou",
             "tracking_loss_rate", "mean_renders_used", "frames_per_second"]
-    print(f"{scene.name} / {sequence.name}, {len(renderer.rig)} cameras {renderer.width}x{renderer.height}, "
-          f"{tracker.optimizer!r}, {args.budget} renders per frame")
+    config, model = run.config, run.model
+    print(f"{model.scene.name} / {run.sequence.name}, {len(model.rig)} cameras {model.width}x{model.height}, "
+          f"{run.tracker.optimizer!r}, {config.renders_per_frame} renders per frame, backend {model.name}")
     for k in keys:
         if k in summary:
             v = summary[k]
@@ -160,26 +184,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--markdown", help="also write the README's speed tables to this Markdown file")
     p.set_defaults(func=_cmd_bench)
 
-    p = sub.add_parser("track", help="track a synthetic sequence and write metrics, a plot and a video")
-    _add_scene_args(p, cameras_default="2")
-    p.set_defaults(resolution="80x60")
-    p.add_argument("--sequence", default="flexion", help="scripted motion of the scene, 'random' or 'static'")
-    p.add_argument("--frames", type=int, default=60, help="frames to track (default 60)")
-    p.add_argument("--fps", type=float, default=25.0, help="frame rate of the sequence (default 25)")
-    p.add_argument("--speed", type=float, default=1.0, help="motion speed factor (default 1)")
-    p.add_argument("--noise", default=None, help="segmentation noise: none, low, medium, high")
-    p.add_argument("--optimizer", default="hierarchical-greedy",
-                   help="optimiser name, e.g. hierarchical-greedy, cma-es, pso (a wrong name lists them all)")
-    p.add_argument("--preset", default=None, help="optimiser preset, e.g. paper")
-    p.add_argument("--options", default="", help='optimiser options as JSON, e.g. \'{"refine": true}\'')
-    p.add_argument("--budget", type=int, default=150, help="renders per frame (default 150, as in the paper)")
-    p.add_argument("--realtime-hz", type=float, default=None, help="advance frames on wall-clock time instead")
-    p.add_argument("--error", default="xor", help="error measure: xor, normalized, iou, chamfer")
-    p.add_argument("--init-noise", type=float, default=0.0, help="initial pose offset, std in steps per DOF")
-    p.add_argument("--seed", type=int, default=0)
+    p = sub.add_parser("track", help="track a synthetic sequence and write metrics, a plot and a video",
+                       description="Track a synthetic sequence. Every setting defaults to the main job's (make demo) "
+                                   "or, with --config, to a saved run's; the flags given override those.")
+    d = RunConfig()
+    p.add_argument("--config", help="a run's summary.json (or a RunConfig JSON) to start from: repeats that run")
+    add = functools.partial(p.add_argument, default=argparse.SUPPRESS)
+    add("--scene", help=f"built-in scene name, scene .json or MJCF .xml (default: {d.scene})")
+    add("--cameras", type=_cameras_arg,
+        help=f"1, 2 or 3 cameras of the scene's rig, comma-separated names, 'mjcf', or a calibration file (default: "
+             f"{d.cameras})")
+    add("--resolution", help=f"WIDTHxHEIGHT (default: {d.resolution})")
+    add("--backend", choices=["auto", *available_backends()],
+        help=f"renderer backend: auto is fast where it draws the scene, else raycast (default: {d.backend})")
+    add("--sequence", help=f"scripted motion of the scene, 'random' or 'static' (default: {d.sequence})")
+    add("--frames", type=int, help=f"frames to track (default: {d.frames})")
+    add("--fps", type=float, help=f"frame rate of the sequence (default: {d.fps:g})")
+    add("--speed", type=float, help=f"motion speed factor (default: {d.speed:g})")
+    add("--noise", help=f"segmentation noise: none, low, medium, high (default: {d.noise or 'none'})")
+    add("--optimizer", help=f"optimiser name, e.g. cma-es, pso; one of: {', '.join(optimizers.available())} "
+                            f"(default: {d.optimizer})")
+    add("--preset", help="optimiser preset, e.g. paper or fast for hierarchical-greedy (default: the optimiser's "
+                         "defaults)")
+    add("--options", type=_json_object, help='optimiser options as JSON, e.g. \'{"refine": true}\' (default: none)')
+    add("--budget", type=int, help=f"renders per frame (default: {d.renders_per_frame}, as in the paper)")
+    add("--realtime-hz", type=float,
+        help="advance frames on the wall clock at this rate instead of on the render budget (default: off)")
+    add("--error", choices=available_errors(), help=f"error measure (default: {d.error})")
+    add("--init-noise", type=float,
+        help=f"initial pose offset, standard deviation in steps per DOF (default: {d.init_noise:g})")
+    add("--seed", type=int, help=f"seed of the noise, the start offset and stochastic optimisers (default: {d.seed})")
     p.add_argument("--no-video", action="store_true", help="skip the video")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--out", default="runs/track", help="output folder (default runs/track)")
+    p.add_argument("--out", default="runs/track", help="output folder (default: runs/track)")
     p.set_defaults(func=_cmd_track)
     return parser
 
@@ -188,8 +225,8 @@ def _announce_compilation(args: argparse.Namespace) -> None:
     """Say so before the first run's compilation of the fast backend, when this command will use it."""
     if args.command == "bench":
         uses_fast = not args.backends or "fast" in args.backends.split(",")
-    else:
-        uses_fast = args.backend in ("auto", "fast")
+    else:  # track's --backend is absent unless given (its default comes from the config)
+        uses_fast = getattr(args, "backend", "auto") in ("auto", "fast")
     from silenv.rendering.fast import needs_compilation
 
     if uses_fast and needs_compilation():

@@ -7,8 +7,6 @@ same budget clock the Tracker uses.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -16,14 +14,16 @@ import numpy as np
 from gymnasium import spaces
 
 from silenv.exceptions import InputError, OptionError, PoseError, UsageError
-from silenv.noise import SegmentationNoise
 from silenv.rendering import Renderer, make_renderer
-from silenv.scene import load_scene
-from silenv.sequences import SyntheticSequence, TargetSequence, make_sequence
+from silenv.run import RunConfig, build_model, build_world
+from silenv.sequences import SyntheticSequence, TargetSequence
 from silenv.session import TrackingSession, initial_pose
 from silenv.visualize import comparison_panel
 
-__all__ = ["SilhouetteTrackingEnv"]
+__all__ = ["SilhouetteTrackingEnv", "ENV_DEFAULTS"]
+
+# where the env's defaults differ from RunConfig's (the main job's)
+ENV_DEFAULTS: dict[str, Any] = {"cameras": 1, "sequence": "random", "frames": None, "error": "normalized"}
 
 
 class SilhouetteTrackingEnv(gym.Env):
@@ -52,51 +52,62 @@ class SilhouetteTrackingEnv(gym.Env):
     ``renders_left``, ``steps_in_frame``, ``pose`` (float64, exact) and, for synthetic sequences,
     ``true_pose`` and ``dof_error`` (absolute per DOF, rotations wrapped).
 
-    **Settings** (``gymnasium.make`` kwargs): ``scene``, ``cameras``, ``resolution``, ``sequence`` (a name
-    or a :class:`~silenv.sequences.TargetSequence` built for this scene and resolution), ``frames``, ``fps``,
-    ``speed``, ``renders_per_frame`` (150, as in the paper), ``realtime_hz``, ``noise``, ``backend``,
-    ``renderer`` (the model's renderer; by default a synthetic sequence's own, else one built from
-    ``scene``, ``cameras``, ``backend`` and ``resolution``),
-    ``init_noise`` (initial pose offset from the true first pose: Gaussian, in step units), ``error``,
-    ``max_steps_per_frame`` (default 4 x renders_per_frame), ``render_mode`` (``"rgb_array"``: per camera
-    the input, the model and their overlay side by side).
+    **Settings** (``gymnasium.make`` kwargs): any field of :class:`~silenv.run.RunConfig` (``scene``,
+    ``cameras``, ``resolution``, ``backend``, ``backend_options``, ``sequence``, ``frames``, ``fps``,
+    ``speed``, ``noise``, ``world_shape``, ``model_shape``, ``renders_per_frame``, ``realtime_hz``,
+    ``error``, ``init_noise``, ``seed``; the optimiser fields are not used here), on top of ``config``
+    (a whole RunConfig) or of the env's defaults: 1 camera, the ``random`` sequence at its own length and
+    the ``normalized`` error. The world that makes the targets and the model being fitted are two scenes
+    built from those settings (:func:`~silenv.run.build_world`, :func:`~silenv.run.build_model`).
+    ``sequence`` may also be a :class:`~silenv.sequences.TargetSequence` object; ``renderer`` gives the
+    model's renderer (for a synthetic sequence given as an object, the model is by default a copy of its
+    world's scene). Env-only settings: ``max_steps_per_frame`` (default 4 x renders_per_frame),
+    ``render_mode`` (``"rgb_array"``: per camera the input, the model and their overlay side by side) and
+    ``render_scale``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
 
-    def __init__(self, scene: str | Path = "hand", cameras: int | str | list[str] = 1,
-                 resolution: tuple[int, int] | str = (80, 60), sequence: str | TargetSequence = "random",
-                 frames: int | None = None, fps: float = 25.0, speed: float = 1.0, renders_per_frame: int = 150,
-                 realtime_hz: float | None = None, noise: None | str | Mapping | SegmentationNoise = None,
-                 backend: str = "auto", init_noise: float = 0.0, error: str = "normalized",
+    def __init__(self, config: RunConfig | None = None, *, renderer: Renderer | None = None,
                  max_steps_per_frame: int | None = None, render_mode: str | None = None, render_scale: int = 2,
-                 renderer: Renderer | None = None):
+                 **settings: Any):
         if render_mode not in (None, "rgb_array"):
             raise OptionError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        if int(renders_per_frame) < 1:
-            raise OptionError(f"renders_per_frame must be at least 1, got {renders_per_frame}")
-        if init_noise < 0:
-            raise OptionError(f"init_noise must be >= 0 (a standard deviation in step units), got {init_noise}")
-        if renderer is None and isinstance(sequence, SyntheticSequence):
-            renderer = sequence.renderer
-        if renderer is None:
-            renderer = make_renderer(load_scene(scene, cameras=cameras), backend, resolution)
-        self.renderer = renderer
+        sequence = settings.pop("sequence", None)
+        if sequence is not None and not isinstance(sequence, TargetSequence):
+            settings["sequence"] = sequence
+        base = config if config is not None else RunConfig(**ENV_DEFAULTS)
+        self.config = base.replace(**settings)
+        self.world: Renderer | None  # the renderer that made the targets (None for real input)
         if isinstance(sequence, TargetSequence):
             self.sequence = sequence
-            if sequence.target(0).shape != renderer.image_shape:
-                raise InputError(f"the sequence's targets have shape {sequence.target(0).shape} but the model renders "
-                                 f"{renderer.image_shape} (cameras, H, W); give a renderer with the sequence's cameras")
+            self.world = sequence.renderer if isinstance(sequence, SyntheticSequence) else None
+            if renderer is None:
+                if self.world is None:
+                    raise OptionError("give the model's renderer= with a sequence that is not synthetic")
+                renderer = make_renderer(self.world.scene.copy(), self.config.backend,
+                                         (self.world.width, self.world.height), **self.config.backend_options)
         else:
-            self.sequence = make_sequence(sequence, renderer, frames=frames, fps=fps, speed=speed, noise=noise)
+            self.world, self.sequence = build_world(self.config)
+            if renderer is None:
+                renderer = build_model(self.config)
+        if self.sequence.target(0).shape != renderer.image_shape:
+            raise InputError(f"the sequence's targets have shape {self.sequence.target(0).shape} but the model "
+                             f"renders {renderer.image_shape} (cameras, H, W); give a renderer with the sequence's "
+                             "cameras and resolution")
+        self.renderer = renderer
         self.scene = self.renderer.scene
         self.render_mode = render_mode
         self.render_scale = int(render_scale)
         self.metadata = {**self.metadata, "render_fps": self.sequence.fps}
-        self.init_noise = float(init_noise)
-        self.renders_per_frame = int(renders_per_frame)
+        self.init_noise = self.config.init_noise
+        self.renders_per_frame = self.config.renders_per_frame
+        if max_steps_per_frame is not None and (isinstance(max_steps_per_frame, bool)
+                                                or not isinstance(max_steps_per_frame, int) or max_steps_per_frame < 1):
+            raise OptionError(f"max_steps_per_frame must be a whole number of at least 1, got {max_steps_per_frame!r}")
         self.max_steps_per_frame = int(max_steps_per_frame or 4 * self.renders_per_frame)
-        self.session = TrackingSession(self.sequence, self.renderer, self.renders_per_frame, error, realtime_hz)
+        self.session = TrackingSession(self.sequence, self.renderer, self.renders_per_frame, self.config.error,
+                                       self.config.realtime_hz)
         space = self.scene.pose_space
         n_cam, h, w = self.renderer.image_shape
         span = space.span.astype(np.float32)

@@ -102,6 +102,7 @@ class FrameSearch:
         self._pose: np.ndarray | None = None
         self._error = np.inf
         self._proposals: np.ndarray | None = None
+        self._over = False
 
     @classmethod
     def for_session(cls, session: TrackingSession, optimizer: str | Optimizer, seed: int = 0,
@@ -120,6 +121,7 @@ class FrameSearch:
     def begin_frame(self, frame: int, pose: np.ndarray, error: float) -> None:
         """A frame is shown with ``pose`` carried in (already evaluated in it, with ``error``)."""
         self._pose, self._error = np.array(pose, dtype=np.float64), float(error)
+        self._over = False
         proposed = [p for hook in self.hooks if (p := hook.propose(frame, self._pose.copy(), self._error)) is not None]
         self._proposals = self.problem.clip(np.concatenate([np.atleast_2d(p) for p in proposed])) if proposed else None
         if self._proposals is None:
@@ -132,15 +134,20 @@ class FrameSearch:
         """The next poses to evaluate in this frame ``(k, n_dof)``, or None when there is nothing left to try."""
         if self._pose is None:
             raise UsageError("call begin_frame() before ask()")
+        if self._over:
+            return None
         if self._proposals is not None:
             return self._proposals.copy()
         return self.optimizer.ask()
 
     def tell(self, poses: np.ndarray, errors: np.ndarray) -> None:
-        """Errors of the asked poses (all of them, or a leading part when the frame's budget ran out)."""
+        """Errors of the asked poses: all of them, or a leading part when the frame's budget ran out, after
+        which :meth:`ask` returns None until the next frame."""
         errors = np.asarray(errors, dtype=np.float64).reshape(-1)
         if self._proposals is None:
+            asked = self.optimizer.pending
             self.optimizer.tell(poses, errors)
+            self._over = asked is not None and errors.size < asked.shape[0]
             return
         if errors.size:
             i = int(np.argmin(errors))
@@ -148,8 +155,10 @@ class FrameSearch:
                 self._pose, self._error = np.array(poses[i], dtype=np.float64), float(errors[i])
         complete = errors.size == self._proposals.shape[0]
         self._proposals = None
-        if complete:  # a partial answer means the frame is over: the next frame starts afresh
+        if complete:
             self._start_optimizer()
+        else:  # a partial answer means the frame's budget is spent: nothing more to ask until the next frame
+            self._over = True
 
     def end_frame(self, record: FrameRecord) -> None:
         """The session closed a frame (skipped frames included) with ``record``."""

@@ -12,6 +12,7 @@ that move (not welded to the world), so floors and scenery never show in a silho
 
 from __future__ import annotations
 
+import copy
 import json
 from collections.abc import Mapping, Sequence
 from importlib import resources
@@ -179,6 +180,18 @@ class Scene:
         """Call after editing the model's geometry directly (``model.geom_size`` and the like), so that the
         kinematics, the renderers' packed geometry and cached targets are made again."""
         self.shape.touch()
+
+    def copy(self) -> Scene:
+        """The same scene with its own MuJoCo model (same cameras and shape), to change one without the other.
+
+        The world that makes the targets and the model being fitted are two such scenes.
+        """
+        model = copy.deepcopy(self.model)
+        self.shape.restore_base(model)  # the copy's shape parameters start from the unscaled geometry
+        twin = Scene(model, self.name, self.description, self.mjcf_path)
+        twin.cameras = self.cameras
+        twin.set_shape(self.shape.values)
+        return twin
 
     def __repr__(self) -> str:
         return (f"Scene({self.name!r}, {self.pose_space.n_dof} DOF, {len(self.part_names)} parts, "

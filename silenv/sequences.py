@@ -68,7 +68,11 @@ class TargetSequence(ABC):
 
 
 class SyntheticSequence(TargetSequence):
-    """A known trajectory ``(n_frames, n_dof)`` rendered by ``renderer``; noise is re-drawn per frame."""
+    """A known trajectory ``(n_frames, n_dof)`` rendered by ``renderer``; noise is re-drawn per frame.
+
+    ``renderer`` draws the *world*: give it its own scene (:func:`silenv.run.build_world`, or
+    ``Scene.copy()``) so that changing the fitted model's shape leaves the targets as they are.
+    """
 
     def __init__(self, renderer: Renderer, trajectory: np.ndarray, name: str = "custom", fps: float = 25.0,
                  noise: None | str | Mapping | SegmentationNoise = None, seed: int = 0):
@@ -82,6 +86,7 @@ class SyntheticSequence(TargetSequence):
         self.noise = make_noise(noise)
         self.seed = int(seed)
         self._clean: dict[int, np.ndarray] = {}
+        self._clean_version = renderer.scene.shape.version
 
     @property
     def n_frames(self) -> int:
@@ -98,8 +103,11 @@ class SyntheticSequence(TargetSequence):
         return self.trajectory[self._check(frame)].copy()
 
     def clean_target(self, frame: int) -> np.ndarray:
-        """The noise-free silhouettes of the true pose."""
+        """The noise-free silhouettes of the true pose, drawn with the world's current shape."""
         frame = self._check(frame)
+        version = self.renderer.scene.shape.version
+        if version != self._clean_version:  # cached targets belong to the shape they were drawn with
+            self._clean, self._clean_version = {}, version
         if frame not in self._clean:
             self._clean[frame] = self.renderer.render(self.trajectory[frame])
         return self._clean[frame]

@@ -61,6 +61,12 @@ class ShapeParameters:
     def names(self) -> list[str]:
         return ["scale", *self.segments]
 
+    def restore_base(self, model: mujoco.MjModel) -> None:
+        """Write the unscaled geometry this object started from into ``model`` (a copy of its model)."""
+        for key, base in self._base.items():
+            getattr(model, key)[:] = base
+        update_bvh(model)
+
     def touch(self) -> None:
         """Record that the model's geometry was edited outside :meth:`apply` (bumps :attr:`version`)."""
         update_bvh(self._model)

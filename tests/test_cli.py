@@ -40,3 +40,31 @@ def test_bad_input_exits_with_a_message(tmp_path, capsys):
         main(["render", "--scene", "dog", "--out", str(tmp_path / "x.png")])
     assert exc.value.code == 2
     assert "unknown scene 'dog'" in capsys.readouterr().err
+
+
+def test_a_user_mistake_is_one_line_and_a_bug_is_a_traceback(tmp_path, capsys, monkeypatch):
+    with pytest.raises(SystemExit) as exc:
+        main(["track", "--scene", "hand", "--budget", "0", "--out", str(tmp_path / "x")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("silenv track: error: run setting 'renders_per_frame' must be a whole number")
+    assert err.count("\n") == 1  # one line, no traceback
+
+    import silenv.cli
+
+    def broken(args):
+        raise KeyError("a bug")
+
+    monkeypatch.setattr(silenv.cli, "_cmd_track", broken)  # the parser picks the command up by name
+    with pytest.raises(KeyError, match="a bug"):  # not turned into exit status 2: its traceback shows
+        main(["track", "--out", str(tmp_path / "y")])
+
+
+def test_the_package_lists_what_it_loads_lazily():
+    import silenv
+
+    assert sorted(silenv.__all__) == sorted(silenv._WHERE)
+    for name in silenv.__all__:
+        assert getattr(silenv, name) is not None
+    with pytest.raises(AttributeError, match="has no attribute 'Trackr'"):
+        silenv.Trackr  # noqa: B018

@@ -8,6 +8,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import silenv
 from silenv.env import SilhouetteTrackingEnv
+from silenv.loop import ConstantVelocity
 from silenv.policies import OptimizerPolicy
 
 SMALL = {"resolution": (80, 60), "frames": 6}
@@ -158,7 +159,8 @@ def test_sequence_objects_and_their_renderer():
     renderer = silenv.make_renderer(silenv.load_scene("body", cameras=2), "raycast", (80, 60))
     seq = silenv.make_sequence("arms-cross", renderer, frames=3)
     env = SilhouetteTrackingEnv(sequence=seq)
-    assert env.scene.name == "body" and env.renderer is renderer
+    assert env.scene.name == "body" and env.world is renderer
+    assert env.scene is not renderer.scene and env.scene.model is not renderer.scene.model  # the model: its own
     other = silenv.make_renderer(silenv.load_scene("body", cameras=1), "raycast", (80, 60))
     with pytest.raises(ValueError, match=r"targets have shape \(2, 60, 80\) but the model renders \(1, 60, 80\)"):
         SilhouetteTrackingEnv(sequence=seq, renderer=other)
@@ -184,18 +186,28 @@ def test_vector_envs_build_their_renderers_in_the_workers():
         envs.close()
 
 
-def test_greedy_through_env_step_equals_the_tracker():
-    env = make(cameras=2, sequence="flexion", frames=8, init_noise=2.0)
-    policy = OptimizerPolicy(env, "hierarchical-greedy")
+@pytest.mark.parametrize("optimizer, options, hooks, frames", [
+    ("hierarchical-greedy", {}, (), 8),
+    ("hierarchical-greedy", {}, (ConstantVelocity(0.8),), 8),
+    ("pso", {"particles": 8}, (), 3),
+], ids=["greedy", "greedy-with-motion-prior", "pso"])
+def test_a_search_through_env_step_equals_the_tracker(optimizer, options, hooks, frames):
+    """Both doors drive one FrameSearch, so they visit the same poses: by construction, checked here.
+
+    The env reaches a pose as ``pose + (candidate - pose)``, which may differ from the candidate by a
+    rounding; a swarm clipped at the bounds can amplify that over many frames, hence PSO's 3 frames."""
+    env = make(cameras=2, sequence="flexion", frames=frames, init_noise=2.0, renders_per_frame=64)
+    policy = OptimizerPolicy(env, optimizer, seed=5, hooks=hooks, **options)
     obs, info = env.reset(seed=4)
     start = info["pose"].copy()
     truncated = False
     while not truncated:
         obs, r, term, truncated, info = env.step(policy(obs, info))
     through_env = env.session.records
-    tracker = silenv.Tracker(env.renderer, "hierarchical-greedy", renders_per_frame=150, error="xor")
+    tracker = silenv.Tracker(env.renderer, optimizer, renders_per_frame=64, error="xor", seed=5, hooks=hooks,
+                             **options)
     through_tracker = tracker.run(env.sequence, start=start).records
-    assert len(through_env) == len(through_tracker) == 8
+    assert len(through_env) == len(through_tracker) == frames
     for a, b in zip(through_env, through_tracker, strict=True):
         assert a.renders == b.renders
         np.testing.assert_allclose(a.pose, b.pose, atol=1e-9)
@@ -213,13 +225,19 @@ def test_any_optimizer_drives_the_env():
         policy.optimizer.close()
 
 
-def test_stable_baselines3_trains_on_the_env():
+def test_stable_baselines3_trains_on_the_env(tmp_path):
     from stable_baselines3 import PPO
 
     # SB3 prefers actions in [-1, 1]: the standard wrapper maps them onto DOF increments
     env = gym.wrappers.RescaleAction(make(frames=3, renders_per_frame=8), np.float32(-1), np.float32(1))
     model = PPO("MultiInputPolicy", env, n_steps=16, batch_size=16, n_epochs=1, seed=0, device="cpu")
+    before = [p.detach().clone() for p in model.policy.parameters()]
     model.learn(total_timesteps=32)
+    assert model.num_timesteps == 32 and len(model.ep_info_buffer) >= 1  # whole episodes ran through the env
+    assert any(not (a == b.detach()).all() for a, b in zip(before, model.policy.parameters(), strict=True))
     obs, _ = env.reset(seed=0)
     action, _ = model.predict(obs, deterministic=True)
-    assert action.shape == (21,)
+    assert env.action_space.contains(action.astype(np.float32))
+    model.save(tmp_path / "ppo")
+    again, _ = PPO.load(tmp_path / "ppo", device="cpu").predict(obs, deterministic=True)
+    np.testing.assert_array_equal(action, again)

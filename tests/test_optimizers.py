@@ -43,7 +43,10 @@ def test_registry_lists_every_family():
         optimizers.make("hierarchical-greedy", preset="turbo")
     paper = optimizers.make("hierarchical-greedy", preset="paper")
     assert paper.options == optimizers.make("hierarchical-greedy").options
-    assert "presets" in optimizers.describe("pso")
+    greedy = optimizers.describe("hierarchical-greedy")
+    assert greedy["presets"] == {"paper": {}, "fast": {"refine": True, "momentum": True, "probe": "first"}}
+    assert greedy["options"]["probe"] == "both" and greedy["name"] == "hierarchical-greedy"
+    assert optimizers.describe("pso")["options"] == {"particles": 16, "spread": 3.0, "c1": 2.8, "c2": 1.3}
 
 
 def test_problem_validates_levels_and_bounds():

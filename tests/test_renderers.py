@@ -44,11 +44,15 @@ def test_backends_agree_on_random_poses(scene_name, gl_ok, hand3, body3, rng):
         assert np.mean(a == b) > 0.995  # the same parts where they agree
 
 
-def test_mujoco_silhouettes_are_exactly_binary(hand3, gl_ok, rng):
-    """No blended ids at edges: every pixel is background or a real part of the scene."""
-    parts = silenv.make_renderer(hand3, "mujoco", (160, 120)).render_parts(hand3.pose_space.sample(rng, 6))
-    assert set(np.unique(parts)) <= set(range(-1, len(hand3.part_names)))
+def test_mujoco_silhouettes_are_exactly_binary_and_name_the_right_parts(hand3, gl_ok, rng):
+    """No blended ids at edges, and each pixel's part is the one the ray through it meets (raycast)."""
+    poses = hand3.pose_space.sample(rng, 6)
+    gl = silenv.make_renderer(hand3, "mujoco", (160, 120)).render_parts(poses)
+    ray = silenv.make_renderer(hand3, "raycast", (160, 120)).render_parts(poses)
     assert hand3.model.vis.quality.offsamples == 0
+    both = (gl >= 0) & (ray >= 0)
+    assert np.mean(gl[both] == ray[both]) > 0.998  # a blended or mislabelled id would disagree here
+    assert len(np.unique(gl[both])) == len(np.unique(ray[both])) > 10
 
 
 def _render_in_child(payload: bytes) -> np.ndarray:

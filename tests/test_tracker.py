@@ -68,18 +68,37 @@ def test_a_budget_too_small_for_the_greedy_search_is_refused(hand2):
         silenv.Tracker(hand2, "hierarchical-greedy", renders_per_frame=30)
 
 
-def test_realtime_mode_records_every_frame(hand2):
+class SimulatedClock:
+    """A wall clock for tests: each reading moves it on by ``tick`` seconds, and sleeping by the time slept."""
+
+    def __init__(self, tick: float):
+        self.now, self.tick, self.slept = 0.0, tick, 0.0
+
+    def __call__(self) -> float:
+        self.now += self.tick
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.now += seconds
+        self.slept += seconds
+
+
+def test_realtime_mode_records_every_frame_and_skips_what_it_is_late_for(hand2):
     seq = make_sequence("flexion", hand2, frames=10)
-    result = silenv.Tracker(hand2, "random-search", realtime_hz=200.0).run(seq)
+    clock = SimulatedClock(tick=0.004)  # a slow machine: every look at the clock costs 4 ms of a 10 ms frame
+    result = silenv.Tracker(hand2, "random-search", realtime_hz=100.0, clock=clock, sleep=clock.sleep).run(seq)
     assert [r.frame for r in result.records] == list(range(10))
-    assert result.summary()["realtime_hz"] == 200.0
+    skipped = [r for r in result.records if r.skipped]
+    assert skipped and all(r.renders == 0 for r in skipped) and not result.records[0].skipped
+    assert result.summary()["realtime_hz"] == 100.0
 
 
 def test_realtime_mode_waits_for_frames_it_is_early_for(hand2):
     seq = make_sequence("static", hand2, frames=5)
-    result = silenv.Tracker(hand2, "hierarchical-greedy", realtime_hz=50.0).run(seq)  # converges at once
+    clock = SimulatedClock(tick=1e-5)  # a fast machine: the search converges long before each frame's end
+    result = silenv.Tracker(hand2, "hierarchical-greedy", realtime_hz=50.0, clock=clock, sleep=clock.sleep).run(seq)
     assert [r.frame for r in result.records] == list(range(5)) and not any(r.skipped for r in result.records)
-    assert result.wall_seconds >= 4 / 50
+    assert clock.slept > 4 * 0.02 * 0.9  # it slept through most of four 20 ms slots, waiting for the frames
 
 
 def test_report_files(hand2, tmp_path):

@@ -1,0 +1,200 @@
+"""One run description and one build step, used by ``silenv track``, the Gymnasium env and sweeps.
+
+A :class:`RunConfig` holds every setting of a tracking run (scene, cameras, resolution, renderer backend
+and its options, sequence, noise, the world's and the model's shapes, optimiser with preset and options,
+budget, clock, start, seed). It is plain data: ``to_dict``/``from_dict`` round-trip through JSON, and a
+run folder's ``summary.json`` stores it under ``"config"``, so ``silenv track --config runs/x/summary.json``
+repeats the run. Unknown or ill-typed settings raise :class:`~silenv.exceptions.OptionError` naming them.
+
+:func:`build` makes a :class:`Run` from it. The world that makes the targets and the model being fitted
+are two scenes, each with its own MuJoCo model: changing the model's shape (shape initialisation, model
+mismatch studies) leaves the targets as they are, and the world's targets follow the world's own shape.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from silenv.exceptions import InputError, OptionError
+from silenv.loop import FrameHook
+from silenv.rendering import Renderer, make_renderer, parse_resolution
+from silenv.scene import load_scene
+from silenv.sequences import TargetSequence, make_sequence
+from silenv.tracker import Tracker, TrackingResult
+
+__all__ = ["RunConfig", "Run", "build", "build_world", "build_model"]
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Every setting of a tracking run; the defaults are the main job's (``make demo``).
+
+    - ``scene``: a built-in scene name, a scene description ``.json`` or an MJCF ``.xml``;
+    - ``cameras``: 1, 2 or 3 cameras of the scene's rig, a list of camera names, ``"mjcf"`` or a
+      calibration file; ``resolution``: ``"WIDTHxHEIGHT"``;
+    - ``backend``: ``auto``, ``fast``, ``raycast`` or ``mujoco``; ``backend_options``: e.g. ``{"threads": 1}``;
+    - ``sequence``: a scripted motion of the scene, ``random`` or ``static``; ``frames`` (None: the
+      motion's own length), ``fps``, ``speed`` (motion speed factor), ``noise`` (segmentation noise: a
+      level name or a dict, see :mod:`silenv.noise`);
+    - ``world_shape`` / ``model_shape``: shape parameters (``scale`` and segment names) of the world that
+      makes the targets and of the model being fitted;
+    - ``optimizer``, ``preset``, ``optimizer_options``; ``renders_per_frame`` (the budget);
+      ``realtime_hz`` (frames advance on the wall clock instead); ``error`` (``xor``, ``normalized``,
+      ``iou``, ``chamfer``); ``init_noise`` (start offset from the true first pose, in steps per DOF);
+      ``seed`` (noise, start offset and stochastic optimisers).
+    """
+
+    scene: str = "hand"
+    cameras: int | str | list[str] = 2
+    resolution: str = "80x60"
+    backend: str = "auto"
+    backend_options: dict[str, Any] = field(default_factory=dict)
+    sequence: str = "flexion"
+    frames: int | None = 60
+    fps: float = 25.0
+    speed: float = 1.0
+    noise: str | dict[str, float] | None = None
+    world_shape: dict[str, float] = field(default_factory=dict)
+    model_shape: dict[str, float] = field(default_factory=dict)
+    optimizer: str = "hierarchical-greedy"
+    preset: str | None = None
+    optimizer_options: dict[str, Any] = field(default_factory=dict)
+    renders_per_frame: int = 150
+    realtime_hz: float | None = None
+    error: str = "xor"
+    init_noise: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        def fail(name: str, wanted: str) -> None:
+            raise OptionError(f"run setting {name!r} must be {wanted}, got {getattr(self, name)!r}")
+
+        for name in ("scene", "backend", "sequence", "optimizer", "error"):
+            if not isinstance(getattr(self, name), str) or not getattr(self, name):
+                fail(name, "a non-empty string")
+        for name in ("backend_options", "world_shape", "model_shape", "optimizer_options"):
+            if not isinstance(getattr(self, name), Mapping):
+                fail(name, "a mapping (a JSON object)")
+            object.__setattr__(self, name, dict(getattr(self, name)))
+        cameras = self.cameras
+        if isinstance(cameras, (list, tuple)):
+            if not cameras or not all(isinstance(c, str) for c in cameras):
+                fail("cameras", "1, 2 or 3, a camera name, a list of names, 'mjcf' or a calibration file")
+            object.__setattr__(self, "cameras", list(cameras))
+        elif isinstance(cameras, bool) or not isinstance(cameras, (int, str)):
+            fail("cameras", "1, 2 or 3, a camera name, a list of names, 'mjcf' or a calibration file")
+        width, height = parse_resolution(self.resolution)  # type: ignore[arg-type]
+        object.__setattr__(self, "resolution", f"{width}x{height}")
+        for name in ("renders_per_frame", "seed"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or (name == "renders_per_frame" and value < 1):
+                fail(name, "a whole number" + (" of at least 1" if name == "renders_per_frame" else ""))
+        if self.frames is not None and (isinstance(self.frames, bool) or not isinstance(self.frames, int)
+                                        or self.frames < 1):
+            fail("frames", "a whole number of at least 1, or null for the motion's own length")
+        for name, optional in (("fps", False), ("speed", False), ("realtime_hz", True), ("init_noise", False)):
+            value = getattr(self, name)
+            if value is None and optional:
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value == value \
+                    or value in (float("inf"), float("-inf")):
+                fail(name, "a finite number" + (" or null" if optional else ""))
+            if (value <= 0 and name != "init_noise") or value < 0:
+                fail(name, "at least 0" if name == "init_noise" else "above 0")
+        if self.preset is not None and not isinstance(self.preset, str):
+            fail("preset", "a preset name or null")
+        if self.noise is not None and not isinstance(self.noise, (str, Mapping)):
+            fail("noise", "a level name (none, low, medium, high), a JSON object of settings, or null")
+
+    # --- as data -----------------------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """The settings as JSON-ready data."""
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    @classmethod
+    def fields(cls) -> list[str]:
+        return [f.name for f in dataclasses.fields(cls)]
+
+    @classmethod
+    def from_dict(cls, settings: Mapping[str, Any]) -> RunConfig:
+        """A config from data (unknown keys raise OptionError listing the known ones)."""
+        unknown = sorted(set(settings) - set(cls.fields()))
+        if unknown:
+            raise OptionError(f"unknown run setting(s) {unknown}; the settings are: {', '.join(cls.fields())}")
+        return cls(**settings)
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> RunConfig:
+        """Read a config from JSON: a run folder's ``summary.json`` (its ``"config"``) or a bare config."""
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text())
+        except OSError as exc:
+            raise InputError(f"cannot read the run configuration {path}: {exc.strerror or exc}") from None
+        except json.JSONDecodeError as exc:
+            raise InputError(f"{path} is not valid JSON: {exc}") from None
+        if isinstance(data, Mapping) and isinstance(data.get("config"), Mapping):
+            data = data["config"]
+        if not isinstance(data, Mapping):
+            raise InputError(f"{path} holds no run configuration (a JSON object, or a summary.json with 'config')")
+        return cls.from_dict(data)
+
+    def replace(self, **changes: Any) -> RunConfig:
+        """A copy with some settings changed (unknown ones raise OptionError)."""
+        unknown = sorted(set(changes) - set(self.fields()))
+        if unknown:
+            raise OptionError(f"unknown run setting(s) {unknown}; the settings are: {', '.join(self.fields())}")
+        return dataclasses.replace(self, **changes)
+
+
+def _scene_renderer(config: RunConfig, shape: Mapping[str, float]) -> Renderer:
+    scene = load_scene(config.scene, cameras=config.cameras)  # a scene of its own: its own MuJoCo model
+    if shape:
+        scene.set_shape(shape)
+    return make_renderer(scene, config.backend, config.resolution, **config.backend_options)
+
+
+def build_world(config: RunConfig) -> tuple[Renderer, TargetSequence]:
+    """The world that makes the targets: its own scene (with ``world_shape``) and renderer, and the sequence."""
+    renderer = _scene_renderer(config, config.world_shape)
+    sequence = make_sequence(config.sequence, renderer, frames=config.frames, fps=config.fps, speed=config.speed,
+                             noise=config.noise, seed=config.seed)
+    return renderer, sequence
+
+
+def build_model(config: RunConfig) -> Renderer:
+    """The model being fitted: its own scene (with ``model_shape``) and renderer."""
+    return _scene_renderer(config, config.model_shape)
+
+
+@dataclass
+class Run:
+    """A built run: the model's renderer, the world's renderer and sequence, and the tracker."""
+
+    config: RunConfig
+    model: Renderer
+    world: Renderer
+    sequence: TargetSequence
+    tracker: Tracker
+
+    def track(self, progress: bool = False) -> TrackingResult:
+        """Track the sequence; the result's settings hold the config, so ``summary.json`` can repeat it."""
+        result = self.tracker.run(self.sequence, init_noise=self.config.init_noise, progress=progress)
+        result.settings["config"] = self.config.to_dict()
+        return result
+
+
+def build(config: RunConfig | None = None, hooks: Sequence[FrameHook] = (), **changes: Any) -> Run:
+    """Make the run ``config`` describes (default: the main job's), with any settings ``changes``."""
+    config = (config or RunConfig()).replace(**changes)
+    world, sequence = build_world(config)
+    model = build_model(config)
+    tracker = Tracker(model, config.optimizer, renders_per_frame=config.renders_per_frame, error=config.error,
+                      realtime_hz=config.realtime_hz, seed=config.seed, preset=config.preset, hooks=hooks,
+                      **config.optimizer_options)
+    return Run(config, model, world, sequence, tracker)
