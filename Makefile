@@ -18,11 +18,15 @@ $(BIN)/activate: pyproject.toml
 demo: $(BIN)/activate
 	$(BIN)/silenv track --out runs/demo
 
+# lint, type-check, then the suite; a renderer that cannot run here (no EGL) fails it instead of skipping
 test: $(BIN)/activate
-	$(BIN)/python -m pytest -q
+	$(BIN)/ruff check silenv optimizers tests experiments
+	$(BIN)/mypy
+	SILENV_REQUIRE_ALL_RENDERERS=1 $(BIN)/python -m pytest -q
 
 lint: $(BIN)/activate
 	$(BIN)/ruff check silenv optimizers tests experiments
+	$(BIN)/mypy
 
 bench: $(BIN)/activate
 	$(BIN)/python experiments/bench_renderers.py --json runs/bench.json --markdown runs/bench.md

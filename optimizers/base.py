@@ -78,7 +78,7 @@ class Optimizer(ABC):
             raise OptionError(f"{self.name}: unknown option(s) {unknown}; options: {sorted(self.defaults)}")
         self.options: dict[str, Any] = {**self.defaults, **(self.presets.get(preset, {}) if preset else {}), **options}
         self.preset = preset
-        self.problem: Problem | None = None
+        self._problem: Problem | None = None
         self.budget: int | None = None
         self.best_x: np.ndarray | None = None
         self.best_f = np.inf
@@ -94,7 +94,14 @@ class Optimizer(ABC):
                 f"{problem.n_dof} DOFs ({self.budget_reason(problem)}); got {budget}. Raise the budget or pick "
                 "another optimiser."
             )
-        self.problem, self.budget = problem, budget
+        self._problem, self.budget = problem, budget
+
+    @property
+    def problem(self) -> Problem:
+        """The problem given to :meth:`setup`."""
+        if self._problem is None:
+            raise UsageError(f"{self.name}: call setup(problem, budget) first")
+        return self._problem
 
     def min_budget(self, problem: Problem) -> int:
         """The fewest renders per frame this optimiser can do anything useful with."""
@@ -105,8 +112,6 @@ class Optimizer(ABC):
 
     def start(self, x0: np.ndarray, f0: float, rng: np.random.Generator) -> None:
         """Begin a frame from ``x0`` (inside the bounds) whose error is ``f0``."""
-        if self.problem is None:
-            raise UsageError(f"{self.name}: call setup(problem, budget) before start()")
         x0 = np.asarray(x0, dtype=np.float64)
         if x0.shape != (self.problem.n_dof,):
             raise OptionError(f"{self.name}: x0 must have shape ({self.problem.n_dof},), got {x0.shape}")
@@ -195,8 +200,11 @@ class SequentialOptimizer(Optimizer):
         return self._candidate
 
     def _tell(self, X: np.ndarray, f: np.ndarray) -> None:
+        asked = self._candidate
+        if asked is None:
+            raise UsageError(f"{self.name}: tell() after the search ended")
         try:
-            self._candidate = self._search_gen.send(f if self._candidate.ndim == 2 else float(f[0]))
+            self._candidate = self._search_gen.send(f if asked.ndim == 2 else float(f[0]))
         except StopIteration:
             self._candidate = None
 

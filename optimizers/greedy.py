@@ -56,11 +56,12 @@ class HierarchicalGreedy(SequentialOptimizer):
 
     def _search(self, x: np.ndarray, fx: float) -> Search:
         o, p = self.options, self.problem
+        fx = float(fx)
         previous, self._previous_start = self._previous_start, x.copy()
         if o["momentum"] and previous is not None:
             y = p.clip(2 * x - previous)
             if not np.array_equal(y, x):
-                fy = yield y
+                fy = float((yield y))
                 if fy < fx:
                     x, fx = y, fy
         base_steps = p.steps * o["step_scale"]

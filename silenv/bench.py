@@ -341,8 +341,10 @@ def check_targets(records: Sequence[BenchRecord]) -> list[SpeedTarget]:
     ratio = body80 / hand80 if body80 and hand80 else None
     add("fast, body / hand, 80x60", ">= 0.9x", ratio, ratio and ratio >= 0.9, "x",
         f"body: {body80:,.0f} images/s" if body80 else "")
-    agreement = [r for r in records if r.kind == "agreement" and r.backend == "fast" and r.iou_vs_mujoco is not None]
+    agreement = [r for r in records if r.kind == "agreement" and r.backend == "fast" and r.iou_vs_mujoco is not None
+                 and r.iou_min_vs_mujoco is not None]
     for r in agreement:
+        assert r.iou_vs_mujoco is not None and r.iou_min_vs_mujoco is not None
         add(f"fast vs mujoco IoU, {r.scene} {r.width}x{r.height}, {r.poses} poses", ">= 0.99 mean, >= 0.97 min",
             r.iou_vs_mujoco, r.iou_vs_mujoco >= 0.99 and r.iou_min_vs_mujoco >= 0.97, "mean",
             f"min {r.iou_min_vs_mujoco:.4f}; {r.pixels_differing_from_raycast} pixels differ from raycast")
@@ -379,10 +381,11 @@ def format_report(records: Sequence[BenchRecord]) -> str:
             lines.append(f"{r.backend:<8} {r.scene:<5} {res:>8} {r.cameras:>4} {r.batch:>5}   unavailable: {r.error}")
             continue
         ref = _best_rate(renders, _REFERENCE, r.scene, (r.width, r.height), r.cameras)
-        ratio = f"{r.silhouettes_per_s / ref:.1f}" if ref else "-"
+        rate = r.silhouettes_per_s or 0.0
+        ratio = f"{rate / ref:.1f}" if ref else "-"
         iou_text = "-" if r.iou_vs_mujoco is None else f"{r.iou_vs_mujoco:.4f}"
         lines.append(f"{r.backend:<8} {r.scene:<5} {res:>8} {r.cameras:>4} {r.batch:>5} "
-                     f"{r.silhouettes_per_s:>10,.0f} {ratio:>9} {iou_text:>13}")
+                     f"{rate:>10,.0f} {ratio:>9} {iou_text:>13}")
     agreement = [r for r in records if r.kind == "agreement"]
     if agreement:
         head = (f"{'backend':<8} {'scene':<5} {'res':>8} {'poses':>5} {'IoU mean':>9} {'IoU min':>8} "

@@ -202,7 +202,7 @@ class CameraRig(Sequence[Camera]):
             raise CalibrationError(f"camera names must be unique, got {names}")
         self._cameras = cameras
 
-    def __getitem__(self, index):  # type: ignore[override]
+    def __getitem__(self, index):
         if isinstance(index, slice):
             return CameraRig(self._cameras[index])
         return self._cameras[index]

@@ -8,6 +8,7 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -70,6 +71,11 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _advance(bar: Any, text: str) -> None:
+    bar.update()
+    bar.set_postfix_str(text)
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from tqdm.auto import tqdm
 
@@ -92,7 +98,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         batches=[int(b) for b in args.batches.split(",")],
         n_poses=args.poses, min_seconds=args.seconds, seed=args.seed, agreement_poses=args.agreement_poses,
         tracking_frames=args.tracking_frames, env_seconds=args.env_seconds, cold_compile=args.cold_compile,
-        progress=lambda r: (bar.update(), bar.set_postfix_str(f"{r.kind} {r.backend} {r.scene}".strip())),
+        progress=lambda r: _advance(bar, f"{r.kind} {r.backend} {r.scene}".strip()),
     )
     bar.close()
     print(format_report(records))

@@ -173,7 +173,7 @@ class SilhouetteTrackingEnv(gym.Env):
         if self._target_image[0] is not obj.target:  # the target changes once per frame
             self._target_image = (obj.target, obj.target.view(np.uint8) * np.uint8(255))
         return {
-            "target": self._target_image[1].copy(),
+            "target": self._target_image[1].copy(),  # type: ignore[union-attr]
             "model": obj.silhouettes(s.pose).view(np.uint8) * np.uint8(255),
             "pose": s.pose.astype(np.float32),  # the session keeps it in bounds; float32 rounding keeps order
             "budget_left": np.array([s.budget_left], dtype=np.float32),

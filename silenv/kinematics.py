@@ -243,7 +243,7 @@ class Kinematics:
         self.model = model
         self.geoms = np.arange(model.ngeom, dtype=np.int64) if geoms is None else np.asarray(geoms, dtype=np.int64)
         self._shape = shape
-        self._version = None
+        self._version: int | None = None
         self.refresh()
 
     def refresh(self) -> None:

@@ -128,6 +128,8 @@ class FrameSearch:
             self._start_optimizer()
 
     def _start_optimizer(self) -> None:
+        if self._pose is None:
+            raise UsageError("call begin_frame() first")
         self.optimizer.start(self._pose, self._error, self.rng)
 
     def ask(self) -> np.ndarray | None:

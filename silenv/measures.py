@@ -223,6 +223,8 @@ class ChamferError(ErrorMeasure):
         return Target.of(target, weights, offset=float(inside[target].sum(dtype=np.float64)))
 
     def from_counts(self, counts: PixelCounts, prepared: Target) -> np.ndarray:
+        if counts.weighted is None:
+            raise InputError("chamfer needs weighted counts: prepare the target with this measure's prepare()")
         return prepared.offset + counts.weighted.sum(axis=1)
 
 

@@ -31,13 +31,13 @@ def joint_errors_mm(scene: Scene, estimates: np.ndarray, truths: np.ndarray) -> 
     return 1000.0 * np.linalg.norm(est - tru, axis=2).mean(axis=1)
 
 
-def summarize(scene: Scene, estimates: np.ndarray, truths: np.ndarray | None, ious: Seq[float],
+def summarize(scene: Scene, estimates: np.ndarray, truths: np.ndarray | None, ious: Seq[float] | np.ndarray,
               loss_iou: float = LOSS_IOU) -> dict[str, float]:
     """Headline figures of a tracked sequence (ground-truth ones only when ``truths`` is given)."""
-    ious = np.asarray(ious, dtype=np.float64)
-    out: dict[str, float] = {"mean_iou": float(ious.mean()), "min_iou": float(ious.min()),
-                             "lost_frames": int(np.sum(ious < loss_iou)),
-                             "tracking_loss_rate": float(np.mean(ious < loss_iou))}
+    iou = np.asarray(ious, dtype=np.float64)
+    out: dict[str, float] = {"mean_iou": float(iou.mean()), "min_iou": float(iou.min()),
+                             "lost_frames": int(np.sum(iou < loss_iou)),
+                             "tracking_loss_rate": float(np.mean(iou < loss_iou))}
     if truths is None:
         return out
     err = dof_errors(scene, estimates, truths)

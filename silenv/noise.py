@@ -84,7 +84,7 @@ def make_noise(spec: None | str | float | Mapping | SegmentationNoise) -> Segmen
         if spec not in _LEVELS:
             raise OptionError(f"unknown noise level {spec!r}; use one of {list(_LEVELS)} or a dict of "
                              f"{list(SegmentationNoise.__dataclass_fields__)}")
-        return SegmentationNoise(**_LEVELS[spec])
+        return SegmentationNoise(**_LEVELS[spec])  # type: ignore[arg-type]
     if isinstance(spec, Mapping):
         unknown = set(spec) - set(SegmentationNoise.__dataclass_fields__)
         if unknown:

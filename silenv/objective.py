@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from silenv.exceptions import BudgetExhausted, InputError, OptionError, UsageError
-from silenv.measures import ErrorMeasure, iou_from_counts, make_error, xor_from_counts
+from silenv.measures import ErrorMeasure, Target, iou_from_counts, make_error, xor_from_counts
 from silenv.rendering import Renderer
 
 __all__ = ["Objective", "BudgetExhausted"]
@@ -42,8 +42,8 @@ class Objective:
         self.pose_space = renderer.scene.pose_space
         self.measure = make_error(error)
         self.renders_per_frame = None if renders_per_frame is None else int(renders_per_frame)
-        self.target: np.ndarray | None = None
-        self._prepared = None
+        self._target: np.ndarray | None = None
+        self._prepared_target: Target | None = None
         self._target_area = 0
         # key -> (pose, error, model pixels, overlap pixels), all cameras summed
         self._cache: dict[bytes, tuple[np.ndarray, float, int, int]] = {}
@@ -73,9 +73,9 @@ class Objective:
             carry = np.asarray(carry, dtype=np.float64)
             if _keys(carry[None])[0] in self._cache:
                 carried = carry
-        self.target = target.astype(bool, copy=False)
-        self._prepared = self.measure.prepare(self.target)
-        self._target_area = self._prepared.total_area
+        self._target = target.astype(bool, copy=False)
+        self._prepared_target = self.measure.prepare(self._target)
+        self._target_area = self._prepared_target.total_area
         self._cache = {}
         self._images = {}
         self.renders_used = 0
@@ -85,13 +85,28 @@ class Objective:
             self._render(carried[None], _keys(carried[None]), False)
 
     @property
+    def target(self) -> np.ndarray:
+        """The current frame's target silhouettes ``(n_cameras, H, W)``."""
+        if self._target is None:
+            raise UsageError("no target: call set_target() first")
+        return self._target
+
+    @property
+    def _prepared(self) -> Target:
+        if self._prepared_target is None:
+            raise UsageError("no target: call set_target() first")
+        return self._prepared_target
+
+    @property
     def renders_left(self) -> int | None:
         return None if self.renders_per_frame is None else self.renders_per_frame - self.renders_used
 
     @property
     def renders_left_fraction(self) -> float:
         """The share of the frame's renders still left (1.0 without a budget)."""
-        return 1.0 if self.renders_per_frame is None else self.renders_left / self.renders_per_frame
+        if self.renders_per_frame is None:
+            return 1.0
+        return (self.renders_per_frame - self.renders_used) / self.renders_per_frame
 
     @property
     def exhausted(self) -> bool:
@@ -139,7 +154,7 @@ class Objective:
         return self._finish(arr[:n], keys[:n], [i for i in new if i < n], False)
 
     def _prepare_batch(self, poses: np.ndarray) -> tuple[np.ndarray, bool, list[bytes], list[int]]:
-        if self.target is None:
+        if self._target is None:
             raise UsageError("no target: call set_target() before evaluate()")
         arr, single = self.pose_space.validate(poses)
         keys = _keys(arr)
@@ -164,17 +179,18 @@ class Objective:
 
     def _render(self, poses: np.ndarray, keys: list[bytes], keep: bool) -> None:
         """Render and score poses (not counted here), and remember them."""
-        measure = self.measure
-        counts, images = self.renderer.count(poses, self._prepared, images=keep or not measure.uses_counts)
+        measure, prepared = self.measure, self._prepared
+        counts, images = self.renderer.count(poses, prepared, images=keep or not measure.uses_counts)
         if measure.uses_counts:
-            errors = measure.from_counts(counts, self._prepared)
+            errors = measure.from_counts(counts, prepared)
         else:  # a measure that needs the silhouettes themselves
-            errors = np.asarray(measure.score(images, self._prepared), dtype=np.float64)
+            assert images is not None
+            errors = np.asarray(measure.score(images, prepared), dtype=np.float64)
         area, inter = counts.total_area.tolist(), counts.total_inter.tolist()
         for i, (k, e) in enumerate(zip(keys, errors.tolist(), strict=True)):
             pose = poses[i].copy()
             self._cache[k] = (pose, e, area[i], inter[i])
-            if keep:
+            if images is not None and keep:
                 self._keep_image(k, images[i])
             if e < self.best_error:
                 self.best_error, self.best_pose, self._best_key = e, pose, k

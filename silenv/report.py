@@ -88,10 +88,10 @@ def write_video(result: TrackingResult, renderer: Renderer, path: Path, scale: i
     fps = result.sequence.fps
     first = comparison_panel(result.sequence.target(result.records[0].frame), models[0], scale)
     size = (first.shape[1], first.shape[0])
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), fps, size)
     if not writer.isOpened():
         path = path.with_suffix(".avi")
-        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, size)
+        writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), fps, size)
     if not writer.isOpened():
         raise OutputError(f"OpenCV cannot write a video at {path} (neither mp4v nor MJPG is available)")
     try:

@@ -88,7 +88,7 @@ class RunConfig:
             object.__setattr__(self, "cameras", list(cameras))
         elif isinstance(cameras, bool) or not isinstance(cameras, (int, str)):
             fail("cameras", "1, 2 or 3, a camera name, a list of names, 'mjcf' or a calibration file")
-        width, height = parse_resolution(self.resolution)  # type: ignore[arg-type]
+        width, height = parse_resolution(self.resolution)
         object.__setattr__(self, "resolution", f"{width}x{height}")
         for name in ("renders_per_frame", "seed"):
             value = getattr(self, name)

@@ -153,9 +153,9 @@ def update_bvh(model: mujoco.MjModel) -> None:
     m = model
     for body in np.flatnonzero(m.body_bvhnum > 0):
         first = int(m.body_bvhadr[body])
-        r_inertial = np.empty(9)
-        mujoco.mju_quat2Mat(r_inertial, m.body_iquat[body])
-        r_inertial = r_inertial.reshape(3, 3)
+        flat = np.empty(9)
+        mujoco.mju_quat2Mat(flat, m.body_iquat[body])
+        r_inertial = flat.reshape(3, 3)
 
         def node_box(node: int, body=body, first=first, r_inertial=r_inertial) -> tuple[np.ndarray, np.ndarray]:
             geom = int(m.bvh_nodeid[node])

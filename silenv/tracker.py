@@ -45,9 +45,10 @@ class TrackingResult:
 
     @property
     def truths(self) -> np.ndarray | None:
-        if any(r.truth is None for r in self.records):
+        truths = [r.truth for r in self.records]
+        if any(t is None for t in truths):
             return None
-        return np.stack([r.truth for r in self.records])
+        return np.stack(truths)  # type: ignore[arg-type]
 
     @property
     def ious(self) -> np.ndarray:
@@ -66,7 +67,7 @@ class TrackingResult:
         out = summarize(self.scene, self.poses, self.truths, self.ious)
         out.update(
             frames=len(self.records),
-            renders_per_frame=self.settings.get("renders_per_frame"),
+            renders_per_frame=self.settings.get("renders_per_frame", float("nan")),
             mean_renders_used=float(self.renders.mean()),
             frames_per_second=len(self.records) / self.wall_seconds if self.wall_seconds > 0 else float("nan"),
             wall_seconds=self.wall_seconds,

@@ -24,11 +24,14 @@ def body3():
 
 @pytest.fixture(scope="session")
 def gl_ok():
-    """Skip where no OpenGL context can be made (the raycast backend still runs there)."""
+    """Skip where no OpenGL context can be made (the fast and raycast backends still run there); under the
+    README's test command (SILENV_REQUIRE_ALL_RENDERERS=1, which CI runs) that is a failure instead."""
     scene = silenv.load_scene("hand", cameras=1)
     try:
         silenv.make_renderer(scene, "mujoco", RES).render(scene.pose_space.default)
-    except RuntimeError as exc:
+    except silenv.RendererError as exc:
+        if os.environ.get("SILENV_REQUIRE_ALL_RENDERERS"):
+            pytest.fail(f"the mujoco backend cannot run here and every renderer is required: {exc}")
         pytest.skip(f"no OpenGL context here: {exc}")
     return True
 

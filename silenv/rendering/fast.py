@@ -70,7 +70,7 @@ def needs_compilation() -> bool:
     answers False when it cannot tell.
     """
     try:
-        return all(not kernel._cache._cache_file._load_index()
+        return all(not kernel._cache._cache_file._load_index()  # type: ignore[attr-defined]
                    for kernel in (_raster.render_serial, _raster.render_parallel))
     except Exception:  # numba's internals moved: say nothing rather than fail
         return False
@@ -100,7 +100,7 @@ class FastRenderer(Renderer):
         reason = unsupported_reason(scene)
         if reason is not None:
             raise SceneError(f"{reason}; use backend='raycast' or 'mujoco' for this scene")
-        cores = numba.config.NUMBA_NUM_THREADS
+        cores = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
         for name, value in (("threads", threads), ("parallel_units", parallel_units)):
             if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer))):
                 raise OptionError(f"{name} must be a whole number, got {value!r}")

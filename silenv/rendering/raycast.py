@@ -39,12 +39,12 @@ class RaycastRenderer(Renderer):
         self._n_rays = self.width * self.height
         # geom id -> part id, shifted by one so that "no hit" (-1) maps to background (-1)
         self._part_of_geom = np.concatenate([[-1], scene.geom_part]).astype(np.int16)
-        self._local: threading.local | None = None
+        self._local = threading.local()
         self._pool: ThreadPoolExecutor | None = None
         self._pid = os.getpid()
 
     def _render_parts(self, frames: GeomFrames, out: np.ndarray) -> None:
-        if self._local is None or self._pid != os.getpid():  # first use, or a forked child: threads are not inherited
+        if self._pid != os.getpid():  # a forked child: threads and their data are not inherited
             self._local, self._pool, self._pid = threading.local(), None, os.getpid()
         units = [(b, c) for b in range(len(frames)) for c in range(self.n_cameras)]
         workers = min(self.threads, len(units))
@@ -79,4 +79,13 @@ class RaycastRenderer(Renderer):
         if self._pool is not None:
             self._pool.shutdown(wait=True)
         self._pool = None
-        self._local = None
+        self._local = threading.local()
+
+    def __getstate__(self) -> dict:
+        state = super().__getstate__()
+        state.pop("_local", None)  # thread-local data does not pickle; made again on arrival
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._local = threading.local()
