@@ -214,8 +214,24 @@ class SequentialOptimizer(Optimizer):
 
 
 def check_positive(name: str, options: Mapping[str, Any], keys: Sequence[str]) -> None:
-    """Raise OptionError for any of ``keys`` that is not a positive number."""
+    """Raise OptionError for any of ``keys`` that is not a positive, finite number (a bool is not one)."""
     for key in keys:
         value = options[key]
-        if not isinstance(value, (int, float, np.integer, np.floating)) or not value > 0:
-            raise OptionError(f"{name}: option {key!r} must be a positive number, got {value!r}")
+        if (isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating))
+                or not (np.isfinite(value) and value > 0)):
+            raise OptionError(f"{name}: option {key!r} must be a positive, finite number, got {value!r}")
+
+
+def check_whole(name: str, options: Mapping[str, Any], keys: Sequence[str], least: int = 1) -> None:
+    """Raise OptionError for any of ``keys`` that is not a whole number of at least ``least``."""
+    for key in keys:
+        value = options[key]
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < least:
+            raise OptionError(f"{name}: option {key!r} must be a whole number of at least {least}, got {value!r}")
+
+
+def check_flags(name: str, options: Mapping[str, Any], keys: Sequence[str]) -> None:
+    """Raise OptionError for any of ``keys`` that is not True or False."""
+    for key in keys:
+        if not isinstance(options[key], (bool, np.bool_)):
+            raise OptionError(f"{name}: option {key!r} must be true or false, got {options[key]!r}")

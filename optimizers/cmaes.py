@@ -9,7 +9,7 @@ from __future__ import annotations
 import cma
 import numpy as np
 
-from optimizers.base import Optimizer, Problem, check_positive
+from optimizers.base import Optimizer, Problem, check_positive, check_whole
 from optimizers.registry import register
 
 __all__ = ["CmaEs"]
@@ -25,7 +25,7 @@ class CmaEs(Optimizer):
         super().__init__(preset, **options)
         check_positive(self.name, self.options, ["sigma"])
         if self.options["popsize"] is not None:
-            check_positive(self.name, self.options, ["popsize"])
+            check_whole(self.name, self.options, ["popsize"], least=2)
 
     def _popsize(self, n: int) -> int:
         return int(self.options["popsize"] or 4 + int(3 * np.log(n)))

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from optimizers.base import OptionError, Problem, Search, SequentialOptimizer, check_positive
+from optimizers.base import OptionError, Problem, Search, SequentialOptimizer, check_flags, check_positive
 from optimizers.registry import register
 
 __all__ = ["HierarchicalGreedy", "CoordinateDescent"]
@@ -37,6 +37,7 @@ class HierarchicalGreedy(SequentialOptimizer):
     def __init__(self, preset: str | None = None, **options):
         super().__init__(preset, **options)
         check_positive(self.name, self.options, ["step_scale", "min_step"])
+        check_flags(self.name, self.options, ["reiterate_levels", "restart", "refine", "momentum"])
         if self.options["probe"] not in ("both", "first"):
             raise OptionError(f"{self.name}: probe must be 'both' or 'first', got {self.options['probe']!r}")
         self._previous_start: np.ndarray | None = None

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from optimizers.base import Optimizer, OptionError, Problem, check_positive
+from optimizers.base import Optimizer, OptionError, Problem, check_positive, check_whole
 from optimizers.registry import register
 
 __all__ = ["ParticleSwarm"]
@@ -24,7 +24,8 @@ class ParticleSwarm(Optimizer):
 
     def __init__(self, preset: str | None = None, **options):
         super().__init__(preset, **options)
-        check_positive(self.name, self.options, ["particles", "spread", "c1", "c2"])
+        check_whole(self.name, self.options, ["particles"])
+        check_positive(self.name, self.options, ["spread", "c1", "c2"])
         psi = self.options["c1"] + self.options["c2"]
         if psi <= 4:
             raise OptionError(f"{self.name}: constriction needs c1 + c2 > 4, got {psi}")

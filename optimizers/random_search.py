@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from optimizers.base import Optimizer, OptionError, check_positive
+from optimizers.base import Optimizer, OptionError, check_positive, check_whole
 from optimizers.registry import register
 
 __all__ = ["RandomSearch"]
@@ -18,7 +18,8 @@ class RandomSearch(Optimizer):
 
     def __init__(self, preset: str | None = None, **options):
         super().__init__(preset, **options)
-        check_positive(self.name, self.options, ["batch", "sigma", "fraction"])
+        check_whole(self.name, self.options, ["batch"])
+        check_positive(self.name, self.options, ["sigma", "fraction"])
         if self.options["fraction"] > 1:
             raise OptionError(f"{self.name}: fraction is a share of the DOFs in (0, 1], got {self.options['fraction']}")
 

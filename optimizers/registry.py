@@ -45,6 +45,8 @@ def make(name: str | Optimizer, preset: str | None = None, **options: Any) -> Op
 
 def describe(name: str) -> dict[str, Any]:
     """Options (with defaults) and presets of a registered optimiser."""
+    if name not in _REGISTRY:
+        raise OptionError(f"unknown optimiser {name!r}; available: {', '.join(available())}")
     cls = _REGISTRY[name]
     return {"name": name, "doc": (cls.__doc__ or "").strip(), "options": dict(cls.defaults),
             "presets": dict(cls.presets)}

@@ -54,7 +54,10 @@ __all__ = [  # the same names as _LAZY (a test checks), written out for tools th
 def __getattr__(name: str) -> Any:
     module = _WHERE.get(name)
     if module is None:
-        raise AttributeError(f"module 'silenv' has no attribute {name!r}")
+        try:  # a submodule, as attribute access found it when the package imported everything
+            return importlib.import_module(f"silenv.{name}")
+        except ModuleNotFoundError:
+            raise AttributeError(f"module 'silenv' has no attribute {name!r}") from None
     value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value

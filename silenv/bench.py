@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from silenv.exceptions import OptionError
+from silenv.limits import check_memory
 from silenv.measures import iou
 from silenv.rendering import available_backends, make_renderer
 from silenv.scene import load_scene
@@ -204,8 +206,9 @@ def _tracking_record(backend: str, frames: int) -> BenchRecord:
     from silenv.sequences import make_sequence
     from silenv.tracker import Tracker
 
-    renderer = make_renderer(load_scene("hand", cameras=2), backend, (80, 60))
-    sequence = make_sequence("flexion", renderer, frames=frames)
+    scene = load_scene("hand", cameras=2)
+    renderer = make_renderer(scene, backend, (80, 60))
+    sequence = make_sequence("flexion", make_renderer(scene.copy(), backend, (80, 60)), frames=frames)  # the world
     for i in range(frames):
         sequence.target(i)  # the cameras' work, not the tracker's
     tracker = Tracker(renderer, "hierarchical-greedy", renders_per_frame=150, preset="paper")
@@ -248,21 +251,28 @@ def run_benchmark(backends: Sequence[str] | None = None, scenes: Sequence[str] =
     # names as the CLI's flags, then the keyword: the same message serves both doors
     for name, values in (("--batches (batches)", batches), ("--cameras (cameras)", cameras)):
         if not values or any(int(v) != v or v < 1 for v in values):
-            raise ValueError(f"{name} must be whole numbers of at least 1, got {list(values)}")
+            raise OptionError(f"{name} must be whole numbers of at least 1, got {list(values)}")
     for name, value, least in (("--poses (n_poses)", n_poses, 1), ("--agreement-poses (agreement_poses)",
                                                                     agreement_poses, 0),
                                ("--tracking-frames (tracking_frames)", tracking_frames, 0)):
         if int(value) != value or value < least:
             skip = " (0 skips that measurement)" if least == 0 else ""
-            raise ValueError(f"{name} must be a whole number of at least {least}{skip}, got {value}")
+            raise OptionError(f"{name} must be a whole number of at least {least}{skip}, got {value}")
     if not (np.isfinite(min_seconds) and min_seconds > 0):
-        raise ValueError(f"--seconds (min_seconds) must be a finite number of seconds above 0, got {min_seconds}")
+        raise OptionError(f"--seconds (min_seconds) must be a finite number of seconds above 0, got {min_seconds}")
     if not (np.isfinite(env_seconds) and env_seconds >= 0):
-        raise ValueError(f"--env-seconds (env_seconds) must be a finite number of seconds, 0 to skip, got "
+        raise OptionError(f"--env-seconds (env_seconds) must be a finite number of seconds, 0 to skip, got "
                          f"{env_seconds}")
+    pixels = max(w * h for w, h in resolutions)
+    n_backends = len(backends or available_backends())
+    # render records keep one pass of bool silhouettes per backend; agreement keeps int16 part images (3 cameras)
+    check_memory(f"{n_poses:,} benchmark poses and their images",
+                 n_poses * (8.0 * 64 + 2 * max(cameras) * pixels), "measure with fewer --poses")
+    check_memory(f"{agreement_poses:,} agreement poses and their part images",
+                 agreement_poses * 3 * pixels * 2.0 * n_backends, "compare fewer --agreement-poses")
     unknown = sorted(set(backends or ()) - set(available_backends()))
     if unknown:
-        raise ValueError(f"unknown backend(s) {unknown}; available: {available_backends()}")
+        raise OptionError(f"unknown backend(s) {unknown}; available: {available_backends()}")
     backends = list(backends or available_backends())
     if _REFERENCE in backends:  # the reference goes first so the others can be compared with it
         backends.remove(_REFERENCE)

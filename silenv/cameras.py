@@ -275,7 +275,8 @@ class CameraRig(Sequence[Camera]):
         try:
             fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
         except (cv2.error, SystemError) as exc:  # OpenCV's parser raises either on malformed files
-            raise CalibrationError(f"{path} is not a readable OpenCV FileStorage file: {exc}") from exc
+            raise CalibrationError(f"{path} is not a readable OpenCV FileStorage file (YAML, XML or JSON written by "
+                                   "cv2.FileStorage or CameraRig.save)") from exc
         if not fs.isOpened():
             raise CalibrationError(f"{path} is not a readable OpenCV FileStorage file (YAML/XML/JSON)")
         try:

@@ -5,7 +5,10 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import signal
 import sys
+import threading
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -13,8 +16,10 @@ from typing import Any
 import numpy as np
 
 import optimizers
-from silenv.exceptions import InputError, OutputError, SilenvError
+from silenv.exceptions import InputError, OptionError, SilenvError, UsageError
 from silenv.measures import available_errors
+from silenv.output import check_output_file, prepare_run_folder, write_text_atomic
+from silenv.pose_space import PoseSpace
 from silenv.rendering import available_backends
 from silenv.run import RunConfig
 
@@ -39,7 +44,7 @@ def _cameras_arg(text: str):
     return text
 
 
-def _parse_pose(text: str, space, seed: int) -> np.ndarray:
+def _parse_pose(text: str, space: PoseSpace, seed: int) -> np.ndarray:
     if text == "default":
         return space.default.copy()
     if text == "random":
@@ -51,13 +56,14 @@ def _parse_pose(text: str, space, seed: int) -> np.ndarray:
                          f"object of DOF offsets in degrees/metres, or a file with one; got {text!r}") from None
     if isinstance(values, dict):
         return space.offset(values)
-    return np.asarray(values, dtype=np.float64)
+    return space.validate(values)[0][0]
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
     from silenv import load_scene, make_renderer
     from silenv.visualize import parts_image, save_png, silhouette_strip
 
+    check_output_file(args.out, "--out")
     scene = load_scene(args.scene, cameras=_cameras_arg(args.cameras))
     renderer = make_renderer(scene, args.backend, args.resolution)
     pose = _parse_pose(args.pose, scene.pose_space, args.seed)
@@ -82,20 +88,16 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from silenv.bench import format_markdown, format_report, run_benchmark
     from silenv.rendering import parse_resolution
 
-    out = Path(args.json) if args.json else None
-    markdown = Path(args.markdown) if args.markdown else None
-    for flag, path in (("--json", out), ("--markdown", markdown)):
-        if path is not None:  # fail now, not after minutes of measuring
-            if path.is_dir():
-                raise OutputError(f"{flag} {path} is a folder; give a file name, e.g. {path / 'bench.json'}")
-            path.parent.mkdir(parents=True, exist_ok=True)
+    # fail now, not after minutes of measuring
+    out = check_output_file(args.json, "--json") if args.json is not None else None
+    markdown = check_output_file(args.markdown, "--markdown") if args.markdown is not None else None
     bar = tqdm(desc="benchmark", unit="measurement", disable=args.quiet)
     records = run_benchmark(
         backends=args.backends.split(",") if args.backends else None,
         scenes=args.scenes.split(","),
         resolutions=[parse_resolution(r) for r in args.resolutions.split(",")],
-        cameras=[int(c) for c in args.cameras.split(",")],
-        batches=[int(b) for b in args.batches.split(",")],
+        cameras=args.cameras,
+        batches=args.batches,
         n_poses=args.poses, min_seconds=args.seconds, seed=args.seed, agreement_poses=args.agreement_poses,
         tracking_frames=args.tracking_frames, env_seconds=args.env_seconds, cold_compile=args.cold_compile,
         progress=lambda r: _advance(bar, f"{r.kind} {r.backend} {r.scene}".strip()),
@@ -103,10 +105,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     bar.close()
     print(format_report(records))
     if out is not None:
-        out.write_text(json.dumps([r.to_dict() for r in records], indent=2) + "\n")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(out, json.dumps([r.to_dict() for r in records], indent=2) + "\n")
         print(f"wrote {out}")
     if markdown is not None:
-        markdown.write_text(format_markdown(records))
+        markdown.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(markdown, format_markdown(records))
         print(f"wrote {markdown}")
     return 0
 
@@ -121,27 +125,71 @@ def _json_object(text: str) -> dict:
     return value
 
 
+def _whole_numbers(text: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be comma-separated whole numbers, e.g. 1,2,3; got {text!r}") from None
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"must be whole numbers of at least 1, got {text!r}")
+    return values
+
+
+def _magnification(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if not 1 <= value <= 16:
+        raise argparse.ArgumentTypeError(f"must be from 1 to 16, got {value}")
+    return value
+
+
+def _noise_arg(text: str) -> str | dict:
+    return _json_object(text) if text.lstrip().startswith("{") else text
+
+
 # silenv track's flags (argparse dest) -> RunConfig fields
 _TRACK_FIELDS = {"scene": "scene", "cameras": "cameras", "resolution": "resolution", "backend": "backend",
                  "sequence": "sequence", "frames": "frames", "fps": "fps", "speed": "speed", "noise": "noise",
                  "optimizer": "optimizer", "preset": "preset", "options": "optimizer_options",
                  "budget": "renders_per_frame", "realtime_hz": "realtime_hz", "error": "error",
-                 "init_noise": "init_noise", "seed": "seed"}
+                 "init_noise": "init_noise", "seed": "seed", "motion_prior": "motion_prior",
+                 "backend_options": "backend_options", "world_shape": "world_shape", "model_shape": "model_shape"}
 
 
 def track_config(args: argparse.Namespace) -> RunConfig:
     """The run ``silenv track`` was asked for: ``--config`` (or the defaults), then the flags given."""
     base = RunConfig.from_file(args.config) if args.config else RunConfig()
-    return base.replace(**{field: getattr(args, dest) for dest, field in _TRACK_FIELDS.items() if hasattr(args, dest)})
+    given = {field: getattr(args, dest) for dest, field in _TRACK_FIELDS.items() if hasattr(args, dest)}
+    try:
+        return base.replace(**given)
+    except OptionError as exc:  # name the flag the user typed beside the setting
+        message = str(exc)
+        for dest, field in _TRACK_FIELDS.items():
+            if f"run setting {field!r}" in message and field in given:
+                flag = f"--{dest.replace('_', '-')}"
+                message = message.replace(f"run setting {field!r}", f"{flag} (run setting {field!r})")
+        raise OptionError(message) from None
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C would be, so that both stop a run the same way."""
 
 
 def _cmd_track(args: argparse.Namespace) -> int:
     from silenv.report import write_report
     from silenv.run import build
 
-    run = build(track_config(args))
-    result = run.track(progress=not args.quiet)
-    written = write_report(result, run.model, args.out, video=not args.no_video)
+    config = track_config(args)
+    out = prepare_run_folder(args.out, overwrite=args.overwrite)  # before any work: nothing is lost at the end
+    run = build(config)
+    result = run.track(progress=not args.quiet)  # Ctrl-C or SIGTERM (see main) ends it with the frames done
+    written = write_report(result, run.model, out, video=not args.no_video)
+    if result.interrupted:
+        print(f"interrupted after {len(result.records)} of {run.sequence.n_frames} frames; wrote "
+              + ", ".join(str(p) for p in written.values()), file=sys.stderr)
+        return _INTERRUPTED_EXIT
     summary = result.summary()
     keys = ["frames", "mean_dof_error_deg", "median_dof_error_deg", "mean_joint_error_mm", "mean_iou",
             "tracking_loss_rate", "mean_renders_used", "frames_per_second"]
@@ -166,7 +214,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="'default', 'random', a JSON list of DOF values, or a JSON object of offsets {name: deg|m}")
     p.add_argument("--seed", type=int, default=0, help="seed of --pose random")
     p.add_argument("--parts", action="store_true", help="colour each body part instead of plain silhouettes")
-    p.add_argument("--scale", type=int, default=2, help="pixel magnification of the picture (default 2)")
+    p.add_argument("--scale", type=_magnification, default=2, help="pixel magnification of the picture, 1 to 16 "
+                                                                  "(default: 2)")
     p.add_argument("--out", required=True, help="PNG file to write")
     p.set_defaults(func=_cmd_render)
 
@@ -175,8 +224,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backends", default="", help="comma-separated backends (default: all)")
     p.add_argument("--scenes", default="hand,body")
     p.add_argument("--resolutions", default="80x60,160x120")
-    p.add_argument("--cameras", default="1,2,3")
-    p.add_argument("--batches", default="1,16,64", help="poses per render call")
+    p.add_argument("--cameras", default=[1, 2, 3], type=_whole_numbers, help="camera counts (default: 1,2,3)")
+    p.add_argument("--batches", default=[1, 16, 64], type=_whole_numbers,
+                   help="poses per render call (default: 1,16,64)")
     p.add_argument("--poses", type=int, default=64, help="random poses per measurement")
     p.add_argument("--seconds", type=float, default=0.5, help="minimum timing per measurement")
     p.add_argument("--agreement-poses", type=int, default=200, help="random poses compared across backends (0: skip)")
@@ -207,13 +257,21 @@ def build_parser() -> argparse.ArgumentParser:
     add("--frames", type=int, help=f"frames to track (default: {d.frames})")
     add("--fps", type=float, help=f"frame rate of the sequence (default: {d.fps:g})")
     add("--speed", type=float, help=f"motion speed factor (default: {d.speed:g})")
-    add("--noise", help=f"segmentation noise: none, low, medium, high (default: {d.noise or 'none'})")
+    add("--noise", type=_noise_arg, help="segmentation noise: none, low, medium, high, or a JSON object such as "
+                                         f"'{{\"boundary\": 1, \"salt_pepper\": 0.01}}' (default: {d.noise or 'none'})")
     add("--optimizer", help=f"optimiser name, e.g. cma-es, pso; one of: {', '.join(optimizers.available())} "
                             f"(default: {d.optimizer})")
     add("--preset", help="optimiser preset, e.g. paper or fast for hierarchical-greedy (default: the optimiser's "
                          "defaults)")
     add("--options", type=_json_object, help='optimiser options as JSON, e.g. \'{"refine": true}\' (default: none)')
     add("--budget", type=int, help=f"renders per frame (default: {d.renders_per_frame}, as in the paper)")
+    add("--motion-prior", type=float, help="predict each frame's start pose from the last two estimates, with this "
+                                           "damping in [0, 1] (default: off)")
+    add("--backend-options", type=_json_object, help='renderer backend options as JSON, e.g. \'{"threads": 1}\' '
+                                                    "(default: none)")
+    add("--world-shape", type=_json_object, help="shape parameters of the world that makes the targets as JSON, e.g. "
+                                                 '\'{"scale": 1.1}\' (default: none)')
+    add("--model-shape", type=_json_object, help="shape parameters of the model being fitted as JSON (default: none)")
     add("--realtime-hz", type=float,
         help="advance frames on the wall clock at this rate instead of on the render budget (default: off)")
     add("--error", choices=available_errors(), help=f"error measure (default: {d.error})")
@@ -222,7 +280,9 @@ def build_parser() -> argparse.ArgumentParser:
     add("--seed", type=int, help=f"seed of the noise, the start offset and stochastic optimisers (default: {d.seed})")
     p.add_argument("--no-video", action="store_true", help="skip the video")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--out", default="runs/track", help="output folder (default: runs/track)")
+    p.add_argument("--out", default="runs/track",
+                   help="output folder (default: runs/track); refused if it already holds a run, unless --overwrite")
+    p.add_argument("--overwrite", action="store_true", help="replace the run already in --out")
     p.set_defaults(func=_cmd_track)
     return parser
 
@@ -240,16 +300,57 @@ def _announce_compilation(args: argparse.Namespace) -> None:
               "it from numba's cache)", file=sys.stderr, flush=True)
 
 
+_INTERRUPTED_EXIT = 130  # 128 + SIGINT, as shells report a process stopped by Ctrl-C
+_TERMINATED_EXIT = 143  # 128 + SIGTERM
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit status."""
+    """Run the command line; returns the exit status.
+
+    A user's mistake (any SilenvError) prints one line and exits with 2; Ctrl-C exits with 130 and SIGTERM
+    with 143, without a traceback (``track`` first writes the frames done); anything else is a bug and
+    shows its traceback.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     _announce_compilation(args)
+    warnings.showwarning = _show_warning
+    terminated = False
+
+    def note_termination(signum: int, frame: object) -> None:
+        nonlocal terminated
+        terminated = True
+        raise _Terminated()
+
+    previous = signal.signal(signal.SIGTERM, note_termination) if _in_main_thread() else None
     try:
-        return int(args.func(args))
+        status = int(args.func(args))
+        return _TERMINATED_EXIT if status == _INTERRUPTED_EXIT and terminated else status
     except SilenvError as exc:  # the user's mistake: one line; anything else is a bug and shows its traceback
+        if isinstance(exc, UsageError):
+            raise  # the command line made the calls: a call in the wrong state is silenv's bug
         parser.exit(2, f"silenv {args.command}: error: {exc}\n")
+    except KeyboardInterrupt as exc:
+        terminated = terminated or isinstance(exc, _Terminated)
+        print(f"silenv {args.command}: {'terminated' if terminated else 'interrupted'}", file=sys.stderr)
+        return _TERMINATED_EXIT if terminated else _INTERRUPTED_EXIT
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     return 1
+
+
+def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                  file: object = None, line: str | None = None) -> None:
+    """silenv's own warnings as one line for people; others as Python shows them."""
+    if category.__module__.startswith("silenv"):
+        print(f"silenv: warning: {message}", file=sys.stderr)
+    else:
+        print(warnings.formatwarning(message, category, filename, lineno, line), end="", file=sys.stderr)
+
+
+def _in_main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
 
 
 if __name__ == "__main__":

@@ -7,21 +7,27 @@ same budget clock the Tracker uses.
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+import optimizers
 from silenv.exceptions import InputError, OptionError, PoseError, UsageError
 from silenv.rendering import Renderer, make_renderer
-from silenv.run import RunConfig, build_model, build_world
+from silenv.run import RunConfig, _as_config, build_model, build_world
 from silenv.sequences import SyntheticSequence, TargetSequence
 from silenv.session import TrackingSession, initial_pose
 from silenv.visualize import comparison_panel
 
 __all__ = ["SilhouetteTrackingEnv", "ENV_DEFAULTS"]
 
+# the settings a sequence object or a given renderer= already fixes (so giving them as well is an error)
+_WORLD_SETTINGS = ("cameras", "resolution", "frames", "fps", "speed", "noise", "world_shape")
+_MODEL_SETTINGS = ("cameras", "resolution", "backend", "backend_options", "model_shape")
 # where the env's defaults differ from RunConfig's (the main job's)
 ENV_DEFAULTS: dict[str, Any] = {"cameras": 1, "sequence": "random", "frames": None, "error": "normalized"}
 
@@ -68,25 +74,41 @@ class SilhouetteTrackingEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
 
-    def __init__(self, config: RunConfig | None = None, *, renderer: Renderer | None = None,
+    def __init__(self, config: RunConfig | Mapping[str, Any] | None = None, *, renderer: Renderer | None = None,
                  max_steps_per_frame: int | None = None, render_mode: str | None = None, render_scale: int = 2,
+                 clock: Callable[[], float] = time.perf_counter, sleep: Callable[[float], None] = time.sleep,
                  **settings: Any):
         if render_mode not in (None, "rgb_array"):
             raise OptionError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if isinstance(render_scale, bool) or not isinstance(render_scale, int) or not 1 <= render_scale <= 16:
+            raise OptionError(f"render_scale must be a whole number of pixels from 1 to 16, got {render_scale!r}")
+        if renderer is not None and not isinstance(renderer, Renderer):
+            raise OptionError(f"renderer must be a silenv Renderer (make_renderer), got {type(renderer).__name__}")
         sequence = settings.pop("sequence", None)
         if sequence is not None and not isinstance(sequence, TargetSequence):
             settings["sequence"] = sequence
-        base = config if config is not None else RunConfig(**ENV_DEFAULTS)
+        base = RunConfig(**ENV_DEFAULTS) if config is None else _as_config(config)
         self.config = base.replace(**settings)
         self.world: Renderer | None  # the renderer that made the targets (None for real input)
+        ignored = []
+        if isinstance(sequence, TargetSequence):
+            ignored += [k for k in _WORLD_SETTINGS if k in settings]
+        if renderer is not None:
+            ignored += [k for k in _MODEL_SETTINGS if k in settings]
+        if ignored:
+            raise OptionError(f"setting(s) {sorted(set(ignored))} would be ignored: the world comes with a sequence "
+                              "object and the model with renderer=; set them on those instead")
         if isinstance(sequence, TargetSequence):
             self.sequence = sequence
             self.world = sequence.renderer if isinstance(sequence, SyntheticSequence) else None
             if renderer is None:
                 if self.world is None:
                     raise OptionError("give the model's renderer= with a sequence that is not synthetic")
-                renderer = make_renderer(self.world.scene.copy(), self.config.backend,
-                                         (self.world.width, self.world.height), **self.config.backend_options)
+                model_scene = self.world.scene.copy()
+                if self.config.model_shape:
+                    model_scene.set_shape(self.config.model_shape)
+                renderer = make_renderer(model_scene, self.config.backend, (self.world.width, self.world.height),
+                                         **self.config.backend_options)
         else:
             self.world, self.sequence = build_world(self.config)
             if renderer is None:
@@ -105,9 +127,14 @@ class SilhouetteTrackingEnv(gym.Env):
         if max_steps_per_frame is not None and (isinstance(max_steps_per_frame, bool)
                                                 or not isinstance(max_steps_per_frame, int) or max_steps_per_frame < 1):
             raise OptionError(f"max_steps_per_frame must be a whole number of at least 1, got {max_steps_per_frame!r}")
-        self.max_steps_per_frame = int(max_steps_per_frame or 4 * self.renders_per_frame)
+        # a guard against episodes of endless revisits; under a wall clock time always moves the frames on
+        default_steps = None if self.config.realtime_hz else 4 * self.renders_per_frame
+        self.max_steps_per_frame = max_steps_per_frame or default_steps
         self.session = TrackingSession(self.sequence, self.renderer, self.renders_per_frame, self.config.error,
-                                       self.config.realtime_hz)
+                                       self.config.realtime_hz, clock, sleep)
+        # the optimiser settings are for an OptimizerPolicy: refuse names, presets or options that do not exist
+        # now (its budget is checked when a policy is made: an RL agent may work with fewer renders)
+        optimizers.make(self.config.optimizer, self.config.preset, **self.config.optimizer_options).close()
         space = self.scene.pose_space
         n_cam, h, w = self.renderer.image_shape
         span = space.span.astype(np.float32)
@@ -119,6 +146,7 @@ class SilhouetteTrackingEnv(gym.Env):
             "budget_left": spaces.Box(0.0, 1.0, (1,), dtype=np.float32),
         })
         self._steps_in_frame = 0
+        self._step_error: float | None = None
         self._target_image: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
 
     # --- gymnasium API ------------------------------------------------------------------------------------
@@ -127,18 +155,24 @@ class SilhouetteTrackingEnv(gym.Env):
         self.sequence.reseed(int(self.np_random.integers(2**31 - 1)))
         options = options or {}
         if "initial_pose" in options:
-            start = np.asarray(options["initial_pose"], dtype=np.float64)
+            start = self.scene.pose_space.validate(options["initial_pose"])[0][0]
         else:
             start = initial_pose(self.scene, self.sequence, self.np_random, self.init_noise)
         self.session.start(start)
         self._steps_in_frame = 0
+        self._step_error = None
         return self._observation(), self._info()
 
     def step(self, action):
+        if self.session.frame < 0:
+            raise UsageError("call reset() before step()")
         if self.session.done:
             raise UsageError("the episode is over (truncated); call reset()")
         space = self.scene.pose_space
-        action = np.asarray(action, dtype=np.float64)
+        try:
+            action = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise PoseError(f"an action is {space.n_dof} DOF increments (numbers), got {action!r:.80}") from None
         if action.shape != (space.n_dof,):
             raise PoseError(f"action must be {space.n_dof} DOF increments, shape ({space.n_dof},); got {action.shape}")
         if not np.all(np.isfinite(action)):
@@ -147,12 +181,15 @@ class SilhouetteTrackingEnv(gym.Env):
         session = self.session
         waiting = not np.any(action)
         reward = 0.0
+        self._step_error = None
         if not waiting:
             before = session.error
-            reward = before - session.move(space.clip(session.pose + action))
+            self._step_error = session.move(space.clip(session.pose + action))
+            reward = before - self._step_error
         self._steps_in_frame += 1
         truncated = False
-        if waiting or session.frame_over or self._steps_in_frame >= self.max_steps_per_frame:
+        steps_over = self.max_steps_per_frame is not None and self._steps_in_frame >= self.max_steps_per_frame
+        if waiting or session.frame_over or steps_over:
             session.advance()
             truncated = session.done
             self._steps_in_frame = 0
@@ -185,6 +222,7 @@ class SilhouetteTrackingEnv(gym.Env):
             "error": s.error, "pixel_error": obj.pixel_error(s.pose), "iou": obj.iou(s.pose),
             "frame": s.frame, "renders_used": obj.renders_used, "renders_left": obj.renders_left,
             "steps_in_frame": self._steps_in_frame, "pose": s.pose.copy(),
+            "step_error": self._step_error,
         }
         truth = s.truth()
         if truth is not None:

@@ -93,6 +93,8 @@ class FrameSearch:
         self.problem = problem_from_pose_space(space)
         self.budget = budget
         self.seed = int(seed)
+        if not isinstance(hooks, Sequence):
+            raise OptionError(f"hooks must be a list of FrameHook instances, got {type(hooks).__name__}")
         self.hooks = list(hooks)
         for hook in self.hooks:
             if not isinstance(hook, FrameHook):

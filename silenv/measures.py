@@ -94,7 +94,7 @@ class Target:
     @classmethod
     def of(cls, mask: np.ndarray, weights: np.ndarray | None = None, offset: float = 0.0) -> Target:
         """A target from silhouettes ``(C, H, W)`` (anything non-zero is foreground) and optional weights."""
-        mask = np.ascontiguousarray(np.asarray(mask) != 0)
+        mask = np.ascontiguousarray(binary_silhouettes(mask))
         if mask.ndim != 3:
             raise InputError(f"target silhouettes must be (cameras, H, W), got shape {mask.shape}")
         area = np.count_nonzero(mask.reshape(mask.shape[0], -1), axis=1).astype(np.int64)
@@ -136,6 +136,25 @@ class PixelCounts:
     def iou(self) -> np.ndarray:
         """IoU per pose over all cameras' pixels ``(B,)`` (1.0 when model and target are both empty)."""
         return iou_from_counts(self._target_total, self.total_area, self.total_inter)
+
+
+def binary_silhouettes(silhouettes: np.ndarray, what: str = "target silhouettes") -> np.ndarray:
+    """``silhouettes`` as bool, if they are binary (bool, 0/1 or 0/255); anything else is refused.
+
+    Masks of other values (0..255 grey levels, 0.5, NaN, -1) would be foreground wherever they are
+    non-zero, which silently changes what is tracked.
+    """
+    arr = np.asarray(silhouettes)
+    if arr.dtype == bool:
+        return arr
+    if not np.issubdtype(arr.dtype, np.number):
+        raise InputError(f"{what} must be binary (bool, 0/1 or 0/255), got an array of {arr.dtype}")
+    values = np.unique(arr)
+    if np.all(np.isin(values, (0, 1))) or np.all(np.isin(values, (0, 255))):
+        return arr != 0
+    shown = ", ".join(f"{v:g}" for v in values[:6]) + (", ..." if values.size > 6 else "")
+    raise InputError(f"{what} must be binary (bool, 0/1 or 0/255), got values {shown}; threshold them first, e.g. "
+                     "mask > 127")
 
 
 def count_pixels(models: np.ndarray, target: Target) -> PixelCounts:
@@ -208,7 +227,7 @@ class ChamferError(ErrorMeasure):
     name = "chamfer"
 
     def prepare(self, target: np.ndarray) -> Target:
-        target = np.asarray(target, dtype=bool)
+        target = binary_silhouettes(target)
         outside = np.empty(target.shape, dtype=np.float32)  # distance to the nearest target pixel
         inside = np.empty(target.shape, dtype=np.float32)  # distance to the nearest background pixel
         for c, mask in enumerate(target):
@@ -217,7 +236,9 @@ class ChamferError(ErrorMeasure):
                 outside[c] = cv2.distanceTransform(1 - m8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
             else:
                 outside[c] = float(max(mask.shape))
-            inside[c] = cv2.distanceTransform(m8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            # beyond the image counts as background, so a target filling the image still has finite depths
+            padded = cv2.distanceTransform(np.pad(m8, 1), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            inside[c] = padded[1:-1, 1:-1]
         # a model pixel outside the target costs its distance; one inside saves the cost of missing it
         weights = np.where(target, -inside, outside)
         return Target.of(target, weights, offset=float(inside[target].sum(dtype=np.float64)))

@@ -24,15 +24,20 @@ def dof_errors(scene: Scene, estimates: np.ndarray, truths: np.ndarray) -> np.nd
     return np.abs(scene.pose_space.difference(estimates, truths))
 
 
-def joint_errors_mm(scene: Scene, estimates: np.ndarray, truths: np.ndarray) -> np.ndarray:
-    """Mean keypoint distance per frame ``(N,)`` in millimetres."""
+def joint_errors_mm(scene: Scene, estimates: np.ndarray, truths: np.ndarray,
+                    truth_scene: Scene | None = None) -> np.ndarray:
+    """Mean keypoint distance per frame ``(N,)`` in millimetres.
+
+    The estimates are posed on ``scene`` (the model), the truths on ``truth_scene`` (the world that made
+    the targets; default: the model), so a model of the wrong size shows in the joint error.
+    """
     est = scene.keypoints(np.atleast_2d(estimates))
-    tru = scene.keypoints(np.atleast_2d(truths))
+    tru = (truth_scene or scene).keypoints(np.atleast_2d(truths))
     return 1000.0 * np.linalg.norm(est - tru, axis=2).mean(axis=1)
 
 
 def summarize(scene: Scene, estimates: np.ndarray, truths: np.ndarray | None, ious: Seq[float] | np.ndarray,
-              loss_iou: float = LOSS_IOU) -> dict[str, float]:
+              loss_iou: float = LOSS_IOU, truth_scene: Scene | None = None) -> dict[str, float]:
     """Headline figures of a tracked sequence (ground-truth ones only when ``truths`` is given)."""
     iou = np.asarray(ious, dtype=np.float64)
     out: dict[str, float] = {"mean_iou": float(iou.mean()), "min_iou": float(iou.min()),
@@ -48,6 +53,6 @@ def summarize(scene: Scene, estimates: np.ndarray, truths: np.ndarray | None, io
                    max_dof_error_deg=float(deg.max()))
     if (~rot).any():
         out["mean_translation_error_mm"] = float(1000.0 * err[:, ~rot].mean())
-    joints = joint_errors_mm(scene, estimates, truths)
+    joints = joint_errors_mm(scene, estimates, truths, truth_scene)
     out.update(mean_joint_error_mm=float(joints.mean()), max_joint_error_mm=float(joints.max()))
     return out

@@ -36,8 +36,14 @@ class SegmentationNoise:
     blob_size: float = 0.15
 
     def __post_init__(self) -> None:
-        if self.boundary < 0 or self.missing_blobs < 0:
-            raise OptionError("noise boundary and missing_blobs must be >= 0")
+        for name in ("boundary", "missing_blobs"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise OptionError(f"noise {name} must be a whole number of at least 0, got {value!r}")
+        for name in ("salt_pepper", "blob_size"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
+                raise OptionError(f"noise {name} must be a number, got {value!r}")
         if not 0.0 <= self.salt_pepper <= 1.0:
             raise OptionError(f"noise salt_pepper is a fraction of pixels in [0, 1], got {self.salt_pepper}")
         if not 0.0 < self.blob_size <= 1.0:

@@ -17,7 +17,8 @@ from __future__ import annotations
 import numpy as np
 
 from silenv.exceptions import BudgetExhausted, InputError, OptionError, UsageError
-from silenv.measures import ErrorMeasure, Target, iou_from_counts, make_error, xor_from_counts
+from silenv.limits import MAX_RENDERS_PER_FRAME
+from silenv.measures import ErrorMeasure, Target, binary_silhouettes, iou_from_counts, make_error, xor_from_counts
 from silenv.rendering import Renderer
 
 __all__ = ["Objective", "BudgetExhausted"]
@@ -36,8 +37,11 @@ class Objective:
     """Error of poses against a target, counting renders against ``renders_per_frame`` (None = no limit)."""
 
     def __init__(self, renderer: Renderer, error: str | ErrorMeasure = "xor", renders_per_frame: int | None = 150):
-        if renders_per_frame is not None and int(renders_per_frame) < 1:
-            raise OptionError(f"renders_per_frame must be at least 1 (or None for no limit), got {renders_per_frame}")
+        if renders_per_frame is not None and (
+                isinstance(renders_per_frame, bool) or not isinstance(renders_per_frame, (int, np.integer))
+                or not 1 <= renders_per_frame <= MAX_RENDERS_PER_FRAME):
+            raise OptionError(f"renders_per_frame must be a whole number from 1 to {MAX_RENDERS_PER_FRAME:,} (or None "
+                              f"for no limit), got {renders_per_frame!r}")
         self.renderer = renderer
         self.pose_space = renderer.scene.pose_space
         self.measure = make_error(error)
@@ -55,6 +59,7 @@ class Objective:
         self.best_error = np.inf
         self._best_key: bytes | None = None
         self._last_lookup: tuple[bytes, bytes] = (b"", b"")
+        self._geometry = renderer.scene.shape.version  # what the cached errors were rendered with
 
     # --- frames ------------------------------------------------------------------------------------------
     def set_target(self, target: np.ndarray, carry: np.ndarray | None = None) -> None:
@@ -73,9 +78,10 @@ class Objective:
             carry = np.asarray(carry, dtype=np.float64)
             if _keys(carry[None])[0] in self._cache:
                 carried = carry
-        self._target = target.astype(bool, copy=False)
+        self._target = binary_silhouettes(target)
         self._prepared_target = self.measure.prepare(self._target)
         self._target_area = self._prepared_target.total_area
+        self._geometry = self.renderer.scene.shape.version
         self._cache = {}
         self._images = {}
         self.renders_used = 0
@@ -96,6 +102,11 @@ class Objective:
         if self._prepared_target is None:
             raise UsageError("no target: call set_target() first")
         return self._prepared_target
+
+    @property
+    def empty_cameras(self) -> list[int]:
+        """Cameras whose current target silhouette is empty (the object is out of their view)."""
+        return [int(c) for c in np.flatnonzero(self._prepared.area == 0)]
 
     @property
     def renders_left(self) -> int | None:
@@ -156,6 +167,10 @@ class Objective:
     def _prepare_batch(self, poses: np.ndarray) -> tuple[np.ndarray, bool, list[bytes], list[int]]:
         if self._target is None:
             raise UsageError("no target: call set_target() before evaluate()")
+        if self._geometry != self.renderer.scene.shape.version:  # the model changed shape within the frame
+            self._cache, self._images = {}, {}
+            self.best_pose, self.best_error, self._best_key = None, np.inf, None
+            self._geometry = self.renderer.scene.shape.version
         arr, single = self.pose_space.validate(poses)
         keys = _keys(arr)
         return arr, single, keys, self._new_rows(keys)

@@ -3,10 +3,13 @@
 :class:`OptimizerPolicy` is the Gymnasium door onto the shared frame loop (:class:`~silenv.loop.FrameSearch`).
 Each pose the search asks for becomes the action ``pose - current pose``; the error the env reports for
 it is told back once a batch is complete. When the env shows a new frame (``info["frame"]`` changes) the
-search is told about the frames just closed and begins the new one from the pose the env carried in,
-exactly as the Tracker does; when it has nothing left to try the policy answers with the all-zero action,
-which makes the env wait for the next frame. So the same search through ``env.step`` and through the
-Tracker visits the same poses.
+batch in flight is told as far as it got (``info["step_error"]`` is the error of the pose the last step
+reached, in the frame it was drawn in) and the search begins the new frame from the pose the env carried
+in, exactly as the Tracker does; closed frames reach the search's hooks through the session, as they
+close. When the search has nothing left to try the policy answers with the all-zero action, which makes
+the env wait for the next frame. So the same search through ``env.step`` and through the Tracker visits
+the same poses. By default the search is the one the env's run description names (its optimiser,
+preset, options, seed and motion prior).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import gymnasium as gym
 import numpy as np
 
 from optimizers import Optimizer
+from silenv.exceptions import OptionError
 from silenv.loop import FrameHook, FrameSearch
 
 __all__ = ["OptimizerPolicy"]
@@ -26,12 +30,23 @@ __all__ = ["OptimizerPolicy"]
 class OptimizerPolicy:
     """``policy(obs, info) -> action`` for a :class:`~silenv.env.SilhouetteTrackingEnv` (or its wrappers)."""
 
-    def __init__(self, env: gym.Env, optimizer: str | Optimizer = "hierarchical-greedy", seed: int = 0,
-                 preset: str | None = None, hooks: Sequence[FrameHook] = (), **options: Any):
-        self.session = env.unwrapped.session  # type: ignore[attr-defined]
-        self.search = FrameSearch.for_session(self.session, optimizer, seed, hooks, preset, **options)
+    def __init__(self, env: gym.Env, optimizer: str | Optimizer | None = None, seed: int | None = None,
+                 preset: str | None = None, hooks: Sequence[FrameHook] | None = None, **options: Any):
+        base = env.unwrapped
+        if not hasattr(base, "session") or not hasattr(base, "config"):
+            raise OptionError(f"OptimizerPolicy drives silenv's tracking env (SilhouetteTrackingEnv), not "
+                              f"{type(base).__name__}")
+        self.session = base.session
+        config = base.config
+        if optimizer is None:  # the env's run description says which search, as for the Tracker door
+            optimizer, preset = config.optimizer, preset if preset is not None else config.preset
+            options = {**config.optimizer_options, **options}
+        if hooks is None:
+            hooks = config.hooks()
+        self.search = FrameSearch.for_session(self.session, optimizer, config.seed if seed is None else seed, hooks,
+                                              preset, **options)
+        self.session.add_listener(self.search.end_frame)  # every closed frame, the last one too
         self._frame: int | None = None
-        self._told = 0  # records of closed frames already given to the search
         self._batch: np.ndarray | None = None
         self._errors: list[float] = []
 
@@ -44,10 +59,12 @@ class OptimizerPolicy:
         if self._frame is None or info["frame"] != self._frame or info["steps_in_frame"] == 0:
             if info["frame"] == 0 and info["steps_in_frame"] == 0:  # a new episode: the same seed, as the Tracker
                 self.search.reset()
-                self._told = 0
-            for record in self.session.records[self._told:]:
-                self.search.end_frame(record)
-            self._told = len(self.session.records)
+            elif self._batch is not None:
+                # the step that ended the frame evaluated one more asked pose (its error, in the frame it was
+                # drawn in, is step_error): tell the batch as far as it got, as the Tracker door does
+                if info.get("step_error") is not None and len(self._errors) < len(self._batch):
+                    self._errors.append(info["step_error"])
+                self.search.tell(self._batch[: len(self._errors)], np.asarray(self._errors))
             self._frame = info["frame"]
             self.search.begin_frame(info["frame"], pose, info["error"])
             self._batch, self._errors = None, []

@@ -20,6 +20,7 @@ from __future__ import annotations
 import fnmatch
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -206,16 +207,25 @@ class PoseSpace:
         unknown = set(overrides) - known
         if unknown:
             raise SceneError(f"unknown pose-space setting(s) {sorted(unknown)}; known: {sorted(known)}")
-        for pattern, (lo, hi) in overrides.get("bounds", {}).items():
+        def entries(key: str) -> list[tuple[str, Any]]:
+            table = overrides.get(key) or {}
+            if not isinstance(table, Mapping):
+                raise SceneError(f"pose-space setting {key!r} must map DOF name patterns to values, got {table!r}")
+            return list(table.items())
+
+        for pattern, pair in entries("bounds"):
+            if not (isinstance(pair, Sequence) and len(pair) == 2 and all(_is_number(v) for v in pair)):
+                raise SceneError(f"bounds of {pattern!r} must be [lower, upper] numbers (degrees or metres), got "
+                                 f"{pair!r}")
             idx = self.match(pattern)
-            self.lower[idx] = self._to_internal(idx, lo)
-            self.upper[idx] = self._to_internal(idx, hi)
-        for pattern, step in overrides.get("steps", {}).items():
-            idx = self.match(pattern)
-            self.steps[idx] = self._to_internal(idx, step)
-        for pattern, value in overrides.get("default", {}).items():
-            idx = self.match(pattern)
-            self.default[idx] = self._to_internal(idx, value)
+            self.lower[idx] = self._to_internal(idx, pair[0])
+            self.upper[idx] = self._to_internal(idx, pair[1])
+        for key, target in (("steps", self.steps), ("default", self.default)):
+            for pattern, value in entries(key):
+                if not _is_number(value):
+                    raise SceneError(f"{key} of {pattern!r} must be a number (degrees or metres), got {value!r}")
+                idx = self.match(pattern)
+                target[idx] = self._to_internal(idx, value)
         if overrides.get("levels"):
             self.level = self._levels_from_patterns(overrides["levels"])
 
@@ -273,7 +283,11 @@ class PoseSpace:
     # --- validation and mapping --------------------------------------------------------------------------
     def validate(self, poses: np.ndarray, check_bounds: bool = True) -> tuple[np.ndarray, bool]:
         """Return ``(poses as (B, n_dof) float64, True if a single pose was given)`` or raise PoseError."""
-        arr = np.asarray(poses, dtype=np.float64)
+        try:
+            arr = np.asarray(poses, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise PoseError(f"a pose is {self.n_dof} numbers (DOF values in radians and metres), got {poses!r:.80}"
+                            ) from None
         single = arr.ndim == 1
         if single:
             arr = arr[None]
@@ -296,7 +310,11 @@ class PoseSpace:
     def offset(self, offsets: Mapping[str, float], base: np.ndarray | None = None) -> np.ndarray:
         """``base`` (default: the default pose) moved by ``{name pattern: offset}`` in degrees or metres."""
         pose = (self.default if base is None else np.asarray(base, dtype=np.float64)).copy()
+        if not isinstance(offsets, Mapping):
+            raise PoseError(f"offsets must map DOF name patterns to degrees or metres, got {offsets!r}")
         for pattern, value in offsets.items():
+            if not _is_number(value):
+                raise PoseError(f"the offset of {pattern!r} must be a number (degrees or metres), got {value!r}")
             idx = self.match(pattern)
             pose[idx] += self._to_internal(idx, value)
         return pose
@@ -354,6 +372,11 @@ class PoseSpace:
             )
         rows.append("(rotations in degrees, translations in metres)")
         return "\n".join(rows)
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_)) \
+        and bool(np.isfinite(value))
 
 
 def _quat_to_euler(quats: np.ndarray) -> np.ndarray:

@@ -20,6 +20,7 @@ import numpy as np
 
 from silenv.exceptions import OutputError
 from silenv.metrics import dof_errors, joint_errors_mm
+from silenv.output import atomic_path, write_text_atomic
 from silenv.rendering import Renderer
 from silenv.tracker import TrackingResult
 from silenv.visualize import comparison_panel
@@ -41,12 +42,13 @@ def write_metrics_csv(result: TrackingResult, path: Path) -> None:
     space = result.scene.pose_space
     truths = result.truths
     scale, unit = _units(result)
-    header = ["frame", "error", "iou", "renders", "evaluations", "seconds", "skipped"]
-    rows = [[r.frame, r.error, r.iou, r.renders, r.evaluations, r.seconds, int(r.skipped)] for r in result.records]
+    header = ["frame", "error", "iou", "renders", "evaluations", "seconds", "skipped", "empty_cameras"]
+    rows = [[r.frame, r.error, r.iou, r.renders, r.evaluations, r.seconds, int(r.skipped), r.empty_cameras]
+            for r in result.records]
     if truths is not None:
         header += ["joint_error_mm"] + [f"err_{u}_{n}" for u, n in zip(unit, space.names, strict=True)]
         errs = dof_errors(result.scene, result.poses, truths) * scale
-        joints = joint_errors_mm(result.scene, result.poses, truths)
+        joints = joint_errors_mm(result.scene, result.poses, truths, result.sequence.world_scene)
         rows = [row + [j, *e] for row, j, e in zip(rows, joints, errs, strict=True)]
     with path.open("w", newline="") as fh:
         writer = csv.writer(fh)
@@ -83,40 +85,56 @@ def plot_angles(result: TrackingResult, path: Path) -> None:
 
 
 def write_video(result: TrackingResult, renderer: Renderer, path: Path, scale: int = 3) -> Path:
-    """Side-by-side video; MPEG-4 (mp4v), falling back to Motion-JPEG .avi where mp4v is missing."""
+    """Side-by-side video; MPEG-4 (mp4v), falling back to Motion-JPEG .avi where mp4v is missing.
+
+    Written to a temporary name and renamed into place, so a video file is always complete.
+    """
+    fps = float(result.sequence.fps)
+    if not (np.isfinite(fps) and fps > 0):
+        raise OutputError(f"cannot write a video at {fps} frames per second; the sequence's fps must be finite "
+                          "and positive")
     models = renderer.render(result.poses)
-    fps = result.sequence.fps
     first = comparison_panel(result.sequence.target(result.records[0].frame), models[0], scale)
     size = (first.shape[1], first.shape[0])
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), fps, size)
-    if not writer.isOpened():
-        path = path.with_suffix(".avi")
-        writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), fps, size)
-    if not writer.isOpened():
-        raise OutputError(f"OpenCV cannot write a video at {path} (neither mp4v nor MJPG is available)")
-    try:
-        for rec, model in zip(result.records, models, strict=True):
-            panel = comparison_panel(result.sequence.target(rec.frame), model, scale)
-            cv2.putText(panel, f"{rec.frame}", (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 0), 1)
-            writer.write(cv2.cvtColor(panel, cv2.COLOR_RGB2BGR))
-    finally:
-        writer.release()
-    return path
+    for suffix, fourcc in ((".mp4", "mp4v"), (".avi", "MJPG")):  # the first codec this OpenCV has
+        target = path.with_suffix(suffix)
+        with atomic_path(target) as temp:
+            writer = cv2.VideoWriter(str(temp), cv2.VideoWriter.fourcc(*fourcc), fps, size)
+            if not writer.isOpened():
+                writer.release()
+                continue  # nothing written: atomic_path leaves no file
+            try:
+                for rec, model in zip(result.records, models, strict=True):
+                    panel = comparison_panel(result.sequence.target(rec.frame), model, scale)
+                    cv2.putText(panel, f"{rec.frame}", (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 0), 1)
+                    writer.write(cv2.cvtColor(panel, cv2.COLOR_RGB2BGR))
+            finally:
+                writer.release()
+        return target
+    raise OutputError(f"OpenCV cannot write a video at {path} (neither mp4v nor MJPG is available)")
 
 
 def write_report(result: TrackingResult, renderer: Renderer, out: str | Path, video: bool = True,
                  plot: bool = True) -> dict[str, Path]:
-    """Write the run's files into ``out`` (created); returns what was written, by kind."""
+    """Write the run's files into ``out`` (created); returns what was written, by kind.
+
+    Each file is written under a temporary name and renamed into place, and ``summary.json`` comes last:
+    a folder without it holds an incomplete run. Check ``out`` before the work with
+    :func:`silenv.output.prepare_run_folder`.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    written = {"metrics": out / "metrics.csv", "summary": out / "summary.json"}
-    write_metrics_csv(result, written["metrics"])
-    written["summary"].write_text(json.dumps(result.summary(), indent=2, default=_json_default) + "\n")
-    if plot:
+    written = {"metrics": out / "metrics.csv"}
+    with atomic_path(written["metrics"]) as temp:
+        write_metrics_csv(result, temp)
+    if plot and result.records:
         written["plot"] = out / "angles.png"
-        plot_angles(result, written["plot"])
-    if video:
+        with atomic_path(written["plot"]) as temp:
+            plot_angles(result, temp)
+    if video and result.records:
         written["video"] = write_video(result, renderer, out / "video.mp4")
+    written["summary"] = write_text_atomic(out / "summary.json",
+                                           json.dumps(result.summary(), indent=2, default=_json_default) + "\n")
     return written
 
 

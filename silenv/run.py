@@ -21,7 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from silenv.exceptions import InputError, OptionError
-from silenv.loop import FrameHook
+from silenv.limits import MAX_RENDERS_PER_FRAME, REALTIME_HZ_RANGE
+from silenv.loop import ConstantVelocity, FrameHook
 from silenv.rendering import Renderer, make_renderer, parse_resolution
 from silenv.scene import load_scene
 from silenv.sequences import TargetSequence, make_sequence
@@ -43,7 +44,9 @@ class RunConfig:
       level name or a dict, see :mod:`silenv.noise`);
     - ``world_shape`` / ``model_shape``: shape parameters (``scale`` and segment names) of the world that
       makes the targets and of the model being fitted;
-    - ``optimizer``, ``preset``, ``optimizer_options``; ``renders_per_frame`` (the budget);
+    - ``optimizer``, ``preset``, ``optimizer_options``; ``renders_per_frame`` (the budget); ``motion_prior``
+      (None, or the damping in [0, 1] of a constant-velocity prediction of each frame's start pose,
+      :class:`~silenv.loop.ConstantVelocity`);
       ``realtime_hz`` (frames advance on the wall clock instead); ``error`` (``xor``, ``normalized``,
       ``iou``, ``chamfer``); ``init_noise`` (start offset from the true first pose, in steps per DOF);
       ``seed`` (noise, start offset and stochastic optimisers).
@@ -65,6 +68,7 @@ class RunConfig:
     preset: str | None = None
     optimizer_options: dict[str, Any] = field(default_factory=dict)
     renders_per_frame: int = 150
+    motion_prior: float | None = None
     realtime_hz: float | None = None
     error: str = "xor"
     init_noise: float = 0.0
@@ -78,9 +82,19 @@ class RunConfig:
             if not isinstance(getattr(self, name), str) or not getattr(self, name):
                 fail(name, "a non-empty string")
         for name in ("backend_options", "world_shape", "model_shape", "optimizer_options"):
-            if not isinstance(getattr(self, name), Mapping):
-                fail(name, "a mapping (a JSON object)")
+            if not isinstance(getattr(self, name), Mapping) or not all(isinstance(k, str) for k in getattr(self, name)):
+                fail(name, "a mapping (a JSON object) with names as keys")
             object.__setattr__(self, name, dict(getattr(self, name)))
+        for name in ("world_shape", "model_shape"):
+            for key, value in getattr(self, name).items():
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < float("inf"):
+                    raise OptionError(f"run setting {name!r}: shape parameter {key!r} must be a positive scale, got "
+                                      f"{value!r}")
+        for name in ("scene", "cameras"):  # a file given by a relative path: stored absolute, to repeat from anywhere
+            value = getattr(self, name)
+            if isinstance(value, str) and ("/" in value or value.endswith((".json", ".xml", ".yaml", ".yml"))) \
+                    and Path(value).is_file():
+                object.__setattr__(self, name, str(Path(value).resolve()))
         cameras = self.cameras
         if isinstance(cameras, (list, tuple)):
             if not cameras or not all(isinstance(c, str) for c in cameras):
@@ -92,8 +106,14 @@ class RunConfig:
         object.__setattr__(self, "resolution", f"{width}x{height}")
         for name in ("renders_per_frame", "seed"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or (name == "renders_per_frame" and value < 1):
-                fail(name, "a whole number" + (" of at least 1" if name == "renders_per_frame" else ""))
+            if isinstance(value, bool) or not isinstance(value, int):
+                fail(name, "a whole number")
+        if not 1 <= self.renders_per_frame <= MAX_RENDERS_PER_FRAME:
+            fail("renders_per_frame", f"a whole number from 1 to {MAX_RENDERS_PER_FRAME:,} (renders per frame)")
+        if self.seed < 0:
+            fail("seed", "a whole number of at least 0")
+        if isinstance(self.cameras, str) and not self.cameras.strip():
+            fail("cameras", "1, 2 or 3, a camera name, a list of names, 'mjcf' or a calibration file, not empty")
         if self.frames is not None and (isinstance(self.frames, bool) or not isinstance(self.frames, int)
                                         or self.frames < 1):
             fail("frames", "a whole number of at least 1, or null for the motion's own length")
@@ -106,6 +126,13 @@ class RunConfig:
                 fail(name, "a finite number" + (" or null" if optional else ""))
             if (value <= 0 and name != "init_noise") or value < 0:
                 fail(name, "at least 0" if name == "init_noise" else "above 0")
+        low, high = REALTIME_HZ_RANGE
+        if self.realtime_hz is not None and not low <= self.realtime_hz <= high:
+            fail("realtime_hz", f"a number of frames per second from {low:g} to {high:g}, or null")
+        prior = self.motion_prior
+        if prior is not None and (isinstance(prior, bool) or not isinstance(prior, (int, float))
+                                  or not 0.0 <= prior <= 1.0):
+            fail("motion_prior", "null or a damping from 0 to 1")
         if self.preset is not None and not isinstance(self.preset, str):
             fail("preset", "a preset name or null")
         if self.noise is not None and not isinstance(self.noise, (str, Mapping)):
@@ -120,10 +147,15 @@ class RunConfig:
     def fields(cls) -> list[str]:
         return [f.name for f in dataclasses.fields(cls)]
 
+    def __hash__(self) -> int:  # by value, as equality is (the dict fields make the default hash fail)
+        return hash(json.dumps(self.to_dict(), sort_keys=True))
+
     @classmethod
     def from_dict(cls, settings: Mapping[str, Any]) -> RunConfig:
         """A config from data (unknown keys raise OptionError listing the known ones)."""
-        unknown = sorted(set(settings) - set(cls.fields()))
+        if not isinstance(settings, Mapping):
+            raise OptionError(f"run settings must be a mapping (a JSON object), got {type(settings).__name__}")
+        unknown = sorted((str(k) for k in set(settings) - set(cls.fields())), key=str)
         if unknown:
             raise OptionError(f"unknown run setting(s) {unknown}; the settings are: {', '.join(cls.fields())}")
         return cls(**settings)
@@ -140,9 +172,16 @@ class RunConfig:
             raise InputError(f"{path} is not valid JSON: {exc}") from None
         if isinstance(data, Mapping) and isinstance(data.get("config"), Mapping):
             data = data["config"]
+        elif isinstance(data, Mapping) and "mean_iou" in data:
+            raise InputError(f"{path} is a run summary without the run's settings (\"config\"): it was written before "
+                             "silenv stored them, so the run cannot be repeated from it")
         if not isinstance(data, Mapping):
             raise InputError(f"{path} holds no run configuration (a JSON object, or a summary.json with 'config')")
         return cls.from_dict(data)
+
+    def hooks(self) -> list[FrameHook]:
+        """The between-frame hooks these settings ask for (the motion prior)."""
+        return [] if self.motion_prior is None else [ConstantVelocity(self.motion_prior)]
 
     def replace(self, **changes: Any) -> RunConfig:
         """A copy with some settings changed (unknown ones raise OptionError)."""
@@ -150,6 +189,17 @@ class RunConfig:
         if unknown:
             raise OptionError(f"unknown run setting(s) {unknown}; the settings are: {', '.join(self.fields())}")
         return dataclasses.replace(self, **changes)
+
+
+def _as_config(config: RunConfig | Mapping[str, Any] | None) -> RunConfig:
+    if config is None:
+        return RunConfig()
+    if isinstance(config, RunConfig):
+        return config
+    if isinstance(config, Mapping):
+        return RunConfig.from_dict(config)
+    raise OptionError(f"a run configuration must be a RunConfig or a mapping of its settings, got "
+                      f"{type(config).__name__}")
 
 
 def _scene_renderer(config: RunConfig, shape: Mapping[str, float]) -> Renderer:
@@ -189,12 +239,17 @@ class Run:
         return result
 
 
-def build(config: RunConfig | None = None, hooks: Sequence[FrameHook] = (), **changes: Any) -> Run:
-    """Make the run ``config`` describes (default: the main job's), with any settings ``changes``."""
-    config = (config or RunConfig()).replace(**changes)
+def build(config: RunConfig | Mapping[str, Any] | None = None, hooks: Sequence[FrameHook] = (),
+          **changes: Any) -> Run:
+    """Make the run ``config`` describes (default: the main job's), with any settings ``changes``.
+
+    ``hooks`` are added to those the settings ask for; they are not part of the config, so a run repeated
+    from its ``summary.json`` runs without them.
+    """
+    config = _as_config(config).replace(**changes)
     world, sequence = build_world(config)
     model = build_model(config)
     tracker = Tracker(model, config.optimizer, renders_per_frame=config.renders_per_frame, error=config.error,
-                      realtime_hz=config.realtime_hz, seed=config.seed, preset=config.preset, hooks=hooks,
-                      **config.optimizer_options)
+                      realtime_hz=config.realtime_hz, seed=config.seed, preset=config.preset,
+                      hooks=[*config.hooks(), *hooks], **config.optimizer_options)
     return Run(config, model, world, sequence, tracker)

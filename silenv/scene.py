@@ -186,11 +186,9 @@ class Scene:
 
         The world that makes the targets and the model being fitted are two such scenes.
         """
-        model = copy.deepcopy(self.model)
-        self.shape.restore_base(model)  # the copy's shape parameters start from the unscaled geometry
-        twin = Scene(model, self.name, self.description, self.mjcf_path)
+        twin = Scene(copy.deepcopy(self.model), self.name, self.description, self.mjcf_path)
         twin.cameras = self.cameras
-        twin.set_shape(self.shape.values)
+        twin.shape.adopt(self.shape)  # the same unscaled base and values: the copy scales as the original does
         return twin
 
     def __repr__(self) -> str:
@@ -205,6 +203,14 @@ def _load_mjcf(path: Path) -> mujoco.MjModel:
         return mujoco.MjModel.from_xml_path(str(path))
     except ValueError as exc:
         raise SceneError(f"could not load MJCF {path}: {exc}. Check that it is valid MuJoCo XML.") from exc
+
+
+def _mjcf_of(description: Mapping[str, Any], path: Path) -> str:
+    mjcf = description.get("mjcf") if isinstance(description, Mapping) else None
+    if not isinstance(mjcf, str) or not mjcf:
+        raise SceneError(f"scene description {path} has no \"mjcf\" entry naming its MJCF file (a path relative to "
+                         "the description), e.g. \"mjcf\": \"hand.xml\"")
+    return mjcf
 
 
 def _load_description(path: Path) -> dict[str, Any]:
@@ -225,14 +231,14 @@ def load_scene(scene: str | Path = "hand",
     path = Path(text)
     if path.suffix.lower() == ".json" and path.is_file():
         desc = _load_description(path)
-        mjcf = (path.parent / desc["mjcf"]).resolve()
+        mjcf = (path.parent / _mjcf_of(desc, path)).resolve()
         loaded = Scene(_load_mjcf(mjcf), desc.get("name", path.stem), desc, mjcf)
     elif path.suffix.lower() == ".xml" or path.is_file():
         loaded = Scene(_load_mjcf(path), path.stem, None, path)
     elif text in available_scenes():
         desc_path = _scenes_dir() / f"{text}.json"
         desc = _load_description(desc_path)
-        mjcf = desc_path.parent / desc["mjcf"]
+        mjcf = desc_path.parent / _mjcf_of(desc, desc_path)
         loaded = Scene(_load_mjcf(mjcf), text, desc, mjcf)
     else:
         raise SceneError(

@@ -23,7 +23,8 @@ from collections.abc import Mapping
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
-from silenv.exceptions import InputError, OptionError, SceneError
+from silenv.exceptions import InputError, OptionError, PoseError, SceneError
+from silenv.limits import check_memory
 from silenv.noise import SegmentationNoise, make_noise
 from silenv.rendering import Renderer
 from silenv.scene import Scene
@@ -52,6 +53,11 @@ class TargetSequence(ABC):
         return None
 
     @property
+    def world_scene(self) -> Scene | None:
+        """The scene whose geometry made the targets (for ground truth in 3D), when there is one."""
+        return None
+
+    @property
     def has_ground_truth(self) -> bool:
         return False
 
@@ -62,8 +68,10 @@ class TargetSequence(ABC):
         return self.n_frames
 
     def _check(self, frame: int) -> int:
-        if not 0 <= frame < self.n_frames:
-            raise InputError(f"frame {frame} is outside sequence {self.name!r} of {self.n_frames} frames")
+        if isinstance(frame, (bool, np.bool_)) or not isinstance(frame, (int, np.integer)) \
+                or not 0 <= frame < self.n_frames:
+            raise InputError(f"frame {frame!r} is not a frame of sequence {self.name!r}, which has frames 0 to "
+                             f"{self.n_frames - 1}")
         return int(frame)
 
 
@@ -91,6 +99,10 @@ class SyntheticSequence(TargetSequence):
     @property
     def n_frames(self) -> int:
         return self.trajectory.shape[0]
+
+    @property
+    def world_scene(self) -> Scene:
+        return self.renderer.scene
 
     @property
     def has_ground_truth(self) -> bool:
@@ -135,11 +147,18 @@ def scripted_trajectory(scene: Scene, name: str, frames: int | None = None, fps:
     spec = scene.sequences[name]
     space = scene.pose_space
     duration = float(spec.get("duration_s", _DEFAULT_DURATION_S))
-    keys = spec["keyframes"]
+    keys = spec.get("keyframes") if isinstance(spec, Mapping) else None
+    if not isinstance(keys, list) or not all(isinstance(k, Mapping) and isinstance(k.get("t"), (int, float))
+                                             and isinstance(k.get("pose", {}), Mapping) for k in keys):
+        raise SceneError(f"sequence {name!r}: 'keyframes' must be a list of {{\"t\": fraction of the duration, "
+                         "\"pose\": {DOF: offset}}")
     times = np.array([float(k["t"]) for k in keys]) * duration
     if len(keys) < 2 or np.any(np.diff(times) <= 0):
         raise SceneError(f"sequence {name!r}: needs at least two keyframes with increasing t")
-    poses = np.stack([space.offset(key["pose"]) for key in keys])
+    try:
+        poses = np.stack([space.offset(key.get("pose", {})) for key in keys])
+    except PoseError as exc:
+        raise SceneError(f"sequence {name!r}: {exc}") from None
     out_of_bounds = (poses < space.lower) | (poses > space.upper)
     if np.any(out_of_bounds):
         k, i = np.argwhere(out_of_bounds)[0]
@@ -171,17 +190,33 @@ def random_trajectory(scene: Scene, frames: int, fps: float = 25.0, speed: float
 def make_sequence(name: str, renderer: Renderer, frames: int | None = None, fps: float = 25.0,
                   speed: float = 1.0, noise: None | str | Mapping | SegmentationNoise = None, seed: int = 0,
                   amplitude: float = 0.1) -> SyntheticSequence:
-    """A synthetic sequence by name for ``renderer``'s scene and cameras; see the module docstring."""
+    """A synthetic sequence by name for ``renderer``'s scene and cameras; see the module docstring.
+
+    ``frames`` None plays the motion once (scripted motions) or for 4 s (``random``, ``static``). The
+    trajectory and the target images it will cache are estimated first and refused above the memory
+    limit (:mod:`silenv.limits`).
+    """
     scene = renderer.scene
-    if frames is not None and int(frames) < 1:
-        raise OptionError(f"frames must be at least 1, got {frames}")
+    for label, value in (("fps", fps), ("speed", speed)):
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+                or not (np.isfinite(value) and value > 0):
+            raise OptionError(f"{label} must be a positive, finite number, got {value!r}")
+    if frames is not None and (isinstance(frames, bool) or int(frames) != frames or frames < 1):
+        raise OptionError(f"frames must be a whole number of at least 1, got {frames!r}")
+    if name not in scene.sequences and name not in BUILTIN:
+        raise OptionError(f"unknown sequence {name!r} for scene {scene.name!r}; available: "
+                          f"{available_sequences(scene)}")
+    if frames is None:
+        duration = float(scene.sequences[name].get("duration_s", _DEFAULT_DURATION_S)) if name in scene.sequences \
+            else _DEFAULT_DURATION_S
+        frames = int(round(duration * fps / speed)) + 1 if name in scene.sequences else int(duration * fps)
+    n_cam, height, width = renderer.image_shape
+    check_memory(f"{frames:,} frames of {name!r} (trajectory and target images)",
+                 frames * (8.0 * scene.pose_space.n_dof + n_cam * height * width), "track fewer frames (--frames)")
     if name in scene.sequences:
         traj = scripted_trajectory(scene, name, frames, fps, speed)
     elif name == "random":
-        traj = random_trajectory(scene, frames or int(_DEFAULT_DURATION_S * fps), fps, speed, seed, amplitude)
-    elif name == "static":
-        traj = np.repeat(scene.pose_space.default[None], frames or int(_DEFAULT_DURATION_S * fps), axis=0)
+        traj = random_trajectory(scene, frames, fps, speed, seed, amplitude)
     else:
-        raise OptionError(f"unknown sequence {name!r} for scene {scene.name!r}; available: "
-                          f"{available_sequences(scene)}")
+        traj = np.repeat(scene.pose_space.default[None], frames, axis=0)
     return SyntheticSequence(renderer, traj, name=name, fps=fps, noise=noise, seed=seed)

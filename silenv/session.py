@@ -13,13 +13,16 @@ same search through either door yields the same poses.
 
 from __future__ import annotations
 
+import inspect
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from silenv.exceptions import OptionError, UsageError
+from silenv.exceptions import InputError, OptionError, UsageError
+from silenv.limits import REALTIME_HZ_RANGE
 from silenv.measures import ErrorMeasure
 from silenv.objective import Objective
 from silenv.rendering import Renderer
@@ -42,6 +45,7 @@ class FrameRecord:
     seconds: float
     truth: np.ndarray | None
     skipped: bool = False
+    empty_cameras: int = 0  # cameras whose target is empty this frame: the object is out of their view
 
 
 def initial_pose(scene: Scene, sequence: TargetSequence, rng: np.random.Generator,
@@ -67,20 +71,39 @@ class TrackingSession:
     def __init__(self, sequence: TargetSequence, renderer: Renderer, renders_per_frame: int = 150,
                  error: str | ErrorMeasure = "xor", realtime_hz: float | None = None,
                  clock: Callable[[], float] = time.perf_counter, sleep: Callable[[float], None] = time.sleep):
-        if realtime_hz is not None and not (np.isfinite(realtime_hz) and realtime_hz > 0):
-            raise OptionError(f"realtime_hz must be a positive, finite number of frames per second, got {realtime_hz}")
+        low, high = REALTIME_HZ_RANGE
+        if realtime_hz is not None and not (np.isfinite(realtime_hz) and low <= realtime_hz <= high):
+            raise OptionError(f"realtime_hz must be a number of frames per second from {low:g} to {high:g}, got "
+                              f"{realtime_hz}")
         self.sequence = sequence
         self.renderer = renderer
         self.realtime_hz = realtime_hz
         self.renders_per_frame = renders_per_frame
         self.objective = Objective(renderer, error, self.budget(renders_per_frame, realtime_hz))
         self._clock, self._sleep = clock, sleep
+        self._listeners: list[weakref.WeakMethod | Callable[[FrameRecord], None]] = []
         self.records: list[FrameRecord] = []
         self.frame = -1
         self.done = True
         self.pose = renderer.scene.pose_space.default.copy()
         self.error = np.inf
         self._t0 = self._frame_start = 0.0
+
+    def add_listener(self, callback: Callable[[FrameRecord], None]) -> None:
+        """Call ``callback(record)`` for every frame the session closes, skipped ones included, as it closes it.
+
+        A bound method is held weakly, so a listener's owner (a policy) may go away without unsubscribing.
+        """
+        self._listeners.append(weakref.WeakMethod(callback) if inspect.ismethod(callback) else callback)
+
+    def _notify(self, record: FrameRecord) -> None:
+        alive = []
+        for entry in self._listeners:
+            callback = entry() if isinstance(entry, weakref.WeakMethod) else entry
+            if callback is not None:
+                callback(record)
+                alive.append(entry)
+        self._listeners = alive
 
     @staticmethod
     def budget(renders_per_frame: int, realtime_hz: float | None) -> int | None:
@@ -106,6 +129,14 @@ class TrackingSession:
                 self.sequence.target(i)
         self.records, self.done = [], False
         self._show(0, carry=None)
+        empty = self.objective.empty_cameras
+        if empty:
+            names = [self.renderer.rig.names[c] for c in empty]
+            raise InputError(
+                f"the object is not in view of camera(s) {names} at the first frame (their target silhouettes are "
+                "empty): it is behind the camera or off the image. Check the calibration and the scene's placement; "
+                "no camera may start without seeing it"
+            )
         self.error = float(self.objective.evaluate(pose))
         self.pose = pose.copy()
         self._t0 = self._frame_start
@@ -165,7 +196,8 @@ class TrackingSession:
         obj = self.objective
         best = obj.best_pose if obj.best_pose is not None else self.pose
         closed = [FrameRecord(self.frame, best.copy(), float(obj.best_error), obj.iou(best), obj.renders_used,
-                              obj.evaluations, self._clock() - self._frame_start, self.truth())]
+                              obj.evaluations, self._clock() - self._frame_start, self.truth(),
+                              empty_cameras=len(obj.empty_cameras))]
         following = self.frame + 1
         if self.realtime_hz:
             now = self._clock() - self._t0
@@ -175,8 +207,11 @@ class TrackingSession:
         for skipped in range(self.frame + 1, min(following, self.sequence.n_frames)):
             self._show(skipped, carry=best)
             err = float(obj.evaluate(best))
-            closed.append(FrameRecord(skipped, best.copy(), err, obj.iou(best), 0, 0, 0.0, self.truth(), True))
+            closed.append(FrameRecord(skipped, best.copy(), err, obj.iou(best), 0, 0, 0.0, self.truth(), True,
+                                      len(obj.empty_cameras)))
         self.records.extend(closed)
+        for record in closed:
+            self._notify(record)
         self.done = following >= self.sequence.n_frames
         if not self.done:
             self._show(following, carry=best)

@@ -61,11 +61,13 @@ class ShapeParameters:
     def names(self) -> list[str]:
         return ["scale", *self.segments]
 
-    def restore_base(self, model: mujoco.MjModel) -> None:
-        """Write the unscaled geometry this object started from into ``model`` (a copy of its model)."""
-        for key, base in self._base.items():
-            getattr(model, key)[:] = base
-        update_bvh(model)
+    def adopt(self, other: ShapeParameters) -> None:
+        """Take ``other``'s unscaled geometry and values (this model being a copy of ``other``'s, as it is now)."""
+        if other.names != self.names:
+            raise SceneError(f"shape parameters {other.names} do not fit this model's {self.names}")
+        self._base = {key: value.copy() for key, value in other._base.items()}
+        self._values = other.values
+        self.version += 1
 
     def touch(self) -> None:
         """Record that the model's geometry was edited outside :meth:`apply` (bumps :attr:`version`)."""
@@ -82,7 +84,8 @@ class ShapeParameters:
         if unknown:
             raise SceneError(f"unknown shape parameter(s) {unknown}; this scene has {self.names}")
         for name, v in values.items():
-            if not np.isfinite(v) or v <= 0:
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                    or not np.isfinite(v) or v <= 0:
                 raise SceneError(f"shape parameter {name!r} must be a positive finite scale, got {v}")
         new = {**self._values, **{k: float(v) for k, v in values.items()}}
         m, base = self._model, self._base

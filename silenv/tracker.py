@@ -18,6 +18,7 @@ from tqdm.auto import tqdm
 
 from optimizers import Optimizer
 from silenv.exceptions import OptionError
+from silenv.limits import MAX_RENDERS_PER_FRAME
 from silenv.loop import FrameHook, FrameSearch
 from silenv.measures import ErrorMeasure
 from silenv.metrics import summarize
@@ -38,15 +39,18 @@ class TrackingResult:
     records: list[FrameRecord]
     settings: dict[str, Any] = field(default_factory=dict)
     wall_seconds: float = 0.0
+    interrupted: bool = False  # stopped by Ctrl-C (or SIGTERM, turned into one) before the last frame
 
     @property
     def poses(self) -> np.ndarray:
+        if not self.records:
+            return np.zeros((0, self.scene.pose_space.n_dof))
         return np.stack([r.pose for r in self.records])
 
     @property
     def truths(self) -> np.ndarray | None:
         truths = [r.truth for r in self.records]
-        if any(t is None for t in truths):
+        if not truths or any(t is None for t in truths):
             return None
         return np.stack(truths)  # type: ignore[arg-type]
 
@@ -63,10 +67,19 @@ class TrackingResult:
         return np.array([r.renders for r in self.records])
 
     def summary(self) -> dict[str, Any]:
-        """Accuracy (see :func:`silenv.metrics.summarize`), budget and speed figures."""
-        out = summarize(self.scene, self.poses, self.truths, self.ious)
+        """Accuracy (see :func:`silenv.metrics.summarize`), budget and speed figures.
+
+        ``interrupted`` says whether the run stopped early; ``frames`` counts the frames it recorded,
+        ``frames_in_sequence`` those it was given.
+        """
+        out: dict[str, Any] = {"interrupted": self.interrupted, "frames": len(self.records),
+                               "frames_in_sequence": self.sequence.n_frames}
+        if not self.records:
+            out.update({k: v for k, v in self.settings.items() if k not in out})
+            return out
+        out.update(summarize(self.scene, self.poses, self.truths, self.ious, truth_scene=self.sequence.world_scene))
         out.update(
-            frames=len(self.records),
+            frames_with_empty_target=int(sum(r.empty_cameras > 0 for r in self.records)),
             renders_per_frame=self.settings.get("renders_per_frame", float("nan")),
             mean_renders_used=float(self.renders.mean()),
             frames_per_second=len(self.records) / self.wall_seconds if self.wall_seconds > 0 else float("nan"),
@@ -88,8 +101,10 @@ class Tracker:
                  realtime_hz: float | None = None, seed: int = 0, preset: str | None = None,
                  hooks: Sequence[FrameHook] = (), clock: Callable[[], float] = time.perf_counter,
                  sleep: Callable[[float], None] = time.sleep, **options: Any):
-        if isinstance(renders_per_frame, bool) or int(renders_per_frame) != renders_per_frame or renders_per_frame < 1:
-            raise OptionError(f"renders_per_frame must be a whole number of at least 1, got {renders_per_frame!r}")
+        if (isinstance(renders_per_frame, bool) or not isinstance(renders_per_frame, (int, np.integer))
+                or not 1 <= renders_per_frame <= MAX_RENDERS_PER_FRAME):
+            raise OptionError(f"renders_per_frame must be a whole number from 1 to {MAX_RENDERS_PER_FRAME:,}, got "
+                              f"{renders_per_frame!r}")
         self.renderer = renderer
         self.renders_per_frame = int(renders_per_frame)
         self.error = error
@@ -107,7 +122,11 @@ class Tracker:
 
     def run(self, sequence: TargetSequence, start: np.ndarray | None = None, init_noise: float = 0.0,
             progress: bool = False) -> TrackingResult:
-        """Track every frame of ``sequence`` from ``start`` (default: see :func:`~silenv.session.initial_pose`)."""
+        """Track every frame of ``sequence`` from ``start`` (default: see :func:`~silenv.session.initial_pose`).
+
+        A ``KeyboardInterrupt`` (Ctrl-C) stops the run cleanly: the result holds the frames done so far and
+        ``interrupted`` is True.
+        """
         scene = self.renderer.scene
         if start is None:
             start = initial_pose(scene, sequence, np.random.default_rng(self.seed), init_noise)
@@ -115,16 +134,19 @@ class Tracker:
                                   self._clock, self._sleep)
         search = self.search
         search.reset()  # a fresh search state (momentum history, hooks) per run
+        session.add_listener(search.end_frame)
         bar = tqdm(total=sequence.n_frames, desc=f"tracking {sequence.name}", unit="frame", disable=not progress)
         t0 = time.perf_counter()
         session.start(start)
+        interrupted = False
         try:
             while not session.done:
                 search.run_frame(session)
-                for record in session.advance():
-                    search.end_frame(record)
+                session.advance()  # tells the search's hooks about the frames it closed
                 bar.update(len(session.records) - bar.n)
                 bar.set_postfix(iou=f"{session.records[-1].iou:.3f}")
+        except KeyboardInterrupt:  # keep the frames done; the frame in progress is dropped
+            interrupted = True
         finally:
             search.close()
             bar.close()
@@ -136,4 +158,4 @@ class Tracker:
             "cameras": self.renderer.rig.names, "error": str(getattr(self.error, "name", self.error)),
             "seed": self.seed, "hooks": [type(h).__name__ for h in search.hooks],
         }
-        return TrackingResult(scene, sequence, session.records, settings, time.perf_counter() - t0)
+        return TrackingResult(scene, sequence, list(session.records), settings, time.perf_counter() - t0, interrupted)

@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from silenv.exceptions import OutputError
+from silenv.output import atomic_path
 
 __all__ = ["silhouette_strip", "parts_image", "overlay", "comparison_panel", "save_png", "BOTH", "INPUT_ONLY",
            "MODEL_ONLY"]
@@ -84,8 +85,10 @@ def comparison_panel(target: np.ndarray, model: np.ndarray, scale: int = 2) -> n
 
 
 def save_png(path: str | Path, rgb: np.ndarray) -> None:
-    """Write an RGB image (creates the folder)."""
+    """Write an RGB image whole or not at all (creates the folder)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
-        raise OutputError(f"could not write image {path}; check that its folder exists and is writable")
+    with atomic_path(path) as temp:
+        if not cv2.imwrite(str(temp), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
+            raise OutputError(f"could not write image {path}; check that its folder exists and is writable, and "
+                              "that the name ends in an image extension such as .png")

@@ -47,7 +47,7 @@ def test_a_user_mistake_is_one_line_and_a_bug_is_a_traceback(tmp_path, capsys, m
         main(["track", "--scene", "hand", "--budget", "0", "--out", str(tmp_path / "x")])
     assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert err.startswith("silenv track: error: run setting 'renders_per_frame' must be a whole number")
+    assert err.startswith("silenv track: error: --budget (run setting 'renders_per_frame') must be a whole number")
     assert err.count("\n") == 1  # one line, no traceback
 
     import silenv.cli
@@ -68,3 +68,21 @@ def test_the_package_lists_what_it_loads_lazily():
         assert getattr(silenv, name) is not None
     with pytest.raises(AttributeError, match="has no attribute 'Trackr'"):
         silenv.Trackr  # noqa: B018
+
+
+def test_a_call_in_the_wrong_state_is_the_command_line_s_bug(tmp_path, monkeypatch):
+    import silenv.cli
+    from silenv.exceptions import UsageError
+
+    def misuses(args):
+        raise UsageError("call start() first")
+
+    monkeypatch.setattr(silenv.cli, "_cmd_track", misuses)
+    with pytest.raises(UsageError):  # a traceback, not "error:" and exit 2
+        main(["track", "--out", str(tmp_path / "y")])
+
+
+def test_submodules_are_attributes_of_the_package():
+    import silenv
+
+    assert silenv.scene.load_scene is silenv.load_scene and silenv.measures.make_error

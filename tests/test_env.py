@@ -1,3 +1,4 @@
+import itertools
 import time
 
 import gymnasium as gym
@@ -8,7 +9,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import silenv
 from silenv.env import SilhouetteTrackingEnv
-from silenv.loop import ConstantVelocity
+from silenv.loop import ConstantVelocity, FrameHook
 from silenv.policies import OptimizerPolicy
 
 SMALL = {"resolution": (80, 60), "frames": 6}
@@ -186,16 +187,19 @@ def test_vector_envs_build_their_renderers_in_the_workers():
         envs.close()
 
 
-@pytest.mark.parametrize("optimizer, options, hooks, frames", [
-    ("hierarchical-greedy", {}, (), 8),
-    ("hierarchical-greedy", {}, (ConstantVelocity(0.8),), 8),
-    ("pso", {"particles": 8}, (), 3),
-], ids=["greedy", "greedy-with-motion-prior", "pso"])
-def test_a_search_through_env_step_equals_the_tracker(optimizer, options, hooks, frames):
+@pytest.mark.parametrize("optimizer, options, hooks", [
+    ("hierarchical-greedy", {}, ()),
+    ("hierarchical-greedy", {}, (ConstantVelocity(0.8),)),
+    ("pso", {"particles": 8}, ()),
+    ("pso", {}, ()),
+    ("cma-es", {}, ()),
+], ids=["greedy", "greedy-with-motion-prior", "pso-8", "pso-16", "cma-es"])
+def test_a_search_through_env_step_equals_the_tracker(optimizer, options, hooks):
     """Both doors drive one FrameSearch, so they visit the same poses: by construction, checked here.
 
-    The env reaches a pose as ``pose + (candidate - pose)``, which may differ from the candidate by a
-    rounding; a swarm clipped at the bounds can amplify that over many frames, hence PSO's 3 frames."""
+    Stateful optimisers (a swarm's random stream) notice whether the batch that spent a frame's last
+    render was told, so this also checks that the env door tells it, as the Tracker does."""
+    frames = 8
     env = make(cameras=2, sequence="flexion", frames=frames, init_noise=2.0, renders_per_frame=64)
     policy = OptimizerPolicy(env, optimizer, seed=5, hooks=hooks, **options)
     obs, info = env.reset(seed=4)
@@ -241,3 +245,44 @@ def test_stable_baselines3_trains_on_the_env(tmp_path):
     model.save(tmp_path / "ppo")
     again, _ = PPO.load(tmp_path / "ppo", device="cpu").predict(obs, deterministic=True)
     np.testing.assert_array_equal(action, again)
+
+
+def test_hooks_hear_every_frame_through_the_env_too():
+    class Frames(FrameHook):
+        def __init__(self):
+            self.seen = []
+
+        def frame_done(self, record):
+            self.seen.append(record.frame)
+
+    env = make(cameras=2, sequence="flexion", frames=5)
+    hook = Frames()
+    policy = OptimizerPolicy(env, "hierarchical-greedy", hooks=[hook])
+    obs, info = env.reset(seed=0)
+    truncated = False
+    while not truncated:
+        obs, r, term, truncated, info = env.step(policy(obs, info))
+    assert hook.seen == [0, 1, 2, 3, 4]  # the last frame too, though no policy call follows it
+
+
+def test_the_policy_follows_the_env_s_run_description():
+    env = make(cameras=2, sequence="static", frames=2, renders_per_frame=48, optimizer="pso",
+               optimizer_options={"particles": 12}, seed=3, motion_prior=0.5)
+    policy = OptimizerPolicy(env)
+    assert policy.optimizer.name == "pso" and policy.optimizer.options["particles"] == 12
+    assert policy.search.seed == 3 and [type(h).__name__ for h in policy.search.hooks] == ["ConstantVelocity"]
+    with pytest.raises(silenv.OptionError, match="unknown preset 'nonsense'"):
+        make(optimizer="cma-es", preset="nonsense")
+
+
+def test_realtime_frames_end_on_the_clock_not_on_a_step_count():
+    ticks = itertools.count()  # a simulated clock: 0.1 ms per reading
+    env = make(realtime_hz=10.0, frames=2, renders_per_frame=5, clock=lambda: next(ticks) * 1e-4,
+               sleep=lambda s: None)
+    assert env.unwrapped.max_steps_per_frame is None
+    obs, info = env.reset(seed=0)
+    steps = 0
+    while info["frame"] == 0:
+        obs, r, term, trunc, info = env.step(np.full(21, 1e-4) * (1 if steps % 2 else -1))
+        steps += 1
+    assert steps > 4 * 5  # far more steps than the render budget would allow: only the clock ends the frame

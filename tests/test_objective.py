@@ -171,3 +171,14 @@ def test_without_a_budget_a_batch_at_the_cache_bound_keeps_its_revisits(setup, m
     obj.evaluate(np.stack(seen))
     errors = obj.evaluate(np.stack([seen[0], _moved(space, "index_flex1", 20), _moved(space, "index_flex1", 25)]))
     assert errors.shape == (3,) and len(obj._cache) <= 5
+
+
+def test_a_shape_change_within_a_frame_forgets_what_was_rendered_with_the_old_shape(hand3):
+    scene = hand3.copy()
+    renderer = silenv.make_renderer(scene, "fast", (80, 60))
+    obj = Objective(renderer, renders_per_frame=None)
+    pose = scene.pose_space.default
+    obj.set_target(renderer.render(pose))
+    assert obj.evaluate(pose) == 0
+    scene.set_shape(scale=1.2)
+    assert obj.evaluate(pose) == np.count_nonzero(renderer.render(pose) != obj.target) > 0  # drawn again

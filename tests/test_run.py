@@ -5,7 +5,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+import silenv
 from silenv.cli import main
+from silenv.env import SilhouetteTrackingEnv
 from silenv.exceptions import InputError, OptionError
 from silenv.run import RunConfig, build
 
@@ -26,7 +28,7 @@ def test_configs_round_trip_through_json_and_name_bad_settings():
     assert again == c
     with pytest.raises(OptionError, match=r"unknown run setting\(s\) \['budgit'\]; the settings are: scene, "):
         RunConfig.from_dict({"budgit": 3})
-    with pytest.raises(OptionError, match="'renders_per_frame' must be a whole number of at least 1, got 0"):
+    with pytest.raises(OptionError, match="'renders_per_frame' must be a whole number from 1 to 1,000,000"):
         RunConfig(renders_per_frame=0)
     with pytest.raises(OptionError, match="'fps' must be a finite number, got nan"):
         RunConfig(fps=float("nan"))
@@ -104,3 +106,31 @@ def test_gym_make_takes_run_settings_and_a_config():
     assert env.unwrapped.sequence.name == "abduction"
     with pytest.raises(OptionError, match=r"unknown run setting\(s\) \['budget'\]"):
         gym.make("silenv/HandTracking-v0", budget=3)
+
+
+def test_joint_error_poses_the_truth_on_the_world_s_geometry():
+    matched = build(frames=2, renders_per_frame=60).track().summary()["mean_joint_error_mm"]
+    bigger_world = build(frames=2, renders_per_frame=60, world_shape={"scale": 1.2}).track()
+    assert matched < 2 and bigger_world.summary()["mean_joint_error_mm"] > 15  # a model 20 % too small shows
+
+
+def test_the_env_refuses_settings_it_would_ignore():
+    run = build(**SMALL)
+    with pytest.raises(OptionError, match=r"setting\(s\) \['noise', 'world_shape'\] would be ignored"):
+        SilhouetteTrackingEnv(sequence=run.sequence, noise="low", world_shape={"scale": 1.1})
+    with pytest.raises(OptionError, match=r"setting\(s\) \['model_shape'\] would be ignored"):
+        SilhouetteTrackingEnv(renderer=run.model, model_shape={"scale": 1.1}, frames=2)
+    env = SilhouetteTrackingEnv(sequence=run.sequence, model_shape={"scale": 0.9})
+    assert env.scene.shape.values["scale"] == 0.9 and run.world.scene.shape.values["scale"] == 1.0
+
+
+def test_configs_hash_by_value_and_store_files_as_absolute_paths(tmp_path, monkeypatch):
+    assert hash(RunConfig(frames=3)) == hash(RunConfig(frames=3)) and len({RunConfig(), RunConfig(seed=1)}) == 2
+    scene = silenv.load_scene("hand", cameras=2)
+    scene.cameras.save(tmp_path / "rig.yaml")
+    monkeypatch.chdir(tmp_path)
+    config = RunConfig(cameras="rig.yaml")
+    assert config.cameras == str(tmp_path / "rig.yaml")  # repeats from another folder
+    (tmp_path / "old_summary.json").write_text(json.dumps({"mean_iou": 0.9, "frames": 3}))
+    with pytest.raises(InputError, match="a run summary without the run's settings"):
+        RunConfig.from_file(tmp_path / "old_summary.json")

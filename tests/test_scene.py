@@ -68,3 +68,19 @@ def test_keypoints_are_joint_centres_and_sites(body3):
     assert pts.shape == (len(body3.keypoint_names), 3)
     head_top = pts[body3.keypoint_names.index("head_top")]
     assert 1.70 < head_top[2] < 1.80  # an adult of about 1.75 m
+
+
+def test_a_copy_has_its_own_model_with_the_same_geometry_and_shape():
+    scene = silenv.load_scene("hand", cameras=1)
+    scene.set_shape(index=1.2)
+    scene.model.geom_size[:, 0] *= 1.1  # a direct edit, announced
+    scene.geometry_changed()
+    twin = scene.copy()
+    assert twin.model is not scene.model and twin.shape.values == scene.shape.values
+    pose = scene.pose_space.default
+    fast = silenv.make_renderer(scene, "fast", (80, 60))
+    before = fast.render(pose)
+    np.testing.assert_array_equal(silenv.make_renderer(twin, "fast", (80, 60)).render(pose), before)
+    twin.set_shape(scale=1.3)
+    assert scene.shape.values["scale"] == 1.0
+    np.testing.assert_array_equal(fast.render(pose), before)  # the original is untouched by the copy's change

@@ -13,6 +13,7 @@ import numpy as np
 from silenv.cameras import CameraRig
 from silenv.exceptions import InputError, OptionError
 from silenv.kinematics import GeomFrames
+from silenv.limits import check_resolution
 from silenv.measures import PixelCounts, Target, count_pixels
 from silenv.scene import Scene
 
@@ -55,6 +56,7 @@ class Renderer(ABC):
     def __init__(self, scene: Scene, resolution: tuple[int, int] | str = (80, 60)):
         self.scene = scene
         self.width, self.height = parse_resolution(resolution)
+        check_resolution(self.width, self.height)
         self.rig: CameraRig = scene.cameras.at_resolution(self.width, self.height)
 
     @property
