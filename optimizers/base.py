@@ -84,6 +84,15 @@ class Optimizer(ABC):
         self.best_f = np.inf
         self._pending: np.ndarray | None = None
 
+    @property
+    def preset_name(self) -> str | None:
+        """The preset whose options this optimiser runs with exactly, asked for or not; None when none matches.
+
+        The preset asked for is preferred when several match (hierarchical-greedy's defaults are ``paper``).
+        """
+        names = ([self.preset] if self.preset else []) + sorted(self.presets)
+        return next((n for n in names if self.options == {**self.defaults, **self.presets[n]}), None)
+
     # --- lifecycle ----------------------------------------------------------------------------------------
     def setup(self, problem: Problem, budget: int | None = None) -> None:
         """Bind to a problem and a per-frame render budget (None: unlimited); refuses budgets too small."""

@@ -40,7 +40,7 @@ def summarize(scene: Scene, estimates: np.ndarray, truths: np.ndarray | None, io
               loss_iou: float = LOSS_IOU, truth_scene: Scene | None = None) -> dict[str, float]:
     """Headline figures of a tracked sequence (ground-truth ones only when ``truths`` is given)."""
     iou = np.asarray(ious, dtype=np.float64)
-    out: dict[str, float] = {"mean_iou": float(iou.mean()), "min_iou": float(iou.min()),
+    out: dict[str, float] = {"mean_iou": float(iou.mean()), "min_iou": float(iou.min()), "loss_iou": loss_iou,
                              "lost_frames": int(np.sum(iou < loss_iou)),
                              "tracking_loss_rate": float(np.mean(iou < loss_iou))}
     if truths is None:

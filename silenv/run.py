@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from silenv.exceptions import InputError, OptionError
+from silenv.glossary import config_doc
 from silenv.limits import MAX_RENDERS_PER_FRAME, REALTIME_HZ_RANGE
 from silenv.loop import ConstantVelocity, FrameHook
 from silenv.rendering import Renderer, make_renderer, parse_resolution
@@ -35,21 +36,8 @@ __all__ = ["RunConfig", "Run", "build", "build_world", "build_model"]
 class RunConfig:
     """Every setting of a tracking run; the defaults are the main job's (``make demo``).
 
-    - ``scene``: a built-in scene name, a scene description ``.json`` or an MJCF ``.xml``;
-    - ``cameras``: 1, 2 or 3 cameras of the scene's rig, a list of camera names, ``"mjcf"`` or a
-      calibration file; ``resolution``: ``"WIDTHxHEIGHT"``;
-    - ``backend``: ``auto``, ``fast``, ``raycast`` or ``mujoco``; ``backend_options``: e.g. ``{"threads": 1}``;
-    - ``sequence``: a scripted motion of the scene, ``random`` or ``static``; ``frames`` (None: the
-      motion's own length), ``fps``, ``speed`` (motion speed factor), ``noise`` (segmentation noise: a
-      level name or a dict, see :mod:`silenv.noise`);
-    - ``world_shape`` / ``model_shape``: shape parameters (``scale`` and segment names) of the world that
-      makes the targets and of the model being fitted;
-    - ``optimizer``, ``preset``, ``optimizer_options``; ``renders_per_frame`` (the budget); ``motion_prior``
-      (None, or the damping in [0, 1] of a constant-velocity prediction of each frame's start pose,
-      :class:`~silenv.loop.ConstantVelocity`);
-      ``realtime_hz`` (frames advance on the wall clock instead); ``error`` (``xor``, ``normalized``,
-      ``iou``, ``chamfer``); ``init_noise`` (start offset from the true first pose, in steps per DOF);
-      ``seed`` (noise, start offset and stochastic optimisers).
+    The settings (from :data:`silenv.glossary.CONFIG_FIELDS`, the one description of them):
+
     """
 
     scene: str = "hand"
@@ -189,6 +177,9 @@ class RunConfig:
         if unknown:
             raise OptionError(f"unknown run setting(s) {unknown}; the settings are: {', '.join(self.fields())}")
         return dataclasses.replace(self, **changes)
+
+
+RunConfig.__doc__ = (RunConfig.__doc__ or "").rstrip() + "\n\n" + config_doc() + "\n"
 
 
 def _as_config(config: RunConfig | Mapping[str, Any] | None) -> RunConfig:

@@ -38,7 +38,8 @@ class FrameRecord:
 
     frame: int
     pose: np.ndarray
-    error: float
+    error: float  # in the run's error measure
+    pixel_error: int  # XOR count, whatever the measure
     iou: float
     renders: int
     evaluations: int
@@ -195,7 +196,8 @@ class TrackingSession:
         self._check_running()
         obj = self.objective
         best = obj.best_pose if obj.best_pose is not None else self.pose
-        closed = [FrameRecord(self.frame, best.copy(), float(obj.best_error), obj.iou(best), obj.renders_used,
+        closed = [FrameRecord(self.frame, best.copy(), float(obj.best_error), obj.pixel_error(best), obj.iou(best),
+                              obj.renders_used,
                               obj.evaluations, self._clock() - self._frame_start, self.truth(),
                               empty_cameras=len(obj.empty_cameras))]
         following = self.frame + 1
@@ -207,8 +209,8 @@ class TrackingSession:
         for skipped in range(self.frame + 1, min(following, self.sequence.n_frames)):
             self._show(skipped, carry=best)
             err = float(obj.evaluate(best))
-            closed.append(FrameRecord(skipped, best.copy(), err, obj.iou(best), 0, 0, 0.0, self.truth(), True,
-                                      len(obj.empty_cameras)))
+            closed.append(FrameRecord(skipped, best.copy(), err, obj.pixel_error(best), obj.iou(best), 0, 0, 0.0,
+                                      self.truth(), True, len(obj.empty_cameras)))
         self.records.extend(closed)
         for record in closed:
             self._notify(record)

@@ -17,6 +17,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from optimizers import Optimizer
+from silenv import __version__
 from silenv.exceptions import OptionError
 from silenv.limits import MAX_RENDERS_PER_FRAME
 from silenv.loop import FrameHook, FrameSearch
@@ -67,19 +68,21 @@ class TrackingResult:
         return np.array([r.renders for r in self.records])
 
     def summary(self) -> dict[str, Any]:
-        """Accuracy (see :func:`silenv.metrics.summarize`), budget and speed figures.
+        """Accuracy (see :func:`silenv.metrics.summarize`), budget and speed figures, then the settings.
 
-        ``interrupted`` says whether the run stopped early; ``frames`` counts the frames it recorded,
-        ``frames_in_sequence`` those it was given.
+        Every key is described in :data:`silenv.glossary.SUMMARY_KEYS`. ``interrupted`` says whether the
+        run stopped early; ``frames`` counts the frames it recorded, ``frames_in_sequence`` those it was given.
         """
-        out: dict[str, Any] = {"interrupted": self.interrupted, "frames": len(self.records),
-                               "frames_in_sequence": self.sequence.n_frames}
+        out: dict[str, Any] = {"silenv_version": __version__, "interrupted": self.interrupted,
+                               "frames": len(self.records), "frames_in_sequence": self.sequence.n_frames}
         if not self.records:
             out.update({k: v for k, v in self.settings.items() if k not in out})
             return out
         out.update(summarize(self.scene, self.poses, self.truths, self.ious, truth_scene=self.sequence.world_scene))
         out.update(
+            mean_pixel_error=float(np.mean([r.pixel_error for r in self.records])),
             frames_with_empty_target=int(sum(r.empty_cameras > 0 for r in self.records)),
+            skipped_frames=int(sum(r.skipped for r in self.records)),
             renders_per_frame=self.settings.get("renders_per_frame", float("nan")),
             mean_renders_used=float(self.renders.mean()),
             frames_per_second=len(self.records) / self.wall_seconds if self.wall_seconds > 0 else float("nan"),
@@ -152,7 +155,7 @@ class Tracker:
             bar.close()
         settings = {
             "scene": scene.name, "sequence": sequence.name, "optimizer": self.optimizer.name,
-            "optimizer_options": self.optimizer.options, "preset": self.optimizer.preset,
+            "optimizer_options": self.optimizer.options, "preset": self.optimizer.preset_name,
             "renders_per_frame": self.renders_per_frame, "realtime_hz": self.realtime_hz,
             "backend": self.renderer.name, "resolution": [self.renderer.width, self.renderer.height],
             "cameras": self.renderer.rig.names, "error": str(getattr(self.error, "name", self.error)),

@@ -27,7 +27,7 @@ class Recorder(FrameHook):
 
 
 def _record(frame, pose):
-    return FrameRecord(frame, pose, 0.0, 1.0, 0, 0, 0.0, None)
+    return FrameRecord(frame, pose, 0.0, 0, 1.0, 0, 0, 0.0, None)
 
 
 def test_proposals_come_first_and_the_optimiser_starts_from_the_best():
