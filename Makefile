@@ -12,11 +12,11 @@ $(BIN)/activate: pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	# a CPU build of torch first: an unpinned torch (from stable-baselines3) would pull a multi-GB CUDA build
 	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e ".[dev,rl,experiments]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,rl,experiments,viewer]"
 	touch $(BIN)/activate
 
 demo: $(BIN)/activate
-	$(BIN)/silenv track --out runs/demo
+	$(BIN)/silenv track --out runs/demo --overwrite
 
 # lint, type-check, then the suite; a renderer that cannot run here (no EGL) fails it instead of skipping
 test: $(BIN)/activate

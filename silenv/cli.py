@@ -5,17 +5,19 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import re
 import signal
 import sys
 import threading
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import optimizers
+from silenv import glossary
 from silenv.exceptions import InputError, OptionError, SilenvError, UsageError
 from silenv.measures import available_errors
 from silenv.output import check_output_file, prepare_run_folder, write_text_atomic
@@ -26,14 +28,12 @@ from silenv.run import RunConfig
 __all__ = ["main"]
 
 
-def _add_scene_args(p: argparse.ArgumentParser, cameras_default: str = "1") -> None:
-    p.add_argument("--scene", default="hand", help="built-in scene name, scene .json or MJCF .xml (default: hand)")
-    p.add_argument("--cameras", default=cameras_default,
-                   help="1, 2 or 3 cameras of the scene's rig, comma-separated names, 'mjcf', or a calibration file")
-    p.add_argument("--backend", default="auto",
-                   help="renderer backend: auto (fast where it draws the scene, else raycast), fast, raycast or mujoco "
-                        "(default: auto)")
-    p.add_argument("--resolution", default="160x120", help="WIDTHxHEIGHT (default: 160x120)")
+def _add_scene_args(p: argparse.ArgumentParser) -> None:
+    """--scene, --cameras, --backend, --resolution with the run defaults (RunConfig's) and their meanings."""
+    d = RunConfig()
+    for flag in ("--scene", "--cameras", "--backend", "--resolution"):
+        field, kind, choices = _TRACK_FLAGS[flag]
+        p.add_argument(flag, type=kind, choices=choices, default=getattr(d, field), help=_flag_help(flag))
 
 
 def _cameras_arg(text: str):
@@ -64,7 +64,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
     from silenv.visualize import parts_image, save_png, silhouette_strip
 
     check_output_file(args.out, "--out")
-    scene = load_scene(args.scene, cameras=_cameras_arg(args.cameras))
+    scene = load_scene(args.scene, cameras=args.cameras)
     renderer = make_renderer(scene, args.backend, args.resolution)
     pose = _parse_pose(args.pose, scene.pose_space, args.seed)
     if args.parts:
@@ -86,16 +86,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from tqdm.auto import tqdm
 
     from silenv.bench import format_markdown, format_report, run_benchmark
-    from silenv.rendering import parse_resolution
 
     # fail now, not after minutes of measuring
     out = check_output_file(args.json, "--json") if args.json is not None else None
     markdown = check_output_file(args.markdown, "--markdown") if args.markdown is not None else None
     bar = tqdm(desc="benchmark", unit="measurement", disable=args.quiet)
     records = run_benchmark(
-        backends=args.backends.split(",") if args.backends else None,
-        scenes=args.scenes.split(","),
-        resolutions=[parse_resolution(r) for r in args.resolutions.split(",")],
+        backends=args.backends, scenes=args.scenes, resolutions=args.resolutions,
         cameras=args.cameras,
         batches=args.batches,
         n_poses=args.poses, min_seconds=args.seconds, seed=args.seed, agreement_poses=args.agreement_poses,
@@ -112,6 +109,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         markdown.parent.mkdir(parents=True, exist_ok=True)
         write_text_atomic(markdown, format_markdown(records))
         print(f"wrote {markdown}")
+    return 0
+
+
+def _cmd_outputs(args: argparse.Namespace) -> int:
+    print(glossary.markdown(), end="")
     return 0
 
 
@@ -149,13 +151,67 @@ def _noise_arg(text: str) -> str | dict:
     return _json_object(text) if text.lstrip().startswith("{") else text
 
 
-# silenv track's flags (argparse dest) -> RunConfig fields
-_TRACK_FIELDS = {"scene": "scene", "cameras": "cameras", "resolution": "resolution", "backend": "backend",
-                 "sequence": "sequence", "frames": "frames", "fps": "fps", "speed": "speed", "noise": "noise",
-                 "optimizer": "optimizer", "preset": "preset", "options": "optimizer_options",
-                 "budget": "renders_per_frame", "realtime_hz": "realtime_hz", "error": "error",
-                 "init_noise": "init_noise", "seed": "seed", "motion_prior": "motion_prior",
-                 "backend_options": "backend_options", "world_shape": "world_shape", "model_shape": "model_shape"}
+def _listing(field: str) -> str:
+    """What a setting can name, from the code that knows (scenes, motions, presets)."""
+    from silenv.scene import available_scenes, scripted_motions
+
+    if field == "scene":
+        return f"; built-in: {', '.join(available_scenes())}"
+    if field == "sequence":
+        motions = "; ".join(f"{scene}: {', '.join(names)}" for scene, names in scripted_motions().items())
+        return f"; scripted: {motions}"
+    if field == "preset":
+        presets = "; ".join(f"{name}: {', '.join(sorted(info['presets']))}" for name in optimizers.available()
+                            if (info := optimizers.describe(name))["presets"])
+        return f"; presets: {presets}"
+    return ""
+
+
+def _flag_help(flag: str) -> str:
+    """A run flag's help: the setting's meaning (silenv.glossary), what it can name, and RunConfig's default.
+
+    A meaning's "(null: X)" says what an unset value does; a flag cannot be null, so X shows as the default
+    where nothing is set by default.
+    """
+    field = _TRACK_FLAGS[flag][0]
+    entry = glossary.describe("summary.json", f"config.{field}")
+    assert entry is not None, field  # the suite checks every setting is documented
+    unset = re.search(r" \(null: ([^)]*)\)", entry.meaning)
+    meaning = entry.meaning.replace(unset.group(0), "") if unset else entry.meaning
+    value = getattr(RunConfig(), field)
+    if value is None or value == {}:
+        shown = unset.group(1) if unset else "none"
+    else:
+        shown = json.dumps(value) if isinstance(value, dict) else f"{value:g}" if isinstance(value, float) else value
+    return f"{meaning}{_listing(field)} (default: {shown})".replace("%", "%%")  # argparse %-formats help
+
+
+# silenv track's flags: RunConfig field, argparse type, fixed choices (None: any value the field takes)
+_TRACK_FLAGS: dict[str, tuple[str, Any, list[str] | None]] = {
+    "--scene": ("scene", str, None),
+    "--cameras": ("cameras", _cameras_arg, None),
+    "--resolution": ("resolution", str, None),
+    "--backend": ("backend", str, ["auto", *available_backends()]),
+    "--backend-options": ("backend_options", _json_object, None),
+    "--sequence": ("sequence", str, None),
+    "--frames": ("frames", int, None),
+    "--fps": ("fps", float, None),
+    "--speed": ("speed", float, None),
+    "--noise": ("noise", _noise_arg, None),
+    "--world-shape": ("world_shape", _json_object, None),
+    "--model-shape": ("model_shape", _json_object, None),
+    "--optimizer": ("optimizer", str, optimizers.available()),
+    "--preset": ("preset", str, None),
+    "--options": ("optimizer_options", _json_object, None),
+    "--budget": ("renders_per_frame", int, None),
+    "--motion-prior": ("motion_prior", float, None),
+    "--realtime-hz": ("realtime_hz", float, None),
+    "--error": ("error", str, available_errors()),
+    "--init-noise": ("init_noise", float, None),
+    "--seed": ("seed", int, None),
+}
+# argparse dest -> RunConfig field
+_TRACK_FIELDS = {flag[2:].replace("-", "_"): field for flag, (field, _, _) in _TRACK_FLAGS.items()}
 
 
 def track_config(args: argparse.Namespace) -> RunConfig:
@@ -185,7 +241,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
     out = prepare_run_folder(args.out, overwrite=args.overwrite)  # before any work: nothing is lost at the end
     run = build(config)
     result = run.track(progress=not args.quiet)  # Ctrl-C or SIGTERM (see main) ends it with the frames done
-    written = write_report(result, run.model, out, video=not args.no_video)
+    written = write_report(result, run.model, out, video=not args.no_video, progress=not args.quiet)
     if result.interrupted:
         print(f"interrupted after {len(result.records)} of {run.sequence.n_frames} frames; wrote "
               + ", ".join(str(p) for p in written.values()), file=sys.stderr)
@@ -201,32 +257,75 @@ def _cmd_track(args: argparse.Namespace) -> int:
             v = summary[k]
             print(f"  {k:<22} {v:.3f}" if isinstance(v, float) else f"  {k:<22} {v}")
     print("wrote " + ", ".join(str(p) for p in written.values()))
+    print(f"open {written['report']} in a browser to see the run")
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="silenv", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+def _names_from(what: str, known: Callable[[], list[str]]) -> Callable[[str], list[str]]:
+    """An argparse type: comma-separated names, each one of ``known()``."""
+    def parse(text: str) -> list[str]:
+        names = [t.strip() for t in text.split(",") if t.strip()]
+        if not names or any(n not in known() for n in names):
+            raise argparse.ArgumentTypeError(f"must be comma-separated {what} from {', '.join(known())}; got {text!r}")
+        return names
 
-    p = sub.add_parser("render", help="write a picture of a pose's silhouettes, all cameras side by side")
+    return parse
+
+
+def _available_scenes() -> list[str]:
+    from silenv.scene import available_scenes
+
+    return available_scenes()
+
+
+def _resolution_list(text: str) -> list[tuple[int, int]]:
+    from silenv.rendering import parse_resolution
+
+    try:
+        return [parse_resolution(r) for r in text.split(",")]
+    except SilenvError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+class _Help(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows each flag's default from the code (flags whose help already states it are left as they are)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if "(default:" in text or action.default in (None, False, argparse.SUPPRESS) or not action.option_strings:
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from silenv import __version__
+
+    parser = argparse.ArgumentParser(prog="silenv", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"silenv {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="{render,bench,track,outputs}")
+    add_parser = functools.partial(sub.add_parser, formatter_class=_Help)
+
+    p = add_parser("render", help="write a picture of a pose's silhouettes, all cameras side by side")
     _add_scene_args(p)
     p.add_argument("--pose", default="default",
                    help="'default', 'random', a JSON list of DOF values, or a JSON object of offsets {name: deg|m}")
     p.add_argument("--seed", type=int, default=0, help="seed of --pose random")
     p.add_argument("--parts", action="store_true", help="colour each body part instead of plain silhouettes")
-    p.add_argument("--scale", type=_magnification, default=2, help="pixel magnification of the picture, 1 to 16 "
-                                                                  "(default: 2)")
+    p.add_argument("--scale", type=_magnification, default=2, help="pixel magnification of the picture, 1 to 16")
     p.add_argument("--out", required=True, help="PNG file to write")
     p.set_defaults(func=_cmd_render)
 
-    p = sub.add_parser("bench", help="speed of every renderer backend side by side, agreement, tracking and env.step "
-                                     "rates, and the fast engine's targets")
-    p.add_argument("--backends", default="", help="comma-separated backends (default: all)")
-    p.add_argument("--scenes", default="hand,body")
-    p.add_argument("--resolutions", default="80x60,160x120")
-    p.add_argument("--cameras", default=[1, 2, 3], type=_whole_numbers, help="camera counts (default: 1,2,3)")
-    p.add_argument("--batches", default=[1, 16, 64], type=_whole_numbers,
-                   help="poses per render call (default: 1,16,64)")
+    p = add_parser("bench", help="speed of every renderer backend side by side, agreement, tracking and env.step "
+                                 "rates, and the fast engine's targets")
+    # string defaults go through the flag's type like a typed value, and --help shows them as typed
+    p.add_argument("--backends", type=_names_from("backends", available_backends),
+                   default=",".join(available_backends()), help="comma-separated renderer backends")
+    p.add_argument("--scenes", type=_names_from("built-in scenes", _available_scenes), default="hand,body",
+                   help="comma-separated built-in scenes")
+    p.add_argument("--resolutions", type=_resolution_list, default="80x60,160x120",
+                   help="comma-separated WIDTHxHEIGHT")
+    p.add_argument("--cameras", default="1,2,3", type=_whole_numbers, help="camera counts")
+    p.add_argument("--batches", default="1,16,64", type=_whole_numbers, help="poses per render call")
     p.add_argument("--poses", type=int, default=64, help="random poses per measurement")
     p.add_argument("--seconds", type=float, default=0.5, help="minimum timing per measurement")
     p.add_argument("--agreement-poses", type=int, default=200, help="random poses compared across backends (0: skip)")
@@ -234,63 +333,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env-seconds", type=float, default=2.0, help="duration of the env.step measurement (0: skip)")
     p.add_argument("--cold-compile", action="store_true",
                    help="also time the one-time compilation: a fresh process with an empty numba cache")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the random poses")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", help="also write the records to this JSON file")
     p.add_argument("--markdown", help="also write the README's speed tables to this Markdown file")
     p.set_defaults(func=_cmd_bench)
 
-    p = sub.add_parser("track", help="track a synthetic sequence and write metrics, a plot and a video",
-                       description="Track a synthetic sequence. Every setting defaults to the main job's (make demo) "
-                                   "or, with --config, to a saved run's; the flags given override those.")
-    d = RunConfig()
+    p = add_parser("track", help="track a synthetic sequence and write a report (report.html), metrics, plots and "
+                                 "a video",
+                   description="Track a synthetic sequence and write its run folder (open report.html in a browser). "
+                               "Every setting defaults to the main job's (make demo) or, with --config, to a saved "
+                               "run's; the flags given override those. The meaning of every output: silenv outputs.")
     p.add_argument("--config", help="a run's summary.json (or a RunConfig JSON) to start from: repeats that run")
-    add = functools.partial(p.add_argument, default=argparse.SUPPRESS)
-    add("--scene", help=f"built-in scene name, scene .json or MJCF .xml (default: {d.scene})")
-    add("--cameras", type=_cameras_arg,
-        help=f"1, 2 or 3 cameras of the scene's rig, comma-separated names, 'mjcf', or a calibration file (default: "
-             f"{d.cameras})")
-    add("--resolution", help=f"WIDTHxHEIGHT (default: {d.resolution})")
-    add("--backend", choices=["auto", *available_backends()],
-        help=f"renderer backend: auto is fast where it draws the scene, else raycast (default: {d.backend})")
-    add("--sequence", help=f"scripted motion of the scene, 'random' or 'static' (default: {d.sequence})")
-    add("--frames", type=int, help=f"frames to track (default: {d.frames})")
-    add("--fps", type=float, help=f"frame rate of the sequence (default: {d.fps:g})")
-    add("--speed", type=float, help=f"motion speed factor (default: {d.speed:g})")
-    add("--noise", type=_noise_arg, help="segmentation noise: none, low, medium, high, or a JSON object such as "
-                                         f"'{{\"boundary\": 1, \"salt_pepper\": 0.01}}' (default: {d.noise or 'none'})")
-    add("--optimizer", help=f"optimiser name, e.g. cma-es, pso; one of: {', '.join(optimizers.available())} "
-                            f"(default: {d.optimizer})")
-    add("--preset", help="optimiser preset, e.g. paper or fast for hierarchical-greedy (default: the optimiser's "
-                         "defaults)")
-    add("--options", type=_json_object, help='optimiser options as JSON, e.g. \'{"refine": true}\' (default: none)')
-    add("--budget", type=int, help=f"renders per frame (default: {d.renders_per_frame}, as in the paper)")
-    add("--motion-prior", type=float, help="predict each frame's start pose from the last two estimates, with this "
-                                           "damping in [0, 1] (default: off)")
-    add("--backend-options", type=_json_object, help='renderer backend options as JSON, e.g. \'{"threads": 1}\' '
-                                                    "(default: none)")
-    add("--world-shape", type=_json_object, help="shape parameters of the world that makes the targets as JSON, e.g. "
-                                                 '\'{"scale": 1.1}\' (default: none)')
-    add("--model-shape", type=_json_object, help="shape parameters of the model being fitted as JSON (default: none)")
-    add("--realtime-hz", type=float,
-        help="advance frames on the wall clock at this rate instead of on the render budget (default: off)")
-    add("--error", choices=available_errors(), help=f"error measure (default: {d.error})")
-    add("--init-noise", type=float,
-        help=f"initial pose offset, standard deviation in steps per DOF (default: {d.init_noise:g})")
-    add("--seed", type=int, help=f"seed of the noise, the start offset and stochastic optimisers (default: {d.seed})")
+    for flag, (_, kind, choices) in _TRACK_FLAGS.items():
+        p.add_argument(flag, type=kind, choices=choices, default=argparse.SUPPRESS, help=_flag_help(flag))
     p.add_argument("--no-video", action="store_true", help="skip the video")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", default="runs/track",
-                   help="output folder (default: runs/track); refused if it already holds a run, unless --overwrite")
+                   help="output folder; refused if it already holds a run, unless --overwrite")
     p.add_argument("--overwrite", action="store_true", help="replace the run already in --out")
     p.set_defaults(func=_cmd_track)
+
+    p = add_parser("outputs", help="what every column of metrics.csv and key of summary.json means (Markdown)")
+    p.set_defaults(func=_cmd_outputs)
     return parser
 
 
 def _announce_compilation(args: argparse.Namespace) -> None:
     """Say so before the first run's compilation of the fast backend, when this command will use it."""
     if args.command == "bench":
-        uses_fast = not args.backends or "fast" in args.backends.split(",")
+        uses_fast = "fast" in args.backends
     else:  # track's --backend is absent unless given (its default comes from the config)
         uses_fast = getattr(args, "backend", "auto") in ("auto", "fast")
     from silenv.rendering.fast import needs_compilation

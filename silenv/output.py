@@ -21,7 +21,7 @@ from silenv.exceptions import OutputError
 __all__ = ["check_output_file", "prepare_run_folder", "atomic_path", "write_text_atomic", "RUN_FILES"]
 
 # what silenv writes into a run folder (--overwrite removes exactly these before a new run)
-RUN_FILES = ("metrics.csv", "summary.json", "angles.png", "error.png", "video.mp4", "video.avi", "report.html")
+RUN_FILES = ("metrics.csv", "summary.json", "angles.png", "error.png", "video.mp4", "report.html")
 _TEMP_MARK = ".tmp-"
 
 

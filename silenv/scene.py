@@ -28,7 +28,7 @@ from silenv.kinematics import Kinematics
 from silenv.pose_space import PoseSpace
 from silenv.shape import ShapeParameters
 
-__all__ = ["Scene", "load_scene", "available_scenes", "SceneError"]
+__all__ = ["Scene", "load_scene", "available_scenes", "scripted_motions", "SceneError"]
 
 _CALIBRATION_SUFFIXES = {".yaml", ".yml", ".xml", ".json", ".gz"}
 _SILHOUETTE_GROUPS = (0, 1, 2)
@@ -41,6 +41,12 @@ def _scenes_dir() -> Path:
 def available_scenes() -> list[str]:
     """Names of the built-in scenes (scene descriptions shipped in ``scenes/``)."""
     return sorted(p.stem for p in _scenes_dir().glob("*.json"))
+
+
+def scripted_motions() -> dict[str, list[str]]:
+    """The scripted motions of each built-in scene, by scene name, read without loading the models."""
+    return {name: list(_load_description(_scenes_dir() / f"{name}.json").get("sequences", {}))
+            for name in available_scenes()}
 
 
 class Scene:

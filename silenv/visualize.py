@@ -1,11 +1,14 @@
-"""Pictures of silhouettes for people: camera strips, part colours, and input/model overlays.
+"""Pictures of silhouettes for people: camera strips, part colours, input/model overlays, labelled views.
 
 All functions return RGB ``uint8`` images. Overlay colours follow the paper's figures: pixels in both
 the input and the model are white, input only red, model only cyan, neither black.
+:class:`ComparisonView` is what people watch (report videos, the env's render): per camera the input,
+the model and their overlay, with column titles, camera names, a caption line and the colour legend.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
@@ -14,12 +17,13 @@ import numpy as np
 from silenv.exceptions import OutputError
 from silenv.output import atomic_path
 
-__all__ = ["silhouette_strip", "parts_image", "overlay", "comparison_panel", "save_png", "BOTH", "INPUT_ONLY",
-           "MODEL_ONLY"]
+__all__ = ["silhouette_strip", "parts_image", "overlay", "comparison_panel", "ComparisonView", "save_png", "BOTH",
+           "INPUT_ONLY", "MODEL_ONLY", "LEGEND"]
 
 BOTH = (255, 255, 255)
 INPUT_ONLY = (230, 40, 40)
 MODEL_ONLY = (40, 200, 230)
+LEGEND = (("input and model", BOTH), ("input only", INPUT_ONLY), ("model only", MODEL_ONLY))
 _GAP = 2
 _GAP_COLOUR = 90
 
@@ -82,6 +86,84 @@ def comparison_panel(target: np.ndarray, model: np.ndarray, scale: int = 2) -> n
         for t, m in zip(target, model, strict=True)
     ]
     return _vstack(rows)
+
+
+_FONT = cv2.FONT_HERSHEY_SIMPLEX
+_TEXT = (235, 235, 235)
+_BACKGROUND = 40
+_PAD = 6
+_BAND = 20  # height of a line of text
+
+
+def _text_width(text: str, size: float) -> int:
+    return cv2.getTextSize(text, _FONT, size, 1)[0][0]
+
+
+def _put(img: np.ndarray, text: str, x: int, y_band: int, size: float = 0.45,
+         colour: tuple[int, int, int] = _TEXT) -> None:
+    """Text whose band (``_BAND`` high) starts at ``y_band``, left edge at ``x``."""
+    cv2.putText(img, text, (x, y_band + _BAND - 6), _FONT, size, colour, 1, cv2.LINE_AA)
+
+
+class ComparisonView:
+    """Labelled input / model / overlay picture of every camera, drawn frame after frame on one layout.
+
+    The titles, camera names and legend are drawn once; :meth:`draw` fills in the silhouettes and the
+    caption (e.g. the frame number and its error). Cells are the silhouettes magnified ``scale`` times.
+    """
+
+    COLUMNS = ("input", "model", "overlay")
+
+    def __init__(self, camera_names: Sequence[str], image_size: tuple[int, int], scale: int = 2):
+        height, width = image_size
+        self.scale = int(scale)
+        self.names = list(camera_names)
+        ch, cw = height * self.scale, width * self.scale
+        legend_width = sum(_text_width(label, 0.4) + 34 for label, _ in LEGEND)
+        inner = max(3 * cw + 2 * _GAP, legend_width)
+        self._cells: list[list[tuple[int, int, int, int]]] = []
+        y = 3 * _BAND  # the caption, the legend, the column titles
+        for _ in self.names:
+            y += _BAND
+            self._cells.append([(y, y + ch, _PAD + j * (cw + _GAP), _PAD + j * (cw + _GAP) + cw) for j in range(3)])
+            y += ch + _GAP
+        base = np.full((y + _PAD, inner + 2 * _PAD, 3), _BACKGROUND, dtype=np.uint8)
+        x = _PAD
+        for label, colour in LEGEND:
+            top = _BAND + 4
+            cv2.rectangle(base, (x, top), (x + 11, top + 11), colour, thickness=-1)
+            cv2.rectangle(base, (x, top), (x + 11, top + 11), (140, 140, 140), thickness=1)
+            _put(base, label, x + 17, _BAND, size=0.4)
+            x += _text_width(label, 0.4) + 34
+        for j, title in enumerate(self.COLUMNS):
+            _, _, x0, x1 = self._cells[0][j]
+            _put(base, title, x0 + (x1 - x0 - _text_width(title, 0.45)) // 2, 2 * _BAND)
+        for name, cells in zip(self.names, self._cells, strict=True):
+            _put(base, f"camera {name}", _PAD, cells[0][0] - _BAND, colour=(250, 210, 90))
+        self._base = base
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """``(height, width, 3)`` of every picture drawn."""
+        return self._base.shape
+
+    def cell(self, camera: int, column: str) -> tuple[slice, slice]:
+        """Where camera ``camera``'s ``column`` (input, model or overlay) sits in a picture: ``img[rows, cols]``."""
+        y0, y1, x0, x1 = self._cells[camera][self.COLUMNS.index(column)]
+        return slice(y0, y1), slice(x0, x1)
+
+    def draw(self, target: np.ndarray, model: np.ndarray, caption: str = "") -> np.ndarray:
+        """The picture of input and model silhouettes ``(n_cameras, H, W)``, with ``caption`` on top."""
+        if target.shape != model.shape or target.shape[0] != len(self.names):
+            raise ValueError(f"need input and model silhouettes of {len(self.names)} cameras of one shape, got "
+                             f"{target.shape} and {model.shape}")
+        img = self._base.copy()
+        for cells, t, m in zip(self._cells, target, model, strict=True):
+            for (y0, y1, x0, x1), picture in zip(cells, (_mask_rgb(t), _mask_rgb(m), overlay(t, m)), strict=True):
+                img[y0:y1, x0:x1] = _upscale(picture, self.scale)
+        if caption:
+            _put(img, caption, _PAD, 0)
+        return img
 
 
 def save_png(path: str | Path, rgb: np.ndarray) -> None:

@@ -17,7 +17,7 @@ def test_render_writes_all_cameras_side_by_side(tmp_path):
 
 def test_render_with_offsets_and_parts(tmp_path):
     out = tmp_path / "body.png"
-    assert main(["render", "--scene", "body", "--pose", '{"left_shoulder_abd": 80}', "--parts",
+    assert main(["render", "--scene", "body", "--cameras", "1", "--pose", '{"left_shoulder_abd": 80}', "--parts",
                  "--resolution", "80x60", "--scale", "1", "--out", str(out)]) == 0
     assert cv2.imread(str(out)).shape == (60, 80, 3)
 

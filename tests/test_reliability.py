@@ -56,11 +56,13 @@ def test_a_second_run_into_one_folder_is_refused_unless_overwrite(tmp_path, caps
     out = tmp_path / "run"
     assert main(["track", "--frames", "3", "--budget", "60", "--quiet", "--out", str(out)]) == 0
     assert (out / "video.mp4").exists()
-    _fails(["track", *QUICK, "--out", str(out)], capsys, "already holds a run (angles.png, metrics.csv, summary.json")
+    _fails(["track", *QUICK, "--out", str(out)], capsys,
+           "already holds a run (angles.png, error.png, metrics.csv, report.html, summary.json")
     (out / "notes.txt").write_text("mine")
     assert main(["track", *QUICK, "--sequence", "abduction", "--overwrite", "--out", str(out)]) == 0
     names = {p.name for p in out.iterdir()}
-    assert names == {"metrics.csv", "summary.json", "angles.png", "notes.txt"}  # no stale video, the user's file kept
+    # no stale video, the user's file kept
+    assert names == {"metrics.csv", "summary.json", "error.png", "angles.png", "report.html", "notes.txt"}
     assert json.loads((out / "summary.json").read_text())["sequence"] == "abduction"
 
 

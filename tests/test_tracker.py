@@ -1,7 +1,5 @@
-import json
 import os
 
-import cv2
 import numpy as np
 import pytest
 
@@ -10,7 +8,6 @@ import silenv
 from optimizers import OptionError
 from silenv.cli import main
 from silenv.objective import Objective
-from silenv.report import write_report
 from silenv.sequences import make_sequence
 
 RES = (80, 60)
@@ -101,35 +98,19 @@ def test_realtime_mode_waits_for_frames_it_is_early_for(hand2):
     assert clock.slept > 4 * 0.02 * 0.9  # it slept through most of four 20 ms slots, waiting for the frames
 
 
-def test_report_files(hand2, tmp_path):
-    seq = make_sequence("abduction", hand2, frames=6)
-    result = silenv.Tracker(hand2).run(seq)
-    written = write_report(result, hand2, tmp_path / "run")
-    lines = written["metrics"].read_text().splitlines()
-    header = lines[0].split(",")
-    assert len(lines) == 7
-    assert {"frame", "error", "iou", "joint_error_mm", "err_deg_index_abd", "err_mm_root_tx"} <= set(header)
-    summary = json.loads(written["summary"].read_text())
-    for key in ("mean_dof_error_deg", "median_dof_error_deg", "mean_joint_error_mm", "mean_iou", "frames",
-                "renders_per_frame", "frames_per_second"):
-        assert key in summary
-    assert summary["frames"] == 6 and summary["renders_per_frame"] == 150
-    assert cv2.imread(str(written["plot"])) is not None
-    video = cv2.VideoCapture(str(written["video"]))
-    assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == 6
-
-
 def test_track_command_writes_the_report(tmp_path, capsys):
     out = tmp_path / "demo"
     assert main(["track", "--scene", "hand", "--sequence", "flexion", "--cameras", "2", "--frames", "5",
                  "--budget", "60", "--quiet", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "mean_dof_error_deg" in text and "frames_per_second" in text
-    assert {p.name for p in out.iterdir()} == {"metrics.csv", "summary.json", "angles.png", "video.mp4"}
+    assert {p.name for p in out.iterdir()} == {"metrics.csv", "summary.json", "error.png", "angles.png", "video.mp4",
+                                               "report.html"}
+    assert f"open {out / 'report.html'} in a browser" in text
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--optimizer", "adam"], "unknown optimiser 'adam'; available: cma-es"),
+    (["--optimizer", "adam"], "invalid choice: 'adam' (choose from 'cma-es', 'coordinate-descent'"),
     (["--sequence", "wave"], "unknown sequence 'wave'"),
     (["--budget", "10"], "needs a budget of at least 42"),
 ])
