@@ -21,7 +21,7 @@ from silenv.rendering import Renderer, make_renderer
 from silenv.run import RunConfig, _as_config, build_model, build_world
 from silenv.sequences import SyntheticSequence, TargetSequence
 from silenv.session import TrackingSession, initial_pose
-from silenv.visualize import comparison_panel
+from silenv.visualize import ComparisonView
 
 __all__ = ["SilhouetteTrackingEnv", "ENV_DEFAULTS"]
 
@@ -68,18 +68,28 @@ class SilhouetteTrackingEnv(gym.Env):
     ``sequence`` may also be a :class:`~silenv.sequences.TargetSequence` object; ``renderer`` gives the
     model's renderer (for a synthetic sequence given as an object, the model is by default a copy of its
     world's scene). Env-only settings: ``max_steps_per_frame`` (default 4 x renders_per_frame),
-    ``render_mode`` (``"rgb_array"``: per camera the input, the model and their overlay side by side) and
-    ``render_scale``.
+    ``render_mode`` and ``render_scale`` (magnification of the silhouettes).
+
+    **Rendering**: the picture is the labelled side-by-side view (:class:`~silenv.visualize.ComparisonView`):
+    per camera the input, the model's current pose and their overlay, with the frame, the renders used and
+    the error on top. ``"rgb_array"``: :meth:`render` returns it. ``"human"``: every reset and step shows
+    it in a window (pygame, ``pip install 'silenv[viewer]'``; a clear error where pygame or a display is
+    missing), at the env's own pace. ``metadata["render_fps"]`` is the sequence's frame rate, which
+    gymnasium's ``RecordVideo`` (moviepy, in the same extra) writes at; each step is one video frame.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
 
     def __init__(self, config: RunConfig | Mapping[str, Any] | None = None, *, renderer: Renderer | None = None,
                  max_steps_per_frame: int | None = None, render_mode: str | None = None, render_scale: int = 2,
                  clock: Callable[[], float] = time.perf_counter, sleep: Callable[[float], None] = time.sleep,
                  **settings: Any):
-        if render_mode not in (None, "rgb_array"):
-            raise OptionError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise OptionError(f"render_mode must be None, 'human' or 'rgb_array', got {render_mode!r}")
+        if render_mode == "human":
+            from silenv.viewer import check_viewer
+
+            check_viewer()  # before the work of building: say now what is missing
         if isinstance(render_scale, bool) or not isinstance(render_scale, int) or not 1 <= render_scale <= 16:
             raise OptionError(f"render_scale must be a whole number of pixels from 1 to 16, got {render_scale!r}")
         if renderer is not None and not isinstance(renderer, Renderer):
@@ -121,6 +131,8 @@ class SilhouetteTrackingEnv(gym.Env):
         self.scene = self.renderer.scene
         self.render_mode = render_mode
         self.render_scale = int(render_scale)
+        self._view: ComparisonView | None = None
+        self._viewer: Any = None
         self.metadata = {**self.metadata, "render_fps": self.sequence.fps}
         self.init_noise = self.config.init_noise
         self.renders_per_frame = self.config.renders_per_frame
@@ -161,6 +173,8 @@ class SilhouetteTrackingEnv(gym.Env):
         self.session.start(start)
         self._steps_in_frame = 0
         self._step_error = None
+        if self.render_mode == "human":
+            self.render()
         return self._observation(), self._info()
 
     def step(self, action):
@@ -193,15 +207,35 @@ class SilhouetteTrackingEnv(gym.Env):
             session.advance()
             truncated = session.done
             self._steps_in_frame = 0
+        if self.render_mode == "human":
+            self.render()
         return self._observation(), float(reward), False, truncated, self._info()
 
     def render(self) -> np.ndarray | None:
-        if self.render_mode != "rgb_array":
+        """The labelled view (``rgb_array``), or show it in the window (``human``); None without a mode."""
+        if self.render_mode is None:
             return None
-        obj = self.session.objective
-        return comparison_panel(obj.target, obj.silhouettes(self.session.pose), self.render_scale)
+        if self.session.frame < 0:
+            raise UsageError("call reset() before render()")
+        if self._view is None:
+            n_cam, h, w = self.renderer.image_shape
+            self._view = ComparisonView(self.renderer.rig.names, (h, w), self.render_scale)
+        s, obj = self.session, self.session.objective
+        caption = (f"frame {s.frame}   renders {obj.renders_used}/{self.renders_per_frame}   "
+                   f"{obj.pixel_error(s.pose)} px differ   IoU {obj.iou(s.pose):.3f}")
+        picture = self._view.draw(obj.target, obj.silhouettes(s.pose), caption)
+        if self.render_mode == "rgb_array":
+            return picture
+        if self._viewer is None:
+            from silenv.viewer import Viewer
+
+            self._viewer = Viewer(f"silenv: {self.scene.name} / {self.sequence.name}")
+        self._viewer.show(picture)
+        return None
 
     def close(self) -> None:
+        if self._viewer is not None:
+            self._viewer.close()
         self.renderer.close()
 
     # --- helpers ------------------------------------------------------------------------------------------

@@ -1,10 +1,13 @@
 import itertools
+import sys
 import time
 
 import gymnasium as gym
+import imageio_ffmpeg
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from gymnasium.wrappers import RecordVideo
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import silenv
@@ -21,7 +24,8 @@ def make(**kw):
 
 @pytest.mark.filterwarnings("ignore:.*symmetric and normalized.*")  # actions are in DOF units by design
 @pytest.mark.parametrize("env_id, cameras", [("silenv/HandTracking-v0", 2), ("silenv/BodyTracking-v0", 1)])
-def test_gymnasium_and_sb3_checkers_pass(env_id, cameras):
+def test_gymnasium_and_sb3_checkers_pass(env_id, cameras, monkeypatch):
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # the checker opens every render mode, "human" too
     env = gym.make(env_id, cameras=cameras, render_mode="rgb_array", noise="low", **SMALL)
     check_env(env.unwrapped, skip_render_check=False)
     sb3_check_env(gym.make(env_id, cameras=cameras, **SMALL).unwrapped, warn=False)
@@ -150,10 +154,15 @@ def test_rgb_render_shows_input_model_and_overlay_per_camera():
     env = make(cameras=2, render_mode="rgb_array", render_scale=2, init_noise=3.0)
     env.reset(seed=0)
     img = env.render()
-    assert img.dtype == np.uint8 and img.shape == (2 * 120 + 2, 3 * 160 + 2 * 2, 3)
-    overlay = img[:120, 2 * 162 :]
+    view = env.unwrapped._view
+    assert img.dtype == np.uint8 and img.shape == view.shape
+    for camera in range(2):
+        target = img[view.cell(camera, "input")]
+        assert target.shape == (120, 160, 3)  # the silhouettes magnified twice
+        np.testing.assert_array_equal(target[::2, ::2, 0] > 0, env.session.objective.target[camera])
+    overlay = img[view.cell(0, "overlay")]
     colours = {tuple(c) for c in overlay.reshape(-1, 3)}
-    assert (255, 255, 255) in colours and len(colours) >= 3  # overlap plus input-only / model-only pixels
+    assert {(255, 255, 255), (0, 0, 0)} < colours and len(colours) >= 3  # overlap, plus input-only / model-only
 
 
 def test_sequence_objects_and_their_renderer():
@@ -286,3 +295,47 @@ def test_realtime_frames_end_on_the_clock_not_on_a_step_count():
         obs, r, term, trunc, info = env.step(np.full(21, 1e-4) * (1 if steps % 2 else -1))
         steps += 1
     assert steps > 4 * 5  # far more steps than the render budget would allow: only the clock ends the frame
+
+
+def test_human_render_shows_the_view_in_a_window(monkeypatch):
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # a window without a screen: the same code as on a desktop
+    env = gym.make("silenv/HandTracking-v0", render_mode="human", frames=2, renders_per_frame=5, resolution="80x60")
+    env.reset(seed=0)
+    viewer = env.unwrapped._viewer
+    assert viewer is not None and viewer.is_open  # reset showed the first view
+    assert env.render() is None
+    import pygame
+
+    assert pygame.display.get_surface().get_size() == env.unwrapped._view.shape[1::-1]
+    env.step(env.action_space.sample() * 0.01)
+    env.close()
+    assert not viewer.is_open
+
+
+def test_human_render_says_what_is_missing(monkeypatch):
+    for name in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER"):
+        monkeypatch.delenv(name, raising=False)
+    with pytest.raises(silenv.RendererError, match="needs a display.*render_mode='rgb_array'"):
+        make(render_mode="human")
+    monkeypatch.setitem(sys.modules, "pygame", None)  # as if pygame were not installed
+    with pytest.raises(silenv.RendererError, match=r"pip install 'silenv\[viewer\]'"):
+        make(render_mode="human")
+    with pytest.raises(silenv.OptionError, match="render_mode must be None, 'human' or 'rgb_array'"):
+        make(render_mode="ansi")
+
+
+def test_record_video_writes_at_the_sequence_frame_rate(tmp_path):
+    env = gym.make("silenv/HandTracking-v0", render_mode="rgb_array", frames=3, renders_per_frame=4, fps=10.0,
+                   resolution="80x60")
+    env = RecordVideo(env, str(tmp_path / "videos"), episode_trigger=lambda episode: True, disable_logger=True)
+    env.reset(seed=0)
+    steps = 1
+    truncated = False
+    while not truncated:
+        _, _, _, truncated, _ = env.step(env.action_space.sample() * 0.01)
+        steps += 1
+    env.close()
+    (video,) = (tmp_path / "videos").glob("*.mp4")
+    reader = imageio_ffmpeg.read_frames(str(video))
+    meta = next(reader)
+    assert meta["fps"] == 10.0 and sum(1 for _ in reader) == steps  # reset and every step: one frame each
