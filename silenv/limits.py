@@ -6,6 +6,8 @@
 - Budget: at most :data:`MAX_RENDERS_PER_FRAME` renders per frame (a few seconds of rendering per frame
   on a laptop); more could never be spent in reasonable time.
 - Wall clock: ``realtime_hz`` from 0.1 to 1000 frames per second (:data:`REALTIME_HZ_RANGE`).
+- Sequences: ``fps`` from 0.01 to 10,000 frames per second (:data:`FPS_RANGE`) and ``speed`` from
+  0.001 to 1000 (:data:`SPEED_RANGE`); beyond them a motion's times overflow or stand still.
 - Resolution: at most :data:`MAX_PIXELS` pixels per camera image; above :data:`LARGE_PIXELS` a
   :class:`CostWarning` says what the resolution costs.
 """
@@ -17,11 +19,13 @@ import warnings
 
 from silenv.exceptions import OptionError
 
-__all__ = ["memory_limit", "check_memory", "MAX_RENDERS_PER_FRAME", "REALTIME_HZ_RANGE", "MAX_PIXELS",
-           "LARGE_PIXELS", "CostWarning", "check_resolution"]
+__all__ = ["memory_limit", "check_memory", "MAX_RENDERS_PER_FRAME", "REALTIME_HZ_RANGE", "FPS_RANGE", "SPEED_RANGE",
+           "MAX_PIXELS", "LARGE_PIXELS", "CostWarning", "check_resolution"]
 
 MAX_RENDERS_PER_FRAME = 1_000_000
 REALTIME_HZ_RANGE = (0.1, 1000.0)  # frames per second of a wall-clock stream
+FPS_RANGE = (0.01, 10_000.0)  # frame rate of a sequence
+SPEED_RANGE = (0.001, 1000.0)  # motion speed factor
 MAX_PIXELS = 4096 * 4096
 LARGE_PIXELS = 640 * 480
 _DEFAULT_MEMORY_GB = 8.0

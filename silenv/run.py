@@ -22,7 +22,7 @@ from typing import Any
 
 from silenv.exceptions import InputError, OptionError
 from silenv.glossary import config_doc
-from silenv.limits import MAX_RENDERS_PER_FRAME, REALTIME_HZ_RANGE
+from silenv.limits import FPS_RANGE, MAX_RENDERS_PER_FRAME, REALTIME_HZ_RANGE, SPEED_RANGE
 from silenv.loop import ConstantVelocity, FrameHook
 from silenv.rendering import Renderer, make_renderer, parse_resolution
 from silenv.scene import load_scene
@@ -117,6 +117,9 @@ class RunConfig:
         low, high = REALTIME_HZ_RANGE
         if self.realtime_hz is not None and not low <= self.realtime_hz <= high:
             fail("realtime_hz", f"a number of frames per second from {low:g} to {high:g}, or null")
+        for name, (low, high) in (("fps", FPS_RANGE), ("speed", SPEED_RANGE)):
+            if not low <= getattr(self, name) <= high:
+                fail(name, f"a number from {low:g} to {high:g}")
         prior = self.motion_prior
         if prior is not None and (isinstance(prior, bool) or not isinstance(prior, (int, float))
                                   or not 0.0 <= prior <= 1.0):

@@ -24,7 +24,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from silenv.exceptions import InputError, OptionError, PoseError, SceneError
-from silenv.limits import check_memory
+from silenv.limits import FPS_RANGE, SPEED_RANGE, check_memory
 from silenv.noise import SegmentationNoise, make_noise
 from silenv.rendering import Renderer
 from silenv.scene import Scene
@@ -197,10 +197,10 @@ def make_sequence(name: str, renderer: Renderer, frames: int | None = None, fps:
     limit (:mod:`silenv.limits`).
     """
     scene = renderer.scene
-    for label, value in (("fps", fps), ("speed", speed)):
+    for label, value, (low, high) in (("fps", fps, FPS_RANGE), ("speed", speed, SPEED_RANGE)):
         if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-                or not (np.isfinite(value) and value > 0):
-            raise OptionError(f"{label} must be a positive, finite number, got {value!r}")
+                or not (np.isfinite(value) and low <= value <= high):
+            raise OptionError(f"{label} must be a number from {low:g} to {high:g}, got {value!r}")
     if frames is not None and (isinstance(frames, bool) or int(frames) != frames or frames < 1):
         raise OptionError(f"frames must be a whole number of at least 1, got {frames!r}")
     if name not in scene.sequences and name not in BUILTIN:

@@ -211,6 +211,9 @@ def test_measures_are_defined_on_empty_and_full_images():
     (["render", "--pose", '{"index_flex1": "a"}', "--out", "x.png"], "the offset of 'index_flex1' must be a number"),
     (["track", "--motion-prior", "2"], "--motion-prior (run setting 'motion_prior') must be null or a damping"),
     (["track", "--world-shape", '{"scale": "big"}'], "shape parameter 'scale' must be a positive scale"),
+    (["track", "--fps", "2.2e-308"], "--fps (run setting 'fps') must be a number from 0.01 to 10000"),  # fuzz found
+    (["track", "--speed", "1e300"], "--speed (run setting 'speed') must be a number from 0.001 to 1000"),
+    (["track", "--backend", "gl"], "argument --backend: invalid choice: 'gl' (choose from 'auto', 'fast'"),
 ])
 def test_bad_input_names_the_argument(argv, fragment, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
