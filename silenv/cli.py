@@ -220,13 +220,18 @@ def track_config(args: argparse.Namespace) -> RunConfig:
     given = {field: getattr(args, dest) for dest, field in _TRACK_FIELDS.items() if hasattr(args, dest)}
     try:
         return base.replace(**given)
-    except OptionError as exc:  # name the flag the user typed beside the setting
-        message = str(exc)
-        for dest, field in _TRACK_FIELDS.items():
-            if f"run setting {field!r}" in message and field in given:
-                flag = f"--{dest.replace('_', '-')}"
-                message = message.replace(f"run setting {field!r}", f"{flag} (run setting {field!r})")
-        raise OptionError(message) from None
+    except OptionError as exc:
+        raise _naming_flags(exc, given) from None
+
+
+def _naming_flags(exc: OptionError, given: dict[str, Any]) -> OptionError:
+    """``exc`` with the flag the user typed named beside each run setting its message names."""
+    message = str(exc)
+    for dest, field in _TRACK_FIELDS.items():
+        if f"run setting {field!r}" in message and field in given:
+            flag = f"--{dest.replace('_', '-')}"
+            message = message.replace(f"run setting {field!r}", f"{flag} (run setting {field!r})")
+    return OptionError(message)
 
 
 class _Terminated(KeyboardInterrupt):
@@ -238,8 +243,12 @@ def _cmd_track(args: argparse.Namespace) -> int:
     from silenv.run import build
 
     config = track_config(args)
-    out = prepare_run_folder(args.out, overwrite=args.overwrite)  # before any work: nothing is lost at the end
-    run = build(config)
+    try:
+        run = build(config)
+    except OptionError as exc:
+        given = {field for dest, field in _TRACK_FIELDS.items() if getattr(args, dest, None) is not None}
+        raise _naming_flags(exc, dict.fromkeys(given)) from None
+    out = prepare_run_folder(args.out, overwrite=args.overwrite)  # before tracking: nothing is lost at the end
     result = run.track(progress=not args.quiet)  # Ctrl-C or SIGTERM (see main) ends it with the frames done
     written = write_report(result, run.model, out, video=not args.no_video, progress=not args.quiet)
     if result.interrupted:

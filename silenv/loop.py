@@ -99,7 +99,12 @@ class FrameSearch:
         for hook in self.hooks:
             if not isinstance(hook, FrameHook):
                 raise OptionError(f"hooks must be FrameHook instances, got {type(hook).__name__}")
-        self.optimizer.setup(self.problem, budget)
+        try:
+            self.optimizer.setup(self.problem, budget)
+        except OptionError as exc:
+            if budget is None:
+                raise
+            raise OptionError(f"run setting 'renders_per_frame' is too small at {budget}: {exc}") from exc
         self.rng = np.random.default_rng(self.seed)
         self._pose: np.ndarray | None = None
         self._error = np.inf

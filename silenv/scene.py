@@ -128,7 +128,7 @@ class Scene:
             text = str(cameras)
             if text == "mjcf":
                 return rig_from_mjcf(self.model, self.model.qpos0, self._rig.width, self._rig.height)
-            if text.isdigit():
+            if text.isascii() and text.isdigit():  # not '²', which isdigit() also accepts
                 return self._rig.select(int(text))
             if Path(text).suffix.lower() in _CALIBRATION_SUFFIXES or Path(text).exists():
                 return CameraRig.load(text)

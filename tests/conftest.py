@@ -6,8 +6,14 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
 
 import silenv  # noqa: E402
+
+# Fuzz tests draw new inputs on every run; CI (HYPOTHESIS_PROFILE=ci) draws the same ones each time, so a
+# landing is decided by the code and not by luck. Run them with a fresh seed (the default) to search further.
+settings.register_profile("ci", derandomize=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 RES = (80, 60)
 
