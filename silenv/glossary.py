@@ -3,8 +3,8 @@
 The one place these are described: ``report.html``'s glossary, ``silenv outputs`` (and so the README's
 tables), ``silenv track --help`` and :class:`~silenv.run.RunConfig`'s docstring are all made from the
 tables below, and the suite checks that every column and key a run writes is found here. Per-DOF
-columns are patterns: ``<dof>`` stands for a DOF name (``index_flex1``); a DOF's unit is ``deg`` for
-rotations and ``mm`` for translations.
+columns are patterns: ``<dof>`` stands for a DOF name (``index_flex1``), ``<camera>`` for a camera name,
+``<n>`` for a threshold; a DOF's unit is ``deg`` for rotations and ``mm`` for translations.
 """
 
 from __future__ import annotations
@@ -25,9 +25,10 @@ class Entry:
     when: str = "always"
 
     def matches(self, name: str) -> bool:
-        if "<dof>" not in self.name:
+        if "<" not in self.name:
             return name == self.name
-        return re.fullmatch(re.escape(self.name).replace("<dof>", ".+"), name) is not None
+        pattern = re.sub(r"<[a-z]+>", ".+", re.escape(self.name).replace(r"\<", "<").replace(r"\>", ">"))
+        return re.fullmatch(pattern, name) is not None
 
 
 _GT = "synthetic input (ground truth known)"
@@ -38,6 +39,7 @@ METRICS_COLUMNS: tuple[Entry, ...] = (
                               "measure (summary.json `error`; the default `xor` is `pixel_error`)"),
     Entry("pixel_error", "pixels", "pixels where the input and model silhouettes differ (XOR), summed over cameras"),
     Entry("iou", "0-1", "intersection over union of the input and model silhouettes, over all cameras"),
+    Entry("iou_<camera>", "0-1", "the same IoU in one camera (named as in summary.json `cameras`)"),
     Entry("renders", "renders", "new poses rendered in this frame: what the budget counts (at most "
                                 "`renders_per_frame`)"),
     Entry("evaluations", "poses", "poses the optimiser asked about in this frame, counting revisits, which are "
@@ -97,10 +99,23 @@ SUMMARY_KEYS: tuple[Entry, ...] = (
     Entry("loss_iou", "0-1", "a frame whose IoU is below this is counted lost", "at least one frame"),
     Entry("lost_frames", "frames", "frames whose IoU is below `loss_iou`", "at least one frame"),
     Entry("tracking_loss_rate", "0-1", "`lost_frames` / `frames`", "at least one frame"),
+    Entry("losses", "losses", "runs of consecutive lost frames (metrics: silenv.metrics)", "at least one frame"),
+    Entry("recovered_losses", "losses", "losses followed by a frame at or above `loss_iou` before the sequence ends",
+          "at least one frame"),
+    Entry("mean_frames_to_reacquire", "frames", "mean length of the recovered losses (NaN: none recovered)",
+          "at least one frame"),
+    Entry("mean_iou_<camera>", "0-1", "mean IoU of one camera over the frames", "at least one frame"),
     Entry("mean_pixel_error", "pixels", "mean of `pixel_error` (XOR count) over the frames", "at least one frame"),
     Entry("mean_dof_error_deg", "deg", "mean absolute error over all rotational DOFs and frames", _GT),
     Entry("median_dof_error_deg", "deg", "median of the same errors (0 when most DOFs are exact)", _GT),
     Entry("max_dof_error_deg", "deg", "largest error of a rotational DOF in any frame", _GT),
+    Entry("moving_dofs", "", "the DOFs whose true value moves in the sequence (spans more than 0.5 deg or 1 mm)",
+          _GT),
+    Entry("mean_moving_dof_error_deg", "deg", "mean absolute error over the rotational DOFs that move (NaN: none "
+                                              "moves)", _GT),
+    Entry("frames_under_<n>deg", "0-1", "share of frames whose mean error over the moving rotational DOFs is "
+                                        "under n = 5 and 10 deg", _GT),
+    Entry("frames_under_<n>mm", "0-1", "share of frames whose `joint_error_mm` is under n = 20 and 50 mm", _GT),
     Entry("mean_translation_error_mm", "mm", "mean absolute error of the translational DOFs", _GT),
     Entry("mean_joint_error_mm", "mm", "mean of `joint_error_mm` over the frames", _GT),
     Entry("max_joint_error_mm", "mm", "largest `joint_error_mm` of a frame", _GT),

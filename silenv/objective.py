@@ -239,6 +239,13 @@ class Objective:
         _, (_, _, area, inter) = self._entry(pose)
         return float(iou_from_counts(self._target_area, area, inter))
 
+    def camera_ious(self, pose: np.ndarray) -> np.ndarray:
+        """IoU per camera ``(n_cameras,)`` of an evaluated pose (its silhouettes drawn again if not kept)."""
+        models = self.silhouettes(pose)
+        target = self.target
+        return iou_from_counts(np.count_nonzero(target, axis=(1, 2)), np.count_nonzero(models, axis=(1, 2)),
+                               np.count_nonzero(models & target, axis=(1, 2)))
+
     def pixel_error(self, pose: np.ndarray) -> int:
         """Pixels where an evaluated pose's silhouettes and the target differ, summed over cameras."""
         _, (_, _, area, inter) = self._entry(pose)

@@ -24,7 +24,7 @@ import matplotlib
 import numpy as np
 from tqdm.auto import tqdm
 
-from silenv.metrics import LOSS_IOU, dof_errors, joint_errors_mm
+from silenv.metrics import LOSS_IOU, STILL_RANGE, dof_errors, joint_errors_mm
 from silenv.output import atomic_path, write_text_atomic
 from silenv.rendering import Renderer
 from silenv.tracker import TrackingResult
@@ -38,8 +38,6 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 __all__ = ["write_report", "write_metrics_csv", "plot_errors", "plot_angles", "moving_dofs", "write_video",
            "RunFigures"]
 
-# a DOF whose true and tracked values both stay within this range over the run is "still" (deg, mm)
-STILL_RANGE = {"deg": 0.5, "mm": 1.0}
 _RENDER_CHUNK = 64  # poses rendered at once for the video
 
 
@@ -59,6 +57,9 @@ def write_metrics_csv(result: TrackingResult, path: Path) -> None:
               "empty_cameras"]
     rows: list[list[Any]] = [[r.frame, r.error, r.pixel_error, r.iou, r.renders, r.evaluations, r.seconds,
                               int(r.skipped), r.empty_cameras] for r in result.records]
+    cameras = result.camera_ious
+    header += [f"iou_{name}" for name in cameras]
+    rows = [row + [values[i] for values in cameras.values()] for i, row in enumerate(rows)]
     header += [f"pose_{u}_{n}" for u, n in zip(unit, space.names, strict=True)]
     poses = result.poses * scale
     rows = [row + list(p) for row, p in zip(rows, poses, strict=True)]
@@ -76,7 +77,7 @@ def write_metrics_csv(result: TrackingResult, path: Path) -> None:
 
 
 def moving_dofs(result: TrackingResult) -> tuple[list[int], list[int]]:
-    """Indices of the DOFs whose true or tracked value moves by more than :data:`STILL_RANGE`, and the rest."""
+    """Indices of the DOFs whose true or tracked value moves by more than ``STILL_RANGE``, and the rest (for plots)."""
     scale, unit = _units(result)
     values = [result.poses * scale] + ([] if result.truths is None else [result.truths * scale])
     spread = np.max([np.ptp(v, axis=0) for v in values], axis=0) if len(result.records) else np.zeros(len(unit))

@@ -47,6 +47,7 @@ class FrameRecord:
     truth: np.ndarray | None
     skipped: bool = False
     empty_cameras: int = 0  # cameras whose target is empty this frame: the object is out of their view
+    camera_iou: np.ndarray | None = None  # IoU per camera, in the rig's order
 
 
 def initial_pose(scene: Scene, sequence: TargetSequence, rng: np.random.Generator,
@@ -199,7 +200,7 @@ class TrackingSession:
         closed = [FrameRecord(self.frame, best.copy(), float(obj.best_error), obj.pixel_error(best), obj.iou(best),
                               obj.renders_used,
                               obj.evaluations, self._clock() - self._frame_start, self.truth(),
-                              empty_cameras=len(obj.empty_cameras))]
+                              empty_cameras=len(obj.empty_cameras), camera_iou=obj.camera_ious(best))]
         following = self.frame + 1
         if self.realtime_hz:
             now = self._clock() - self._t0
@@ -210,7 +211,7 @@ class TrackingSession:
             self._show(skipped, carry=best)
             err = float(obj.evaluate(best))
             closed.append(FrameRecord(skipped, best.copy(), err, obj.pixel_error(best), obj.iou(best), 0, 0, 0.0,
-                                      self.truth(), True, len(obj.empty_cameras)))
+                                      self.truth(), True, len(obj.empty_cameras), obj.camera_ious(best)))
         self.records.extend(closed)
         for record in closed:
             self._notify(record)

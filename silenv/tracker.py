@@ -60,6 +60,15 @@ class TrackingResult:
         return np.array([r.iou for r in self.records])
 
     @property
+    def camera_ious(self) -> dict[str, np.ndarray]:
+        """IoU per frame of each camera, by camera name (empty when the records do not hold them)."""
+        names = self.settings.get("cameras", [])
+        if not self.records or any(r.camera_iou is None for r in self.records):
+            return {}
+        per_frame = np.stack([r.camera_iou for r in self.records])  # type: ignore[arg-type]
+        return {name: per_frame[:, i] for i, name in enumerate(names)}
+
+    @property
     def errors(self) -> np.ndarray:
         return np.array([r.error for r in self.records])
 
@@ -78,7 +87,8 @@ class TrackingResult:
         if not self.records:
             out.update({k: v for k, v in self.settings.items() if k not in out})
             return out
-        out.update(summarize(self.scene, self.poses, self.truths, self.ious, truth_scene=self.sequence.world_scene))
+        out.update(summarize(self.scene, self.poses, self.truths, self.ious, truth_scene=self.sequence.world_scene,
+                             camera_ious=self.camera_ious))
         out.update(
             mean_pixel_error=float(np.mean([r.pixel_error for r in self.records])),
             frames_with_empty_target=int(sum(r.empty_cameras > 0 for r in self.records)),
