@@ -63,9 +63,10 @@ class TrackingResult:
     def camera_ious(self) -> dict[str, np.ndarray]:
         """IoU per frame of each camera, by camera name (empty when the records do not hold them)."""
         names = self.settings.get("cameras", [])
-        if not self.records or any(r.camera_iou is None for r in self.records):
+        ious = [r.camera_iou for r in self.records if r.camera_iou is not None]
+        if not self.records or len(ious) < len(self.records):
             return {}
-        per_frame = np.stack([r.camera_iou for r in self.records])  # type: ignore[arg-type]
+        per_frame = np.stack(ious)
         return {name: per_frame[:, i] for i, name in enumerate(names)}
 
     @property
