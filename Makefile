@@ -12,7 +12,7 @@ $(BIN)/activate: pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	# a CPU build of torch first: an unpinned torch (from stable-baselines3) would pull a multi-GB CUDA build
 	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e ".[dev,rl,experiments,viewer]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,rl,viewer,distributed,nevergrad]"
 	touch $(BIN)/activate
 
 demo: $(BIN)/activate

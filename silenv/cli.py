@@ -24,6 +24,7 @@ from silenv.output import check_output_file, prepare_run_folder, write_text_atom
 from silenv.pose_space import PoseSpace
 from silenv.rendering import available_backends
 from silenv.run import RunConfig
+from silenv.sequences import RECORDINGS
 
 __all__ = ["main"]
 
@@ -117,6 +118,29 @@ def _cmd_outputs(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from silenv.sweep import load_sweep, run_sweep
+    from silenv.sweep_report import plot_sweep
+
+    sweep = load_sweep(args.config)  # every run checked before any starts
+    out = Path(args.out) if args.out else Path("runs") / "compare" / Path(args.config).stem
+    print(f"{sweep.name}: {len(sweep.runs)} runs ({' x '.join(sweep.axes)}) into {out}")
+    table = run_sweep(sweep, out, workers=args.workers, ray=args.ray, progress=not args.quiet)
+    print(f"wrote {table}")
+    if not args.no_plots:
+        written = plot_sweep(table, title=sweep.name)
+        print(f"wrote {written['markdown']}; open {written['html']} in a browser")
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from silenv.sweep_report import plot_sweep
+
+    written = plot_sweep(args.table, args.out)
+    print("wrote " + ", ".join(str(p) for p in written.values()))
+    return 0
+
+
 def _json_object(text: str) -> dict:
     try:
         value = json.loads(text)
@@ -197,6 +221,7 @@ _TRACK_FLAGS: dict[str, tuple[str, Any, list[str] | None]] = {
     "--frames": ("frames", int, None),
     "--fps": ("fps", float, None),
     "--speed": ("speed", float, None),
+    "--start": ("start_s", float, None),
     "--noise": ("noise", _noise_arg, None),
     "--world-shape": ("world_shape", _json_object, None),
     "--model-shape": ("model_shape", _json_object, None),
@@ -218,6 +243,11 @@ def track_config(args: argparse.Namespace) -> RunConfig:
     """The run ``silenv track`` was asked for: ``--config`` (or the defaults), then the flags given."""
     base = RunConfig.from_file(args.config) if args.config else RunConfig()
     given = {field: getattr(args, dest) for dest, field in _TRACK_FIELDS.items() if hasattr(args, dest)}
+    recordings = [kind for kind in RECORDINGS if hasattr(args, kind)]
+    if len(recordings) + ("sequence" in given) > 1:
+        raise OptionError("give one of --sequence, --bvh and --leap: each says what motion to track")
+    for kind in recordings:
+        given["sequence"] = f"{kind}:{getattr(args, kind)}"
     try:
         return base.replace(**given)
     except OptionError as exc:
@@ -356,12 +386,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="a run's summary.json (or a RunConfig JSON) to start from: repeats that run")
     for flag, (_, kind, choices) in _TRACK_FLAGS.items():
         p.add_argument(flag, type=kind, choices=choices, default=argparse.SUPPRESS, help=_flag_help(flag))
+    for kind, what in (("bvh", "a BVH motion capture of a body (--scene body)"),
+                       ("leap", "a Leap Motion recording (JSON) of a hand (--scene hand)")):
+        p.add_argument(f"--{kind}", metavar="FILE", default=argparse.SUPPRESS,
+                       help=f"track real motion: {what}; the same as --sequence {kind}:FILE")
     p.add_argument("--no-video", action="store_true", help="skip the video")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", default="runs/track",
                    help="output folder; refused if it already holds a run, unless --overwrite")
     p.add_argument("--overwrite", action="store_true", help="replace the run already in --out")
     p.set_defaults(func=_cmd_track)
+
+    p = add_parser("compare", help="run a sweep of tracking runs from a YAML file: one table, plots and a report",
+                   description="Run every combination of a sweep file's grid (optimisers, scenes, sequences, "
+                               "cameras, budgets, noise, seeds; see silenv.sweep) and write results.csv, one folder "
+                               "per run, plots and report.md/report.html. Run again into the same --out, it runs "
+                               "only what is missing.")
+    p.add_argument("config", help="the sweep file (YAML or JSON)")
+    p.add_argument("--out", help="the sweep's folder (default: runs/compare/<the file's name>)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="parallel runs on this machine (default: one per core)")
+    p.add_argument("--ray", metavar="ADDRESS", default=None,
+                   help="run on Ray instead: auto (a running cluster), an address, or local (start one here)")
+    p.add_argument("--no-plots", action="store_true", help="only the table, no plots or report")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_compare)
+
+    p = add_parser("plot", help="plots and a report (report.md, report.html) from a sweep's results.csv")
+    p.add_argument("table", help="a results.csv written by silenv compare (or its folder)")
+    p.add_argument("--out", help="folder for the plots and report (default: the table's folder)")
+    p.set_defaults(func=_cmd_plot)
 
     p = add_parser("outputs", help="what every column of metrics.csv and key of summary.json means (Markdown)")
     p.set_defaults(func=_cmd_outputs)

@@ -67,10 +67,12 @@ CONFIG_FIELDS: tuple[Entry, ...] = (
     Entry("backend", "", "renderer backend: auto (fast where it draws the scene, else raycast), fast, raycast or "
                          "mujoco"),
     Entry("backend_options", "", "options of the renderer backend, e.g. {\"threads\": 1}"),
-    Entry("sequence", "", "a scripted motion of the scene, 'random' or 'static'"),
+    Entry("sequence", "", "a scripted motion of the scene, 'random', 'static', or a recording of real motion: "
+                          "bvh:FILE (body motion capture) or leap:FILE (a Leap Motion hand recording)"),
     Entry("frames", "frames", "frames to track (null: the motion's own length)"),
     Entry("fps", "Hz", "frame rate of the sequence"),
     Entry("speed", "factor", "motion speed factor"),
+    Entry("start_s", "s", "where in the motion (the recording) the sequence begins"),
     Entry("noise", "", "segmentation noise of the input: none, low, medium, high, or an object such as "
                        "{\"boundary\": 1, \"salt_pepper\": 0.01}"),
     Entry("world_shape", "", "shape parameters (scale, segment names) of the world that makes the targets"),
@@ -119,6 +121,8 @@ SUMMARY_KEYS: tuple[Entry, ...] = (
     Entry("mean_translation_error_mm", "mm", "mean absolute error of the translational DOFs", _GT),
     Entry("mean_joint_error_mm", "mm", "mean of `joint_error_mm` over the frames", _GT),
     Entry("max_joint_error_mm", "mm", "largest `joint_error_mm` of a frame", _GT),
+    Entry("truth_clipped", "", "DOFs whose recorded motion left the model's bounds, with the share of frames "
+                               "clipped to them", "recordings (bvh:, leap:) that leave the bounds"),
     Entry("frames_with_empty_target", "frames", "frames where at least one camera's input is empty",
           "at least one frame"),
     Entry("skipped_frames", "frames", "frames a wall-clock run had no time for (`skipped` = 1)", "at least one frame"),

@@ -26,7 +26,7 @@ from silenv.limits import FPS_RANGE, MAX_RENDERS_PER_FRAME, REALTIME_HZ_RANGE, S
 from silenv.loop import ConstantVelocity, FrameHook
 from silenv.rendering import Renderer, make_renderer, parse_resolution
 from silenv.scene import load_scene
-from silenv.sequences import TargetSequence, make_sequence
+from silenv.sequences import TargetSequence, make_sequence, recording
 from silenv.tracker import Tracker, TrackingResult
 
 __all__ = ["RunConfig", "Run", "build", "build_world", "build_model"]
@@ -49,6 +49,7 @@ class RunConfig:
     frames: int | None = 60
     fps: float = 25.0
     speed: float = 1.0
+    start_s: float = 0.0
     noise: str | dict[str, float] | None = None
     world_shape: dict[str, float] = field(default_factory=dict)
     model_shape: dict[str, float] = field(default_factory=dict)
@@ -83,6 +84,9 @@ class RunConfig:
             if isinstance(value, str) and ("/" in value or value.endswith((".json", ".xml", ".yaml", ".yml"))) \
                     and Path(value).is_file():
                 object.__setattr__(self, name, str(Path(value).resolve()))
+        source = recording(self.sequence)
+        if source is not None and source[1] and Path(source[1]).is_file():  # stored absolute, like files above
+            object.__setattr__(self, "sequence", f"{source[0]}:{Path(source[1]).resolve()}")
         cameras = self.cameras
         if isinstance(cameras, (list, tuple)):
             if not cameras or not all(isinstance(c, str) for c in cameras):
@@ -105,15 +109,17 @@ class RunConfig:
         if self.frames is not None and (isinstance(self.frames, bool) or not isinstance(self.frames, int)
                                         or self.frames < 1):
             fail("frames", "a whole number of at least 1, or null for the motion's own length")
-        for name, optional in (("fps", False), ("speed", False), ("realtime_hz", True), ("init_noise", False)):
+        at_least_zero = ("init_noise", "start_s")
+        for name, optional in (("fps", False), ("speed", False), ("realtime_hz", True), ("init_noise", False),
+                               ("start_s", False)):
             value = getattr(self, name)
             if value is None and optional:
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not value == value \
                     or value in (float("inf"), float("-inf")):
                 fail(name, "a finite number" + (" or null" if optional else ""))
-            if (value <= 0 and name != "init_noise") or value < 0:
-                fail(name, "at least 0" if name == "init_noise" else "above 0")
+            if (value <= 0 and name not in at_least_zero) or value < 0:
+                fail(name, "at least 0" if name in at_least_zero else "above 0")
         low, high = REALTIME_HZ_RANGE
         if self.realtime_hz is not None and not low <= self.realtime_hz <= high:
             fail("realtime_hz", f"a number of frames per second from {low:g} to {high:g}, or null")
@@ -207,7 +213,7 @@ def build_world(config: RunConfig) -> tuple[Renderer, TargetSequence]:
     """The world that makes the targets: its own scene (with ``world_shape``) and renderer, and the sequence."""
     renderer = _scene_renderer(config, config.world_shape)
     sequence = make_sequence(config.sequence, renderer, frames=config.frames, fps=config.fps, speed=config.speed,
-                             noise=config.noise, seed=config.seed)
+                             noise=config.noise, seed=config.seed, start=config.start_s)
     return renderer, sequence
 
 

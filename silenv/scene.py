@@ -67,6 +67,8 @@ class Scene:
         }
         self.shape = ShapeParameters(model, segments)
         self.sequences: dict[str, Any] = dict(description.get("sequences", {}))
+        # kinds of recorded real motion this scene's DOFs are made from (silenv.sequences.RECORDINGS)
+        self.recordings: list[str] = list(description.get("recordings", []))
         self._data = mujoco.MjData(model)
         self._init_parts()
         # the compiled kinematics every renderer poses batches with: the silhouette geoms' world frames

@@ -9,16 +9,22 @@ segmentation noise. Their trajectories come from:
   out stay at the default), interpolated with monotone cubic (PCHIP) splines, so they never overshoot;
 - ``random``: smooth random motion of every DOF (a sum of three slow sinusoids per DOF, seeded), starting
   at the default pose and kept inside the bounds by clipping;
-- ``static``: the default pose held still.
+- ``static``: the default pose held still;
+- recordings of real motion, named ``KIND:PATH``: ``bvh:FILE`` (motion capture of a body, retargeted by
+  :mod:`silenv.mocap`) and ``leap:FILE`` (a Leap Motion recording of a hand, :mod:`silenv.leap`),
+  resampled to ``fps``. Their true poses are what the recording makes of the model's DOFs; values beyond
+  the model's bounds are clipped and the share of clipped frames per DOF is kept in ``clipped``.
 
-``speed`` scales how fast the motion plays. A motion that ends where it starts loops when more frames are
-asked for than it lasts; one that does not (``walk``) holds its last pose.
+``start`` (seconds) is where in the motion the sequence begins. ``speed`` scales how fast the motion
+plays. A motion that ends where it starts loops when more frames are asked for than it lasts; one that
+does not (``walk``) holds its last pose.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
 from scipy.interpolate import PchipInterpolator
@@ -30,7 +36,7 @@ from silenv.rendering import Renderer
 from silenv.scene import Scene
 
 __all__ = ["TargetSequence", "SyntheticSequence", "make_sequence", "available_sequences", "scripted_trajectory",
-           "random_trajectory"]
+           "random_trajectory", "recording", "RECORDINGS"]
 
 BUILTIN = ("random", "static")
 _DEFAULT_DURATION_S = 4.0
@@ -83,7 +89,8 @@ class SyntheticSequence(TargetSequence):
     """
 
     def __init__(self, renderer: Renderer, trajectory: np.ndarray, name: str = "custom", fps: float = 25.0,
-                 noise: None | str | Mapping | SegmentationNoise = None, seed: int = 0):
+                 noise: None | str | Mapping | SegmentationNoise = None, seed: int = 0,
+                 clipped: Mapping[str, float] | None = None):
         traj, _ = renderer.scene.pose_space.validate(trajectory)
         if fps <= 0:
             raise OptionError(f"fps must be positive, got {fps}")
@@ -93,6 +100,7 @@ class SyntheticSequence(TargetSequence):
         self.fps = float(fps)
         self.noise = make_noise(noise)
         self.seed = int(seed)
+        self.clipped = dict(clipped or {})  # DOF -> share of frames the source took beyond the bounds
         self._clean: dict[int, np.ndarray] = {}
         self._clean_version = renderer.scene.shape.version
 
@@ -131,18 +139,27 @@ class SyntheticSequence(TargetSequence):
         return self.noise.apply(clean, np.random.default_rng([self.seed, frame]))
 
 
+RECORDINGS = ("bvh", "leap")
+
+
 def available_sequences(scene: Scene) -> list[str]:
-    return [*scene.sequences, *BUILTIN]
+    return [*scene.sequences, *BUILTIN, *(f"{kind}:FILE" for kind in scene.recordings if kind in RECORDINGS)]
 
 
-def _frame_times(frames: int, fps: float, speed: float) -> np.ndarray:
+def recording(name: str) -> tuple[str, str] | None:
+    """``(kind, path)`` of a sequence name that names a recording (``bvh:FILE``, ``leap:FILE``), else None."""
+    kind, sep, path = name.partition(":")
+    return (kind, path) if sep and kind in RECORDINGS else None
+
+
+def _frame_times(frames: int, fps: float, speed: float, start: float = 0.0) -> np.ndarray:
     if speed <= 0:
         raise OptionError(f"speed must be positive, got {speed}")
-    return np.arange(frames) / fps * speed
+    return start + np.arange(frames) / fps * speed
 
 
 def scripted_trajectory(scene: Scene, name: str, frames: int | None = None, fps: float = 25.0,
-                        speed: float = 1.0) -> np.ndarray:
+                        speed: float = 1.0, start: float = 0.0) -> np.ndarray:
     """The scene's scripted motion ``name`` sampled at ``fps``: ``(frames, n_dof)``."""
     spec = scene.sequences[name]
     space = scene.pose_space
@@ -165,21 +182,21 @@ def scripted_trajectory(scene: Scene, name: str, frames: int | None = None, fps:
         raise SceneError(f"sequence {name!r}, keyframe {k}: DOF {space.names[i]!r} leaves its bounds")
     if frames is None:
         frames = int(round(duration * fps / speed)) + 1
-    t = _frame_times(frames, fps, speed)
+    t = _frame_times(frames, fps, speed, start)
     periodic = np.allclose(poses[0], poses[-1])
     t = np.mod(t, duration) if periodic else np.minimum(t, duration)
     return np.clip(PchipInterpolator(times, poses, axis=0)(t), space.lower, space.upper)
 
 
 def random_trajectory(scene: Scene, frames: int, fps: float = 25.0, speed: float = 1.0, seed: int = 0,
-                      amplitude: float = 0.1) -> np.ndarray:
+                      amplitude: float = 0.1, start: float = 0.0) -> np.ndarray:
     """Smooth random motion of all DOFs from the default pose: ``(frames, n_dof)``.
 
     Each DOF moves by up to about ``2 * amplitude`` of its span, at frequencies of 0.1-0.4 Hz.
     """
     space = scene.pose_space
     rng = np.random.default_rng(seed)
-    t = _frame_times(frames, fps, speed)[:, None, None]
+    t = _frame_times(frames, fps, speed, start)[:, None, None]
     freq = rng.uniform(0.1, 0.4, (1, space.n_dof, 3))
     phase = rng.uniform(0, 2 * np.pi, (1, space.n_dof, 3))
     weight = rng.dirichlet(np.ones(3), space.n_dof)[None]
@@ -189,20 +206,26 @@ def random_trajectory(scene: Scene, frames: int, fps: float = 25.0, speed: float
 
 def make_sequence(name: str, renderer: Renderer, frames: int | None = None, fps: float = 25.0,
                   speed: float = 1.0, noise: None | str | Mapping | SegmentationNoise = None, seed: int = 0,
-                  amplitude: float = 0.1) -> SyntheticSequence:
+                  amplitude: float = 0.1, start: float = 0.0) -> SyntheticSequence:
     """A synthetic sequence by name for ``renderer``'s scene and cameras; see the module docstring.
 
-    ``frames`` None plays the motion once (scripted motions) or for 4 s (``random``, ``static``). The
-    trajectory and the target images it will cache are estimated first and refused above the memory
-    limit (:mod:`silenv.limits`).
+    ``frames`` None plays the motion once (scripted motions), for 4 s (``random``, ``static``) or to the
+    recording's end. The trajectory and the target images it will cache are estimated first and refused
+    above the memory limit (:mod:`silenv.limits`).
     """
     scene = renderer.scene
     for label, value, (low, high) in (("fps", fps, FPS_RANGE), ("speed", speed, SPEED_RANGE)):
         if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
                 or not (np.isfinite(value) and low <= value <= high):
             raise OptionError(f"{label} must be a number from {low:g} to {high:g}, got {value!r}")
+    if isinstance(start, bool) or not isinstance(start, (int, float, np.integer, np.floating)) \
+            or not (np.isfinite(start) and start >= 0):
+        raise OptionError(f"start must be a time in seconds of at least 0, got {start!r}")
     if frames is not None and (isinstance(frames, bool) or int(frames) != frames or frames < 1):
         raise OptionError(f"frames must be a whole number of at least 1, got {frames!r}")
+    source = recording(name)
+    if source is not None:
+        return _recorded_sequence(*source, renderer, frames, fps, speed, noise, seed, start)
     if name not in scene.sequences and name not in BUILTIN:
         raise OptionError(f"unknown sequence {name!r} for scene {scene.name!r}; available: "
                           f"{available_sequences(scene)}")
@@ -214,9 +237,29 @@ def make_sequence(name: str, renderer: Renderer, frames: int | None = None, fps:
     check_memory(f"{frames:,} frames of {name!r} (trajectory and target images)",
                  frames * (8.0 * scene.pose_space.n_dof + n_cam * height * width), "track fewer frames (--frames)")
     if name in scene.sequences:
-        traj = scripted_trajectory(scene, name, frames, fps, speed)
+        traj = scripted_trajectory(scene, name, frames, fps, speed, start)
     elif name == "random":
-        traj = random_trajectory(scene, frames, fps, speed, seed, amplitude)
+        traj = random_trajectory(scene, frames, fps, speed, seed, amplitude, start)
     else:
         traj = np.repeat(scene.pose_space.default[None], frames, axis=0)
     return SyntheticSequence(renderer, traj, name=name, fps=fps, noise=noise, seed=seed)
+
+
+def _recorded_sequence(kind: str, path: str, renderer: Renderer, frames: int | None, fps: float, speed: float,
+                       noise: None | str | Mapping | SegmentationNoise, seed: int,
+                       start: float) -> SyntheticSequence:
+    """The sequence of a recording (``bvh:FILE``, ``leap:FILE``), converted to the scene's DOFs."""
+    if not path.strip():
+        raise OptionError(f"sequence '{kind}:' names no file; give {kind}:PATH")
+    if kind == "bvh":
+        from silenv.mocap import bvh_trajectory as convert
+    else:
+        from silenv.leap import leap_trajectory as convert
+    motion = convert(renderer.scene, path, fps=fps, start=start, frames=frames, speed=speed)
+    n_cam, height, width = renderer.image_shape
+    check_memory(f"{len(motion.poses):,} frames of {path} (target images)", len(motion.poses) * n_cam * height * width,
+                 "track fewer frames (--frames)")
+    names = renderer.scene.pose_space.names
+    clipped = {n: float(c) for n, c in zip(names, motion.clipped, strict=True) if c > 0}
+    return SyntheticSequence(renderer, motion.poses, name=f"{kind}:{Path(path).stem}", fps=fps, noise=noise,
+                             seed=seed, clipped=clipped)

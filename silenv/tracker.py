@@ -94,6 +94,7 @@ class TrackingResult:
             mean_pixel_error=float(np.mean([r.pixel_error for r in self.records])),
             frames_with_empty_target=int(sum(r.empty_cameras > 0 for r in self.records)),
             skipped_frames=int(sum(r.skipped for r in self.records)),
+            **({"truth_clipped": clipped} if (clipped := getattr(self.sequence, "clipped", None)) else {}),
             renders_per_frame=self.settings.get("renders_per_frame", float("nan")),
             mean_renders_used=float(self.renders.mean()),
             frames_per_second=len(self.records) / self.wall_seconds if self.wall_seconds > 0 else float("nan"),

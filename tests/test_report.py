@@ -48,9 +48,10 @@ def test_every_column_and_key_written_is_documented_and_every_documented_one_is_
     summary = json.loads(written["summary"].read_text())
     assert glossary.undocumented("metrics.csv", list(header)) == []
     assert glossary.undocumented("summary.json", _flatten(summary)) == []
-    # no entry documents a column or key that a ground-truth run does not write
+    # no entry documents a column or key that a ground-truth run does not write (but those of recordings)
     assert [e.name for e in glossary.METRICS_COLUMNS if not any(e.matches(h) for h in header)] == []
-    assert [e.name for e in glossary.SUMMARY_KEYS if not any(e.matches(k) for k in _flatten(summary))] == []
+    assert [e.name for e in glossary.SUMMARY_KEYS if not any(e.matches(k) for k in _flatten(summary))] \
+        == ["truth_clipped"]
     assert [e.name for e in glossary.CONFIG_FIELDS] == RunConfig.fields()
 
 

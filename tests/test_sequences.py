@@ -14,8 +14,9 @@ def hand_renderer():
 
 
 def test_hand_and_body_offer_the_papers_motions(hand3, body3):
-    assert available_sequences(hand3) == ["abduction", "flexion", "rotation", "occlusion", "random", "static"]
-    assert available_sequences(body3) == ["arm-raise", "arms-cross", "walk", "random", "static"]
+    assert available_sequences(hand3) == ["abduction", "flexion", "rotation", "occlusion", "random", "static",
+                                       "leap:FILE"]
+    assert available_sequences(body3) == ["arm-raise", "arms-cross", "walk", "random", "static", "bvh:FILE"]
 
 
 @pytest.mark.parametrize("name", ["abduction", "flexion", "rotation", "occlusion", "random", "static"])

@@ -1,0 +1,167 @@
+"""silenv compare: grid expansion, one table, resuming after a kill, the local pool and Ray agreeing, plots."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from silenv.cli import main
+from silenv.exceptions import InputError, OptionError
+from silenv.sweep import load_sweep, read_results, run_sweep, sweep_from_dict
+
+TINY = {
+    "name": "tiny",
+    "base": {"frames": 3, "resolution": "40x30", "cameras": 1},
+    "grid": {"optimizer": ["hierarchical-greedy", "random-search"],
+             "motion": [{"label": "hand flexion", "scene": "hand", "sequence": "flexion"},
+                        {"scene": "body", "sequence": "arm-raise"}]},
+    "seeds": 2,
+}
+# what differs between two executions of one run: the clock
+_TIMING = {"frames_per_second", "wall_seconds", "seconds"}
+
+
+def _table(path: Path) -> list[dict[str, str]]:
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def _without_timing(rows: list[dict[str, str]]) -> list[dict[str, str]]:
+    return [{k: v for k, v in r.items() if k not in _TIMING} for r in rows]
+
+
+def test_a_grid_expands_to_every_combination_with_labels_and_settings():
+    sweep = sweep_from_dict(TINY)
+    assert sweep.axes == ["optimizer", "motion", "seed"]
+    assert len(sweep.runs) == 2 * 2 * 2
+    first = sweep.runs[0]
+    assert first.labels == {"optimizer": "hierarchical-greedy", "motion": "hand flexion", "seed": "0"}
+    config = first.config
+    assert (config.scene, config.sequence, config.frames, config.seed) == ("hand", "flexion", 3, 0)
+    assert sweep.runs[2].labels["motion"] == "scene=body, sequence=arm-raise"
+    assert len({r.run_id for r in sweep.runs}) == 8  # each run its own identity
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"grid": {"optimizer": []}}, "non-empty list"),
+    ({"grid": {"motion": ["flexion"]}}, "axis 'motion' is not a run setting"),
+    ({"grid": {"optimizer": ["no-such"]}}, None),  # refused when the run is built, see below
+    ({"grid": {"renders_per_frame": [0]}}, "the run {'renders_per_frame': '0', 'seed': '0'} is not valid"),
+    ({"seeds": 0}, "'seeds' must be a count of at least 1"),
+    ({"grid": {"seed": [1, 2]}}, "give seeds with 'seeds'"),
+    ({"base": {"frames": 2}, "grid": {"frames": [2, 2]}}, "give the same run"),
+    ({"runs": 3}, "unknown key(s) ['runs']"),
+    ({"grid": {"sequence": ["leap:$NO_SUCH_VARIABLE/x.json"]}}, "$NO_SUCH_VARIABLE is not set"),
+])
+def test_bad_sweep_files_are_refused_before_any_run_saying_what_is_wrong(change, message):
+    data = {"grid": {"optimizer": ["random-search"]}, **change}
+    if message is None:
+        sweep = sweep_from_dict(data)
+        assert len(sweep.runs) == 1
+        return
+    with pytest.raises((InputError, OptionError)) as exc:
+        sweep_from_dict(data)
+    assert message in str(exc.value)
+
+
+def test_a_sweep_file_reads_yaml_expands_variables_and_anchors_paths(tmp_path, monkeypatch):
+    (tmp_path / "motion.bvh").write_text("not read until the run")
+    monkeypatch.setenv("MY_BUDGET_SEQ", "flexion")
+    (tmp_path / "s.yaml").write_text("grid:\n  sequence: [$MY_BUDGET_SEQ, 'bvh:motion.bvh']\n")
+    sweep = load_sweep(tmp_path / "s.yaml")
+    assert [r.config.sequence for r in sweep.runs] == ["flexion", f"bvh:{(tmp_path / 'motion.bvh').resolve()}"]
+    assert sweep.runs[1].labels["sequence"] == "bvh:motion"
+    (tmp_path / "bad.yaml").write_text("grid: [unclosed")
+    with pytest.raises(InputError, match="not valid YAML"):
+        load_sweep(tmp_path / "bad.yaml")
+
+
+def test_a_sweep_writes_one_row_per_run_and_records_runs_that_cannot_work(tmp_path):
+    data = {**TINY, "grid": {**TINY["grid"], "renders_per_frame": [20, 60]}}
+    table = run_sweep(sweep_from_dict(data), tmp_path, workers=1, progress=False)
+    rows = _table(table)
+    assert len(rows) == 16 and len({r["run_id"] for r in rows}) == 16
+    failed = [r for r in rows if r["status"] == "failed"]
+    # the greedy search needs 2 renders per DOF: a budget of 20 is refused for the hand (21 DOF) and body (28)
+    assert {(r["axis.optimizer"], r["axis.renders_per_frame"]) for r in failed} == {("hierarchical-greedy", "20")}
+    assert all("renders_per_frame" in r["message"] for r in failed)
+    done = [r for r in rows if r["status"] == "done"]
+    assert all(0 < float(r["mean_iou"]) <= 1 and float(r["mean_renders_used"]) <= float(r["config.renders_per_frame"])
+               for r in done)
+    assert all((tmp_path / "runs" / r["run_id"] / "metrics.csv").exists() for r in done)
+    again = run_sweep(sweep_from_dict(data), tmp_path, workers=1, progress=False)  # nothing left to do
+    assert _table(again) == rows
+
+
+def test_a_cut_last_line_is_dropped_and_cut_from_the_record(tmp_path):
+    (tmp_path / "results.jsonl").write_text('{"run_id": "a", "status": "done"}\n{"run_id": "b", "sta')
+    assert [r["run_id"] for r in read_results(tmp_path)] == ["a"]
+    assert (tmp_path / "results.jsonl").read_text() == '{"run_id": "a", "status": "done"}\n'
+    (tmp_path / "results.jsonl").write_text('{"run_id": "a"}\nbroken\n{"run_id": "c"}\n')
+    with pytest.raises(InputError, match="line 2, is damaged"):
+        read_results(tmp_path)
+
+
+def test_killed_and_restarted_a_sweep_loses_no_finished_run_and_repeats_none(tmp_path):
+    config = tmp_path / "tiny.json"  # JSON is YAML too
+    config.write_text(json.dumps({**TINY, "base": {**TINY["base"], "frames": 6}}))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "silenv", "compare", str(config), "--out", str(out), "--workers", "1", "--quiet",
+           "--no-plots"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    record = out / "results.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline and (not record.exists() or record.read_text().count("\n") < 2):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = [r["run_id"] for r in read_results(out)]
+    assert 2 <= len(before) < 8, "the sweep was to be killed mid-way"
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    after = [r["run_id"] for r in read_results(out)]
+    assert after[:len(before)] == before  # kept
+    assert len(after) == len(set(after)) == 8  # none repeated, none missing
+    assert len(_table(out / "results.csv")) == 8
+
+
+def test_the_local_pool_gives_the_table_of_a_single_process(tmp_path):
+    sweep = sweep_from_dict(TINY)
+    serial = _table(run_sweep(sweep, tmp_path / "serial", workers=1, progress=False))
+    pooled = _table(run_sweep(sweep, tmp_path / "pool", workers=2, progress=False))
+    assert _without_timing(pooled) == _without_timing(serial)
+
+
+def test_ray_gives_the_same_table_as_the_local_pool(tmp_path):
+    ray = pytest.importorskip("ray")
+    sweep = sweep_from_dict({**TINY, "seeds": 1})
+    local = _table(run_sweep(sweep, tmp_path / "local", workers=1, progress=False))
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})
+    try:
+        on_ray = _table(run_sweep(sweep, tmp_path / "ray", ray="auto", progress=False))
+    finally:
+        ray.shutdown()
+    assert _without_timing(on_ray) == _without_timing(local)
+
+
+def test_plots_and_report_come_from_the_table(tmp_path, capsys):
+    data = {**TINY, "grid": {**TINY["grid"], "renders_per_frame": [40, 80]}, "seeds": 1}
+    data["grid"]["optimizer"] = ["random-search", "cma-es"]
+    table = run_sweep(sweep_from_dict(data), tmp_path, workers=1, progress=False)
+    assert main(["plot", str(table), "--out", str(tmp_path / "plots")]) == 0
+    plots = tmp_path / "plots"
+    assert (plots / "accuracy_vs_renders_per_frame.png").stat().st_size > 10_000
+    assert {p.name for p in plots.glob("angles_*.png")} == {"angles_0.png", "angles_1.png"}
+    report = (plots / "report.md").read_text()
+    assert "| hand / flexion | random-search renders_per_frame=40 |" in report
+    assert "![accuracy_vs_renders_per_frame](accuracy_vs_renders_per_frame.png)" in report
+    assert "data:image/png;base64," in (plots / "report.html").read_text()
+    with pytest.raises(SystemExit):
+        main(["plot", str(tmp_path / "runs")])  # a folder without a table
+    assert "no sweep table at" in capsys.readouterr().err
