@@ -28,7 +28,7 @@ from silenv.sequences import recording
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-__all__ = ["plot_sweep", "summary_table"]
+__all__ = ["plot_sweep", "summary_table", "load_table"]
 
 # settings a plot may put on its x axis, with the axis title
 X_SETTINGS = {"renders_per_frame": "budget (renders per frame)", "cameras": "cameras", "speed": "motion speed",
@@ -47,7 +47,8 @@ def _short(value: Any) -> str:
     return f"{source[0]}:{Path(source[1]).stem}" if source else str(value)  # a recording: its file's name
 
 
-def _load(table: str | Path) -> pd.DataFrame:
+def load_table(table: str | Path) -> pd.DataFrame:
+    """The finished runs of a sweep table (a results.csv or its folder), with their motion as ``case``."""
     path = Path(table)
     if path.is_dir():
         path = path / "results.csv"
@@ -194,7 +195,7 @@ def _markdown_table(table: pd.DataFrame) -> str:
 
 def plot_sweep(table: str | Path, out: str | Path | None = None, title: str | None = None) -> dict[str, Path]:
     """Write the sweep's plots, ``report.md`` and ``report.html`` into ``out`` (default: the table's folder)."""
-    frame = _load(table)
+    frame = load_table(table)
     if frame.empty:
         raise InputError(f"{table} holds no finished run to plot")
     folder = Path(out) if out else frame.attrs["folder"]
