@@ -1,13 +1,21 @@
-"""Make optimisers by name: ``optimizers.make("cma-es", popsize=12)``, ``optimizers.available()``."""
+"""Make optimisers by name: ``optimizers.make("cma-es", popsize=12)``, ``optimizers.available()``.
+
+Besides silenv's own optimisers, ``"nevergrad:<Name>"`` makes any optimiser of nevergrad's registry
+(:mod:`optimizers.nevergrad_adapter`, needing ``pip install 'silenv[nevergrad]'``); nevergrad is imported
+only when such a name is used, and ``available(include_nevergrad=True)`` lists those names too.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from types import ModuleType
 from typing import Any
 
 from optimizers.base import Optimizer, OptionError
 
-__all__ = ["register", "make", "available", "describe"]
+__all__ = ["register", "make", "available", "describe", "NEVERGRAD_PREFIX"]
+
+NEVERGRAD_PREFIX = "nevergrad:"
 
 _REGISTRY: dict[str, type[Optimizer]] = {}
 
@@ -16,6 +24,8 @@ def register(name: str) -> Callable[[type[Optimizer]], type[Optimizer]]:
     """Class decorator: make the optimiser available under ``name``."""
 
     def deco(cls: type[Optimizer]) -> type[Optimizer]:
+        if name.startswith(NEVERGRAD_PREFIX):
+            raise OptionError(f"{name!r}: names starting with {NEVERGRAD_PREFIX!r} are nevergrad's")
         if name in _REGISTRY:
             raise OptionError(f"an optimiser is already registered as {name!r}")
         cls.name = name
@@ -25,9 +35,33 @@ def register(name: str) -> Callable[[type[Optimizer]], type[Optimizer]]:
     return deco
 
 
-def available() -> list[str]:
-    """Registered optimiser names."""
-    return sorted(_REGISTRY)
+def _nevergrad_adapter(wanted: str) -> ModuleType:
+    """The nevergrad adapter module, imported now; OptionError saying how to install nevergrad if it is absent."""
+    try:
+        import optimizers.nevergrad_adapter as adapter
+    except ModuleNotFoundError as exc:
+        if (exc.name or "").split(".")[0] != "nevergrad":
+            raise
+        raise OptionError(f"{wanted} needs nevergrad: pip install 'silenv[nevergrad]'") from None
+    return adapter
+
+
+def available(include_nevergrad: bool = False) -> list[str]:
+    """Registered optimiser names; with ``include_nevergrad``, then every ``nevergrad:<Name>`` (imports nevergrad)."""
+    own = sorted(_REGISTRY)
+    if not include_nevergrad:
+        return own
+    return own + [NEVERGRAD_PREFIX + n for n in _nevergrad_adapter("listing nevergrad's optimisers").names()]
+
+
+def _lookup(name: str) -> type[Optimizer]:
+    if name.startswith(NEVERGRAD_PREFIX):
+        return _nevergrad_adapter(f"optimiser {name!r}").optimizer_class(name.removeprefix(NEVERGRAD_PREFIX))
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise OptionError(f"unknown optimiser {name!r}; available: {', '.join(available())}, or any nevergrad "
+                          f"optimiser as '{NEVERGRAD_PREFIX}<Name>'") from None
 
 
 def make(name: str | Optimizer, preset: str | None = None, **options: Any) -> Optimizer:
@@ -36,17 +70,11 @@ def make(name: str | Optimizer, preset: str | None = None, **options: Any) -> Op
         if preset or options:
             raise OptionError("options go with an optimiser name, not with an optimiser instance")
         return name
-    try:
-        cls = _REGISTRY[name]
-    except KeyError:
-        raise OptionError(f"unknown optimiser {name!r}; available: {', '.join(available())}") from None
-    return cls(preset=preset, **options)
+    return _lookup(name)(preset=preset, **options)
 
 
 def describe(name: str) -> dict[str, Any]:
-    """Options (with defaults) and presets of a registered optimiser."""
-    if name not in _REGISTRY:
-        raise OptionError(f"unknown optimiser {name!r}; available: {', '.join(available())}")
-    cls = _REGISTRY[name]
+    """Options (with defaults) and presets of a registered optimiser (or a ``nevergrad:<Name>`` one)."""
+    cls = _lookup(name)
     return {"name": name, "doc": (cls.__doc__ or "").strip(), "options": dict(cls.defaults),
             "presets": dict(cls.presets)}

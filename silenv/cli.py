@@ -175,6 +175,14 @@ def _noise_arg(text: str) -> str | dict:
     return _json_object(text) if text.lstrip().startswith("{") else text
 
 
+def _optimizer_arg(text: str) -> str:
+    """An optimiser name: one of silenv's (a fixed set) or any nevergrad optimiser as ``nevergrad:NAME``."""
+    if text in optimizers.available() or text.startswith("nevergrad:"):
+        return text
+    choices = ", ".join(repr(n) for n in optimizers.available())
+    raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {choices}, or nevergrad:NAME)")
+
+
 def _listing(field: str) -> str:
     """What a setting can name, from the code that knows (scenes, motions, presets)."""
     from silenv.scene import available_scenes, scripted_motions
@@ -184,6 +192,9 @@ def _listing(field: str) -> str:
     if field == "sequence":
         motions = "; ".join(f"{scene}: {', '.join(names)}" for scene, names in scripted_motions().items())
         return f"; scripted: {motions}"
+    if field == "optimizer":
+        return f"; silenv's: {', '.join(optimizers.available())}; nevergrad's, e.g. nevergrad:NGOpt, " \
+               "nevergrad:TwoPointsDE (pip install 'silenv[nevergrad]')"
     if field == "preset":
         presets = "; ".join(f"{name}: {', '.join(sorted(info['presets']))}" for name in optimizers.available()
                             if (info := optimizers.describe(name))["presets"])
@@ -225,7 +236,7 @@ _TRACK_FLAGS: dict[str, tuple[str, Any, list[str] | None]] = {
     "--noise": ("noise", _noise_arg, None),
     "--world-shape": ("world_shape", _json_object, None),
     "--model-shape": ("model_shape", _json_object, None),
-    "--optimizer": ("optimizer", str, optimizers.available()),
+    "--optimizer": ("optimizer", _optimizer_arg, None),
     "--preset": ("preset", str, None),
     "--options": ("optimizer_options", _json_object, None),
     "--budget": ("renders_per_frame", int, None),
