@@ -5,8 +5,9 @@ budget, the number of cameras, motion speed, noise, frame rate, start offset), o
 (optimiser, preset and options, with any other varied setting), one panel per motion (scene and
 sequence); the mean over seeds is drawn with the spread (lowest to highest seed) as error bars. Per
 motion, the true and estimated angles of the moving DOFs, from each method's first seed at its largest
-budget. ``report.md`` embeds the figures beside a table of mean, standard deviation and seed count per
-method and motion; ``report.html`` is the same page with the figures inside (it opens offline).
+budget (the eight that move most). ``report.md`` embeds the figures beside a table of mean, standard
+deviation and seed count per method and motion; ``report.html`` is the same page with the figures inside
+(it opens offline).
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ __all__ = ["plot_sweep", "summary_table", "load_table"]
 X_SETTINGS = {"renders_per_frame": "budget (renders per frame)", "cameras": "cameras", "speed": "motion speed",
               "noise": "segmentation noise", "fps": "frame rate (Hz)", "init_noise": "start offset (steps)",
               "realtime_hz": "real-time rate (Hz)"}
-_CASE = ("scene", "sequence", "start_s")
+_CASE = ("scene", "sequence")
 _METHOD = ("optimizer", "preset", "optimizer_options")
 # accuracy figures plotted and tabled, with their titles; lower is better except IoU
 METRICS = {"mean_moving_dof_error_deg": "DOF error, moving DOFs (deg)", "mean_joint_error_mm": "joint error (mm)",
@@ -61,11 +62,12 @@ def load_table(table: str | Path) -> pd.DataFrame:
     if "status" not in frame or not any(c.startswith("config.") for c in frame.columns):
         raise InputError(f"{path} is not a sweep table: it lacks the status and config.* columns of silenv compare")
     frame = frame[frame["status"] == "done"].copy()
+    frame["case"] = frame["config.scene"].astype(str) + " / " + frame["config.sequence"].map(_short)
+    # a setting varies when it takes several values for one motion; one that only changes with the motion
+    # (each motion's own cameras, say) describes the motion and is neither a line nor an x axis
     config = [c[len("config."):] for c in frame.columns if c.startswith("config.")]
-    varying = [c for c in config if frame[f"config.{c}"].astype(str).nunique() > 1 and c not in _IGNORED]
-    frame["case"] = frame.apply(lambda r: " / ".join(
-        [str(r["config.scene"]), _short(r["config.sequence"])]
-        + ([f"from {r['config.start_s']} s"] if "start_s" in varying else [])), axis=1)
+    varying = [c for c in config if c not in _IGNORED and c not in ("scene", "sequence")
+               and (frame.groupby("case")[f"config.{c}"].nunique(dropna=False) > 1).any()]
     frame.attrs["varying"] = varying
     frame.attrs["folder"] = path.parent
     return frame
@@ -100,7 +102,7 @@ def _x_values(column: pd.Series) -> tuple[np.ndarray, list[str]]:
 def _plot_against(frame: pd.DataFrame, x: str, path: Path) -> None:
     metrics = [m for m in METRICS if m in frame and frame[m].notna().any() and m != "mean_renders_used"][:2]
     cases = list(dict.fromkeys(frame["case"]))
-    fig, axes = plt.subplots(len(metrics), len(cases), figsize=(4.2 * len(cases), 3.0 * len(metrics)),
+    fig, axes = plt.subplots(len(metrics), len(cases), figsize=(max(6.0, 4.2 * len(cases)), 3.0 * len(metrics)),
                              squeeze=False)
     frame = frame.assign(series=_series(frame, {x}))
     positions, ticks = _x_values(frame[f"config.{x}"])
@@ -124,11 +126,10 @@ def _plot_against(frame: pd.DataFrame, x: str, path: Path) -> None:
     seeds = frame.groupby(["case", "series", "xpos"]).size()
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), fontsize=7, frameon=False)
-    fig.suptitle(f"accuracy vs {X_SETTINGS[x]}: mean over {seeds.min()}-{seeds.max()} seeds, bars from the lowest "
-                 "to the highest seed" if seeds.min() != seeds.max() else
-                 f"accuracy vs {X_SETTINGS[x]}: mean over {seeds.min()} seed(s), bars from the lowest to the highest",
+    count = f"{seeds.min()}" if seeds.min() == seeds.max() else f"{seeds.min()}-{seeds.max()}"
+    fig.suptitle(f"accuracy vs {X_SETTINGS[x]}\nmean over {count} seed(s); bars from the lowest to the highest seed",
                  fontsize=9)
-    fig.tight_layout(rect=(0, 0.06 + 0.02 * (len(labels) // 4), 1, 0.95))
+    fig.tight_layout(rect=(0, 0.06 + 0.02 * (len(labels) // 4), 1, 0.93))
     with atomic_path(path) as temp:
         fig.savefig(temp, dpi=110)
     plt.close(fig)
@@ -149,7 +150,10 @@ def _plot_angles(frame: pd.DataFrame, case: str, path: Path) -> bool:
     if not tracks or not moving:
         return False
     first = next(iter(tracks.values()))
-    shown = [d for d in moving if f"true_deg_{d}" in first][:8]
+    # the DOFs that move most, in the scene's order
+    ranges = {d: np.ptp(first[f"true_deg_{d}"]) for d in moving if f"true_deg_{d}" in first}
+    most = sorted(ranges, key=ranges.__getitem__, reverse=True)[:8]
+    shown = [d for d in moving if d in most]
     if not shown:
         return False
     cols = min(4, len(shown))
@@ -183,7 +187,9 @@ def summary_table(frame: pd.DataFrame) -> pd.DataFrame:
     out = grouped.mean().round(3).astype(str) + " ± " + grouped.std(ddof=0).round(3).astype(str)
     out.columns = [METRICS[m] for m in metrics]
     out["seeds"] = grouped.size()
-    return out.reset_index()
+    out = out.reset_index()
+    order = {case: i for i, case in enumerate(dict.fromkeys(frame["case"]))}
+    return out.sort_values("case", key=lambda c: c.map(order), kind="stable").reset_index(drop=True)
 
 
 def _markdown_table(table: pd.DataFrame) -> str:
@@ -203,6 +209,8 @@ def plot_sweep(table: str | Path, out: str | Path | None = None, title: str | No
     if title is None:
         sweep_json = frame.attrs["folder"] / "sweep.json"
         title = json.loads(sweep_json.read_text()).get("name", "sweep") if sweep_json.exists() else "sweep"
+    for stale in [*folder.glob("accuracy_vs_*.png"), *folder.glob("angles_*.png")]:
+        stale.unlink()  # figures of an earlier table that this one may not have
     written: dict[str, Path] = {}
     for x in X_SETTINGS:
         if x in frame.attrs["varying"]:
