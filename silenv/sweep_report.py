@@ -137,7 +137,8 @@ def _plot_against(frame: pd.DataFrame, x: str, path: Path) -> None:
 
 def _plot_angles(frame: pd.DataFrame, case: str, path: Path) -> bool:
     """True and estimated angles of the moving DOFs of one motion; False when no run's frames are on disk."""
-    part = frame[frame["case"] == case].assign(series=_series(frame[frame["case"] == case], set(X_SETTINGS)))
+    part = frame[frame["case"] == case]
+    part = part.assign(series=_series(part, {"renders_per_frame"}))  # a line per setting, at the largest budget
     part = part.sort_values(["config.seed", "config.renders_per_frame"], ascending=[True, False])
     runs = part.drop_duplicates("series")
     folder: Path = frame.attrs["folder"]
