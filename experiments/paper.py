@@ -124,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {report}")
     if args.figures:
         target = Path(__file__).parent / "figures"
-        for name in ("body_cameras_vs_cameras", "hand_motions_angles_0", "body_real_angles_0", "hand_real_angles_0"):
+        for name in ("hand_motions_angles_0", "hand_real_angles_0"):  # the README shows these
             if name in figures:
                 shutil.copyfile(figures[name], target / f"paper_{name}.png")
     return 0
