@@ -2,7 +2,9 @@
 
 ``RunConfig`` -> ``build`` -> ``Run.track()``; or by hand ``load_scene`` -> ``make_renderer`` ->
 ``make_sequence`` -> ``Tracker(...).run(sequence)``; or the Gymnasium environments
-``silenv/HandTracking-v0`` and ``silenv/BodyTracking-v0``, registered on import.
+``silenv/HandTracking-v0`` and ``silenv/BodyTracking-v0``, and their stacks for reinforcement learning
+``silenv/HandTrackingRL-v0`` and ``silenv/BodyTrackingRL-v0`` (:func:`silenv.wrappers.make_training_env`),
+registered on import.
 
 Importing silenv is cheap: the names below are loaded from their modules on first use, so that
 :mod:`silenv.exceptions` can be imported by any part of the project without cycles.
@@ -23,9 +25,17 @@ from gymnasium.envs.registration import registry as _registry  # noqa: E402
 
 __version__ = "0.1.0"
 
-for _id, _scene in (("silenv/HandTracking-v0", "hand"), ("silenv/BodyTracking-v0", "body")):
-    if _id not in _registry:
-        _register(id=_id, entry_point="silenv.env:SilhouetteTrackingEnv", kwargs={"scene": _scene})
+# Safety bounds on episode length (gymnasium's TimeLimit; the env itself truncates after its last frame),
+# derived from the env's defaults (100 frames of the random sequence, 150 renders per frame): the tracking
+# ids never cut an episode at the defaults (100 x max_steps_per_frame 600), the RL ids cut one whose steps
+# average more than one render's worth per frame (100 x 150: free revisits beyond that teach nothing).
+_TRACKING_MAX_STEPS = 60_000
+_RL_MAX_STEPS = 15_000
+for _scene, _name in (("hand", "Hand"), ("body", "Body")):
+    for _id, _entry, _steps in ((f"silenv/{_name}Tracking-v0", "silenv.env:SilhouetteTrackingEnv", _TRACKING_MAX_STEPS),
+                                (f"silenv/{_name}TrackingRL-v0", "silenv.wrappers:make_training_env", _RL_MAX_STEPS)):
+        if _id not in _registry:
+            _register(id=_id, entry_point=_entry, kwargs={"scene": _scene}, max_episode_steps=_steps)
 
 _LAZY = {
     "silenv.exceptions": ["SilenvError", "SceneError", "CalibrationError", "PoseError", "OptionError", "InputError",

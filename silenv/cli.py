@@ -1,4 +1,5 @@
-"""The ``silenv`` command line: ``render``, ``bench``, ``track``; ``silenv <command> --help`` for each."""
+"""The ``silenv`` command line: ``track``, ``compare``, ``plot``, ``train``, ``render``, ``bench``,
+``outputs``; ``silenv <command> --help`` for each."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import json
 import re
 import signal
 import sys
+import textwrap
 import threading
 import warnings
 from collections.abc import Callable, Sequence
@@ -145,9 +147,10 @@ def _json_object(text: str) -> dict:
     try:
         value = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise argparse.ArgumentTypeError(f"not JSON ({exc.msg}); e.g. '{{\"refine\": true}}'") from None
+        raise argparse.ArgumentTypeError(f"not JSON ({exc.msg}); a JSON object reads '{{\"name\": value}}'") \
+            from None
     if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError("must be a JSON object, e.g. '{\"refine\": true}'")
+        raise argparse.ArgumentTypeError("must be a JSON object: '{\"name\": value}'")
     return value
 
 
@@ -176,8 +179,9 @@ def _noise_arg(text: str) -> str | dict:
 
 
 def _optimizer_arg(text: str) -> str:
-    """An optimiser name: one of silenv's (a fixed set) or any nevergrad optimiser as ``nevergrad:NAME``."""
-    if text in optimizers.available() or text.startswith("nevergrad:"):
+    """An optimiser: one of silenv's (a fixed set), a nevergrad one (``nevergrad:NAME``) or a trained policy
+    (``sb3:FOLDER``)."""
+    if text in optimizers.available() or text.startswith(("nevergrad:", "sb3:")):
         return text
     choices = ", ".join(repr(n) for n in optimizers.available())
     raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {choices}, or nevergrad:NAME)")
@@ -301,7 +305,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
             "tracking_loss_rate", "mean_renders_used", "frames_per_second"]
     config, model = run.config, run.model
     print(f"{model.scene.name} / {run.sequence.name}, {len(model.rig)} cameras {model.width}x{model.height}, "
-          f"{run.tracker.optimizer!r}, {config.renders_per_frame} renders per frame, backend {model.name}")
+          f"{config.optimizer}, {config.renders_per_frame} renders per frame, backend {model.name}")
     for k in keys:
         if k in summary:
             v = summary[k]
@@ -346,13 +350,18 @@ class _Help(argparse.ArgumentDefaultsHelpFormatter):
             return text
         return f"{text} (default: %(default)s)"
 
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        # names such as hierarchical-greedy stay whole on one line
+        return textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False)
+
 
 def build_parser() -> argparse.ArgumentParser:
     from silenv import __version__
 
     parser = argparse.ArgumentParser(prog="silenv", description=__doc__)
     parser.add_argument("--version", action="version", version=f"silenv {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="{render,bench,track,outputs}")
+    sub = parser.add_subparsers(dest="command", required=True,
+                                metavar="{track,compare,plot,train,render,bench,outputs}")
     add_parser = functools.partial(sub.add_parser, formatter_class=_Help)
 
     p = add_parser("render", help="write a picture of a pose's silhouettes, all cameras side by side")
@@ -427,6 +436,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("table", help="a results.csv written by silenv compare (or its folder)")
     p.add_argument("--out", help="folder for the plots and report (default: the table's folder)")
     p.set_defaults(func=_cmd_plot)
+
+    from silenv.train import add_train_parser
+
+    add_train_parser(sub)
 
     p = add_parser("outputs", help="what every column of metrics.csv and key of summary.json means (Markdown)")
     p.set_defaults(func=_cmd_outputs)

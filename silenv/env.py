@@ -19,7 +19,7 @@ import optimizers
 from silenv.exceptions import InputError, OptionError, PoseError, UsageError
 from silenv.rendering import Renderer, make_renderer
 from silenv.run import RunConfig, _as_config, build_model, build_world
-from silenv.sequences import SyntheticSequence, TargetSequence
+from silenv.sequences import SyntheticSequence, TargetSequence, make_sequence
 from silenv.session import TrackingSession, initial_pose
 from silenv.visualize import ComparisonView
 
@@ -30,6 +30,9 @@ _WORLD_SETTINGS = ("cameras", "resolution", "frames", "fps", "speed", "noise", "
 _MODEL_SETTINGS = ("cameras", "resolution", "backend", "backend_options", "model_shape")
 # where the env's defaults differ from RunConfig's (the main job's)
 ENV_DEFAULTS: dict[str, Any] = {"cameras": 1, "sequence": "random", "frames": None, "error": "normalized"}
+# reset(options=...) keys: one for this episode, the others settings kept from this episode on
+_EPISODE_OPTIONS = ("initial_pose",)
+_SETTING_OPTIONS = ("speed", "init_noise", "seed")
 
 
 class SilhouetteTrackingEnv(gym.Env):
@@ -52,7 +55,16 @@ class SilhouetteTrackingEnv(gym.Env):
     ``renders_per_frame`` renders (or at the wall-clock rate ``realtime_hz``, or after
     ``max_steps_per_frame`` steps, which bounds episodes of revisits) the target advances; the model
     carries the best pose it evaluated in the frame into the next. The episode is truncated after the last
-    frame; it never terminates.
+    frame; it never terminates. The registered ids add gymnasium's ``TimeLimit`` at 60,000 steps, the longest
+    episode the defaults allow (100 frames of the ``random`` sequence x ``max_steps_per_frame`` 600): a
+    safety bound that never cuts an episode at the defaults; with more frames or renders per frame pass
+    a larger ``gymnasium.make(..., max_episode_steps=N)``.
+
+    **Reset options**: ``initial_pose`` (a pose, for this episode; default: the true first pose, or the
+    default pose, plus ``init_noise``); ``speed``, ``init_noise`` and ``seed`` change those settings from
+    this episode on (``config`` holds them): a new ``speed`` or ``seed`` (a new ``random`` motion) rebuilds
+    the sequence's trajectory from its settings (not the renderers), so it needs a sequence the env built
+    itself. Other keys raise ``OptionError``.
 
     **info**: ``error`` (the measure), ``pixel_error`` (XOR count), ``iou``, ``frame``, ``renders_used``,
     ``renders_left``, ``steps_in_frame``, ``pose`` (float64, exact) and, for synthetic sequences,
@@ -108,6 +120,7 @@ class SilhouetteTrackingEnv(gym.Env):
         if ignored:
             raise OptionError(f"setting(s) {sorted(set(ignored))} would be ignored: the world comes with a sequence "
                               "object and the model with renderer=; set them on those instead")
+        self._own_sequence = not isinstance(sequence, TargetSequence)  # built from self.config: can be rebuilt
         if isinstance(sequence, TargetSequence):
             self.sequence = sequence
             self.world = sequence.renderer if isinstance(sequence, SyntheticSequence) else None
@@ -164,8 +177,13 @@ class SilhouetteTrackingEnv(gym.Env):
     # --- gymnasium API ------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        self.sequence.reseed(int(self.np_random.integers(2**31 - 1)))
         options = options or {}
+        unknown = sorted(set(options) - {*_EPISODE_OPTIONS, *_SETTING_OPTIONS}, key=str)
+        if unknown:
+            raise OptionError(f"unknown reset option(s) {unknown}; the options are: "
+                              f"{', '.join((*_EPISODE_OPTIONS, *_SETTING_OPTIONS))}")
+        self._change_settings({k: options[k] for k in _SETTING_OPTIONS if k in options})
+        self.sequence.reseed(int(self.np_random.integers(2**31 - 1)))
         if "initial_pose" in options:
             start = self.scene.pose_space.validate(options["initial_pose"])[0][0]
         else:
@@ -239,6 +257,23 @@ class SilhouetteTrackingEnv(gym.Env):
         self.renderer.close()
 
     # --- helpers ------------------------------------------------------------------------------------------
+    def _change_settings(self, changes: dict[str, Any]) -> None:
+        """Apply the reset options ``speed``, ``init_noise`` and ``seed`` (validated as run settings)."""
+        if not changes:
+            return
+        config = self.config.replace(**changes)
+        if config.speed != self.config.speed or config.seed != self.config.seed:
+            if not self._own_sequence or self.world is None:
+                raise OptionError("the reset options 'speed' and 'seed' rebuild the sequence from the env's settings; "
+                                  "this env was given a sequence object: make a new sequence instead")
+            # the sequence build_world made, at the new speed or seed, drawn by the same world renderer
+            self.sequence = make_sequence(config.sequence, self.world, frames=config.frames, fps=config.fps,
+                                          speed=config.speed, noise=config.noise, seed=config.seed,
+                                          start=config.start_s)
+            self.session.sequence = self.sequence
+        self.config = config
+        self.init_noise = config.init_noise
+
     def _observation(self) -> dict[str, np.ndarray]:
         obj, s = self.session.objective, self.session
         if self._target_image[0] is not obj.target:  # the target changes once per frame

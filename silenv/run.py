@@ -24,6 +24,8 @@ from silenv.exceptions import InputError, OptionError
 from silenv.glossary import config_doc
 from silenv.limits import FPS_RANGE, MAX_RENDERS_PER_FRAME, REALTIME_HZ_RANGE, SPEED_RANGE
 from silenv.loop import ConstantVelocity, FrameHook
+from silenv.policy_tracking import PREFIX as POLICY_PREFIX
+from silenv.policy_tracking import PolicyTracker, is_policy
 from silenv.rendering import Renderer, make_renderer, parse_resolution
 from silenv.scene import load_scene
 from silenv.sequences import TargetSequence, make_sequence, recording
@@ -84,6 +86,9 @@ class RunConfig:
             if isinstance(value, str) and ("/" in value or value.endswith((".json", ".xml", ".yaml", ".yml"))) \
                     and Path(value).is_file():
                 object.__setattr__(self, name, str(Path(value).resolve()))
+        policy = Path(self.optimizer[len(POLICY_PREFIX):]) if is_policy(self.optimizer) else None
+        if policy is not None and policy.is_dir():  # a policy's folder, stored absolute like the files above
+            object.__setattr__(self, "optimizer", f"{POLICY_PREFIX}{policy.resolve()}")
         source = recording(self.sequence)
         if source is not None and source[1] and Path(source[1]).is_file():  # stored absolute, like files above
             object.__setattr__(self, "sequence", f"{source[0]}:{Path(source[1]).resolve()}")
@@ -230,7 +235,7 @@ class Run:
     model: Renderer
     world: Renderer
     sequence: TargetSequence
-    tracker: Tracker
+    tracker: Tracker | PolicyTracker
 
     def track(self, progress: bool = False) -> TrackingResult:
         """Track the sequence; the result's settings hold the config, so ``summary.json`` can repeat it."""
@@ -247,9 +252,17 @@ def build(config: RunConfig | Mapping[str, Any] | None = None, hooks: Sequence[F
     from its ``summary.json`` runs without them.
     """
     config = _as_config(config).replace(**changes)
+    if is_policy(config.optimizer) and (config.preset or config.optimizer_options or config.hooks() or hooks):
+        raise OptionError("a trained policy (optimizer sb3:PATH) takes no preset, optimizer options, motion prior or "
+                          "hooks: it acts as it was trained")
     world, sequence = build_world(config)
     model = build_model(config)
-    tracker = Tracker(model, config.optimizer, renders_per_frame=config.renders_per_frame, error=config.error,
-                      realtime_hz=config.realtime_hz, seed=config.seed, preset=config.preset,
-                      hooks=[*config.hooks(), *hooks], **config.optimizer_options)
+    tracker: Tracker | PolicyTracker
+    if is_policy(config.optimizer):
+        tracker = PolicyTracker(model, config.optimizer, renders_per_frame=config.renders_per_frame,
+                                error=config.error, realtime_hz=config.realtime_hz, seed=config.seed)
+    else:
+        tracker = Tracker(model, config.optimizer, renders_per_frame=config.renders_per_frame, error=config.error,
+                          realtime_hz=config.realtime_hz, seed=config.seed, preset=config.preset,
+                          hooks=[*config.hooks(), *hooks], **config.optimizer_options)
     return Run(config, model, world, sequence, tracker)

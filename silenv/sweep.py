@@ -106,12 +106,17 @@ def _expand(value: Any, folder: Path, where: str) -> Any:
 
 
 def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
-    """Relative file paths (scene, cameras, a recording) taken from the sweep file's folder when they exist there."""
+    """Relative file paths (scene, cameras, a recording, a policy) taken from the sweep file's folder when they
+    exist there."""
     out = dict(settings)
     for name in ("scene", "cameras"):
         value = out.get(name)
         if isinstance(value, str) and not Path(value).is_absolute() and (folder / value).is_file():
             out[name] = str((folder / value).resolve())
+    optimizer = out.get("optimizer")
+    if isinstance(optimizer, str) and optimizer.startswith("sb3:") and not Path(optimizer[4:]).is_absolute() \
+            and (folder / optimizer[4:]).is_dir():
+        out["optimizer"] = f"sb3:{(folder / optimizer[4:]).resolve()}"
     sequence = out.get("sequence")
     if isinstance(sequence, str) and ":" in sequence:
         kind, _, path = sequence.partition(":")
@@ -125,6 +130,8 @@ def _label(value: Any) -> str:
         if "label" in value:
             return str(value["label"])
         return ", ".join(f"{k}={_label(v)}" for k, v in value.items())
+    if isinstance(value, str) and value.startswith("sb3:"):
+        return f"sb3:{Path(value[4:]).name}"  # a policy: its folder's name
     if isinstance(value, str) and (source := recording(value)) is not None:
         return f"{source[0]}:{Path(source[1]).stem}"  # a recording: its file's name says enough
     if isinstance(value, list):

@@ -44,8 +44,12 @@ _IGNORED = {"seed", "frames"}
 
 
 def _short(value: Any) -> str:
-    source = recording(str(value))
-    return f"{source[0]}:{Path(source[1]).stem}" if source else str(value)  # a recording: its file's name
+    """A setting as a label: a recording by its file's name, a policy (sb3:FOLDER) by its folder's."""
+    text = str(value)
+    if text.startswith("sb3:"):
+        return f"sb3:{Path(text[4:]).name}"
+    source = recording(text)
+    return f"{source[0]}:{Path(source[1]).stem}" if source else text
 
 
 def load_table(table: str | Path) -> pd.DataFrame:
@@ -74,7 +78,7 @@ def load_table(table: str | Path) -> pd.DataFrame:
 
 
 def _method(row: pd.Series, fields: list[str]) -> str:
-    parts = [str(row["config.optimizer"])]
+    parts = [_short(row["config.optimizer"])]
     preset = row.get("config.preset")
     if isinstance(preset, str) and preset not in ("", "null", "nan"):
         parts.append(f"({preset})")

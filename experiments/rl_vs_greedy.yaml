@@ -1,0 +1,21 @@
+# A policy trained with silenv train beside the search methods, at equal render budget, on random hand
+# motions it was not trained on (seeds 0-4; training drew its motions from other seeds):
+#   silenv train --algo ppo --scene hand --steps 40000 --image difference --out runs/train_ppo_hand \
+#     --env '{"cameras": 1, "resolution": "40x30", "frames": 20, "renders_per_frame": 50, "sequence": "random", "new_motion": true}'
+#   silenv compare experiments/rl_vs_greedy.yaml --out runs/rl_vs_greedy
+name: A trained policy vs the search methods, 50 renders per frame
+base:
+  scene: hand
+  cameras: 1
+  resolution: 40x30
+  sequence: random
+  frames: 20
+  renders_per_frame: 50
+  error: normalized
+grid:
+  optimizer:
+    - sb3:../runs/train_ppo_hand
+    - hierarchical-greedy
+    - coordinate-descent
+    - random-search
+seeds: 5

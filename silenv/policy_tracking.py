@@ -1,0 +1,123 @@
+"""A trained policy as an optimiser: ``--optimizer sb3:PATH`` in ``silenv track``, sweeps and ``build``.
+
+A search optimiser sees only errors (ask/tell); a policy sees the silhouettes and acts through the
+env's door. :class:`PolicyTracker` therefore tracks a sequence by playing one episode of the policy's
+own training env stack (:func:`silenv.wrappers.make_training_env` with its saved arguments) over the
+run's sequence and model renderer, under the run's render budget, and returns the same
+:class:`~silenv.tracker.TrackingResult` the Tracker does: the frame records come from the one budget
+clock both doors share, so the figures compare on equal terms.
+
+What is the run's and what is the policy's: the run gives the world (scene, cameras, resolution,
+sequence, noise), the model's renderer, the budget, the error measure and the seed; the policy keeps
+how it acts and what it sees (step size, image variant, downsampling, discrete moves). Its training
+curriculum, motion redraws and episode limit are left out. A run whose observations or actions differ
+in shape from the policy's (other cameras or resolution) is refused with both shapes named.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from silenv.exceptions import OptionError
+from silenv.rendering import Renderer
+from silenv.sequences import TargetSequence
+from silenv.session import initial_pose
+from silenv.tracker import TrackingResult
+
+__all__ = ["PolicyTracker", "PREFIX", "is_policy"]
+
+PREFIX = "sb3:"
+# training-env arguments that belong to the run (world, model, budget) or to training only
+_NOT_THE_POLICYS = ("cameras", "resolution", "frames", "fps", "speed", "noise", "world_shape", "backend",
+                    "backend_options", "model_shape", "sequence", "seed", "start_s", "renders_per_frame", "realtime_hz",
+                    "error", "init_noise", "curriculum", "promote_at", "window", "max_episode_steps", "new_motion")
+
+
+def is_policy(optimizer: str) -> bool:
+    """Whether an optimiser setting names a trained policy (``sb3:PATH``)."""
+    return isinstance(optimizer, str) and optimizer.startswith(PREFIX)
+
+
+class PolicyTracker:
+    """Tracks sequences with the policy saved in a folder by ``silenv train`` (see the module docstring)."""
+
+    def __init__(self, renderer: Renderer, optimizer: str, renders_per_frame: int = 150, error: str = "xor",
+                 realtime_hz: float | None = None, seed: int = 0):
+        from silenv.train import load_policy
+
+        path = optimizer[len(PREFIX):] if is_policy(optimizer) else optimizer
+        if not path:
+            raise OptionError("optimizer 'sb3:' names no policy; give sb3:FOLDER (a folder silenv train wrote)")
+        self.path = Path(path)
+        self.model, self.policy_settings = load_policy(self.path)
+        scene = self.policy_settings["env_kwargs"].get("scene", "hand")
+        if scene != renderer.scene.name:
+            raise OptionError(f"the policy in {self.path} was trained on the {scene!r} scene; this run tracks "
+                              f"{renderer.scene.name!r}")
+        self.renderer = renderer
+        self.name = f"{PREFIX}{self.path}"
+        self.renders_per_frame = int(renders_per_frame)
+        self.error = error
+        self.realtime_hz = realtime_hz
+        self.seed = int(seed)
+
+    def __repr__(self) -> str:
+        return f"PolicyTracker({self.name!r}, {self.policy_settings['algo']})"
+
+    def _env(self, sequence: TargetSequence) -> Any:
+        from silenv.train import _describe
+        from silenv.wrappers import make_training_env
+
+        kwargs = {k: v for k, v in self.policy_settings["env_kwargs"].items() if k not in _NOT_THE_POLICYS}
+        env = make_training_env(**kwargs, sequence=sequence, renderer=self.renderer,
+                                renders_per_frame=self.renders_per_frame, error=self.error,
+                                realtime_hz=self.realtime_hz, seed=self.seed)
+        if env.observation_space != self.model.observation_space or env.action_space != self.model.action_space:
+            raise OptionError(f"the policy in {self.path} was trained with {_describe(self.model)}; this run gives "
+                              f"{_describe(env)}: track with the cameras and resolution it was trained on")
+        return env
+
+    def run(self, sequence: TargetSequence, start: np.ndarray | None = None, init_noise: float = 0.0,
+            progress: bool = False) -> TrackingResult:
+        """Track every frame of ``sequence`` as one episode of the policy (deterministic actions).
+
+        The start pose is the Tracker's (:func:`~silenv.session.initial_pose` with the run's seed); Ctrl-C
+        keeps the frames done, as the Tracker does.
+        """
+        scene = self.renderer.scene
+        if start is None:
+            start = initial_pose(scene, sequence, np.random.default_rng(self.seed), init_noise)
+        env = self._env(sequence)
+        base = env.unwrapped
+        recurrent = self.policy_settings["algo"] == "recurrentppo"
+        bar = tqdm(total=sequence.n_frames, desc=f"tracking {sequence.name}", unit="frame", disable=not progress)
+        t0 = time.perf_counter()
+        interrupted = False
+        try:
+            obs, _ = env.reset(seed=self.seed, options={"initial_pose": start})
+            state: Any = None
+            first, done = True, False
+            while not done:
+                action, state = self.model.predict(obs, state=state, deterministic=True,
+                                                   episode_start=np.array([first]) if recurrent else None)
+                obs, _, terminated, truncated, _ = env.step(action)
+                first, done = False, terminated or truncated
+                bar.update(len(base.session.records) - bar.n)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            bar.close()
+        records = list(base.session.records)
+        env.close()
+        settings: dict[str, Any] = {
+            "scene": scene.name, "sequence": sequence.name, "optimizer": self.name, "optimizer_options": {},
+            "preset": None, "renders_per_frame": self.renders_per_frame, "realtime_hz": self.realtime_hz,
+            "backend": self.renderer.name, "resolution": [self.renderer.width, self.renderer.height],
+            "cameras": self.renderer.rig.names, "error": str(self.error), "seed": self.seed, "hooks": [],
+        }
+        return TrackingResult(scene, sequence, records, settings, time.perf_counter() - t0, interrupted)

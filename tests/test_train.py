@@ -1,0 +1,246 @@
+"""Training, saving, reloading and evaluating SB3 agents (silenv.train), and the features extractor.
+
+The trainings are tiny (a few hundred steps on 1 camera at 40x30, 3 frames of 10 renders): they check the
+plumbing, not that anything is learnt.
+"""
+
+import argparse
+import csv
+import importlib.util
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+from gymnasium import spaces
+
+import silenv.train
+from silenv.exceptions import InputError, OptionError, OutputError, SilenvError
+from silenv.features import SilhouetteExtractor
+from silenv.train import add_train_parser, evaluate, load_policy, train
+from silenv.wrappers import make_training_env
+
+ENV = {"cameras": 1, "resolution": "40x30", "frames": 3, "renders_per_frame": 10}
+PPO = {"n_steps": 64, "batch_size": 32}
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ppo") / "policy"
+    return train(out, "ppo", steps=256, env_kwargs=ENV, seed=3, progress=False, eval_episodes=2, algo_kwargs=PPO)
+
+
+def _images(shape, n=2):
+    return spaces.Box(0, 255, (n, *shape), dtype=np.uint8)
+
+
+@pytest.mark.parametrize("width, height", [(80, 60), (40, 30), (20, 15), (8, 8)])
+def test_extractor_gives_features_dim_on_small_images(width, height):
+    space = spaces.Dict({"target": _images((height, width)), "model": _images((height, width)),
+                         "pose": spaces.Box(-1, 1, (21,), dtype=np.float32),
+                         "budget_left": spaces.Box(0, 1, (1,), dtype=np.float32)})
+    extractor = SilhouetteExtractor(space, features_dim=64)
+    batch = {k: torch.as_tensor(np.stack([s.sample() for _ in range(3)])).float() for k, s in space.spaces.items()}
+    assert extractor(batch).shape == (3, 64) and extractor.features_dim == 64
+    assert extractor.image_keys == ["model", "target"] and extractor.vector_keys == ["budget_left", "pose"]
+
+
+def test_extractor_reads_whatever_image_keys_there_are():
+    space = spaces.Dict({"difference": _images((15, 20), n=3), "pose": spaces.Box(-1, 1, (28,), dtype=np.float32)})
+    extractor = SilhouetteExtractor(space)
+    batch = {"difference": torch.zeros(2, 3, 15, 20), "pose": torch.zeros(2, 28)}
+    assert extractor(batch).shape == (2, 256) and extractor.image_keys == ["difference"]
+    with pytest.raises(OptionError, match="Dict observations"):
+        SilhouetteExtractor(_images((15, 20)))
+
+
+def test_ppo_training_writes_model_settings_curve_and_evaluation(ppo_run):
+    out = ppo_run.out
+    for name in ("model.zip", "policy.json", "learning_curve.csv", "learning_curve.png", "evaluation.json"):
+        assert (out / name).is_file(), name
+    assert (out / "monitor" / "0.monitor.csv").is_file()
+    assert not [p for p in out.iterdir() if ".tmp-" in p.name]
+    if importlib.util.find_spec("tensorboard"):
+        assert any((out / "tb").rglob("events.out.tfevents.*"))
+
+    settings = json.loads((out / "policy.json").read_text())
+    assert settings == json.loads(json.dumps(ppo_run.settings))
+    assert settings["algo"] == "ppo" and settings["seed"] == 3 and settings["steps"] == 256
+    assert settings["timesteps"] == 256 and settings["algo_kwargs"] == PPO
+    assert settings["env_kwargs"] == {"scene": "hand", "max_steps": 3.0, "image": "full", "downsample": 1,
+                                      "discrete": False, "curriculum": None, "promote_at": 0.0, "window": 10,
+                                      "max_episode_steps": None, "new_motion": False, **ENV, "seed": 3}
+    assert settings["run_settings"]["resolution"] == "40x30" and settings["run_settings"]["seed"] == 3
+    assert settings["versions"]["silenv"] == silenv.__version__
+    assert settings["steps_per_second"] > 0
+
+    curve = pd.read_csv(out / "learning_curve.csv")
+    assert list(curve.columns) == ["timesteps", "episode_return", "episode_return_mean", "episode_length"]
+    assert len(curve) == settings["episodes"] > 0
+    assert curve["timesteps"].is_monotonic_increasing and curve["timesteps"].iloc[-1] <= 256
+    assert cv2.imread(str(out / "learning_curve.png")) is not None
+
+    evaluation = json.loads((out / "evaluation.json").read_text())
+    assert evaluation["seeds"] == [1003, 1004] and len(evaluation["per_episode"]["policy"]) == 2
+    for who in ("policy", "wait"):
+        figures = evaluation[who]
+        assert 0 <= figures["mean_iou"] <= 1 and figures["mean_frames"] == 3
+        assert figures["mean_dof_error_deg"] >= 0 and figures["mean_renders_per_frame"] <= 10
+        assert len(figures["dof_error"]) == 21 and "index_flex1" in figures["dof_error"]
+    assert evaluation["wait"]["mean_return"] == 0.0  # waiting never moves the model: no reward
+    assert evaluation["wait"]["mean_renders_per_frame"] < 1  # the start pose's render only
+
+
+def test_load_policy_predicts_as_the_trained_model(ppo_run):
+    model, settings = load_policy(ppo_run.out)
+    assert settings == json.loads((ppo_run.out / "policy.json").read_text())
+    obs, _ = make_training_env(**settings["env_kwargs"]).reset(seed=11)
+    before, _ = ppo_run.model.predict(obs, deterministic=True)
+    after, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(before, after)
+
+
+def test_evaluate_on_other_sequences_and_refuses_another_observation(ppo_run):
+    result = evaluate(ppo_run.out, episodes=1, seed=2000, sequence="flexion")
+    assert result["seeds"] == [2000] and result["env_kwargs"]["sequence"] == "flexion"
+    assert result["policy"]["mean_frames"] == 3 and "mean_iou" in result["wait"]
+    with pytest.raises(InputError, match="keep cameras, resolution"):
+        evaluate(ppo_run.out, episodes=1, resolution="20x15")
+
+
+def test_dqn_trains_on_discrete_actions(tmp_path):
+    result = train(tmp_path / "dqn", "dqn", steps=300, env_kwargs=ENV, progress=False, eval_episodes=1,
+                   algo_kwargs={"learning_starts": 64, "batch_size": 32})
+    assert result.settings["env_kwargs"]["discrete"] is True
+    assert isinstance(result.model.action_space, spaces.Discrete) and result.model.action_space.n == 2 * 21 + 1
+    assert result.model.replay_buffer.buffer_size == 300  # sized to the training, not a million images
+    assert result.evaluation is not None and result.evaluation["wait"]["mean_return"] == 0.0
+
+
+def test_two_envs_train_in_worker_processes(tmp_path):
+    result = train(tmp_path / "two", "ppo", steps=256, env_kwargs=ENV, n_envs=2, progress=False, eval_episodes=0,
+                   algo_kwargs=PPO)
+    assert result.settings["n_envs"] == 2 and result.settings["timesteps"] == 256
+    assert sorted(p.name for p in (tmp_path / "two" / "monitor").iterdir()) == ["0.monitor.csv", "1.monitor.csv"]
+    assert result.evaluation is None and not (tmp_path / "two" / "evaluation.json").exists()
+
+
+def test_bad_input_is_refused_before_training(ppo_run, tmp_path):
+    out = tmp_path / "new"
+    cases = [
+        ({"algo": "ddpg"}, OptionError, "unknown algorithm 'ddpg'; choose from ppo"),
+        ({"steps": 0}, OptionError, "steps must be a whole number of at least 1"),
+        ({"n_envs": 0}, OptionError, "n_envs must be"),
+        ({"algo": "sac", "env_kwargs": {**ENV, "discrete": True}}, OptionError, "sac needs continuous actions"),
+        ({"algo": "dqn", "env_kwargs": {**ENV, "discrete": False}}, OptionError, "dqn needs discrete actions"),
+        ({"env_kwargs": {**ENV, "seed": 4}}, OptionError, "give the seed to train"),
+        ({"env_kwargs": {**ENV, "cameras": 0}}, SilenvError, "asked for 0 cameras"),
+        ({"env_kwargs": {**ENV, "image": "edges"}}, OptionError, "image must be one of"),
+        ({"algo_kwargs": {"policy": "CnnPolicy"}}, OptionError, "'policy' is set by silenv train"),
+    ]
+    for kwargs, error, message in cases:
+        with pytest.raises(error, match=message):
+            train(out, **{"steps": 64, "env_kwargs": ENV, "progress": False, **kwargs})
+    assert not out.exists()  # nothing written for a refused training
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(OutputError, match="is a file, not a folder"):
+        train(tmp_path / "file", steps=64, env_kwargs=ENV, progress=False)
+    with pytest.raises(OutputError, match="already holds a policy .*model.zip.*overwrite"):
+        train(ppo_run.out, steps=64, env_kwargs=ENV, progress=False)
+    assert (ppo_run.out / "model.zip").is_file() and (ppo_run.out / "policy.json").is_file()
+    with pytest.raises(OptionError, match="not accepted by PPO.*no_such_option"):
+        train(out, steps=64, env_kwargs=ENV, progress=False, algo_kwargs={"no_such_option": 1})
+    assert all(issubclass(e, SilenvError) for _, e, _ in cases)
+
+
+def test_overwrite_replaces_the_previous_training(ppo_run, tmp_path):
+    out = tmp_path / "again"
+    shutil.copytree(ppo_run.out, out)
+    (out / "notes.txt").write_text("mine")
+    result = train(out, "a2c", steps=32, env_kwargs=ENV, progress=False, eval_episodes=0, overwrite=True,
+                   algo_kwargs={"n_steps": 16})
+    assert result.settings["algo"] == "a2c" and not (out / "evaluation.json").exists()
+    assert (out / "notes.txt").read_text() == "mine"  # only the training's own files are replaced
+
+
+def test_load_policy_refuses_folders_without_a_known_policy(ppo_run, tmp_path):
+    with pytest.raises(InputError, match="holds no policy"):
+        load_policy(tmp_path)
+    with pytest.raises(InputError, match="not a folder"):
+        load_policy(tmp_path / "missing")
+    copy = tmp_path / "copy"
+    shutil.copytree(ppo_run.out, copy)
+    settings = json.loads((copy / "policy.json").read_text())
+    (copy / "policy.json").write_text(json.dumps({**settings, "algo": "ddpg"}))
+    with pytest.raises(InputError, match="unknown algorithm 'ddpg'"):
+        load_policy(copy)
+    (copy / "policy.json").write_text("{not json")
+    with pytest.raises(InputError, match="cannot read"):
+        load_policy(copy)
+
+
+def test_sb3_contrib_algorithms_say_how_to_install_it(monkeypatch):
+    real = importlib.util.find_spec
+    monkeypatch.setattr(silenv.train.importlib.util, "find_spec",
+                        lambda name, *a: None if name == "sb3_contrib" else real(name, *a))
+    for algo in ("recurrentppo", "tqc"):
+        with pytest.raises(OptionError, match="pip install sb3-contrib"):
+            train("unused", algo, steps=64)
+
+
+def test_command_line_trains_and_prints_the_evaluation(tmp_path, capsys):
+    parser = argparse.ArgumentParser(prog="silenv")
+    assert "(default: ppo)" in add_train_parser(parser.add_subparsers(dest="command", required=True)).format_help()
+    out = tmp_path / "cli"
+    args = parser.parse_args(["train", "--steps", "64", "--out", str(out), "--seed", "1", "--env", json.dumps(ENV),
+                              "--options", json.dumps(PPO), "--eval-episodes", "1", "--quiet"])
+    assert args.func(args) == 0
+    printed = capsys.readouterr().out
+    assert f"{out / 'model.zip'}" in printed and "mean_iou" in printed and "wait" in printed
+    assert json.loads((out / "policy.json").read_text())["seed"] == 1
+    args = parser.parse_args(["train", "--out", str(tmp_path / "x"), "--env", '{"scene": "body"}'])
+    with pytest.raises(OptionError, match="give 'scene' with --scene"):
+        args.func(args)
+    with pytest.raises(SystemExit):
+        parser.parse_args(["train", "--out", str(tmp_path / "x"), "--env", "[1]"])
+
+
+def test_a_trained_policy_tracks_through_silenv_track_as_an_optimizer(ppo_run, tmp_path, capsys):
+    from silenv.cli import main
+
+    out = tmp_path / "run"
+    assert main(["track", "--optimizer", f"sb3:{ppo_run.out}", "--cameras", "1", "--resolution", "40x30",
+                 "--sequence", "flexion", "--frames", "4", "--budget", "10", "--no-video", "--quiet",
+                 "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames"] == 4 and summary["optimizer"] == f"sb3:{ppo_run.out}"
+    assert summary["config"]["optimizer"] == f"sb3:{ppo_run.out.resolve()}"
+    assert 0 < summary["mean_renders_used"] <= 10 and 0 <= summary["mean_iou"] <= 1
+    assert "mean_dof_error_deg" in summary
+
+
+def test_a_policy_is_refused_where_its_observations_would_not_fit(ppo_run):
+    from silenv.run import RunConfig, build
+
+    with pytest.raises(OptionError, match="was trained with observations .* track with the cameras and resolution"):
+        build(RunConfig(optimizer=f"sb3:{ppo_run.out}", cameras=2, resolution="40x30", frames=2)).track()
+    with pytest.raises(OptionError, match="trained on the 'hand' scene"):
+        build(RunConfig(optimizer=f"sb3:{ppo_run.out}", scene="body", sequence="walk", cameras=1, resolution="40x30",
+                        frames=2))
+    with pytest.raises(OptionError, match="takes no preset"):
+        build(RunConfig(optimizer=f"sb3:{ppo_run.out}", preset="paper", cameras=1, resolution="40x30", frames=2))
+    with pytest.raises(InputError, match="holds no policy"):
+        build(RunConfig(optimizer=f"sb3:{ppo_run.out.parent}", cameras=1, resolution="40x30", frames=2))
+
+
+def test_a_policy_runs_in_a_sweep_beside_the_search_methods(ppo_run, tmp_path):
+    from silenv.sweep import run_sweep, sweep_from_dict
+
+    sweep = sweep_from_dict({"base": {**ENV, "frames": 3, "sequence": "flexion"},
+                             "grid": {"optimizer": [f"sb3:{ppo_run.out}", "random-search"]}})
+    table = list(csv.DictReader(run_sweep(sweep, tmp_path / "s", workers=1, progress=False).open()))
+    assert [r["status"] for r in table] == ["done", "done"]
+    assert table[0]["axis.optimizer"].startswith("sb3:")
