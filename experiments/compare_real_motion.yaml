@@ -1,7 +1,7 @@
 # The six optimisers (and nevergrad's NGOpt) on real motion: a Leap Motion grab (hand) and a CMU capture
 # (body), at two budgets, three seeds, each run starting 2 steps per DOF off the true first pose.
 #   silenv compare experiments/compare_real_motion.yaml --out runs/compare_real_motion
-# About 6 minutes on 2 cores. $SILENV_DATA defaults to the shared data folder beside the repository.
+# About 2.5 minutes on 2 cores. $SILENV_DATA defaults to the shared data folder beside the repository.
 name: Optimisers on real motion
 base:
   resolution: 80x60

@@ -20,7 +20,7 @@ import numpy as np
 
 import optimizers
 from silenv import glossary
-from silenv.exceptions import InputError, OptionError, SilenvError, UsageError
+from silenv.exceptions import InputError, OptionError, OutputError, SilenvError, UsageError
 from silenv.measures import available_errors
 from silenv.output import check_output_file, prepare_run_folder, write_text_atomic
 from silenv.pose_space import PoseSpace
@@ -121,15 +121,23 @@ def _cmd_outputs(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from silenv.sweep import load_sweep, run_sweep
+    from silenv.sweep import check_workers, load_sweep, read_results, results_table, run_sweep
     from silenv.sweep_report import plot_sweep
 
+    check_workers(args.workers)
     sweep = load_sweep(args.config)  # every run checked before any starts
     out = Path(args.out) if args.out else Path("runs") / "compare" / Path(args.config).stem
-    print(f"{sweep.name}: {len(sweep.runs)} runs ({' x '.join(sweep.axes)}) into {out}")
-    table = run_sweep(sweep, out, workers=args.workers, ray=args.ray, progress=not args.quiet)
+    runs = len(sweep.runs)
+    print(f"{sweep.name}: {runs} run{'s' * (runs != 1)} ({' x '.join(sweep.axes)}) into {out}")
+    table = run_sweep(sweep, out, workers=args.workers, ray=args.ray, progress=not args.quiet,
+                      retry_failed=args.retry_failed)
     print(f"wrote {table}")
-    if not args.no_plots:
+    rows = results_table(sweep, read_results(out))
+    failed = [r for r in rows if r["status"] == "failed"]
+    if failed:
+        print(f"silenv compare: {len(failed)} of {len(rows)} runs failed (status and message in results.csv; "
+              f"--retry-failed runs them again); the first: {failed[0]['message']}", file=sys.stderr)
+    if not args.no_plots and len(failed) < len(rows):
         written = plot_sweep(table, title=sweep.name)
         print(f"wrote {written['markdown']}; open {written['html']} in a browser")
     return 0
@@ -137,6 +145,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 def _cmd_plot(args: argparse.Namespace) -> int:
     from silenv.sweep_report import plot_sweep
+
+    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
+        raise OutputError(f"--out {args.out} is a file; give a folder for the plots and report")
 
     written = plot_sweep(args.table, args.out)
     print("wrote " + ", ".join(str(p) for p in written.values()))
@@ -176,6 +187,16 @@ def _magnification(text: str) -> int:
 
 def _noise_arg(text: str) -> str | dict:
     return _json_object(text) if text.lstrip().startswith("{") else text
+
+
+def _frames_arg(text: str) -> int | None:
+    """A frame count, or ``all``: the motion's own length (a recording to its end)."""
+    if text == "all":
+        return None
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number of frames or 'all', got {text!r}") from None
 
 
 def _optimizer_arg(text: str) -> str:
@@ -233,7 +254,7 @@ _TRACK_FLAGS: dict[str, tuple[str, Any, list[str] | None]] = {
     "--backend": ("backend", str, ["auto", *available_backends()]),
     "--backend-options": ("backend_options", _json_object, None),
     "--sequence": ("sequence", str, None),
-    "--frames": ("frames", int, None),
+    "--frames": ("frames", _frames_arg, None),
     "--fps": ("fps", float, None),
     "--speed": ("speed", float, None),
     "--start": ("start_s", float, None),
@@ -263,6 +284,8 @@ def track_config(args: argparse.Namespace) -> RunConfig:
         raise OptionError("give one of --sequence, --bvh and --leap: each says what motion to track")
     for kind in recordings:
         given["sequence"] = f"{kind}:{getattr(args, kind)}"
+        if "scene" not in given and not args.config:  # the scene the recording's kind is made for
+            given["scene"] = {"bvh": "body", "leap": "hand"}[kind]
     try:
         return base.replace(**given)
     except OptionError as exc:
@@ -428,6 +451,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="parallel runs on this machine (default: one per core)")
     p.add_argument("--ray", metavar="ADDRESS", default=None,
                    help="run on Ray instead: auto (a running cluster), an address, or local (start one here)")
+    p.add_argument("--retry-failed", action="store_true", help="run again the runs recorded as failed")
     p.add_argument("--no-plots", action="store_true", help="only the table, no plots or report")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_compare)

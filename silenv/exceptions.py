@@ -12,7 +12,7 @@ This module imports nothing of silenv, so any part of the project (the optimiser
 from __future__ import annotations
 
 __all__ = ["SilenvError", "SceneError", "CalibrationError", "PoseError", "OptionError", "InputError",
-           "OutputError", "RendererError", "UsageError", "BudgetExhausted"]
+           "OutputError", "RendererError", "UsageError", "BudgetExhausted", "WorkerError", "SilenvWarning"]
 
 
 class SilenvError(Exception):
@@ -54,3 +54,11 @@ class UsageError(SilenvError, RuntimeError):
 
 class BudgetExhausted(UsageError):
     """More renders were asked for than the frame's budget has left."""
+
+
+class WorkerError(SilenvError, RuntimeError):
+    """A worker process of a sweep died (killed, out of memory): the finished runs are kept."""
+
+
+class SilenvWarning(UserWarning):
+    """Something the user should know that does not stop the work (values clipped to bounds, costs)."""

@@ -69,7 +69,8 @@ CONFIG_FIELDS: tuple[Entry, ...] = (
     Entry("backend_options", "", "options of the renderer backend, e.g. {\"threads\": 1}"),
     Entry("sequence", "", "a scripted motion of the scene, 'random', 'static', or a recording of real motion: "
                           "bvh:FILE (body motion capture) or leap:FILE (a Leap Motion hand recording)"),
-    Entry("frames", "frames", "frames to track (null: the motion's own length)"),
+    Entry("frames", "frames", "frames to track (null, or `--frames all`: the motion's own length, a recording "
+                              "to its end)"),
     Entry("fps", "Hz", "frame rate of the sequence"),
     Entry("speed", "factor", "motion speed factor"),
     Entry("start_s", "s", "where in the motion (the recording) the sequence begins"),

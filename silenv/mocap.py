@@ -116,7 +116,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from silenv.exceptions import InputError, OptionError, SceneError
+from silenv.exceptions import InputError, OptionError, SceneError, SilenvWarning
 from silenv.pose_space import PoseSpace
 
 if TYPE_CHECKING:
@@ -147,7 +147,7 @@ class MotionTrajectory:
         if np.any(clipped > 0):
             listed = ", ".join(f"{space.names[i]} {clipped[i]:.1%}" for i in np.flatnonzero(clipped))
             warnings.warn(f"{source}: values beyond the scene's bounds were clipped in this share of frames: "
-                          f"{listed} (MotionTrajectory.clipped holds the fractions)", stacklevel=3)
+                          f"{listed} (MotionTrajectory.clipped holds the fractions)", SilenvWarning, stacklevel=3)
         return cls(poses=space.clip(poses), fps=float(fps), source=source, clipped=clipped)
 
 
@@ -356,7 +356,7 @@ def _parse_motion(source: str, lines: Sequence[str], motion_at: int, n_channels:
     if len(data) > n_frames:
         warnings.warn(f"{source}: 'Frames: {n_frames}' (line {frames_line}) but {len(data)} lines of frame data "
                       f"follow; reading the first {n_frames} and ignoring the rest, from line {data[n_frames][0]}",
-                      stacklevel=3)
+                      SilenvWarning, stacklevel=3)
         data = data[:n_frames]
     for number, words in data:
         if len(words) != n_channels:

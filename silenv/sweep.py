@@ -22,8 +22,9 @@ run ends: the record a sweep resumes from), ``results.csv`` (the table: one row 
 grid, every axis label, setting and headline metric), ``runs/<run_id>/`` (each run's ``metrics.csv``,
 ``summary.json`` and ``report.html``) and ``sweep.json`` (the expanded grid). Run again into the same
 folder, a sweep runs only what is missing: a run killed mid-way is lost and run again, a finished one
-is never repeated. A run whose settings cannot work (an optimiser refusing its budget) is recorded with
-``status`` ``failed`` and its message, and not retried.
+is never repeated. A run that fails (an optimiser refusing its budget, an error in a library) is recorded
+with ``status`` ``failed`` and its message, and the sweep goes on; ``retry_failed`` (``--retry-failed``)
+runs the failed ones again. One sweep at a time writes into a folder.
 
 Runs execute on a local process pool (``workers``; each worker makes its own renderers, and numba's
 threads are shared out between workers) or on Ray (``ray="auto"`` for a running cluster, an address,
@@ -34,22 +35,29 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import csv
+import fcntl
 import hashlib
 import itertools
 import json
 import multiprocessing
 import os
 import re
+import socket
 import time
+import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from tqdm.auto import tqdm
 
 from silenv.data import data_root
-from silenv.exceptions import InputError, OptionError, SilenvError
+from silenv.exceptions import InputError, OptionError, OutputError, SilenvError, SilenvWarning, WorkerError
+from silenv.limits import check_memory
 from silenv.output import atomic_path, write_text_atomic
 from silenv.run import RunConfig
 from silenv.sequences import recording
@@ -66,6 +74,8 @@ TABLE_METRICS = (
     "mean_renders_used", "frames", "frames_per_second", "wall_seconds",
 )
 _SWEEP_KEYS = {"name", "base", "grid", "seeds"}
+MAX_RUNS = 10_000  # a larger grid is almost surely a mistake (a sweep of 10,000 runs takes hours here)
+_WORKER_BYTES = 400 * 2**20  # a worker process's memory: Python, numba, torch-free silenv, one run
 _VAR = re.compile(r"\$(\w+|\{\w+\})")
 
 
@@ -106,22 +116,21 @@ def _expand(value: Any, folder: Path, where: str) -> Any:
 
 
 def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
-    """Relative file paths (scene, cameras, a recording, a policy) taken from the sweep file's folder when they
-    exist there."""
+    """Relative paths taken from the sweep file's folder: a recording's and a policy's always, a scene's and
+    cameras' file when it exists there (else they are names)."""
     out = dict(settings)
     for name in ("scene", "cameras"):
         value = out.get(name)
         if isinstance(value, str) and not Path(value).is_absolute() and (folder / value).is_file():
             out[name] = str((folder / value).resolve())
     optimizer = out.get("optimizer")
-    if isinstance(optimizer, str) and optimizer.startswith("sb3:") and not Path(optimizer[4:]).is_absolute() \
-            and (folder / optimizer[4:]).is_dir():
+    if isinstance(optimizer, str) and optimizer.startswith("sb3:") and optimizer[4:] \
+            and not Path(optimizer[4:]).is_absolute():
         out["optimizer"] = f"sb3:{(folder / optimizer[4:]).resolve()}"
     sequence = out.get("sequence")
-    if isinstance(sequence, str) and ":" in sequence:
-        kind, _, path = sequence.partition(":")
-        if path and not Path(path).is_absolute() and (folder / path).is_file():
-            out["sequence"] = f"{kind}:{(folder / path).resolve()}"
+    source = recording(sequence) if isinstance(sequence, str) else None
+    if source is not None and source[1] and not Path(source[1]).is_absolute():
+        out["sequence"] = f"{source[0]}:{(folder / source[1]).resolve()}"
     return out
 
 
@@ -145,12 +154,24 @@ def run_id(config: RunConfig) -> str:
 
 
 def load_sweep(path: str | Path) -> Sweep:
-    """Read and expand a sweep file; every run's settings are checked here, before any run starts."""
+    """Read and expand a sweep file. Checked here, before any run starts: every run's settings, its
+    optimiser and options, and that the recordings and policies it reads exist; what only running can tell
+    (an optimiser refusing a budget) makes that run ``failed``."""
     import yaml
+
+    class Loader(yaml.SafeLoader):
+        """YAML that refuses a key given twice in one mapping (YAML itself keeps the last silently)."""
+
+        def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+            keys = [self.construct_object(k, deep=deep) for k, _ in node.value]
+            twice = sorted({str(k) for k in keys if keys.count(k) > 1})
+            if twice:
+                raise yaml.constructor.ConstructorError(None, None, f"key(s) {twice} given twice", node.start_mark)
+            return super().construct_mapping(node, deep=deep)
 
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.load(path.read_text(), Loader=Loader)  # noqa: S506  a SafeLoader
     except OSError as exc:
         raise InputError(f"cannot read the sweep file {path}: {exc.strerror or exc}") from None
     except yaml.YAMLError as exc:
@@ -184,6 +205,9 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
             raise InputError(f"{where}: axis {axis!r} is not a run setting, so each of its values must be a group of "
                              f"settings such as {{scene: hand, sequence: flexion}}; the settings are: "
                              f"{', '.join(sorted(fields))}")
+    count = len(seed_list) * int(np.prod([len(v) for v in grid.values()]))
+    if count > MAX_RUNS:
+        raise InputError(f"{where}: the grid makes {count:,} runs, more than {MAX_RUNS:,}; sweep fewer values at once")
     axes = [*grid, "seed"]
     runs: list[RunSpec] = []
     seen: set[str] = set()
@@ -205,7 +229,34 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
             raise InputError(f"{where}: two values of the grid give the same run {labels}; remove the repetition")
         seen.add(rid)
         runs.append(RunSpec(rid, labels, config))
+    _check_runs(runs, where)
     return Sweep(str(data.get("name") or where), axes, runs)
+
+
+def _check_runs(runs: list[RunSpec], where: str) -> None:
+    """What can be checked of the runs without running them: optimisers and their options, and that the
+    files they read exist."""
+    import optimizers
+    from silenv.policy_tracking import is_policy
+
+    checked: set[str] = set()
+    for spec in runs:
+        config = spec.config
+        if is_policy(config.optimizer):
+            key = config.optimizer
+            if key not in checked and not (Path(key[4:]) / "policy.json").is_file():
+                raise InputError(f"{where}: the run {spec.labels}: {key[4:]} holds no trained policy (policy.json)")
+        else:
+            key = json.dumps([config.optimizer, config.preset, config.optimizer_options], sort_keys=True)
+            if key not in checked:
+                try:
+                    optimizers.make(config.optimizer, config.preset, **config.optimizer_options).close()
+                except SilenvError as exc:
+                    raise OptionError(f"{where}: the run {spec.labels}: {exc}") from None
+        checked.add(key)
+        source = recording(config.sequence)
+        if source is not None and not Path(source[1]).is_file():
+            raise InputError(f"{where}: the run {spec.labels}: the recording {source[1] or '(none)'} is not a file")
 
 
 # --- one run ------------------------------------------------------------------------------------------
@@ -222,9 +273,12 @@ def run_one(spec: dict[str, Any], folder: str) -> dict[str, Any]:
     try:
         run = build(RunConfig.from_dict(spec["config"]))
         result = run.track()
-    except SilenvError as exc:
-        row.update(status="failed", message=str(exc), seconds=time.perf_counter() - t0)
+    except Exception as exc:  # noqa: BLE001  one run's failure (a user's setting, a library's bug) is its row
+        message = str(exc) if isinstance(exc, SilenvError) else f"{type(exc).__name__}: {exc}"
+        row.update(status="failed", message=message, seconds=time.perf_counter() - t0)
         return row
+    if result.interrupted:  # Ctrl-C or SIGTERM: the run is not finished and is not recorded
+        raise KeyboardInterrupt
     write_report(result, run.model, Path(folder) / "runs" / spec["run_id"], video=False, plot=False)
     summary = result.summary()
     row.update(status="done", message="", seconds=time.perf_counter() - t0,
@@ -234,9 +288,11 @@ def run_one(spec: dict[str, Any], folder: str) -> dict[str, Any]:
 
 
 def _worker_init(threads: int) -> None:
-    """A pool worker: numba's threads shared out between the workers (read when numba is first imported)."""
+    """A pool worker: numba's threads shared out between the workers (read when numba is first imported);
+    a warning (values clipped to bounds) shown once per worker, not once per run."""
     os.environ["NUMBA_NUM_THREADS"] = str(threads)
     os.environ.setdefault("MUJOCO_GL", "egl")
+    warnings.simplefilter("once", SilenvWarning)
 
 
 # --- the record --------------------------------------------------------------------------------------
@@ -253,8 +309,8 @@ def read_results(folder: str | Path) -> list[dict[str, Any]]:
         try:
             rows.append(json.loads(line))
         except json.JSONDecodeError:
-            raise InputError(f"{path}, line {number}, is damaged (not only a last line cut short); move the file "
-                             "away to run the sweep again from the start") from None
+            raise InputError(f"{path}, line {number}, is damaged (not only a last line cut short); delete that line "
+                             "(its run will run again) and start the sweep again") from None
     if cut:
         with path.open("r+b") as fh:
             fh.truncate(len(raw) - len(cut))
@@ -306,14 +362,17 @@ def _local(tasks: list[dict[str, Any]], folder: str, workers: int) -> Iterator[d
         return
     threads = max(1, (os.cpu_count() or 1) // workers)
     ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no EGL or OpenMP state inherited
-    with cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=(threads,)) as pool:
-        futures = [pool.submit(run_one, task, folder) for task in tasks]
-        try:
-            for future in cf.as_completed(futures):
+    pool = cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=(threads,))
+    futures = [pool.submit(run_one, task, folder) for task in tasks]
+    try:
+        for future in cf.as_completed(futures):
+            try:
                 yield future.result()
-        finally:
-            for future in futures:
-                future.cancel()
+            except BrokenProcessPool:
+                raise WorkerError("a worker process died (killed, or out of memory: try fewer --workers); the "
+                                  "finished runs are kept, run the sweep again to go on") from None
+    finally:  # stopped (Ctrl-C, SIGTERM, an error): no queued run starts, the running ones are dropped
+        pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _on_ray(tasks: list[dict[str, Any]], folder: str, address: str) -> Iterator[dict[str, Any]]:
@@ -322,8 +381,14 @@ def _on_ray(tasks: list[dict[str, Any]], folder: str, address: str) -> Iterator[
     except ImportError:
         raise OptionError("--ray needs Ray: pip install 'silenv[distributed]'") from None
     if not ray.is_initialized():
-        ray.init(address=None if address == "local" else address, include_dashboard=False,
-                 log_to_driver=False, runtime_env={"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})
+        if address not in ("local", "auto"):
+            _check_reachable(address)
+        try:
+            ray.init(address=None if address == "local" else address, include_dashboard=False, log_to_driver=False,
+                     runtime_env={"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})
+        except ConnectionError as exc:
+            raise OptionError(f"--ray {address}: no Ray cluster to connect to ({exc}); start one (ray start --head) "
+                              "or use --ray local") from None
     remote = ray.remote(num_cpus=1)(run_one)
     pending = [remote.remote(task, folder) for task in tasks]
     while pending:
@@ -331,38 +396,91 @@ def _on_ray(tasks: list[dict[str, Any]], folder: str, address: str) -> Iterator[
         yield ray.get(done[0])
 
 
+def _check_reachable(address: str) -> None:
+    """Refuse a Ray address nothing listens at, rather than let Ray retry it for ever."""
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise OptionError(f"--ray {address!r}: give auto, local or HOST:PORT of a Ray cluster's head")
+    try:
+        socket.create_connection((host, int(port)), timeout=5).close()
+    except OSError as exc:
+        raise OptionError(f"--ray {address}: nothing answers there ({exc.strerror or exc}); is the cluster's head "
+                          "running (ray start --head)?") from None
+
+
+def check_workers(workers: int | None) -> int:
+    """The pool size: ``workers``, or one per core; refused when not a whole number, or beyond memory."""
+    if workers is None:
+        return os.cpu_count() or 1
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise OptionError(f"--workers (workers) must be a whole number of at least 1, got {workers!r}")
+    check_memory(f"{workers} worker processes", workers * _WORKER_BYTES, "use fewer --workers")
+    return workers
+
+
+@contextmanager
+def _sweep_folder(folder: Path) -> Iterator[None]:
+    """The sweep's folder, created, and held by this sweep alone while it runs."""
+    if folder.exists() and not folder.is_dir():
+        raise OutputError(f"--out {folder} is a file; give a folder for the sweep")
+    if (folder / "summary.json").exists() and not (folder / "sweep.json").exists():
+        raise OutputError(f"--out {folder} holds a tracking run (summary.json); give another folder for the sweep")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        lock = (folder / ".sweep.lock").open("w")
+    except OSError as exc:
+        raise OutputError(f"--out {folder}: cannot write there ({exc.strerror or exc})") from None
+    try:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise OutputError(f"another sweep is running into {folder}; wait for it, or give another --out") from None
+        yield
+    finally:
+        lock.close()
+
+
 def run_sweep(sweep: Sweep, folder: str | Path, workers: int | None = None, ray: str | None = None,
-              progress: bool = True, after_each: Callable[[dict[str, Any]], None] | None = None) -> Path:
+              progress: bool = True, after_each: Callable[[dict[str, Any]], None] | None = None,
+              retry_failed: bool = False) -> Path:
     """Run the runs of ``sweep`` not yet recorded in ``folder``; returns the path of ``results.csv``.
 
     ``workers`` (default: the machine's cores) sizes the local process pool; ``ray`` runs on Ray instead
-    (see the module docstring). ``after_each`` is called with each finished row, after it is recorded.
+    (see the module docstring). ``retry_failed`` runs again the runs recorded as failed. ``after_each``
+    is called with each finished row, after it is recorded. Ctrl-C or SIGTERM stops the sweep (the
+    ``KeyboardInterrupt`` propagates) with every finished run recorded and the table written.
     """
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
-        raise OptionError(f"workers must be a whole number of at least 1, got {workers!r}")
+    workers = check_workers(workers)
+    with _sweep_folder(folder):
+        return _run_sweep(sweep, folder, workers, ray, progress, after_each, retry_failed)
+
+
+def _run_sweep(sweep: Sweep, folder: Path, workers: int, ray: str | None, progress: bool,
+               after_each: Callable[[dict[str, Any]], None] | None, retry_failed: bool) -> Path:
     write_text_atomic(folder / "sweep.json", json.dumps(
         {"name": sweep.name, "axes": sweep.axes,
          "runs": [{"run_id": s.run_id, "labels": s.labels, "config": s.config.to_dict()} for s in sweep.runs]},
         indent=1))
     rows = read_results(folder)
-    done = {r["run_id"] for r in rows}
+    done = {r["run_id"] for r in rows if r.get("status") == "done" or not retry_failed}
     tasks = [{"run_id": s.run_id, "labels": s.labels, "config": s.config.to_dict()}
              for s in sweep.runs if s.run_id not in done]
-    workers = min(workers or os.cpu_count() or 1, max(1, len(tasks)))
+    workers = min(workers, max(1, len(tasks)))
     record = folder / "results.jsonl"
     bar = tqdm(total=len(sweep.runs), initial=len(sweep.runs) - len(tasks), desc=f"sweep {sweep.name}",
                unit="run", disable=not progress)
     finished = _on_ray(tasks, str(folder), ray) if ray else _local(tasks, str(folder), workers)
     try:
-        for row in finished:
-            _append(record, row)
-            rows.append(row)
-            bar.update(1)
-            bar.set_postfix_str(f"last: {row['status']}")
-            if after_each is not None:
-                after_each(row)
+        with warnings.catch_warnings():
+            warnings.simplefilter("once", SilenvWarning)  # the same clipping in every run of a recording: once
+            for row in finished:
+                _append(record, row)
+                rows.append(row)
+                bar.update(1)
+                bar.set_postfix_str(f"last: {row['status']}")
+                if after_each is not None:
+                    after_each(row)
     finally:
         bar.close()
         _write_table(sweep, rows, folder)

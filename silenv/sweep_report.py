@@ -63,9 +63,13 @@ def load_table(table: str | Path) -> pd.DataFrame:
         raise InputError(f"no sweep table at {path}; give a results.csv written by silenv compare") from None
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise InputError(f"{path} is not a sweep table (CSV): {exc}") from None
-    if "status" not in frame or not any(c.startswith("config.") for c in frame.columns):
-        raise InputError(f"{path} is not a sweep table: it lacks the status and config.* columns of silenv compare")
+    needed = {"run_id", "status", "config.scene", "config.sequence", "config.optimizer", "config.seed"}
+    if not needed <= set(frame.columns):
+        raise InputError(f"{path} is not a sweep table of silenv compare: it lacks the column(s) "
+                         f"{sorted(needed - set(frame.columns))}")
+    failed = int((frame["status"] != "done").sum())
     frame = frame[frame["status"] == "done"].copy()
+    frame.attrs["failed"] = failed
     frame["case"] = frame["config.scene"].astype(str) + " / " + frame["config.sequence"].map(_short)
     # a setting varies when it takes several values for one motion; one that only changes with the motion
     # (each motion's own cameras, say) describes the motion and is neither a line nor an x axis
@@ -189,7 +193,8 @@ def summary_table(frame: pd.DataFrame) -> pd.DataFrame:
     frame = frame.assign(method=_series(frame, set()))
     metrics = [m for m in METRICS if m in frame and frame[m].notna().any()]
     grouped = frame.groupby(["case", "method"], sort=False)[metrics]
-    out = grouped.mean().round(3).astype(str) + " ± " + grouped.std(ddof=0).round(3).astype(str)
+    spread = grouped.std(ddof=1).round(3).astype(str).replace("nan", "n/a")  # one seed: no spread
+    out = grouped.mean().round(3).astype(str) + " ± " + spread
     out.columns = [METRICS[m] for m in metrics]
     out["seeds"] = grouped.size()
     out = out.reset_index()
@@ -208,7 +213,8 @@ def plot_sweep(table: str | Path, out: str | Path | None = None, title: str | No
     """Write the sweep's plots, ``report.md`` and ``report.html`` into ``out`` (default: the table's folder)."""
     frame = load_table(table)
     if frame.empty:
-        raise InputError(f"{table} holds no finished run to plot")
+        raise InputError(f"{table} holds no finished run to plot ({frame.attrs['failed']} failed: their messages "
+                         "are in its message column)")
     folder = Path(out) if out else frame.attrs["folder"]
     folder.mkdir(parents=True, exist_ok=True)
     if title is None:
@@ -227,8 +233,12 @@ def plot_sweep(table: str | Path, out: str | Path | None = None, title: str | No
             written[f"angles_{n}"] = path
     table_md = _markdown_table(summary_table(frame))
     seeds = frame.groupby(["case", _series(frame, set())]).size()
-    intro = (f"{len(frame)} finished runs; {seeds.min()} to {seeds.max()} seeds per method and motion; each cell is "
-             "the mean ± standard deviation over seeds.")
+    count = f"{seeds.min()}" if seeds.min() == seeds.max() else f"{seeds.min()} to {seeds.max()}"
+    failed = frame.attrs.get("failed", 0)
+    intro = (f"{len(frame)} finished run{'s' * (len(frame) != 1)}"
+             + (f" ({failed} failed: see results.csv)" if failed else "")
+             + f"; {count} seed{'s' * bool(seeds.max() != 1)} per method and motion; each cell is the mean ± the "
+             "sample standard deviation over seeds.")
     figures = [p for k, p in written.items()]
     md = [f"# {title}", "", intro, "", table_md, ""] + [f"![{p.stem}]({p.name})\n" for p in figures]
     written["markdown"] = write_text_atomic(folder / "report.md", "\n".join(md))

@@ -69,3 +69,15 @@ def test_a_recording_that_is_not_a_file_is_named(tmp_path):
         build(RunConfig(sequence="leap:", frames=2))
     with pytest.raises(Exception, match="no-such.json"):
         build(RunConfig(sequence=f"leap:{tmp_path / 'no-such.json'}", frames=2))
+
+
+def test_bvh_picks_the_body_and_frames_all_plays_to_the_end(tmp_path):
+    from silenv.cli import build_parser, track_config
+
+    path = _data(WAVE)
+    config = track_config(build_parser().parse_args(["track", "--bvh", path, "--frames", "all", "--fps", "2"]))
+    assert config.scene == "body" and config.frames is None
+    whole = build(config.replace(cameras=1, resolution="40x30")).sequence
+    assert whole.n_frames == 51  # 25.2 s at 2 Hz, both ends included
+    leap = track_config(build_parser().parse_args(["track", "--leap", "x.json", "--scene", "hand"]))
+    assert leap.scene == "hand"

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from silenv.cli import main
-from silenv.exceptions import InputError, OptionError
+from silenv.exceptions import InputError, OptionError, OutputError
 from silenv.sweep import load_sweep, read_results, run_sweep, sweep_from_dict
 
 TINY = {
@@ -51,7 +51,7 @@ def test_a_grid_expands_to_every_combination_with_labels_and_settings():
 @pytest.mark.parametrize("change, message", [
     ({"grid": {"optimizer": []}}, "non-empty list"),
     ({"grid": {"motion": ["flexion"]}}, "axis 'motion' is not a run setting"),
-    ({"grid": {"optimizer": ["no-such"]}}, None),  # refused when the run is built, see below
+    ({"grid": {"optimizer": ["no-such"]}}, "unknown optimiser 'no-such'"),
     ({"grid": {"renders_per_frame": [0]}}, "the run {'renders_per_frame': '0', 'seed': '0'} is not valid"),
     ({"seeds": 0}, "'seeds' must be a count of at least 1"),
     ({"grid": {"seed": [1, 2]}}, "give seeds with 'seeds'"),
@@ -61,10 +61,6 @@ def test_a_grid_expands_to_every_combination_with_labels_and_settings():
 ])
 def test_bad_sweep_files_are_refused_before_any_run_saying_what_is_wrong(change, message):
     data = {"grid": {"optimizer": ["random-search"]}, **change}
-    if message is None:
-        sweep = sweep_from_dict(data)
-        assert len(sweep.runs) == 1
-        return
     with pytest.raises((InputError, OptionError)) as exc:
         sweep_from_dict(data)
     assert message in str(exc.value)
@@ -165,3 +161,85 @@ def test_plots_and_report_come_from_the_table(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["plot", str(tmp_path / "runs")])  # a folder without a table
     assert "no sweep table at" in capsys.readouterr().err
+
+
+def test_an_interrupted_run_is_not_recorded_and_stops_the_sweep(tmp_path, monkeypatch):
+    import silenv.run
+
+    track = silenv.run.Run.track
+
+    def cut_short(self, progress=False):
+        result = track(self, progress)
+        result.interrupted = True  # as Ctrl-C in the middle of the run leaves it
+        return result
+
+    monkeypatch.setattr(silenv.run.Run, "track", cut_short)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(sweep_from_dict(TINY), tmp_path, workers=1, progress=False)
+    assert read_results(tmp_path) == []  # the cut run is not taken for a finished one
+
+
+def test_a_run_that_raises_is_recorded_failed_and_can_be_retried(tmp_path, monkeypatch):
+    import silenv.run
+
+    build = silenv.run.build
+    broken = {"on": True}
+
+    def flaky(config, *args, **kwargs):
+        if broken["on"] and config.optimizer == "random-search":
+            raise RuntimeError("a library's bug")
+        return build(config, *args, **kwargs)
+
+    monkeypatch.setattr(silenv.run, "build", flaky)
+    sweep = sweep_from_dict({**TINY, "seeds": 1})
+    rows = _table(run_sweep(sweep, tmp_path, workers=1, progress=False))
+    failed = [r for r in rows if r["status"] == "failed"]
+    assert len(rows) == 4 and len(failed) == 2 and failed[0]["message"] == "RuntimeError: a library's bug"
+    broken["on"] = False
+    assert _table(run_sweep(sweep, tmp_path, workers=1, progress=False)) == rows  # not retried unless asked
+    retried = _table(run_sweep(sweep, tmp_path, workers=1, progress=False, retry_failed=True))
+    assert [r["status"] for r in retried] == ["done"] * 4
+
+
+def test_one_sweep_at_a_time_into_a_folder_and_never_into_a_file_or_a_tracking_run(tmp_path):
+    import fcntl
+
+    sweep = sweep_from_dict({**TINY, "seeds": 1})
+    (tmp_path / "busy").mkdir()
+    with (tmp_path / "busy" / ".sweep.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        with pytest.raises(OutputError, match="another sweep is running into"):
+            run_sweep(sweep, tmp_path / "busy", workers=1, progress=False)
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(OutputError, match="is a file"):
+        run_sweep(sweep, tmp_path / "file", workers=1, progress=False)
+    (tmp_path / "track").mkdir()
+    (tmp_path / "track" / "summary.json").write_text("{}")
+    with pytest.raises(OutputError, match="holds a tracking run"):
+        run_sweep(sweep, tmp_path / "track", workers=1, progress=False)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("grid:\n  optimizer: [cma-es, pso]\n  optimizer: [random-search]\n", "key(s) ['optimizer'] given twice"),
+    ("grid:\n  optimizer: [no-such-optimizer]\n", "unknown optimiser 'no-such-optimizer'"),
+    ("grid:\n  sequence: ['leap:missing.json']\n", "missing.json is not a file"),
+    ("grid:\n  optimizer: ['sb3:nowhere']\n", "holds no trained policy"),
+    ("grid:\n  seed_like: [{fps: 10}]\n  renders_per_frame: " + str(list(range(60, 161))) + "\nseeds: 100\n",
+     "more than 10,000"),
+])
+def test_mistakes_only_a_run_would_meet_are_refused_before_any_run(tmp_path, text, message):
+    (tmp_path / "s.yaml").write_text(text)
+    with pytest.raises((InputError, OptionError)) as exc:
+        load_sweep(tmp_path / "s.yaml")
+    assert message in str(exc.value)
+
+
+def test_bad_workers_and_ray_addresses_are_refused_at_once(tmp_path, capsys):
+    config = tmp_path / "s.json"
+    config.write_text(json.dumps({**TINY, "seeds": 1}))
+    for args, message in ((["--workers", "0"], "--workers (workers) must be a whole number of at least 1"),
+                          (["--workers", "100000"], "100000 worker processes"),
+                          (["--ray", "127.0.0.1:1"], "nothing answers there")):
+        with pytest.raises(SystemExit):
+            main(["compare", str(config), "--out", str(tmp_path / "o"), "--quiet", *args])
+        assert message in capsys.readouterr().err
