@@ -120,6 +120,21 @@ def test_dqn_trains_on_discrete_actions(tmp_path):
     assert result.evaluation is not None and result.evaluation["wait"]["mean_return"] == 0.0
 
 
+@pytest.mark.parametrize("algo, options", [("recurrentppo", {"n_steps": 64, "batch_size": 32}),
+                                           ("tqc", {"learning_starts": 32, "batch_size": 16})])
+def test_an_sb3_contrib_algorithm_trains_reloads_and_tracks(tmp_path, algo, options):
+    pytest.importorskip("sb3_contrib")
+    from silenv.run import RunConfig, build
+
+    result = train(tmp_path / algo, algo, steps=128, env_kwargs=ENV, progress=False, eval_episodes=1,
+                   algo_kwargs=options)
+    model, settings = load_policy(result.out)
+    assert settings["algo"] == algo and type(model).__name__ == type(result.model).__name__
+    tracked = build(RunConfig(optimizer=f"sb3:{result.out}", cameras=1, resolution="40x30", frames=2,
+                              renders_per_frame=10)).track()
+    assert len(tracked.records) == 2
+
+
 def test_two_envs_train_in_worker_processes(tmp_path):
     result = train(tmp_path / "two", "ppo", steps=256, env_kwargs=ENV, n_envs=2, progress=False, eval_episodes=0,
                    algo_kwargs=PPO)
