@@ -205,7 +205,8 @@ def _optimizer_arg(text: str) -> str:
     if text in optimizers.available() or text.startswith(("nevergrad:", "sb3:")):
         return text
     choices = ", ".join(repr(n) for n in optimizers.available())
-    raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {choices}, or nevergrad:NAME)")
+    raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {choices}, or nevergrad:NAME, or "
+                                     "sb3:FOLDER)")
 
 
 def _listing(field: str) -> str:

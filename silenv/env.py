@@ -31,7 +31,7 @@ _MODEL_SETTINGS = ("cameras", "resolution", "backend", "backend_options", "model
 # where the env's defaults differ from RunConfig's (the main job's)
 ENV_DEFAULTS: dict[str, Any] = {"cameras": 1, "sequence": "random", "frames": None, "error": "normalized"}
 # reset(options=...) keys: one for this episode, the others settings kept from this episode on
-_EPISODE_OPTIONS = ("initial_pose",)
+_EPISODE_OPTIONS = ("initial_pose", "noise_seed")
 _SETTING_OPTIONS = ("speed", "init_noise", "seed")
 
 
@@ -61,7 +61,8 @@ class SilhouetteTrackingEnv(gym.Env):
     a larger ``gymnasium.make(..., max_episode_steps=N)``.
 
     **Reset options**: ``initial_pose`` (a pose, for this episode; default: the true first pose, or the
-    default pose, plus ``init_noise``); ``speed``, ``init_noise`` and ``seed`` change those settings from
+    default pose, plus ``init_noise``); ``noise_seed`` (the segmentation noise's seed for this episode;
+    default: drawn from the env's generator); ``speed``, ``init_noise`` and ``seed`` change those settings from
     this episode on (``config`` holds them): a new ``speed`` or ``seed`` (a new ``random`` motion) rebuilds
     the sequence's trajectory from its settings (not the renderers), so it needs a sequence the env built
     itself. Other keys raise ``OptionError``.
@@ -183,7 +184,10 @@ class SilhouetteTrackingEnv(gym.Env):
             raise OptionError(f"unknown reset option(s) {unknown}; the options are: "
                               f"{', '.join((*_EPISODE_OPTIONS, *_SETTING_OPTIONS))}")
         self._change_settings({k: options[k] for k in _SETTING_OPTIONS if k in options})
-        self.sequence.reseed(int(self.np_random.integers(2**31 - 1)))
+        noise_seed = options.get("noise_seed")
+        if noise_seed is not None and (isinstance(noise_seed, bool) or not isinstance(noise_seed, (int, np.integer))):
+            raise OptionError(f"reset option noise_seed must be a whole number, got {noise_seed!r}")
+        self.sequence.reseed(int(self.np_random.integers(2**31 - 1)) if noise_seed is None else int(noise_seed))
         if "initial_pose" in options:
             start = self.scene.pose_space.validate(options["initial_pose"])[0][0]
         else:

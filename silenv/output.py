@@ -52,9 +52,9 @@ def check_output_file(path: str | Path, flag: str) -> Path:
 
 def prepare_run_folder(path: str | Path, overwrite: bool = False, flag: str = "--out") -> Path:
     """Create (or, with ``overwrite``, empty of a previous run's files) the folder a run will be written to."""
-    path = Path(path)
-    if str(path).strip() == "":
+    if not str(path).strip():  # before Path(), which makes "" the current folder
         raise OutputError(f"{flag} is empty; give a folder")
+    path = Path(path)
     if path.exists() and not path.is_dir():
         raise OutputError(f"{flag} {path} is a file, not a folder; give a folder for the run's files")
     _writable_ancestor(path, flag, start=path)

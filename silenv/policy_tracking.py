@@ -59,6 +59,17 @@ class PolicyTracker:
         if scene != renderer.scene.name:
             raise OptionError(f"the policy in {self.path} was trained on the {scene!r} scene; this run tracks "
                               f"{renderer.scene.name!r}")
+        trained = self.policy_settings.get("run_settings") or {}
+        if trained:
+            from silenv.scene import load_scene
+
+            cameras = load_scene(trained["scene"], cameras=trained["cameras"]).cameras.names
+            seen = (list(cameras), trained["resolution"])
+            given = (list(renderer.rig.names), f"{renderer.width}x{renderer.height}")
+            if seen != given:
+                raise OptionError(f"the policy in {self.path} was trained on cameras {seen[0]} at {seen[1]}; this run "
+                                  f"has {given[0]} at {given[1]}: track with the cameras and resolution it was "
+                                  "trained on")
         self.renderer = renderer
         self.name = f"{PREFIX}{self.path}"
         self.renders_per_frame = int(renders_per_frame)
@@ -99,7 +110,9 @@ class PolicyTracker:
         t0 = time.perf_counter()
         interrupted = False
         try:
-            obs, _ = env.reset(seed=self.seed, options={"initial_pose": start})
+            # the run's noise, as the Tracker sees it: the same targets for every optimiser at one seed
+            noise_seed = getattr(sequence, "seed", self.seed)
+            obs, _ = env.reset(seed=self.seed, options={"initial_pose": start, "noise_seed": noise_seed})
             state: Any = None
             first, done = True, False
             while not done:

@@ -86,7 +86,8 @@ class RunConfig:
             if isinstance(value, str) and ("/" in value or value.endswith((".json", ".xml", ".yaml", ".yml"))) \
                     and Path(value).is_file():
                 object.__setattr__(self, name, str(Path(value).resolve()))
-        policy = Path(self.optimizer[len(POLICY_PREFIX):]) if is_policy(self.optimizer) else None
+        policy = Path(self.optimizer[len(POLICY_PREFIX):]) if is_policy(self.optimizer) \
+            and self.optimizer[len(POLICY_PREFIX):].strip() else None
         if policy is not None and policy.is_dir():  # a policy's folder, stored absolute like the files above
             object.__setattr__(self, "optimizer", f"{POLICY_PREFIX}{policy.resolve()}")
         source = recording(self.sequence)

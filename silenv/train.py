@@ -44,6 +44,7 @@ import gymnasium as gym
 import numpy as np
 
 from silenv.exceptions import InputError, OptionError, OutputError
+from silenv.limits import check_memory
 from silenv.output import atomic_path, prepare_run_folder, write_text_atomic
 
 if TYPE_CHECKING:  # torch and SB3 load on first use: the command line builds its parser without them
@@ -64,6 +65,7 @@ class _Algorithm:
     actions: str  # "continuous", "discrete" or "any": the action spaces the class accepts
 
 
+_REPLAY_BUFFER = ("sac", "td3", "dqn", "tqc")  # the off-policy algorithms: they keep every observation
 ALGORITHMS: dict[str, _Algorithm] = {
     "ppo": _Algorithm("stable_baselines3", "PPO", "MultiInputPolicy", "any"),
     "a2c": _Algorithm("stable_baselines3", "A2C", "MultiInputPolicy", "any"),
@@ -76,6 +78,7 @@ ALGORITHMS: dict[str, _Algorithm] = {
 # what a training writes into its folder (overwrite removes exactly these first)
 TRAIN_FILES = ("model.zip", "policy.json", "evaluation.json", "learning_curve.csv", "learning_curve.png")
 _TRAIN_FOLDERS = ("monitor", "tb")
+_KEPT_UNTIL_REPLACED = ("model.zip", "policy.json")
 _EVAL_SEED_OFFSET = 1000
 _CURVE_WINDOW = 10  # episodes in the learning curve's moving mean
 _FLAG = "--out"
@@ -183,7 +186,12 @@ def _wait_action(space: gym.Space) -> Any:
 
 # --- the folder -------------------------------------------------------------------------------------------
 def _prepare_folder(out: str | Path, overwrite: bool) -> Path:
-    """``out``, created or (with ``overwrite``) emptied of a previous training's files; refused if it holds one."""
+    """``out``, created or (with ``overwrite``) emptied of a previous training's files; refused if it holds one.
+
+    The previous policy itself (``model.zip``, ``policy.json``) stays until the new one is written over it, so
+    a training that fails or is stopped leaves the old policy usable."""
+    if not str(out).strip():  # before Path(), which makes "" the current folder
+        raise OutputError(f"{_FLAG} is empty; give a folder")
     path = Path(out)
     present: list[str] = []
     if path.is_dir() and os.access(path, os.R_OK | os.X_OK):
@@ -195,6 +203,8 @@ def _prepare_folder(out: str | Path, overwrite: bool) -> Path:
                           "overwrite (--overwrite) to replace it")
     prepare_run_folder(path, overwrite=overwrite, flag=_FLAG)  # a file, no permission, a tracking run in it
     for name in present:
+        if name in _KEPT_UNTIL_REPLACED:
+            continue
         if (path / name).is_dir():
             shutil.rmtree(path / name)
         else:
@@ -301,6 +311,8 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
     steps = _whole(steps, "steps", 1)
     n_envs = _whole(n_envs, "n_envs", 1)
     seed = _whole(seed, "seed", 0)
+    if seed + n_envs > 2**32 - 1:
+        raise OptionError(f"seed must be below 2**32 - n_envs (SB3's and numpy's limit), got {seed}")
     eval_episodes = _whole(eval_episodes, "eval_episodes", 0)
     kwargs = _env_kwargs(algo, spec, env_kwargs)
     if algo_kwargs is not None and (not isinstance(algo_kwargs, Mapping) or not all(isinstance(k, str)
@@ -312,6 +324,12 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
             raise OptionError(f"algo_kwargs: {reserved!r} is set by silenv train, leave it out")
     probe = _make_env(kwargs, seed)  # the settings checked here, not in a worker
     run_settings = _tracking_env(probe).config.to_dict()
+    if algo in _REPLAY_BUFFER:
+        buffer = int(options.get("buffer_size", steps))
+        spaces = cast("gym.spaces.Dict", probe.observation_space).spaces.values()
+        per_step = sum(int(np.prod(space.shape or ())) * np.dtype(space.dtype).itemsize for space in spaces)
+        check_memory(f"a replay buffer of {buffer:,} transitions", 2.0 * buffer * per_step,
+                     "train fewer --steps, or give a smaller buffer_size in --options")
     probe.close()
     folder = _prepare_folder(out, overwrite)
 
@@ -330,7 +348,7 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
         try:
             model = cls(spec.policy, vec, seed=seed, verbose=0, tensorboard_log=str(folder / "tb") if tb else None,
                         **options)
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, AssertionError) as exc:  # SB3 checks some options with assert
             if not algo_kwargs:
                 raise
             raise OptionError(f"algo_kwargs {sorted(algo_kwargs)} not accepted by {cls.__name__}: {exc}") from None
@@ -401,7 +419,11 @@ def load_policy(policy_dir: str | Path) -> tuple[BaseAlgorithm, dict[str, Any]]:
     model_path = folder / "model.zip"
     if not model_path.is_file():
         raise InputError(f"{folder} has policy.json but no model.zip; train again with silenv train --overwrite")
-    return cls.load(model_path), settings
+    try:
+        return cls.load(model_path), settings
+    except Exception as exc:  # noqa: BLE001  a damaged zip, or a model of another algorithm than policy.json says
+        raise InputError(f"cannot load {model_path} as a {algo} model ({type(exc).__name__}: {exc}); train again "
+                         "with silenv train --overwrite") from None
 
 
 def _always(action: Any, obs: Any, first: bool) -> Any:
@@ -459,6 +481,10 @@ def _describe(holder: Any) -> str:
 def _evaluate(model: Any, settings: Mapping[str, Any], episodes: int, seed: int,
               overrides: Mapping[str, Any]) -> dict[str, Any]:
     kwargs = {**settings["env_kwargs"], **_check_json(overrides, "env settings")}
+    levels = kwargs.get("curriculum")
+    if levels:  # held-back episodes at the curriculum's last level, the task it trains for
+        kwargs = {**{k: v for k, v in kwargs.items() if k not in ("curriculum", "promote_at", "window")},
+                  **levels[-1]}
     recurrent = settings["algo"] == "recurrentppo"
     state: Any = None
 

@@ -39,11 +39,13 @@ from gymnasium.wrappers import TimeLimit
 from silenv.env import SilhouetteTrackingEnv
 from silenv.exceptions import OptionError, PoseError
 from silenv.pose_space import PoseSpace
+from silenv.run import RunConfig
 
 __all__ = ["StepActions", "DiscreteMoves", "NormalizedPose", "DifferenceImage", "CropAround", "Downsample", "NewMotion",
            "Curriculum", "make_training_env", "IMAGE_VARIANTS", "CURRICULUM_OPTIONS", "DIFFERENCE_CODES"]
 
 IMAGE_VARIANTS = ("full", "difference", "crop")
+_MAX_CROP, _MAX_MARGIN = 1024, 10.0  # beyond these a crop is a mistake (and its images would fill memory)
 CURRICULUM_OPTIONS = ("speed", "init_noise")  # the env's reset options a curriculum level may set
 # the difference image's values: model minus target (1, 0, -1) as int8, seen as uint8
 DIFFERENCE_CODES = {"agree": 0, "model_only": 127, "target_only": 255}
@@ -250,9 +252,13 @@ class CropAround(gym.ObservationWrapper, RecordConstructorArgs):
         if isinstance(size, (str, bytes)) or not isinstance(size, Sequence) or len(size) != 2:
             raise OptionError(f"size must be (width, height) in pixels, got {size!r}")
         self.size = (_check_whole("crop width", size[0], 1), _check_whole("crop height", size[1], 1))
+        if max(self.size) > _MAX_CROP:
+            raise OptionError(f"a crop of {self.size[0]}x{self.size[1]} is beyond {_MAX_CROP} pixels a side: the "
+                              "silhouettes are 160x120 at most")
         self.margin = _check_number("margin", margin, positive=False)
-        if self.margin < 0:
-            raise OptionError(f"margin is a share of the box's size on each side and must be >= 0, got {margin!r}")
+        if not 0 <= self.margin <= _MAX_MARGIN:
+            raise OptionError(f"margin is a share of the box's size on each side, from 0 to {_MAX_MARGIN}, got "
+                              f"{margin!r}")
         shape = inner["model"].shape
         assert shape is not None
         width, height = self.size
@@ -362,8 +368,12 @@ class Curriculum(gym.Wrapper, RecordConstructorArgs):
             if not isinstance(level, Mapping) or not set(level) <= set(CURRICULUM_OPTIONS):
                 raise OptionError(f"curriculum level {i} must be a mapping of some of {CURRICULUM_OPTIONS}, got "
                                   f"{level!r:.80}")
-            self.levels.append({k: _check_number(f"curriculum level {i}: {k}", v, positive=False)
-                                for k, v in level.items()})
+            checked = {k: _check_number(f"curriculum level {i}: {k}", v, positive=False) for k, v in level.items()}
+            try:  # the checks a reset would meet, now: a worker failing mid-training cannot say why
+                RunConfig().replace(**checked)
+            except OptionError as exc:
+                raise OptionError(f"curriculum level {i}: {exc}") from None
+            self.levels.append(checked)
         self.promote_at = _check_number("promote_at", promote_at, positive=False)
         self.window = _check_whole("window", window, 1)
         self.level = 0

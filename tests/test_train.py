@@ -240,8 +240,10 @@ def test_a_trained_policy_tracks_through_silenv_track_as_an_optimizer(ppo_run, t
 def test_a_policy_is_refused_where_its_observations_would_not_fit(ppo_run):
     from silenv.run import RunConfig, build
 
-    with pytest.raises(OptionError, match="was trained with observations .* track with the cameras and resolution"):
-        build(RunConfig(optimizer=f"sb3:{ppo_run.out}", cameras=2, resolution="40x30", frames=2)).track()
+    with pytest.raises(OptionError, match=r"trained on cameras \['front'\] at 40x30; this run has \['front', '.*'\]"):
+        build(RunConfig(optimizer=f"sb3:{ppo_run.out}", cameras=2, resolution="40x30", frames=2))
+    with pytest.raises(OptionError, match="at 40x30; this run has .* at 80x60"):
+        build(RunConfig(optimizer=f"sb3:{ppo_run.out}", cameras=1, resolution="80x60", frames=2))
     with pytest.raises(OptionError, match="trained on the 'hand' scene"):
         build(RunConfig(optimizer=f"sb3:{ppo_run.out}", scene="body", sequence="walk", cameras=1, resolution="40x30",
                         frames=2))
@@ -259,3 +261,39 @@ def test_a_policy_runs_in_a_sweep_beside_the_search_methods(ppo_run, tmp_path):
     table = list(csv.DictReader(run_sweep(sweep, tmp_path / "s", workers=1, progress=False).open()))
     assert [r["status"] for r in table] == ["done", "done"]
     assert table[0]["axis.optimizer"].startswith("sb3:")
+
+
+def test_a_policy_sees_the_noisy_targets_the_search_methods_see(ppo_run):
+    from silenv.run import RunConfig, build
+
+    config = RunConfig(optimizer=f"sb3:{ppo_run.out}", cameras=1, resolution="40x30", frames=3, renders_per_frame=10,
+                       noise="high", seed=3)
+    run = build(config)
+    before = [run.sequence.target(i).copy() for i in range(3)]
+    run.track()
+    assert all(np.array_equal(a, run.sequence.target(i)) for i, a in enumerate(before))
+    assert run.sequence.seed == 3
+
+
+def test_overwrite_keeps_the_old_policy_until_the_new_one_is_written(ppo_run, tmp_path, monkeypatch):
+    out = tmp_path / "again"
+    shutil.copytree(ppo_run.out, out)
+    old = (out / "model.zip").read_bytes()
+
+    def fail(*args, **kwargs):
+        raise KeyboardInterrupt  # stopped during training
+
+    monkeypatch.setattr(silenv.train, "_vec_env", fail)
+    with pytest.raises(KeyboardInterrupt):
+        train(out, "ppo", steps=64, env_kwargs=ENV, progress=False, eval_episodes=0, algo_kwargs=PPO, overwrite=True)
+    assert (out / "model.zip").read_bytes() == old and (out / "policy.json").exists()
+    load_policy(out)
+
+
+def test_bad_curriculum_levels_and_an_empty_out_are_refused_before_any_work(tmp_path, monkeypatch):
+    with pytest.raises(OptionError, match="curriculum level 1: run setting 'speed'"):
+        make_training_env(curriculum=[{"speed": 1}, {"speed": -1}], **ENV)
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(OutputError, match="--out is empty"):
+        train("", "ppo", steps=64, env_kwargs=ENV, progress=False, eval_episodes=0)
+    assert list(tmp_path.iterdir()) == []
