@@ -330,9 +330,6 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
         per_step = sum(int(np.prod(space.shape or ())) * np.dtype(space.dtype).itemsize for space in spaces)
         check_memory(f"a replay buffer of {buffer:,} transitions", 2.0 * buffer * per_step,
                      "train fewer --steps, or give a smaller buffer_size in --options")
-    probe.close()
-    folder = _prepare_folder(out, overwrite)
-
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm  # torch loads here, after the checks
 
     from silenv.features import SilhouetteExtractor
@@ -340,6 +337,8 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
     options["policy_kwargs"] = {"features_extractor_class": SilhouetteExtractor, **options.get("policy_kwargs", {})}
     if issubclass(cls, OffPolicyAlgorithm):
         options.setdefault("buffer_size", steps)
+    _check_options(cls, spec, probe, seed, options, algo_kwargs)  # closes the probe
+    folder = _prepare_folder(out, overwrite)  # only now: a refused setting leaves no folder behind
     tb = importlib.util.find_spec("tensorboard") is not None
     monitor_dir = folder / "monitor"
     monitor_dir.mkdir()
@@ -381,6 +380,25 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
         files["evaluation"] = folder / "evaluation.json"
         write_text_atomic(files["evaluation"], _dumps(evaluation))
     return TrainResult(folder, model, files, settings, evaluation)
+
+
+def _check_options(cls: type, spec: _Algorithm, probe: gym.Env, seed: int, options: Mapping[str, Any],
+                   algo_kwargs: Mapping[str, Any] | None) -> None:
+    """Refuse options the algorithm does not take, by making a throwaway model on ``probe`` (a small buffer)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    trial = dict(options)
+    if "buffer_size" in trial and isinstance(trial["buffer_size"], int):
+        trial["buffer_size"] = min(trial["buffer_size"], 256)
+    vec = DummyVecEnv([lambda: probe])
+    try:
+        cls(spec.policy, vec, seed=seed, verbose=0, **trial)
+    except (TypeError, ValueError, AssertionError) as exc:  # SB3 checks some options with assert
+        if not algo_kwargs:
+            raise
+        raise OptionError(f"algo_kwargs {sorted(algo_kwargs)} not accepted by {cls.__name__}: {exc}") from None
+    finally:
+        vec.close()
 
 
 def _versions(spec: _Algorithm) -> dict[str, str]:

@@ -297,3 +297,11 @@ def test_bad_curriculum_levels_and_an_empty_out_are_refused_before_any_work(tmp_
     with pytest.raises(OutputError, match="--out is empty"):
         train("", "ppo", steps=64, env_kwargs=ENV, progress=False, eval_episodes=0)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_options_the_algorithm_refuses_leave_no_folder(tmp_path):
+    for options in ({"n_steps": 0}, {"bogus": 1}, {"learning_rate": "x"}):
+        with pytest.raises(OptionError, match="not accepted by PPO"):
+            train(tmp_path / "o", "ppo", steps=64, env_kwargs=ENV, progress=False, eval_episodes=0,
+                  algo_kwargs=options)
+        assert not (tmp_path / "o").exists()
