@@ -29,7 +29,7 @@ import pandas as pd
 
 from silenv.data import data_root
 from silenv.sweep import run_sweep, sweep_from_dict
-from silenv.sweep_report import load_table, plot_sweep, summary_table
+from silenv.sweep_report import load_table, markdown_table, plot_sweep, summary_table
 
 BASE = {"resolution": "80x60", "renders_per_frame": 150, "optimizer": "hierarchical-greedy", "preset": "paper",
         "frames": None}
@@ -85,12 +85,6 @@ def figure_10(folder: Path) -> pd.DataFrame:
     return table.reset_index()
 
 
-def _markdown(table: pd.DataFrame) -> str:
-    lines = ["| " + " | ".join(map(str, table.columns)) + " |", "|" + " --- |" * len(table.columns)]
-    lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in table.itertuples(index=False)]
-    return "\n".join(lines)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="runs/paper", help="folder of the report and the studies' sweeps")
@@ -111,10 +105,10 @@ def main(argv: list[str] | None = None) -> int:
         run_sweep(sweep, folder, workers=args.workers, progress=True)
         written = plot_sweep(folder / "results.csv", title=sweep.name)
         table = summary_table(load_table(folder / "results.csv"))
-        lines += [f"## {sweep.name}", "", _markdown(table), ""]
+        lines += [f"## {sweep.name}", "", markdown_table(table), ""]
         if key == "body_cameras":
             lines += [f"Figure 10 of the paper: true and found arm angles (deg) at frame {FIGURE_10_FRAME} "
-                      "(arms forward at shoulder height).", "", _markdown(figure_10(folder)), ""]
+                      "(arms forward at shoulder height).", "", markdown_table(figure_10(folder)), ""]
         for name, path in written.items():
             if path.suffix == ".png":
                 lines.append(f"![{key} {name}]({key}/{path.name})\n")

@@ -29,7 +29,7 @@ from silenv.sequences import TargetSequence
 from silenv.session import initial_pose
 from silenv.tracker import TrackingResult
 
-__all__ = ["PolicyTracker", "PREFIX", "is_policy"]
+__all__ = ["PolicyTracker", "PREFIX", "is_policy", "policy_folder"]
 
 PREFIX = "sb3:"
 # training-env arguments that belong to the run (world, model, budget) or to training only
@@ -43,6 +43,11 @@ def is_policy(optimizer: str) -> bool:
     return isinstance(optimizer, str) and optimizer.startswith(PREFIX)
 
 
+def policy_folder(optimizer: str) -> str:
+    """The folder an ``sb3:FOLDER`` optimiser setting names (empty when it names none)."""
+    return optimizer[len(PREFIX):]
+
+
 class PolicyTracker:
     """Tracks sequences with the policy saved in a folder by ``silenv train`` (see the module docstring)."""
 
@@ -50,7 +55,7 @@ class PolicyTracker:
                  realtime_hz: float | None = None, seed: int = 0):
         from silenv.train import load_policy
 
-        path = optimizer[len(PREFIX):] if is_policy(optimizer) else optimizer
+        path = policy_folder(optimizer) if is_policy(optimizer) else optimizer
         if not path:
             raise OptionError("optimizer 'sb3:' names no policy; give sb3:FOLDER (a folder silenv train wrote)")
         self.path = Path(path)

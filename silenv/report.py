@@ -24,7 +24,7 @@ import matplotlib
 import numpy as np
 from tqdm.auto import tqdm
 
-from silenv.metrics import LOSS_IOU, STILL_RANGE, dof_errors, joint_errors_mm
+from silenv.metrics import LOSS_IOU, STILL_RANGE, dof_errors, joint_errors_mm, moving_in_truth
 from silenv.output import atomic_path, write_text_atomic
 from silenv.rendering import Renderer
 from silenv.tracker import TrackingResult
@@ -77,12 +77,13 @@ def write_metrics_csv(result: TrackingResult, path: Path) -> None:
 
 
 def moving_dofs(result: TrackingResult) -> tuple[list[int], list[int]]:
-    """Indices of the DOFs whose true or tracked value moves by more than ``STILL_RANGE``, and the rest (for plots)."""
-    scale, unit = _units(result)
-    values = [result.poses * scale] + ([] if result.truths is None else [result.truths * scale])
-    spread = np.max([np.ptp(v, axis=0) for v in values], axis=0) if len(result.records) else np.zeros(len(unit))
-    moving = [i for i, u in enumerate(unit) if spread[i] > STILL_RANGE[u]]
-    return moving, [i for i in range(len(unit)) if i not in moving]
+    """Indices of the DOFs whose true or tracked value moves (:func:`silenv.metrics.moving_in_truth`), and the
+    rest (for plots)."""
+    space = result.scene.pose_space
+    mask = moving_in_truth(space, result.poses)
+    if result.truths is not None:
+        mask |= moving_in_truth(space, result.truths)
+    return [int(i) for i in np.flatnonzero(mask)], [int(i) for i in np.flatnonzero(~mask)]
 
 
 def _frames(result: TrackingResult) -> np.ndarray:

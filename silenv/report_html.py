@@ -25,7 +25,7 @@ if TYPE_CHECKING:  # the report module imports this one
     from silenv.report import RunFigures
     from silenv.tracker import TrackingResult
 
-__all__ = ["report_page"]
+__all__ = ["report_page", "png_uri"]
 
 # headline figures, in the order shown: summary key, label, format
 _HEADLINE = (
@@ -106,7 +106,8 @@ OTHER_FOLDER</code> (in this folder).</footer>
 """)
 
 
-def _png_uri(data: bytes) -> str:
+def png_uri(data: bytes) -> str:
+    """PNG bytes as a data: URI, for pages that must open offline."""
     return "data:image/png;base64," + base64.b64encode(data).decode("ascii")
 
 
@@ -114,7 +115,7 @@ def _picture_uri(rgb: np.ndarray) -> str:
     ok, data = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
     if not ok:
         raise RuntimeError("OpenCV could not encode a PNG")
-    return _png_uri(data.tobytes())
+    return png_uri(data.tobytes())
 
 
 def _figure(src: str, alt: str, caption: str) -> str:
@@ -173,7 +174,7 @@ def _angles(result: TrackingResult, written: dict[str, Path], figures: RunFigure
     space = result.scene.pose_space
     if "angles" in written:
         truth = "grey: true value, red: tracked" if result.truths is not None else "tracked value (no ground truth)"
-        block = _figure(_png_uri(written["angles"].read_bytes()), "true and tracked DOF values",
+        block = _figure(png_uri(written["angles"].read_bytes()), "true and tracked DOF values",
                         f"{len(figures.moving)} DOFs that move ({truth}); see <code>angles.png</code>.")
     elif not figures.moving:
         block = _missing("DOF plot", "no DOF moves in this run")
@@ -259,7 +260,7 @@ def report_page(result: TrackingResult, summary: dict[str, Any], written: dict[s
     """The page's HTML for a run whose files ``written`` (by kind) are already in the run folder."""
     title = f"silenv run: {summary.get('scene')} / {summary.get('sequence')}, {summary.get('optimizer')}"
     if "errors" in written:
-        errors = _figure(_png_uri(written["errors"].read_bytes()), "error and IoU over time",
+        errors = _figure(png_uri(written["errors"].read_bytes()), "error and IoU over time",
                          "Pixels that differ between input and model (XOR, summed over cameras), the IoU (a frame "
                          "below the dashed line counts as lost) and, with ground truth, the mean 3D joint error.")
     else:

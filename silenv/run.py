@@ -25,7 +25,7 @@ from silenv.glossary import config_doc
 from silenv.limits import FPS_RANGE, MAX_RENDERS_PER_FRAME, REALTIME_HZ_RANGE, SPEED_RANGE
 from silenv.loop import ConstantVelocity, FrameHook
 from silenv.policy_tracking import PREFIX as POLICY_PREFIX
-from silenv.policy_tracking import PolicyTracker, is_policy
+from silenv.policy_tracking import PolicyTracker, is_policy, policy_folder
 from silenv.rendering import Renderer, make_renderer, parse_resolution
 from silenv.scene import load_scene
 from silenv.sequences import TargetSequence, make_sequence, recording
@@ -86,8 +86,8 @@ class RunConfig:
             if isinstance(value, str) and ("/" in value or value.endswith((".json", ".xml", ".yaml", ".yml"))) \
                     and Path(value).is_file():
                 object.__setattr__(self, name, str(Path(value).resolve()))
-        policy = Path(self.optimizer[len(POLICY_PREFIX):]) if is_policy(self.optimizer) \
-            and self.optimizer[len(POLICY_PREFIX):].strip() else None
+        policy = Path(policy_folder(self.optimizer)) if is_policy(self.optimizer) \
+            and policy_folder(self.optimizer).strip() else None
         if policy is not None and policy.is_dir():  # a policy's folder, stored absolute like the files above
             object.__setattr__(self, "optimizer", f"{POLICY_PREFIX}{policy.resolve()}")
         source = recording(self.sequence)

@@ -59,6 +59,8 @@ from silenv.data import data_root
 from silenv.exceptions import InputError, OptionError, OutputError, SilenvError, SilenvWarning, WorkerError
 from silenv.limits import check_memory
 from silenv.output import atomic_path, write_text_atomic
+from silenv.policy_tracking import PREFIX as POLICY_PREFIX
+from silenv.policy_tracking import is_policy, policy_folder
 from silenv.run import RunConfig
 from silenv.sequences import recording
 
@@ -124,9 +126,9 @@ def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
         if isinstance(value, str) and not Path(value).is_absolute() and (folder / value).is_file():
             out[name] = str((folder / value).resolve())
     optimizer = out.get("optimizer")
-    if isinstance(optimizer, str) and optimizer.startswith("sb3:") and optimizer[4:] \
-            and not Path(optimizer[4:]).is_absolute():
-        out["optimizer"] = f"sb3:{(folder / optimizer[4:]).resolve()}"
+    if isinstance(optimizer, str) and is_policy(optimizer) and policy_folder(optimizer) \
+            and not Path(policy_folder(optimizer)).is_absolute():
+        out["optimizer"] = f"{POLICY_PREFIX}{(folder / policy_folder(optimizer)).resolve()}"
     sequence = out.get("sequence")
     source = recording(sequence) if isinstance(sequence, str) else None
     if source is not None and source[1] and not Path(source[1]).is_absolute():
@@ -134,15 +136,22 @@ def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
     return out
 
 
+def short_label(text: str) -> str:
+    """A setting as a label: a recording (``bvh:FILE``) by its file's name, a policy (``sb3:FOLDER``) by its
+    folder's; anything else as it is."""
+    if is_policy(text):
+        return f"{POLICY_PREFIX}{Path(policy_folder(text)).name}"
+    source = recording(text)
+    return f"{source[0]}:{Path(source[1]).stem}" if source is not None else text
+
+
 def _label(value: Any) -> str:
     if isinstance(value, Mapping):
         if "label" in value:
             return str(value["label"])
         return ", ".join(f"{k}={_label(v)}" for k, v in value.items())
-    if isinstance(value, str) and value.startswith("sb3:"):
-        return f"sb3:{Path(value[4:]).name}"  # a policy: its folder's name
-    if isinstance(value, str) and (source := recording(value)) is not None:
-        return f"{source[0]}:{Path(source[1]).stem}"  # a recording: its file's name says enough
+    if isinstance(value, str):
+        return short_label(value)
     if isinstance(value, list):
         return ",".join(_label(v) for v in value)
     return "null" if value is None else str(value)
@@ -237,15 +246,14 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
     """What can be checked of the runs without running them: optimisers and their options, and that the
     files they read exist."""
     import optimizers
-    from silenv.policy_tracking import is_policy
-
     checked: set[str] = set()
     for spec in runs:
         config = spec.config
         if is_policy(config.optimizer):
             key = config.optimizer
-            if key not in checked and not (Path(key[4:]) / "policy.json").is_file():
-                raise InputError(f"{where}: the run {spec.labels}: {key[4:]} holds no trained policy (policy.json)")
+            if key not in checked and not (Path(policy_folder(key)) / "policy.json").is_file():
+                raise InputError(f"{where}: the run {spec.labels}: {policy_folder(key)} holds no trained policy "
+                                 "(policy.json)")
         else:
             key = json.dumps([config.optimizer, config.preset, config.optimizer_options], sort_keys=True)
             if key not in checked:

@@ -12,7 +12,6 @@ deviation and seed count per method and motion; ``report.html`` is the same page
 
 from __future__ import annotations
 
-import base64
 import json
 from html import escape
 from pathlib import Path
@@ -24,12 +23,13 @@ import pandas as pd
 
 from silenv.exceptions import InputError
 from silenv.output import atomic_path, write_text_atomic
-from silenv.sequences import recording
+from silenv.report_html import png_uri
+from silenv.sweep import short_label
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-__all__ = ["plot_sweep", "summary_table", "load_table"]
+__all__ = ["plot_sweep", "summary_table", "load_table", "markdown_table"]
 
 # settings a plot may put on its x axis, with the axis title
 X_SETTINGS = {"renders_per_frame": "budget (renders per frame)", "cameras": "cameras", "speed": "motion speed",
@@ -44,12 +44,7 @@ _IGNORED = {"seed", "frames"}
 
 
 def _short(value: Any) -> str:
-    """A setting as a label: a recording by its file's name, a policy (sb3:FOLDER) by its folder's."""
-    text = str(value)
-    if text.startswith("sb3:"):
-        return f"sb3:{Path(text[4:]).name}"
-    source = recording(text)
-    return f"{source[0]}:{Path(source[1]).stem}" if source else text
+    return short_label(str(value))
 
 
 def load_table(table: str | Path) -> pd.DataFrame:
@@ -202,8 +197,9 @@ def summary_table(frame: pd.DataFrame) -> pd.DataFrame:
     return out.sort_values("case", key=lambda c: c.map(order), kind="stable").reset_index(drop=True)
 
 
-def _markdown_table(table: pd.DataFrame) -> str:
-    header = "| " + " | ".join(table.columns) + " |"
+def markdown_table(table: pd.DataFrame) -> str:
+    """A table as Markdown, one row per row, its columns as the header."""
+    header = "| " + " | ".join(map(str, table.columns)) + " |"
     lines = [header, "|" + " --- |" * len(table.columns)]
     lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in table.itertuples(index=False)]
     return "\n".join(lines)
@@ -231,7 +227,7 @@ def plot_sweep(table: str | Path, out: str | Path | None = None, title: str | No
         path = folder / f"angles_{n}.png"
         if _plot_angles(frame, case, path):
             written[f"angles_{n}"] = path
-    table_md = _markdown_table(summary_table(frame))
+    table_md = markdown_table(summary_table(frame))
     seeds = frame.groupby(["case", _series(frame, set())]).size()
     count = f"{seeds.min()}" if seeds.min() == seeds.max() else f"{seeds.min()} to {seeds.max()}"
     failed = frame.attrs.get("failed", 0)
@@ -242,8 +238,8 @@ def plot_sweep(table: str | Path, out: str | Path | None = None, title: str | No
     figures = [p for k, p in written.items()]
     md = [f"# {title}", "", intro, "", table_md, ""] + [f"![{p.stem}]({p.name})\n" for p in figures]
     written["markdown"] = write_text_atomic(folder / "report.md", "\n".join(md))
-    images = "".join(f'<figure><img src="data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}" '
-                     f'alt="{escape(p.stem)}"></figure>' for p in figures)
+    images = "".join(f'<figure><img src="{png_uri(p.read_bytes())}" alt="{escape(p.stem)}"></figure>'
+                     for p in figures)
     html_table = summary_table(frame).to_html(index=False, border=0, classes="table")
     page = (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{escape(title)}</title><style>"
             "body{font-family:system-ui,sans-serif;margin:2em;max-width:1400px}img{max-width:100%}"

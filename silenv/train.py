@@ -343,14 +343,9 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
     monitor_dir = folder / "monitor"
     monitor_dir.mkdir()
     vec = _vec_env(kwargs, seed, n_envs, monitor_dir)
-    try:
-        try:
-            model = cls(spec.policy, vec, seed=seed, verbose=0, tensorboard_log=str(folder / "tb") if tb else None,
-                        **options)
-        except (TypeError, ValueError, AssertionError) as exc:  # SB3 checks some options with assert
-            if not algo_kwargs:
-                raise
-            raise OptionError(f"algo_kwargs {sorted(algo_kwargs)} not accepted by {cls.__name__}: {exc}") from None
+    try:  # the options were checked by _check_options
+        model = cls(spec.policy, vec, seed=seed, verbose=0, tensorboard_log=str(folder / "tb") if tb else None,
+                    **options)
         callback = _progress_bar(steps, f"{algo} {kwargs['scene']}") if progress else None
         start = time.perf_counter()
         model.learn(total_timesteps=steps, callback=callback, tb_log_name=algo)

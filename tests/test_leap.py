@@ -7,7 +7,6 @@ their tests skip when the files are absent.
 from __future__ import annotations
 
 import json
-import os
 import warnings
 from pathlib import Path
 
@@ -16,10 +15,11 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import silenv
+from silenv.data import data_root
 from silenv.exceptions import InputError, OptionError, SceneError
 from silenv.leap import FINGERS, leap_trajectory, read_leap
 
-DATA = Path(os.environ.get("SILENV_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "hand"
+DATA = (data_root() or Path(__file__).resolve().parents[2] / "shared" / "data") / "hand"
 REAL = ("leap_grab.json", "leap_HandSplay-110fps.json", "leap_pinch.json", "leap_gun.json")
 BONE_MM = (40.0, 25.0, 18.0)  # proximal, middle, distal in the synthetic hand
 T0_US = 12_439_534_551  # a timestamp as large as the real files'

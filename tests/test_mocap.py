@@ -8,7 +8,6 @@ limbs point where the recording's do.
 
 from __future__ import annotations
 
-import os
 import warnings
 from pathlib import Path
 
@@ -16,9 +15,10 @@ import numpy as np
 import pytest
 
 import silenv
+from silenv.data import data_root
 from silenv.mocap import MotionTrajectory, bvh_trajectory, forward_kinematics, read_bvh
 
-DATA = Path(os.environ.get("SILENV_DATA") or Path(__file__).resolve().parents[2] / "shared" / "data")
+DATA = data_root() or Path(__file__).resolve().parents[2] / "shared" / "data"
 MOCAP = DATA / "mocap"
 REAL_FILES = {  # file: (joints, frames, frames per second)
     "cmu_13_26_direct_traffic_wave.bvh": (31, 3029, 120),
