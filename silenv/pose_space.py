@@ -12,7 +12,14 @@ MuJoCo's own rule ``q_a - q_a0 = c0 + c1 (q_b - q_b0) + ... + c4 (q_b - q_b0)^4`
 where couplings such as the hand's "third phalanx = 2/3 of the second" are applied.
 
 Hierarchy levels come from the kinematic tree: a DOF's level is the number of DOF-carrying bodies above
-its own body. A scene description may override bounds, steps, defaults and levels.
+its own body. Bounds and steps are derived from the joints and from the object's own extent ``E``: the
+diagonal of the box around the bounding spheres of the geoms on moving bodies at ``qpos0``, so that
+floors, walls and tables (geoms on the world or welded to it) do not count, as they do in MuJoCo's
+``stat.extent``. Translations of free joints and unlimited slides get ``qpos0 +- E`` and steps of
+``0.01 E``; limited joints keep their ranges, unlimited hinges get +-180 degrees; rotation steps are 3
+degrees, except a free joint's: 0.02 rad (about 1.15 degrees), the turn that moves the object's far end
+(``E / 2`` from its centre) by one translation step. A scene description may override bounds, steps,
+defaults and levels.
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ TRANSLATION = "translation"
 ROTATION = "rotation"
 _EULER = "xyz"  # scipy's lower-case sequence: extrinsic rotations about x, then y, then z
 _BOUND_TOL = 1e-9
+_TRANSLATION_STEP = 0.01  # derived translation steps, as a share of the object's extent
 
 
 @dataclass(frozen=True)
@@ -63,7 +71,7 @@ class PoseSpace:
         self._ball: list[tuple[int, int]] = []
         couplings = self._read_couplings(model)
         coupled = {c.dependent for c in couplings}
-        extent = float(model.stat.extent) if model.stat.extent > 0 else 1.0
+        extent = _object_extent(model)
         half_pi = np.pi / 2
 
         for j in range(model.njnt):
@@ -128,7 +136,9 @@ class PoseSpace:
         self._simple_adr_arr = np.asarray(self._simple_adr, dtype=np.int64)
         self._couplings = self._order_couplings(couplings)
         self._pack_mapping()
-        self.steps = np.where(self.is_rotation, np.radians(3.0), 0.01 * extent)
+        self.steps = np.where(self.is_rotation, np.radians(3.0), _TRANSLATION_STEP * extent)
+        for first, _ in self._free:  # a turn that moves the far end, E / 2 away, by one translation step
+            self.steps[first + 3 : first + 6] = 2 * _TRANSLATION_STEP
         self.default = np.clip(self.from_qpos(self._qpos0), self.lower, self.upper)
         self.level = self._derive_levels(model)
         if overrides:
@@ -372,6 +382,21 @@ class PoseSpace:
             )
         rows.append("(rotations in degrees, translations in metres)")
         return "\n".join(rows)
+
+
+def _object_extent(model: mujoco.MjModel) -> float:
+    """The diagonal of the box around the bounding spheres of the geoms on moving bodies, at ``qpos0``.
+
+    MuJoCo's ``stat.extent`` (or 1 m) stands in for a model whose moving bodies have no geoms.
+    """
+    moving = model.body_weldid[model.geom_bodyid] != 0
+    if not np.any(moving):
+        return float(model.stat.extent) if model.stat.extent > 0 else 1.0
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    centre, radius = data.geom_xpos[moving], model.geom_rbound[moving, None]
+    extent = float(np.linalg.norm((centre + radius).max(axis=0) - (centre - radius).min(axis=0)))
+    return extent if extent > 0 else 1.0
 
 
 def _is_number(value: object) -> bool:

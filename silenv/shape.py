@@ -3,9 +3,22 @@
 A *segment* is a list of bodies (the palm, the three phalanges of a finger, an arm). Scaling a segment by
 ``s`` moves the child bodies of its bodies ``s`` times further along their offsets, moves its geoms and
 sites likewise, and lengthens its geoms: capsules and cylinders along their axis (radius kept), boxes,
-ellipsoids and spheres in every dimension. The global ``scale`` multiplies every offset and size.
+ellipsoids, spheres and meshes in every dimension. The global ``scale`` multiplies every offset and size.
+A geom's factor is the product of the global scale and those of the segments its body is in.
 
-Only primitive geoms can be rescaled at run time: a mesh geom in a scaled segment raises ``ValueError``.
+A mesh geom is scaled about its own frame (whose offset scales like any geom's), uniformly (an axis of
+its own would need the segment's direction, which a body list does not give), by rewriting its mesh's
+vertices (``mesh_vert``) and the mesh's bounding-volume hierarchy from copies kept at construction. Its
+normals, extremal vertices and convex hull are invariant under a uniform scale and stay as they are;
+so does the octree MuJoCo builds for signed-distance collisions only (``oct_*``), which no silhouette
+uses. Vertices belong to the mesh asset, not the geom, so an asset shared by geoms with different
+factors is refused, naming them all.
+
+Height fields and signed-distance (plugin) geoms cannot be scaled: on a moving body, one that the new
+values would scale is refused with the reason. On static scenery (bodies welded to the world, never in
+a silhouette; MuJoCo allows planes there only) such geoms, and planes, change their offsets and
+``geom_size`` only.
+
 The model's bounding data (``geom_rbound``, ``geom_aabb`` and the bodies' bounding-volume hierarchies
 ``bvh_aabb``), which ray casting culls with, is kept in step, and so are the bodies' inertial frames
 (``body_ipos``). MuJoCo's compiler marks geoms and sites that sit
@@ -29,7 +42,14 @@ _SPHERE, _CAPSULE, _ELLIPSOID, _CYLINDER, _BOX, _MESH = (
                      mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_MESH)
 )
 _AXIAL = (_CAPSULE, _CYLINDER)
-_UNIFORM = (_BOX, _ELLIPSOID, _SPHERE)
+_UNIFORM = (_BOX, _ELLIPSOID, _SPHERE, _MESH)
+_SCALABLE = (*_AXIAL, *_UNIFORM)
+_WHY_NOT = {  # why a geom type that a moving body can carry is not scaled
+    int(mujoco.mjtGeom.mjGEOM_HFIELD): "a height field is sized by its asset (hfield_size), which silenv does not "
+                                       "rescale",
+    int(mujoco.mjtGeom.mjGEOM_SDF): "a signed-distance geom's shape is computed by its plugin, which silenv cannot "
+                                    "rescale",
+}
 
 
 class ShapeParameters:
@@ -39,10 +59,20 @@ class ShapeParameters:
         self._model = model
         self._base = {
             key: getattr(model, key).copy()
-            for key in ("body_pos", "body_ipos", "geom_pos", "geom_size", "site_pos", "geom_rbound", "geom_aabb")
+            for key in ("body_pos", "body_ipos", "geom_pos", "geom_size", "site_pos", "geom_rbound", "geom_aabb",
+                        "mesh_vert", "bvh_aabb")
         }
         model.geom_sameframe[:] = 0  # the same frames, computed from the offsets (see the module docstring)
         model.site_sameframe[:] = 0
+        # geoms that refuse a factor other than 1: sizes silenv cannot rewrite, on bodies that move
+        self._fixed = (model.body_weldid[model.geom_bodyid] != 0) & ~np.isin(model.geom_type, _SCALABLE)
+        self._mesh_geoms = np.flatnonzero(model.geom_type == _MESH)
+        # the mesh of each vertex, and the mesh bounding-volume nodes with the mesh of each
+        self._vert_mesh = np.repeat(np.arange(model.nmesh), model.mesh_vertnum)
+        self._mesh_nodes = np.concatenate([np.arange(a, a + n, dtype=np.int64)
+                                           for a, n in zip(model.mesh_bvhadr, model.mesh_bvhnum, strict=True)]
+                                          + [np.empty(0, dtype=np.int64)])
+        self._node_mesh = np.repeat(np.arange(model.nmesh), model.mesh_bvhnum)
         self.segments: dict[str, np.ndarray] = {}
         for seg, bodies in segments.items():
             if seg == "scale":
@@ -79,7 +109,11 @@ class ShapeParameters:
         return dict(self._values)
 
     def apply(self, values: Mapping[str, float]) -> None:
-        """Set some parameters (others keep their value) and rewrite the model's geometry from its base."""
+        """Set some parameters (others keep their value) and rewrite the model's geometry from its base.
+
+        Raises SceneError, leaving the model and the values as they were, where the new values would scale
+        a geom that cannot be scaled or a mesh shared by geoms with different factors.
+        """
         unknown = sorted(set(values) - set(self.names))
         if unknown:
             raise SceneError(f"unknown shape parameter(s) {unknown}; this scene has {self.names}")
@@ -94,6 +128,7 @@ class ShapeParameters:
         geom_pos = base["geom_pos"] * new["scale"]
         geom_size = base["geom_size"] * new["scale"]
         site_pos = base["site_pos"] * new["scale"]
+        factor = np.full(m.ngeom, new["scale"])
         for seg, bodies in self.segments.items():
             s = new[seg]
             if s == 1.0:
@@ -103,27 +138,65 @@ class ShapeParameters:
             body_pos[children] *= s
             body_ipos[bodies] *= s
             geoms = np.isin(m.geom_bodyid, bodies)
-            if np.any(m.geom_type[geoms] == _MESH):
-                raise SceneError(f"segment {seg!r} has mesh geoms, which cannot be rescaled at run time")
+            factor[geoms] *= s
             geom_pos[geoms] *= s
             axial = geoms & np.isin(m.geom_type, _AXIAL)
             uniform = geoms & np.isin(m.geom_type, _UNIFORM)
             geom_size[axial, 1] *= s
             geom_size[uniform] *= s
             site_pos[np.isin(m.site_bodyid, bodies)] *= s
-        if new["scale"] != 1.0 and np.any(m.geom_type == _MESH):
-            raise SceneError("this model has mesh geoms, which cannot be rescaled at run time")
+        self._refuse_unscalable(factor, new)
+        mesh_factor = self._mesh_factors(factor)
         m.body_pos[:] = body_pos
         m.body_ipos[:] = body_ipos
         m.geom_pos[:] = geom_pos
         m.geom_size[:] = geom_size
         m.site_pos[:] = site_pos
-        self._update_bounds(geom_size)
+        m.mesh_vert[:] = base["mesh_vert"] * mesh_factor[self._vert_mesh, None]
+        m.bvh_aabb[self._mesh_nodes] = base["bvh_aabb"][self._mesh_nodes] * mesh_factor[self._node_mesh, None]
+        self._update_bounds(geom_size, factor)
         update_bvh(m)
         self._values = new
         self.version += 1
 
-    def _update_bounds(self, size: np.ndarray) -> None:
+    def _scaled_by(self, geom: int, values: Mapping[str, float]) -> list[str]:
+        """The parameters other than 1 in ``values`` that scale ``geom``."""
+        body = int(self._model.geom_bodyid[geom])
+        return [name for name in self.names if values[name] != 1.0
+                and (name == "scale" or body in self.segments[name])]
+
+    def _geom_label(self, geom: int) -> str:
+        m = self._model
+        body = int(m.geom_bodyid[geom])
+        return f"geom {m.geom(geom).name or geom!r} on body {m.body(body).name or body!r}"
+
+    def _refuse_unscalable(self, factor: np.ndarray, values: Mapping[str, float]) -> None:
+        bad = np.flatnonzero(self._fixed & (factor != 1.0))
+        if bad.size:
+            reasons = "; ".join(
+                f"{self._geom_label(int(g))}, scaled by {self._scaled_by(int(g), values)}: "
+                f"{_WHY_NOT.get(int(self._model.geom_type[g]), 'silenv does not scale its geom type')}"
+                for g in bad)
+            raise SceneError(f"these shape parameters would scale geoms that cannot be scaled ({reasons}); leave "
+                             "the parameters named at 1.0, or make those geoms primitives or meshes")
+
+    def _mesh_factors(self, factor: np.ndarray) -> np.ndarray:
+        """The scale of each mesh asset: that of the geoms using it (1 for an unused mesh), which must agree."""
+        m, geoms = self._model, self._mesh_geoms
+        ids = m.geom_dataid[geoms]
+        lo, hi = np.full(m.nmesh, np.inf), np.full(m.nmesh, -np.inf)
+        np.minimum.at(lo, ids, factor[geoms])
+        np.maximum.at(hi, ids, factor[geoms])
+        clash = np.flatnonzero(hi > lo * (1 + 1e-12))
+        if clash.size:
+            mesh = int(clash[0])
+            users = ", ".join(f"{self._geom_label(int(g))} (x{factor[g]:g})" for g in geoms[ids == mesh])
+            raise SceneError(f"mesh {m.mesh(mesh).name or mesh!r} is shared by geoms that these shape parameters "
+                             f"scale differently ({users}); its vertices can have one scale only. Give each geom "
+                             "its own copy of the mesh in the MJCF, or scale them alike")
+        return np.where(np.isfinite(lo), lo, 1.0)
+
+    def _update_bounds(self, size: np.ndarray, factor: np.ndarray) -> None:
         m = self._model
         rbound = self._base["geom_rbound"].copy()
         aabb = self._base["geom_aabb"].copy()
@@ -143,6 +216,9 @@ class ShapeParameters:
         aabb[sel, 3:] = size[sel]
         sel = t == _ELLIPSOID
         rbound[sel] = size[sel].max(axis=1) if np.any(sel) else rbound[sel]
+        sel = t == _MESH  # a uniform scale about the geom frame: the box's centre moves with it
+        rbound[sel] *= factor[sel]
+        aabb[sel] *= factor[sel, None]
         m.geom_rbound[:] = rbound
         m.geom_aabb[:] = aabb
 

@@ -77,6 +77,7 @@ class MujocoRenderer(Renderer):
         self._gl, self._pid = gl, os.getpid()
         _gl_process = self._pid
         self._ctx = mujoco.MjrContext(m, mujoco.mjtFontScale.mjFONTSCALE_100)
+        self._meshes_of = self.scene.shape.version  # the GL context holds the meshes as they are now
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
         self._scn = mujoco.MjvScene(m, maxgeom=max(100, 2 * m.ngeom))
         for flag in (mujoco.mjtRndFlag.mjRND_SEGMENT, mujoco.mjtRndFlag.mjRND_IDCOLOR):
@@ -112,6 +113,10 @@ class MujocoRenderer(Renderer):
             self._setup()
         self._gl.make_current()
         m, d, scn, rgb = self.scene.model, self._data, self._scn, self._rgb
+        if self._meshes_of != self.scene.shape.version:  # shape parameters rescaled mesh vertices
+            for mesh in range(m.nmesh):
+                mujoco.mjr_uploadMesh(m, self._ctx, mesh)
+            self._meshes_of = self.scene.shape.version
         for b in range(len(frames)):
             d.qpos[:] = frames.qpos[b]
             mujoco.mj_kinematics(m, d)
