@@ -24,8 +24,9 @@ from silenv.exceptions import InputError, OptionError, OutputError, SilenvError,
 from silenv.measures import available_errors
 from silenv.output import check_output_file, prepare_run_folder, write_text_atomic
 from silenv.pose_space import PoseSpace
+from silenv.real_input import REAL_INPUTS
 from silenv.rendering import available_backends
-from silenv.run import RunConfig
+from silenv.run import INIT_MODES, RunConfig
 from silenv.sequences import RECORDINGS
 
 __all__ = ["main"]
@@ -199,6 +200,15 @@ def _frames_arg(text: str) -> int | None:
         raise argparse.ArgumentTypeError(f"must be a whole number of frames or 'all', got {text!r}") from None
 
 
+def _switch(text: str) -> bool:
+    """``on`` or ``off`` (also true/false, yes/no, 1/0) as a bool."""
+    value = {"on": True, "true": True, "yes": True, "1": True, "off": False, "false": False, "no": False,
+             "0": False}.get(text.strip().lower())
+    if value is None:
+        raise argparse.ArgumentTypeError(f"must be on or off, got {text!r}")
+    return value
+
+
 def _optimizer_arg(text: str) -> str:
     """An optimiser: one of silenv's (a fixed set), a nevergrad one (``nevergrad:NAME``) or a trained policy
     (``sb3:FOLDER``)."""
@@ -240,7 +250,9 @@ def _flag_help(flag: str) -> str:
     unset = re.search(r" \(null: ([^)]*)\)", entry.meaning)
     meaning = entry.meaning.replace(unset.group(0), "") if unset else entry.meaning
     value = getattr(RunConfig(), field)
-    if value is None or value == {}:
+    if isinstance(value, bool):
+        shown = "on" if value else "off"
+    elif value is None or value == {}:
         shown = unset.group(1) if unset else "none"
     else:
         shown = json.dumps(value) if isinstance(value, dict) else f"{value:g}" if isinstance(value, float) else value
@@ -267,9 +279,14 @@ _TRACK_FLAGS: dict[str, tuple[str, Any, list[str] | None]] = {
     "--options": ("optimizer_options", _json_object, None),
     "--budget": ("renders_per_frame", int, None),
     "--motion-prior": ("motion_prior", float, None),
+    "--recovery": ("recovery", _switch, None),
+    "--frame-differences": ("frame_differences", _switch, None),
     "--realtime-hz": ("realtime_hz", float, None),
     "--error": ("error", str, available_errors()),
+    "--init": ("init", str, list(INIT_MODES)),
+    "--init-renders": ("init_renders", int, None),
     "--init-noise": ("init_noise", float, None),
+    "--segmentation": ("segmentation", _json_object, None),
     "--seed": ("seed", int, None),
 }
 # argparse dest -> RunConfig field
@@ -280,12 +297,12 @@ def track_config(args: argparse.Namespace) -> RunConfig:
     """The run ``silenv track`` was asked for: ``--config`` (or the defaults), then the flags given."""
     base = RunConfig.from_file(args.config) if args.config else RunConfig()
     given = {field: getattr(args, dest) for dest, field in _TRACK_FIELDS.items() if hasattr(args, dest)}
-    recordings = [kind for kind in RECORDINGS if hasattr(args, kind)]
-    if len(recordings) + ("sequence" in given) > 1:
-        raise OptionError("give one of --sequence, --bvh and --leap: each says what motion to track")
-    for kind in recordings:
+    sources = [kind for kind in (*RECORDINGS, *REAL_INPUTS) if hasattr(args, kind)]
+    if len(sources) + ("sequence" in given) > 1:
+        raise OptionError("give one of --sequence, --bvh, --leap, --masks and --video: each says what to track")
+    for kind in sources:
         given["sequence"] = f"{kind}:{getattr(args, kind)}"
-        if "scene" not in given and not args.config:  # the scene the recording's kind is made for
+        if kind in RECORDINGS and "scene" not in given and not args.config:  # the scene the recording is made for
             given["scene"] = {"bvh": "body", "leap": "hand"}[kind]
     try:
         return base.replace(**given)
@@ -429,11 +446,19 @@ def build_parser() -> argparse.ArgumentParser:
                                "run's; the flags given override those. The meaning of every output: silenv outputs.")
     p.add_argument("--config", help="a run's summary.json (or a RunConfig JSON) to start from: repeats that run")
     for flag, (_, kind, choices) in _TRACK_FLAGS.items():
-        p.add_argument(flag, type=kind, choices=choices, default=argparse.SUPPRESS, help=_flag_help(flag))
+        p.add_argument(flag, type=kind, choices=choices, default=argparse.SUPPRESS, help=_flag_help(flag),
+                       metavar="on|off" if kind is _switch else None)
     for kind, what in (("bvh", "a BVH motion capture of a body (--scene body)"),
                        ("leap", "a Leap Motion recording (JSON) of a hand (--scene hand)")):
         p.add_argument(f"--{kind}", metavar="FILE", default=argparse.SUPPRESS,
                        help=f"track real motion: {what}; the same as --sequence {kind}:FILE")
+    p.add_argument("--masks", metavar="DIR", default=argparse.SUPPRESS,
+                   help="track real input: binary masks (PNG/JPEG), one image per frame, in DIR or in one "
+                        "sub-folder per camera, each with an optional calibration.yaml; the same as --sequence "
+                        "masks:DIR (see the README's 'Real input'; add --init auto to place the model)")
+    p.add_argument("--video", metavar="FILE", default=argparse.SUPPRESS,
+                   help="track real input: a colour video (or a camera index) segmented by background subtraction "
+                        "(--segmentation); the same as --sequence video:FILE")
     p.add_argument("--no-video", action="store_true", help="skip the video")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", default="runs/track",

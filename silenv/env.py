@@ -17,6 +17,7 @@ from gymnasium import spaces
 
 import optimizers
 from silenv.exceptions import InputError, OptionError, PoseError, UsageError
+from silenv.initialise import initialise
 from silenv.rendering import Renderer, make_renderer
 from silenv.run import RunConfig, _as_config, build_model, build_world
 from silenv.sequences import SyntheticSequence, TargetSequence, make_sequence
@@ -60,12 +61,13 @@ class SilhouetteTrackingEnv(gym.Env):
     safety bound that never cuts an episode at the defaults; with more frames or renders per frame pass
     a larger ``gymnasium.make(..., max_episode_steps=N)``.
 
-    **Reset options**: ``initial_pose`` (a pose, for this episode; default: the true first pose, or the
-    default pose, plus ``init_noise``); ``noise_seed`` (the segmentation noise's seed for this episode;
-    default: drawn from the env's generator); ``speed``, ``init_noise`` and ``seed`` change those settings from
-    this episode on (``config`` holds them): a new ``speed`` or ``seed`` (a new ``random`` motion) rebuilds
-    the sequence's trajectory from its settings (not the renderers), so it needs a sequence the env built
-    itself. Other keys raise ``OptionError``.
+    **Reset options**: ``initial_pose`` (a pose, for this episode; default: what the ``init`` setting says:
+    the true first pose, or the default pose, plus ``init_noise``, or :func:`silenv.initialise.initialise`
+    on the first frame, whose fitted shape the model then keeps); ``noise_seed`` (the segmentation noise's
+    seed for this episode; default: drawn from the env's generator); ``speed``, ``init_noise`` and
+    ``seed`` change those settings from this episode on (``config`` holds them): a new ``speed`` or
+    ``seed`` (a new ``random`` motion) rebuilds the sequence's trajectory from its settings (not the
+    renderers), so it needs a sequence the env built itself. Other keys raise ``OptionError``.
 
     **info**: ``error`` (the measure), ``pixel_error`` (XOR count), ``iou``, ``frame``, ``renders_used``,
     ``renders_left``, ``steps_in_frame``, ``pose`` (float64, exact) and, for synthetic sequences,
@@ -74,7 +76,9 @@ class SilhouetteTrackingEnv(gym.Env):
     **Settings** (``gymnasium.make`` kwargs): any field of :class:`~silenv.run.RunConfig` (``scene``,
     ``cameras``, ``resolution``, ``backend``, ``backend_options``, ``sequence``, ``frames``, ``fps``,
     ``speed``, ``noise``, ``world_shape``, ``model_shape``, ``renders_per_frame``, ``realtime_hz``,
-    ``error``, ``init_noise``, ``seed``; the optimiser fields are not used here), on top of ``config``
+    ``error``, ``init``, ``init_renders``, ``init_noise``, ``segmentation``, ``seed``; the optimiser fields
+    are not used here, nor are ``motion_prior``, ``recovery`` and ``frame_differences`` unless an
+    :class:`~silenv.policies.OptimizerPolicy` drives the env), on top of ``config``
     (a whole RunConfig) or of the env's defaults: 1 camera, the ``random`` sequence at its own length and
     the ``normalized`` error. The world that makes the targets and the model being fitted are two scenes
     built from those settings (:func:`~silenv.run.build_world`, :func:`~silenv.run.build_model`).
@@ -188,8 +192,14 @@ class SilhouetteTrackingEnv(gym.Env):
         if noise_seed is not None and (isinstance(noise_seed, bool) or not isinstance(noise_seed, (int, np.integer))):
             raise OptionError(f"reset option noise_seed must be a whole number, got {noise_seed!r}")
         self.sequence.reseed(int(self.np_random.integers(2**31 - 1)) if noise_seed is None else int(noise_seed))
+        space = self.scene.pose_space
         if "initial_pose" in options:
-            start = self.scene.pose_space.validate(options["initial_pose"])[0][0]
+            start = space.validate(options["initial_pose"])[0][0]
+        elif self.config.init in ("auto", "auto-pose"):  # before the first frame, outside its budget
+            start = initialise(self.renderer, self.sequence.target(0), fit_shape=self.config.init == "auto",
+                               renders=self.config.init_renders, seed=self.config.seed).pose
+        elif self.config.init == "default":
+            start = space.clip(space.default + self.np_random.normal(0.0, self.init_noise, space.n_dof) * space.steps)
         else:
             start = initial_pose(self.scene, self.sequence, self.np_random, self.init_noise)
         self.session.start(start)

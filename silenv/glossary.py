@@ -41,7 +41,7 @@ METRICS_COLUMNS: tuple[Entry, ...] = (
     Entry("iou", "0-1", "intersection over union of the input and model silhouettes, over all cameras"),
     Entry("iou_<camera>", "0-1", "the same IoU in one camera (named as in summary.json `cameras`)"),
     Entry("renders", "renders", "new poses rendered in this frame: what the budget counts (at most "
-                                "`renders_per_frame`)"),
+                                "`renders_per_frame`, plus the extra renders of a loss recovery frame)"),
     Entry("evaluations", "poses", "poses the optimiser asked about in this frame, counting revisits, which are "
                                   "served from a cache and cost no render"),
     Entry("seconds", "s", "wall-clock time spent on this frame"),
@@ -67,8 +67,9 @@ CONFIG_FIELDS: tuple[Entry, ...] = (
     Entry("backend", "", "renderer backend: auto (fast where it draws the scene, else raycast), fast, raycast or "
                          "mujoco"),
     Entry("backend_options", "", "options of the renderer backend, e.g. {\"threads\": 1}"),
-    Entry("sequence", "", "a scripted motion of the scene, 'random', 'static', or a recording of real motion: "
-                          "bvh:FILE (body motion capture) or leap:FILE (a Leap Motion hand recording)"),
+    Entry("sequence", "", "a scripted motion of the scene, 'random', 'static', a recording of real motion: "
+                          "bvh:FILE (body motion capture) or leap:FILE (a Leap Motion hand recording), or real "
+                          "input: masks:DIR (binary mask images) or video:FILE (a colour video, segmented)"),
     Entry("frames", "frames", "frames to track (null, or `--frames all`: the motion's own length, a recording "
                               "to its end)"),
     Entry("fps", "Hz", "frame rate of the sequence"),
@@ -86,10 +87,25 @@ CONFIG_FIELDS: tuple[Entry, ...] = (
     Entry("renders_per_frame", "renders", "the budget: renders per frame (150 in the paper)"),
     Entry("motion_prior", "0-1", "predict each frame's start pose from the last two estimates, with this damping "
                                  "(null: off)"),
+    Entry("recovery", "bool", "detect a lost track (IoU falling below 0.8 of its recent level, in all cameras or "
+                              "one) and restart it from hypotheses, with `renders_per_frame` extra renders in each "
+                              "of up to 3 recovery frames (silenv.recovery)"),
+    Entry("frame_differences", "bool", "hold still the DOFs whose parts lie only where the input did not change "
+                                       "since the previous frame, so no budget goes on them "
+                                       "(silenv.frame_differences)"),
     Entry("realtime_hz", "Hz", "advance frames on the wall clock at this rate instead of on the render budget "
                                "(null: off)"),
     Entry("error", "", "the error measure the optimiser minimises: xor, normalized, iou or chamfer"),
-    Entry("init_noise", "steps", "initial pose offset from the true first pose, standard deviation in steps per DOF"),
+    Entry("init", "", "the start pose: truth (the true first pose; the default pose without ground truth), "
+                      "default (the scene's default pose), auto (fit pose and shape to the first frame, "
+                      "silenv.initialise) or auto-pose (fit the pose only)"),
+    Entry("init_renders", "renders", "renders the automatic initialisation may spend (before the first frame, "
+                                     "outside every frame's budget)"),
+    Entry("init_noise", "steps", "start pose offset (init truth or default), standard deviation in steps per "
+                                 "DOF"),
+    Entry("segmentation", "", "options of the video segmentation (video:FILE), e.g. {\"method\": \"knn\", "
+                              "\"warmup\": 10}: method (mog2 or knn), history, threshold, open_px, close_px, "
+                              "min_area, warmup, learning_rate (silenv.real_input.segment_frames)"),
     Entry("seed", "", "seed of the noise, the start offset and stochastic optimisers"),
 )
 
@@ -148,6 +164,16 @@ SUMMARY_KEYS: tuple[Entry, ...] = (
     Entry("error", "", "the error measure the optimiser minimised (metrics.csv `error`)"),
     Entry("seed", "", "the seed of the run"),
     Entry("hooks", "", "between-frame hooks that ran (e.g. ConstantVelocity for the motion prior)"),
+    Entry("init_renders", "renders", "renders the automatic initialisation spent", "init auto or auto-pose"),
+    Entry("init_seconds", "s", "wall-clock time of the initialisation", "init auto or auto-pose"),
+    Entry("init_iou", "0-1", "IoU of the initialised pose and shape on the first frame", "init auto or auto-pose"),
+    Entry("init_pixel_error", "pixels", "XOR count of the initialised pose and shape on the first frame",
+          "init auto or auto-pose"),
+    Entry("init_shape", "", "the shape parameters the model tracked with (fitted by init auto)",
+          "init auto or auto-pose"),
+    Entry("recovery_attempts", "losses", "losses the loss recovery acted on", "recovery on"),
+    Entry("recovery_successes", "losses", "of those, losses after which a good frame came again", "recovery on"),
+    Entry("frozen_share", "0-1", "share of DOF-frames the frame differences held still", "frame_differences on"),
     Entry("config", "", "the run's settings as given (RunConfig): `silenv track --config summary.json` repeats "
                         "the run; its keys are the settings below", "runs made from a RunConfig"),
     *(Entry(f"config.{e.name}", e.unit, e.meaning, "runs made from a RunConfig") for e in CONFIG_FIELDS),

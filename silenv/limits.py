@@ -20,9 +20,10 @@ import warnings
 from silenv.exceptions import OptionError
 
 __all__ = ["memory_limit", "check_memory", "MAX_RENDERS_PER_FRAME", "REALTIME_HZ_RANGE", "FPS_RANGE", "SPEED_RANGE",
-           "MAX_PIXELS", "LARGE_PIXELS", "CostWarning", "check_resolution"]
+           "MAX_PIXELS", "MAX_INIT_RENDERS", "LARGE_PIXELS", "CostWarning", "check_resolution"]
 
 MAX_RENDERS_PER_FRAME = 1_000_000
+MAX_INIT_RENDERS = 1_000_000  # renders of one automatic initialisation
 REALTIME_HZ_RANGE = (0.1, 1000.0)  # frames per second of a wall-clock stream
 FPS_RANGE = (0.01, 10_000.0)  # frame rate of a sequence
 SPEED_RANGE = (0.001, 1000.0)  # motion speed factor

@@ -3,11 +3,14 @@
 A :class:`FrameSearch` holds one optimiser and the hooks of a run, and speaks ask/tell at the level of a
 video frame. Each frame:
 
-1. ``begin_frame(frame, pose, error)``: the pose the session carried in (the best of the previous frame)
-   and its error. Every hook may propose poses for this frame (a motion prediction, re-initialisation
-   hypotheses); those are asked for first, as one batch.
+1. ``begin_frame(frame, pose, error, target)``: the pose the session carried in (the best of the previous
+   frame), its error and the frame's input silhouettes. Every hook sees the input, may propose poses for
+   this frame (a motion prediction, re-initialisation hypotheses), those are asked for first, as one batch,
+   and may ask for extra renders in this frame (loss recovery), which the session grants.
 2. The optimiser starts from the best pose known so far in the frame and is asked until it has nothing
-   left to try or the frame ends.
+   left to try or the frame ends. DOFs a hook froze for the frame are held at that start pose in every
+   pose asked (the optimiser is told the errors of the poses as held), so a greedy probe of a frozen DOF
+   revisits the start pose and costs no render.
 3. ``end_frame(record)`` when the session closes the frame: hooks see what it gave (to detect loss).
 
 The :class:`~silenv.tracker.Tracker` drives it by evaluating each batch through the session; the
@@ -37,14 +40,27 @@ def problem_from_pose_space(space: PoseSpace) -> Problem:
 
 
 class FrameHook:
-    """What happens between frames; every method is optional. Hooks see poses, never images.
+    """What happens between frames; every method is optional. Hooks see poses and the input, never render.
 
-    ``reset`` starts a run (or an episode) with its problem and random generator; ``propose`` returns poses
-    ``(k, n_dof)`` worth evaluating at the start of a frame, or None; ``frame_done`` sees each closed frame.
+    ``reset`` starts a run (or an episode) with its problem and random generator; ``observe`` sees a frame's
+    input silhouettes; ``propose`` returns poses ``(k, n_dof)`` worth evaluating at the start of a frame, or
+    None; ``extra_renders`` asks for renders beyond the frame's budget; ``frozen`` names DOFs not worth
+    searching in the frame; ``frame_done`` sees each closed frame; ``summary`` reports the run's figures.
     """
 
     def reset(self, problem: Problem, rng: np.random.Generator) -> None:
         """A new run or episode begins."""
+
+    def observe(self, frame: int, target: np.ndarray) -> None:
+        """The input silhouettes ``(n_cameras, H, W)`` of ``frame``, shown before :meth:`propose`."""
+
+    def extra_renders(self, frame: int) -> int:
+        """Renders to add to ``frame``'s budget (asked after :meth:`propose`; ignored under a wall clock)."""
+        return 0
+
+    def frozen(self, frame: int) -> np.ndarray | None:
+        """DOFs (a bool mask) to hold at the optimiser's start pose in ``frame`` (asked after :meth:`propose`)."""
+        return None
 
     def propose(self, frame: int, pose: np.ndarray, error: float) -> np.ndarray | None:
         """Poses to try at the start of ``frame``, before the optimiser, given the pose carried in."""
@@ -52,6 +68,10 @@ class FrameHook:
 
     def frame_done(self, record: FrameRecord) -> None:
         """A frame was closed with this record."""
+
+    def summary(self) -> dict[str, Any]:
+        """Figures of the run so far for the run summary (keys documented in :mod:`silenv.glossary`)."""
+        return {}
 
 
 class ConstantVelocity(FrameHook):
@@ -110,6 +130,10 @@ class FrameSearch:
         self._error = np.inf
         self._proposals: np.ndarray | None = None
         self._over = False
+        self._frozen: np.ndarray | None = None
+        self._held: np.ndarray | None = None  # the optimiser's start pose, where frozen DOFs are held
+        self._asked: np.ndarray | None = None  # the optimiser's own ask, before frozen DOFs were held
+        self.frozen_dofs = 0  # frozen DOFs summed over the frames of the run
 
     @classmethod
     def for_session(cls, session: TrackingSession, optimizer: str | Optimizer, seed: int = 0,
@@ -122,21 +146,31 @@ class FrameSearch:
         """Start a run (or an episode): the seeded generator, a fresh optimiser state, the hooks."""
         self.rng = np.random.default_rng(self.seed)
         self.optimizer.setup(self.problem, self.budget)
+        self.frozen_dofs = 0
         for hook in self.hooks:
             hook.reset(self.problem, self.rng)
 
-    def begin_frame(self, frame: int, pose: np.ndarray, error: float) -> None:
-        """A frame is shown with ``pose`` carried in (already evaluated in it, with ``error``)."""
+    def begin_frame(self, frame: int, pose: np.ndarray, error: float, target: np.ndarray | None = None) -> int:
+        """A frame is shown with ``pose`` carried in (already evaluated in it, with ``error``) and its input
+        silhouettes ``target``; returns the extra renders the hooks ask for in this frame."""
         self._pose, self._error = np.array(pose, dtype=np.float64), float(error)
         self._over = False
+        if target is not None:
+            for hook in self.hooks:
+                hook.observe(frame, target)
         proposed = [p for hook in self.hooks if (p := hook.propose(frame, self._pose.copy(), self._error)) is not None]
         self._proposals = self.problem.clip(np.concatenate([np.atleast_2d(p) for p in proposed])) if proposed else None
+        masks = [np.asarray(m, dtype=bool) for hook in self.hooks if (m := hook.frozen(frame)) is not None]
+        self._frozen = np.logical_or.reduce(masks) if masks and np.any(masks) else None
+        self.frozen_dofs += 0 if self._frozen is None else int(self._frozen.sum())
         if self._proposals is None:
             self._start_optimizer()
+        return sum(int(hook.extra_renders(frame)) for hook in self.hooks)
 
     def _start_optimizer(self) -> None:
         if self._pose is None:
             raise UsageError("call begin_frame() first")
+        self._held = self._pose.copy()
         self.optimizer.start(self._pose, self._error, self.rng)
 
     def ask(self) -> np.ndarray | None:
@@ -147,7 +181,14 @@ class FrameSearch:
             return None
         if self._proposals is not None:
             return self._proposals.copy()
-        return self.optimizer.ask()
+        asked = self.optimizer.ask()
+        if asked is None or self._frozen is None:
+            return asked
+        assert self._held is not None
+        self._asked = asked
+        held = asked.copy()
+        held[:, self._frozen] = self._held[self._frozen]
+        return held
 
     def tell(self, poses: np.ndarray, errors: np.ndarray) -> None:
         """Errors of the asked poses: all of them, or a leading part when the frame's budget ran out, after
@@ -155,6 +196,8 @@ class FrameSearch:
         errors = np.asarray(errors, dtype=np.float64).reshape(-1)
         if self._proposals is None:
             asked = self.optimizer.pending
+            if self._frozen is not None and self._asked is not None:
+                poses = self._asked[: errors.size]  # the optimiser hears about its own asks
             self.optimizer.tell(poses, errors)
             self._over = asked is not None and errors.size < asked.shape[0]
             return
@@ -179,7 +222,7 @@ class FrameSearch:
 
         The Tracker's door: each ask is evaluated as one batch, as far as the frame's renders pay for it.
         """
-        self.begin_frame(session.frame, session.pose, session.error)
+        session.grant(self.begin_frame(session.frame, session.pose, session.error, session.objective.target))
         while not session.frame_over:
             poses = self.ask()
             if poses is None:

@@ -53,6 +53,7 @@ class Objective:
         self._cache: dict[bytes, tuple[np.ndarray, float, int, int]] = {}
         self._images: dict[bytes, np.ndarray] = {}
         self.renders_used = 0
+        self._granted = 0  # renders added to this frame's budget by grant()
         self.total_renders = 0
         self.evaluations = 0
         self.best_pose: np.ndarray | None = None
@@ -85,6 +86,7 @@ class Objective:
         self._cache = {}
         self._images = {}
         self.renders_used = 0
+        self._granted = 0
         self.evaluations = 0
         self.best_pose, self.best_error, self._best_key = None, np.inf, None
         if carried is not None:
@@ -108,20 +110,34 @@ class Objective:
         """Cameras whose current target silhouette is empty (the object is out of their view)."""
         return [int(c) for c in np.flatnonzero(self._prepared.area == 0)]
 
+    def grant(self, renders: int) -> None:
+        """Raise this frame's budget by ``renders`` (until the next :meth:`set_target`)."""
+        if isinstance(renders, bool) or not isinstance(renders, (int, np.integer)) or renders < 0:
+            raise OptionError(f"extra renders must be a whole number of at least 0, got {renders!r}")
+        self._granted += int(renders)
+
+    @property
+    def frame_budget(self) -> int | None:
+        """Renders this frame may use: ``renders_per_frame`` plus any granted (None: no limit)."""
+        return None if self.renders_per_frame is None else self.renders_per_frame + self._granted
+
     @property
     def renders_left(self) -> int | None:
-        return None if self.renders_per_frame is None else self.renders_per_frame - self.renders_used
+        budget = self.frame_budget
+        return None if budget is None else budget - self.renders_used
 
     @property
     def renders_left_fraction(self) -> float:
         """The share of the frame's renders still left (1.0 without a budget)."""
-        if self.renders_per_frame is None:
+        budget = self.frame_budget
+        if budget is None:
             return 1.0
-        return (self.renders_per_frame - self.renders_used) / self.renders_per_frame
+        return (budget - self.renders_used) / budget
 
     @property
     def exhausted(self) -> bool:
-        return self.renders_per_frame is not None and self.renders_used >= self.renders_per_frame
+        budget = self.frame_budget
+        return budget is not None and self.renders_used >= budget
 
     # --- evaluation --------------------------------------------------------------------------------------
     def _new_rows(self, keys: list[bytes]) -> list[int]:
@@ -152,7 +168,7 @@ class Objective:
         left = self.renders_left
         if left is not None and len(new) > left:
             raise BudgetExhausted(
-                f"this batch needs {len(new)} new renders but the frame has {left} of {self.renders_per_frame} "
+                f"this batch needs {len(new)} new renders but the frame has {left} of {self.frame_budget} "
                 "left; evaluate fewer poses (see Objective.affordable) or wait for the next frame"
             )
         out = self._finish(arr, keys, new, keep_silhouettes)

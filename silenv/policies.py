@@ -42,7 +42,7 @@ class OptimizerPolicy:
             optimizer, preset = config.optimizer, preset if preset is not None else config.preset
             options = {**config.optimizer_options, **options}
         if hooks is None:
-            hooks = config.hooks()
+            hooks = config.hooks(self.session.renderer)
         self.search = FrameSearch.for_session(self.session, optimizer, config.seed if seed is None else seed, hooks,
                                               preset, **options)
         self.session.add_listener(self.search.end_frame)  # every closed frame, the last one too
@@ -66,7 +66,8 @@ class OptimizerPolicy:
                     self._errors.append(info["step_error"])
                 self.search.tell(self._batch[: len(self._errors)], np.asarray(self._errors))
             self._frame = info["frame"]
-            self.search.begin_frame(info["frame"], pose, info["error"])
+            self.session.grant(self.search.begin_frame(info["frame"], pose, info["error"],
+                                                       self.session.objective.target))
             self._batch, self._errors = None, []
         elif self._batch is not None:
             self._errors.append(info["error"])  # the error of the pose our last action reached

@@ -20,18 +20,29 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from silenv.exceptions import InputError, OptionError
+import numpy as np
+
+from silenv.cameras import CameraRig
+from silenv.exceptions import CalibrationError, InputError, OptionError
+from silenv.frame_differences import FrameDifferences
 from silenv.glossary import config_doc
-from silenv.limits import FPS_RANGE, MAX_RENDERS_PER_FRAME, REALTIME_HZ_RANGE, SPEED_RANGE
+from silenv.initialise import Initialisation, initialise
+from silenv.limits import FPS_RANGE, MAX_INIT_RENDERS, MAX_RENDERS_PER_FRAME, REALTIME_HZ_RANGE, SPEED_RANGE
 from silenv.loop import ConstantVelocity, FrameHook
 from silenv.policy_tracking import PREFIX as POLICY_PREFIX
 from silenv.policy_tracking import PolicyTracker, is_policy, policy_folder
+from silenv.real_input import RealSequence, calibrated_rig, default_camera, open_real_input, real_input
+from silenv.recovery import LossRecovery
 from silenv.rendering import Renderer, make_renderer, parse_resolution
 from silenv.scene import load_scene
 from silenv.sequences import TargetSequence, make_sequence, recording
 from silenv.tracker import Tracker, TrackingResult
 
-__all__ = ["RunConfig", "Run", "build", "build_world", "build_model"]
+__all__ = ["RunConfig", "Run", "build", "build_world", "build_model", "INIT_MODES"]
+
+# how a run finds its start pose: the true first pose (synthetic input; else the default), the scene's
+# default pose, or silenv.initialise from the first frame (pose and shape, or the pose only)
+INIT_MODES = ("truth", "default", "auto", "auto-pose")
 
 
 @dataclass(frozen=True)
@@ -60,9 +71,14 @@ class RunConfig:
     optimizer_options: dict[str, Any] = field(default_factory=dict)
     renders_per_frame: int = 150
     motion_prior: float | None = None
+    recovery: bool = False
+    frame_differences: bool = False
     realtime_hz: float | None = None
     error: str = "xor"
+    init: str = "truth"
+    init_renders: int = 6000
     init_noise: float = 0.0
+    segmentation: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -72,7 +88,7 @@ class RunConfig:
         for name in ("scene", "backend", "sequence", "optimizer", "error"):
             if not isinstance(getattr(self, name), str) or not getattr(self, name):
                 fail(name, "a non-empty string")
-        for name in ("backend_options", "world_shape", "model_shape", "optimizer_options"):
+        for name in ("backend_options", "world_shape", "model_shape", "optimizer_options", "segmentation"):
             if not isinstance(getattr(self, name), Mapping) or not all(isinstance(k, str) for k in getattr(self, name)):
                 fail(name, "a mapping (a JSON object) with names as keys")
             object.__setattr__(self, name, dict(getattr(self, name)))
@@ -90,9 +106,11 @@ class RunConfig:
             and policy_folder(self.optimizer).strip() else None
         if policy is not None and policy.is_dir():  # a policy's folder, stored absolute like the files above
             object.__setattr__(self, "optimizer", f"{POLICY_PREFIX}{policy.resolve()}")
-        source = recording(self.sequence)
-        if source is not None and source[1] and Path(source[1]).is_file():  # stored absolute, like files above
+        source = recording(self.sequence) or real_input(self.sequence)
+        if source is not None and source[1] and Path(source[1]).exists():  # stored absolute, like files above
             object.__setattr__(self, "sequence", f"{source[0]}:{Path(source[1]).resolve()}")
+        if self.segmentation and not (source is not None and source[0] == "video"):
+            fail("segmentation", "empty unless the sequence is a video (video:FILE)")
         cameras = self.cameras
         if isinstance(cameras, (list, tuple)):
             if not cameras or not all(isinstance(c, str) for c in cameras):
@@ -102,10 +120,17 @@ class RunConfig:
             fail("cameras", "1, 2 or 3, a camera name, a list of names, 'mjcf' or a calibration file")
         width, height = parse_resolution(self.resolution)
         object.__setattr__(self, "resolution", f"{width}x{height}")
-        for name in ("renders_per_frame", "seed"):
+        for name in ("renders_per_frame", "seed", "init_renders"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 fail(name, "a whole number")
+        for name in ("recovery", "frame_differences"):
+            if not isinstance(getattr(self, name), bool):
+                fail(name, "true or false")
+        if self.init not in INIT_MODES:
+            fail("init", f"one of {', '.join(INIT_MODES)}")
+        if not 1 <= self.init_renders <= MAX_INIT_RENDERS:
+            fail("init_renders", f"a whole number from 1 to {MAX_INIT_RENDERS:,}")
         if not 1 <= self.renders_per_frame <= MAX_RENDERS_PER_FRAME:
             fail("renders_per_frame", f"a whole number from 1 to {MAX_RENDERS_PER_FRAME:,} (renders per frame)")
         if self.seed < 0:
@@ -182,9 +207,20 @@ class RunConfig:
             raise InputError(f"{path} holds no run configuration (a JSON object, or a summary.json with 'config')")
         return cls.from_dict(data)
 
-    def hooks(self) -> list[FrameHook]:
-        """The between-frame hooks these settings ask for (the motion prior)."""
-        return [] if self.motion_prior is None else [ConstantVelocity(self.motion_prior)]
+    def hooks(self, model: Renderer) -> list[FrameHook]:
+        """The between-frame hooks these settings ask for (motion prior, loss recovery, frame differences),
+        for the model being fitted by ``model``."""
+        hooks: list[FrameHook] = [] if self.motion_prior is None else [ConstantVelocity(self.motion_prior)]
+        if self.recovery:
+            hooks.append(LossRecovery(model.scene, model.rig, extra_renders=self.renders_per_frame))
+        if self.frame_differences:
+            hooks.append(FrameDifferences(model.scene, model.rig))
+        return hooks
+
+    @property
+    def uses_hooks(self) -> bool:
+        """Whether the settings ask for any between-frame hook."""
+        return self.motion_prior is not None or self.recovery or self.frame_differences
 
     def replace(self, **changes: Any) -> RunConfig:
         """A copy with some settings changed (unknown ones raise OptionError)."""
@@ -208,24 +244,56 @@ def _as_config(config: RunConfig | Mapping[str, Any] | None) -> RunConfig:
                       f"{type(config).__name__}")
 
 
-def _scene_renderer(config: RunConfig, shape: Mapping[str, float]) -> Renderer:
-    scene = load_scene(config.scene, cameras=config.cameras)  # a scene of its own: its own MuJoCo model
+def _scene_renderer(config: RunConfig, shape: Mapping[str, float], rig: CameraRig | None = None) -> Renderer:
+    scene = load_scene(config.scene, cameras=config.cameras if rig is None else rig)  # its own MuJoCo model
     if shape:
         scene.set_shape(shape)
     return make_renderer(scene, config.backend, config.resolution, **config.backend_options)
 
 
-def build_world(config: RunConfig) -> tuple[Renderer, TargetSequence]:
-    """The world that makes the targets: its own scene (with ``world_shape``) and renderer, and the sequence."""
+def build_world(config: RunConfig) -> tuple[Renderer | None, TargetSequence]:
+    """The world that makes the targets: its own scene (with ``world_shape``) and renderer, and the sequence.
+
+    Real input (``masks:DIR``, ``video:FILE``) is its own world: the renderer is then None.
+    """
+    source = real_input(config.sequence)
+    if source is not None:
+        if config.world_shape:
+            raise OptionError("run setting 'world_shape' shapes a synthetic world; real input (masks:, video:) has "
+                              "none to shape: leave it empty")
+        width, height = parse_resolution(config.resolution)
+        return None, open_real_input(*source, width, height, config.frames, config.start_s, config.fps,
+                                     config.segmentation)
     renderer = _scene_renderer(config, config.world_shape)
     sequence = make_sequence(config.sequence, renderer, frames=config.frames, fps=config.fps, speed=config.speed,
                              noise=config.noise, seed=config.seed, start=config.start_s)
     return renderer, sequence
 
 
-def build_model(config: RunConfig) -> Renderer:
-    """The model being fitted: its own scene (with ``model_shape``) and renderer."""
-    return _scene_renderer(config, config.model_shape)
+def input_rig(config: RunConfig, sequence: TargetSequence) -> CameraRig | None:
+    """The cameras real input is seen through: its own calibration files, else a calibration file given as
+    the ``cameras`` setting, else the default cameras (:func:`silenv.real_input.default_camera` on the
+    scene's selected cameras, in order). None for synthetic input, whose cameras are the scene's."""
+    if not isinstance(sequence, RealSequence):
+        return None
+    if sequence.rig is not None:
+        return sequence.rig
+    if isinstance(config.cameras, str) and Path(config.cameras).is_file():
+        return calibrated_rig(CameraRig.load(config.cameras), sequence)
+    placement = load_scene(config.scene, cameras=config.cameras).cameras
+    n_cameras, height, width = sequence.image_shape
+    if len(placement) < n_cameras:
+        raise CalibrationError(f"the input has {n_cameras} uncalibrated cameras but run setting 'cameras' selects "
+                               f"{len(placement)} of scene {config.scene!r} to place them; select {n_cameras} or "
+                               "calibrate the input (a calibration file per camera folder)")
+    return CameraRig([default_camera(placement[i], sequence.source_sizes[i], width, height, sequence.camera_names[i])
+                      for i in range(n_cameras)])
+
+
+def build_model(config: RunConfig, rig: CameraRig | None = None) -> Renderer:
+    """The model being fitted: its own scene (with ``model_shape``) and renderer, seen through ``rig``
+    (default: the scene's cameras the config selects)."""
+    return _scene_renderer(config, config.model_shape, rig)
 
 
 @dataclass
@@ -234,14 +302,32 @@ class Run:
 
     config: RunConfig
     model: Renderer
-    world: Renderer
+    world: Renderer | None  # None for real input
     sequence: TargetSequence
     tracker: Tracker | PolicyTracker
 
+    def start_pose(self) -> tuple[np.ndarray | None, Initialisation | None]:
+        """The start pose the config's ``init`` asks for (None: the tracker's own, the true first pose), and
+        the initialisation when it ran (which leaves the fitted shape on the model's scene)."""
+        config = self.config
+        space = self.model.scene.pose_space
+        if config.init == "default":
+            noise = np.random.default_rng(config.seed).normal(0.0, config.init_noise, space.n_dof) * space.steps
+            return space.clip(space.default + noise), None
+        if config.init in ("auto", "auto-pose"):
+            fit = initialise(self.model, self.sequence.target(0), fit_shape=config.init == "auto",
+                             renders=config.init_renders, seed=config.seed)
+            return fit.pose, fit
+        return None, None
+
     def track(self, progress: bool = False) -> TrackingResult:
-        """Track the sequence; the result's settings hold the config, so ``summary.json`` can repeat it."""
-        result = self.tracker.run(self.sequence, init_noise=self.config.init_noise, progress=progress)
+        """Initialise as the config says, then track the sequence; the result's settings hold the config,
+        so ``summary.json`` can repeat it."""
+        start, fit = self.start_pose()
+        result = self.tracker.run(self.sequence, start=start, init_noise=self.config.init_noise, progress=progress)
         result.settings["config"] = self.config.to_dict()
+        if fit is not None:
+            result.settings.update(fit.summary())
         return result
 
 
@@ -253,11 +339,11 @@ def build(config: RunConfig | Mapping[str, Any] | None = None, hooks: Sequence[F
     from its ``summary.json`` runs without them.
     """
     config = _as_config(config).replace(**changes)
-    if is_policy(config.optimizer) and (config.preset or config.optimizer_options or config.hooks() or hooks):
-        raise OptionError("a trained policy (optimizer sb3:PATH) takes no preset, optimizer options, motion prior or "
-                          "hooks: it acts as it was trained")
+    if is_policy(config.optimizer) and (config.preset or config.optimizer_options or config.uses_hooks or hooks):
+        raise OptionError("a trained policy (optimizer sb3:PATH) takes no preset, optimizer options, motion prior, "
+                          "loss recovery, frame differences or hooks: it acts as it was trained")
     world, sequence = build_world(config)
-    model = build_model(config)
+    model = build_model(config, input_rig(config, sequence))
     tracker: Tracker | PolicyTracker
     if is_policy(config.optimizer):
         tracker = PolicyTracker(model, config.optimizer, renders_per_frame=config.renders_per_frame,
@@ -265,5 +351,5 @@ def build(config: RunConfig | Mapping[str, Any] | None = None, hooks: Sequence[F
     else:
         tracker = Tracker(model, config.optimizer, renders_per_frame=config.renders_per_frame, error=config.error,
                           realtime_hz=config.realtime_hz, seed=config.seed, preset=config.preset,
-                          hooks=[*config.hooks(), *hooks], **config.optimizer_options)
+                          hooks=[*config.hooks(model), *hooks], **config.optimizer_options)
     return Run(config, model, world, sequence, tracker)

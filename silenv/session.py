@@ -166,6 +166,11 @@ class TrackingSession:
             return float(np.clip((self._slot_end() - self._clock()) * self.realtime_hz, 0.0, 1.0))
         return self.objective.renders_left_fraction
 
+    def grant(self, renders: int) -> None:
+        """Add ``renders`` to the current frame's budget (loss recovery); nothing under a wall clock."""
+        if renders and not self.realtime_hz:
+            self.objective.grant(renders)
+
     def evaluate(self, poses: np.ndarray, keep_silhouettes: bool = False) -> np.ndarray | float:
         self._check_running()
         return self.objective.evaluate(poses, keep_silhouettes)

@@ -173,4 +173,6 @@ class Tracker:
             "cameras": self.renderer.rig.names, "error": str(getattr(self.error, "name", self.error)),
             "seed": self.seed, "hooks": [type(h).__name__ for h in search.hooks],
         }
+        for hook in search.hooks:
+            settings.update(hook.summary())
         return TrackingResult(scene, sequence, list(session.records), settings, time.perf_counter() - t0, interrupted)

@@ -42,7 +42,7 @@ def test_track_leap_starts_at_the_time_asked_and_resamples(tmp_path, capsys):
 def test_track_refuses_two_motions_at_once(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["track", "--sequence", "flexion", "--leap", "x.json", "--out", str(tmp_path / "x")])
-    assert "give one of --sequence, --bvh and --leap" in capsys.readouterr().err
+    assert "give one of --sequence, --bvh, --leap, --masks and --video" in capsys.readouterr().err
 
 
 def test_a_recording_plays_from_start_s_as_the_same_truth_shifted():

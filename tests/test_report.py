@@ -51,8 +51,19 @@ def test_every_column_and_key_written_is_documented_and_every_documented_one_is_
     # no entry documents a column or key that a ground-truth run does not write (but those of recordings)
     assert [e.name for e in glossary.METRICS_COLUMNS if not any(e.matches(h) for h in header)] == []
     assert [e.name for e in glossary.SUMMARY_KEYS if not any(e.matches(k) for k in _flatten(summary))] \
-        == ["truth_clipped"]
+        == ["truth_clipped", *_HOOK_AND_INIT_KEYS]
     assert [e.name for e in glossary.CONFIG_FIELDS] == RunConfig.fields()
+
+
+_HOOK_AND_INIT_KEYS = ["init_renders", "init_seconds", "init_iou", "init_pixel_error", "init_shape",
+                       "recovery_attempts", "recovery_successes", "frozen_share"]
+
+
+def test_the_keys_of_initialisation_recovery_and_frame_differences_are_written_and_documented():
+    result = build(RunConfig(frames=3, init="auto", init_renders=300, recovery=True, frame_differences=True)).track()
+    summary = json.loads(json.dumps(result.summary()))
+    assert set(_HOOK_AND_INIT_KEYS) <= set(summary)
+    assert glossary.undocumented("summary.json", _flatten(summary)) == []
 
 
 def test_metrics_csv_holds_the_tracked_and_true_poses_and_their_errors(flexion_run):

@@ -1,0 +1,92 @@
+"""Automatic initialisation: start pose and shape found from the first frame."""
+
+import json
+
+import numpy as np
+import pytest
+
+from silenv.cli import main
+from silenv.exceptions import InputError, OptionError
+from silenv.initialise import initialise, rotation_grid
+from silenv.run import RunConfig, build, build_model, build_world
+from silenv.sequences import SyntheticSequence
+
+
+def _world_and_model(scene: str, world_scale: float):
+    config = RunConfig(scene=scene, sequence="static", cameras=2, world_shape={"scale": world_scale})
+    world, _ = build_world(config)
+    return world, build_model(config)
+
+
+@pytest.mark.parametrize("scene, scale, offsets", [
+    ("hand", 0.88, {"root_tx": 0.03, "root_ty": -0.02, "root_tz": 0.02, "root_rz": 25, "root_rx": -20,
+                    "index_abd": 8, "little_abd": -10}),
+    ("body", 0.87, {"root_tx": -0.15, "root_ty": 0.1, "root_rz": -25, "root_rx": 10}),
+], ids=["hand", "body"])
+def test_a_model_12_percent_off_recovers_scale_and_a_start_offset(scene, scale, offsets):
+    world, model = _world_and_model(scene, scale)
+    space = world.scene.pose_space
+    truth = space.offset(offsets)
+    fit = initialise(model, SyntheticSequence(world, truth[None]).target(0), renders=6000)
+    assert fit.shape["scale"] == pytest.approx(scale, rel=0.03)
+    assert model.scene.shape.values == fit.shape  # the model keeps the fitted shape
+    error = space.difference(fit.pose, truth)
+    root = space.levels[0]
+    translation, rotation = root[~space.is_rotation[root]], root[space.is_rotation[root]]
+    assert np.abs(error[translation]).max() < 0.01  # m: offsets of 3-18 cm found within 1 cm
+    assert np.degrees(np.abs(error[rotation]).max()) < 5  # offsets of 10-25 deg found within 5 deg
+    assert fit.iou > 0.95
+    assert 0 < fit.renders <= 6000 + len(root) + 1  # a stage may finish its last probe batch
+    assert [s["stage"] for s in fit.stages][:2] == ["centre", "orient"]
+
+
+def test_initialisation_is_deterministic_and_pose_only_keeps_the_shape():
+    world, model = _world_and_model("hand", 1.0)
+    space = world.scene.pose_space
+    target = SyntheticSequence(world, space.offset({"root_tx": 0.02, "root_rz": 15})[None]).target(0)
+    first = initialise(model, target, fit_shape=False, renders=1500, seed=3)
+    again = initialise(model, target, fit_shape=False, renders=1500, seed=3)
+    np.testing.assert_array_equal(first.pose, again.pose)
+    assert first.shape == {name: 1.0 for name in model.scene.shape.names}
+    assert first.renders <= 1500 + 7
+
+
+def test_bad_initialisation_input_is_refused_with_the_reason():
+    world, model = _world_and_model("hand", 1.0)
+    empty = np.zeros(model.image_shape, dtype=bool)
+    with pytest.raises(InputError, match="empty in every camera"):
+        initialise(model, empty)
+    with pytest.raises(InputError, match=r"shape \(1, 60, 80\).*\(2, 60, 80\)"):
+        initialise(model, empty[:1])
+    target = SyntheticSequence(world, world.scene.pose_space.default[None]).target(0)
+    with pytest.raises(OptionError, match="renders must be a whole number"):
+        initialise(model, target, renders=0)
+    with pytest.raises(OptionError, match="shape_range"):
+        initialise(model, target, shape_range=(1.1, 1.4))
+
+
+def test_rotation_grid_is_every_combination():
+    grid = rotation_grid([(-30.0, 0.0, 30.0), (0.0, 90.0)])
+    assert grid.shape == (6, 2)
+    assert {tuple(np.round(np.degrees(row))) for row in grid} == {(a, b) for a in (-30, 0, 30) for b in (0, 90)}
+
+
+def test_track_init_auto_fits_a_model_made_13_percent_small(tmp_path):
+    out = tmp_path / "run"
+    assert main(["track", "--model-shape", '{"scale": 0.87}', "--init", "auto", "--frames", "8", "--no-video",
+                 "--quiet", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["init_shape"]["scale"] == pytest.approx(1.0, rel=0.03)  # the world's own scale
+    assert summary["init_iou"] > 0.95 and summary["init_renders"] <= 6000 + 7
+    assert summary["config"]["init"] == "auto" and summary["mean_iou"] > 0.9
+
+
+def test_init_default_starts_at_the_default_pose_and_truth_at_the_true_one():
+    run = build(RunConfig(sequence="abduction", frames=3, init="default"))
+    pose, fit = run.start_pose()
+    assert fit is None
+    np.testing.assert_array_equal(pose, run.model.scene.pose_space.default)
+    truth_run = build(RunConfig(sequence="abduction", frames=3))
+    assert truth_run.start_pose() == (None, None)  # the tracker's own start: the true first pose
+    with pytest.raises(OptionError, match="run setting 'init' must be one of truth, default, auto, auto-pose"):
+        RunConfig(init="guess")

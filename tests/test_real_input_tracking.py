@@ -1,0 +1,100 @@
+"""Tracking real input end to end: mask folders and a colour video, through ``silenv track``."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from silenv.cameras import CameraRig
+from silenv.cli import main
+from silenv.data import data_root
+from silenv.exceptions import OptionError
+from silenv.run import RunConfig, build, build_world
+
+
+def _rendered_hand(cameras: int = 1, frames: int = 6):
+    """The hand's abduction rendered at 160x120: masks as a segmentation of real video would give them."""
+    world, sequence = build_world(RunConfig(sequence="abduction", cameras=cameras, resolution="160x120",
+                                            frames=frames))
+    return world, [sequence.target(f) for f in range(frames)]
+
+
+def _summary(out):
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_calibrated_mask_folders_of_two_cameras_track(tmp_path):
+    world, targets = _rendered_hand(cameras=2)
+    for c, camera in enumerate(world.rig):
+        folder = tmp_path / "masks" / camera.name
+        folder.mkdir(parents=True)
+        for f, target in enumerate(targets):
+            assert cv2.imwrite(str(folder / f"{f}.png"), target[c].astype(np.uint8) * 255)
+        CameraRig([camera]).save(folder / "calibration.yaml")
+    out = tmp_path / "run"
+    assert main(["track", "--masks", str(tmp_path / "masks"), "--frames", "all", "--quiet", "--out", str(out)]) == 0
+    summary = _summary(out)
+    assert summary["cameras"] == world.rig.names and summary["frames"] == 6
+    assert summary["mean_iou"] > 0.95  # the default start (no truth) is the abduction's first pose
+    assert "mean_dof_error_deg" not in summary  # no ground truth in real input
+    assert summary["config"]["sequence"].startswith("masks:/")  # stored absolute, to repeat from anywhere
+    assert (out / "video.mp4").stat().st_size > 0
+
+
+def test_uncalibrated_masks_of_another_aspect_use_the_default_camera_and_init_auto(tmp_path):
+    _, targets = _rendered_hand(cameras=1)
+    folder = tmp_path / "person"
+    folder.mkdir()
+    for f, target in enumerate(targets):  # padded to 16:9 on both sides, as a wide video frame would be
+        wide = np.zeros((120, 214), dtype=np.uint8)
+        wide[:, 27:187] = target[0].astype(np.uint8) * 255
+        assert cv2.imwrite(str(folder / f"frame{f}.jpg"), wide)
+    out = tmp_path / "run"
+    assert main(["track", "--masks", str(folder), "--cameras", "1", "--init", "auto", "--frames", "all", "--quiet",
+                 "--no-video", "--out", str(out)]) == 0
+    summary = _summary(out)
+    assert summary["cameras"] == ["person"] and summary["init_iou"] > 0.9 and summary["mean_iou"] > 0.9
+
+
+def test_a_colour_video_is_segmented_and_tracked(tmp_path):
+    world, targets = _rendered_hand(cameras=1, frames=8)
+    rng = np.random.default_rng(0)
+    background = cv2.GaussianBlur(rng.integers(0, 120, (120, 160, 3), dtype=np.uint8), (7, 7), 0)
+    path = tmp_path / "hand.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, (160, 120))
+    for frame in [None] * 10 + targets:  # 10 frames of the empty scene first: the background to learn
+        image = background.copy()
+        if frame is not None:
+            image[frame[0]] = (200, 190, 170)
+        writer.write(image)
+    writer.release()
+    calibration = tmp_path / "camera.yaml"
+    world.rig.save(calibration)
+    out = tmp_path / "run"
+    assert main(["track", "--video", str(path), "--start", "0.4", "--cameras", str(calibration), "--frames", "all",
+                 "--segmentation", '{"method": "knn", "warmup": 10}', "--quiet", "--no-video",
+                 "--out", str(out)]) == 0
+    summary = _summary(out)
+    assert summary["frames"] == 8 and summary["cameras"] == ["front"]
+    assert summary["mean_iou"] > 0.85
+
+
+def test_real_input_settings_that_cannot_apply_are_refused(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["track", "--masks", str(tmp_path), "--sequence", "flexion", "--out", str(tmp_path / "x")])
+    assert "give one of --sequence, --bvh, --leap, --masks and --video" in capsys.readouterr().err
+    with pytest.raises(OptionError, match="segmentation.*empty unless the sequence is a video"):
+        RunConfig(sequence="flexion", segmentation={"method": "knn"})
+    with pytest.raises(OptionError, match="'world_shape' shapes a synthetic world"):
+        build(RunConfig(sequence=f"masks:{tmp_path}", world_shape={"scale": 1.1}))
+
+
+def test_davis_person_masks_track_with_the_body_model():
+    root = data_root()
+    folder = None if root is None else root / "silhouettes" / "davis2016" / "lucia"
+    if folder is None or not folder.is_dir():
+        pytest.skip("the shared data (silhouettes/davis2016) is not on this machine")
+    run = build(RunConfig(scene="body", cameras=1, sequence=f"masks:{folder}", frames=10, init="auto", fps=24))
+    result = run.track()
+    assert result.summary()["init_iou"] > 0.6 and result.ious.mean() > 0.6

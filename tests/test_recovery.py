@@ -1,0 +1,86 @@
+"""Loss detection and recovery on an injected failure; the global fit behind it."""
+
+import numpy as np
+import pytest
+
+from silenv.cameras import Camera, CameraRig
+from silenv.exceptions import OptionError
+from silenv.recovery import LossRecovery, silhouette_centre
+from silenv.run import RunConfig, build, build_model, build_world
+from silenv.sequences import SyntheticSequence
+from silenv.session import FrameRecord
+from silenv.tracker import Tracker
+
+
+def _jumping_hand(frames: int = 30, jump_at: int = 10):
+    """A still hand that turns 70 deg and moves 4 cm between two frames: the greedy search loses it."""
+    config = RunConfig(sequence="static", cameras=2)
+    world, _ = build_world(config)
+    space = world.scene.pose_space
+    trajectory = np.repeat(space.default[None], frames, axis=0)
+    trajectory[jump_at:] = space.offset({"root_rz": 70, "root_rx": -25, "root_tx": 0.04, "root_tz": 0.02})
+    return world, build_model(config), SyntheticSequence(world, trajectory, name="jump")
+
+
+def test_recovery_finds_a_track_the_greedy_search_loses():
+    world, model, sequence = _jumping_hand()
+    plain = Tracker(model, renders_per_frame=150).run(sequence)
+    hook = LossRecovery(model.scene, model.rig, extra_renders=150)
+    recovered = Tracker(model, renders_per_frame=150, hooks=[hook]).run(sequence)
+    assert plain.ious[-5:].max() < 0.8  # lost for good without recovery
+    assert recovered.ious[-5:].min() > 0.85  # found again with it
+    assert hook.events and hook.events[0].detected in (10, 11, 12) and hook.events[0].recovered is not None
+    assert recovered.renders.max() > 150  # the recovery frames spent their extra renders
+    summary = recovered.summary()
+    assert summary["recovery_attempts"] >= 1 and summary["recovery_successes"] >= 1
+    assert summary["hooks"] == ["LossRecovery"]
+
+
+def test_recovery_does_nothing_on_a_track_that_is_not_lost():
+    run = build(RunConfig(sequence="abduction", frames=40, recovery=True))
+    result = run.track()
+    assert result.summary()["recovery_attempts"] == 0
+    assert result.renders.max() <= 150
+
+
+def _record(frame: int, iou: float, cameras=(1.0, 1.0)) -> FrameRecord:
+    return FrameRecord(frame, np.zeros(21), 0.0, 0, iou, 10, 10, 0.0, None, camera_iou=np.array(cameras))
+
+
+def test_a_loss_is_a_drop_below_its_recent_level_in_all_cameras_or_one():
+    _, model, _ = _jumping_hand()
+    hook = LossRecovery(model.scene, model.rig, patience=2)
+    for f in range(5):
+        hook.frame_done(_record(f, 0.9, (0.9, 0.9)))
+    hook.frame_done(_record(5, 0.85, (0.9, 0.5)))  # one camera collapsed: bad, but one frame is not a loss
+    assert not hook.recovering
+    hook.frame_done(_record(6, 0.86, (0.9, 0.5)))
+    assert hook.recovering and hook.events[0].detected == 6
+    hook.frame_done(_record(7, 0.9, (0.9, 0.9)))
+    assert not hook.recovering and hook.events[0].recovered == 7
+
+
+def test_silhouette_centre_triangulates_the_object():
+    rig = CameraRig([Camera.look_at("a", (0, -1, 0), (0, 0, 0), 80, 60, fovy_deg=40),
+                     Camera.look_at("b", (1, 0, 0), (0, 0, 0), 80, 60, fovy_deg=40)])
+    point = np.array([0.05, -0.03, 0.02])
+    target = np.zeros((2, 60, 80), dtype=bool)
+    for c, camera in enumerate(rig):
+        u, v = np.round(camera.project(point[None])[0]).astype(int)
+        target[c, v - 1:v + 2, u - 1:u + 2] = True
+    centre = silhouette_centre(rig, target, prior=np.zeros(3))
+    np.testing.assert_allclose(centre, point, atol=0.01)  # within the pixel rounding of 1 m away
+    assert silhouette_centre(rig, np.zeros_like(target), np.zeros(3)) is None
+
+
+def test_recovery_options_are_checked():
+    _, model, _ = _jumping_hand()
+    space, rig = model.scene, model.rig
+    with pytest.raises(OptionError, match="drop must be a number from 0 to 1"):
+        LossRecovery(space, rig, drop=1.5)
+    with pytest.raises(OptionError, match="patience must be a whole number of at least 1"):
+        LossRecovery(space, rig, patience=0)
+    with pytest.raises(OptionError, match="grid_deg must be a non-empty list"):
+        LossRecovery(space, rig, grid_deg=())
+    with pytest.raises(OptionError, match="run setting 'recovery' must be true or false"):
+        RunConfig(recovery="yes")
