@@ -4,9 +4,12 @@
 
 Detection, after each frame: a frame is *bad* when its IoU (all cameras) or the IoU of any one camera (a
 pose that only overlaps the input locally, e.g. in the view where the object moved along the line of
-sight) falls below ``drop`` times the median IoU of the last ``window`` good frames, or below ``floor``.
+sight) falls below ``drop`` times its reference level, or below ``floor``. The reference is the higher of
+the median IoU of the last ``window`` good frames and that of the first ``window`` good frames of the run
+(so a slow drift, which drags the recent median down with it, is still caught); the first frame, which
+has no reference yet, counts good.
 ``patience`` bad frames in a row make a loss. A loss still bad after its recovery frames is given up on:
-the good-frame history is cleared, so the level the track settled at becomes the reference (the object
+the good-frame history (both medians) is cleared, so the level the track settled at becomes the reference (the object
 may simply show less of itself now) and the hook does not spend extra renders on every frame.
 
 Recovery, for the next ``frames`` frames (or until a frame is good again): the search first evaluates a
@@ -135,6 +138,7 @@ class LossRecovery(FrameHook):
         self.rng = rng
         self.events: list[RecoveryEvent] = []
         self._good: deque[float] = deque(maxlen=self.window)
+        self._first: list[float] = []  # the first `window` good IoUs: the level the track started at
         self._good_camera: deque[np.ndarray] = deque(maxlen=self.window)
         self._last_good: np.ndarray | None = None
         self._start: np.ndarray | None = None
@@ -198,7 +202,10 @@ class LossRecovery(FrameHook):
         return self.extra if self._acting else 0
 
     def _is_bad(self, record: FrameRecord) -> bool:
-        reference = float(np.median(self._good)) if self._good else 1.0
+        if not self._good:  # the first frame (or the first after giving up) sets the level
+            return False
+        recent = float(np.median(self._good))
+        reference = max(recent, float(np.median(self._first))) if self._first else recent
         if record.iou < max(self.floor, self.drop * reference):
             return True
         if record.camera_iou is None or not self._good_camera:
@@ -213,9 +220,12 @@ class LossRecovery(FrameHook):
             self._rebase = False
             if self._is_bad(record):  # not found: the level the track settled at is the reference from here
                 self._good.clear()
+                self._first.clear()
                 self._good_camera.clear()
         if not self._is_bad(record):
             self._good.append(record.iou)
+            if len(self._first) < self.window:
+                self._first.append(record.iou)
             if record.camera_iou is not None:
                 self._good_camera.append(np.asarray(record.camera_iou, dtype=np.float64))
             self._last_good = record.pose.copy()
