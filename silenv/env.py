@@ -17,11 +17,10 @@ from gymnasium import spaces
 
 import optimizers
 from silenv.exceptions import InputError, OptionError, PoseError, UsageError
-from silenv.initialise import initialise
 from silenv.rendering import Renderer, make_renderer
-from silenv.run import RunConfig, _as_config, build_model, build_world
+from silenv.run import RunConfig, _as_config, build_model, build_world, start_pose
 from silenv.sequences import SyntheticSequence, TargetSequence, make_sequence
-from silenv.session import TrackingSession, initial_pose
+from silenv.session import TrackingSession
 from silenv.visualize import ComparisonView
 
 __all__ = ["SilhouetteTrackingEnv", "ENV_DEFAULTS"]
@@ -84,7 +83,8 @@ class SilhouetteTrackingEnv(gym.Env):
     built from those settings (:func:`~silenv.run.build_world`, :func:`~silenv.run.build_model`).
     ``sequence`` may also be a :class:`~silenv.sequences.TargetSequence` object; ``renderer`` gives the
     model's renderer (for a synthetic sequence given as an object, the model is by default a copy of its
-    world's scene). Env-only settings: ``max_steps_per_frame`` (default 4 x renders_per_frame),
+    world's scene). Env-only settings: ``max_steps_per_frame`` (default 4 x renders_per_frame; in a frame
+    given extra renders, by loss recovery, as many times more),
     ``render_mode`` and ``render_scale`` (magnification of the silhouettes).
 
     **Rendering**: the picture is the labelled side-by-side view (:class:`~silenv.visualize.ComparisonView`):
@@ -192,16 +192,10 @@ class SilhouetteTrackingEnv(gym.Env):
         if noise_seed is not None and (isinstance(noise_seed, bool) or not isinstance(noise_seed, (int, np.integer))):
             raise OptionError(f"reset option noise_seed must be a whole number, got {noise_seed!r}")
         self.sequence.reseed(int(self.np_random.integers(2**31 - 1)) if noise_seed is None else int(noise_seed))
-        space = self.scene.pose_space
         if "initial_pose" in options:
-            start = space.validate(options["initial_pose"])[0][0]
-        elif self.config.init in ("auto", "auto-pose"):  # before the first frame, outside its budget
-            start = initialise(self.renderer, self.sequence.target(0), fit_shape=self.config.init == "auto",
-                               renders=self.config.init_renders, seed=self.config.seed).pose
-        elif self.config.init == "default":
-            start = space.clip(space.default + self.np_random.normal(0.0, self.init_noise, space.n_dof) * space.steps)
-        else:
-            start = initial_pose(self.scene, self.sequence, self.np_random, self.init_noise)
+            start = self.scene.pose_space.validate(options["initial_pose"])[0][0]
+        else:  # the run's own rule (an initialisation runs before the first frame, outside its budget)
+            start = start_pose(self.config, self.renderer, self.sequence, self.np_random)[0]
         self.session.start(start)
         self._steps_in_frame = 0
         self._step_error = None
@@ -234,7 +228,10 @@ class SilhouetteTrackingEnv(gym.Env):
             reward = before - self._step_error
         self._steps_in_frame += 1
         truncated = False
-        steps_over = self.max_steps_per_frame is not None and self._steps_in_frame >= self.max_steps_per_frame
+        cap, budget = self.max_steps_per_frame, session.objective.frame_budget
+        if cap is not None and budget is not None and budget > self.renders_per_frame:
+            cap = cap * budget // self.renders_per_frame  # a frame given extra renders gets as many more steps
+        steps_over = cap is not None and self._steps_in_frame >= cap
         if waiting or session.frame_over or steps_over:
             session.advance()
             truncated = session.done
@@ -281,7 +278,7 @@ class SilhouetteTrackingEnv(gym.Env):
                 raise OptionError("the reset options 'speed' and 'seed' rebuild the sequence from the env's settings; "
                                   "this env was given a sequence object: make a new sequence instead")
             # the sequence build_world made, at the new speed or seed, drawn by the same world renderer
-            self.sequence = make_sequence(config.sequence, self.world, frames=config.frames, fps=config.fps,
+            self.sequence = make_sequence(config.sequence, self.world, frames=config.frames, fps=config.motion_fps,
                                           speed=config.speed, noise=config.noise, seed=config.seed,
                                           start=config.start_s)
             self.session.sequence = self.sequence

@@ -10,7 +10,10 @@ is a :class:`~silenv.loop.FrameHook` that, each frame:
 2. projects every silhouette geom of the pose carried in as its bounding sphere (a disc of radius
    ``focal * rbound / depth``) into every camera; a geom is *touched* when its disc holds a changed pixel
    in any camera, or lies behind a camera;
-3. freezes every DOF whose moving parts (the geoms of the bodies below its joint) are all untouched.
+3. freezes every DOF whose moving parts (the geoms of the bodies below its joint) are all untouched,
+   unless the track is getting worse: when the last frame's IoU fell below ``keep`` times the median of
+   the frames before it, nothing is frozen (a pose gone wrong touches none of the changed pixels, and
+   freezing it would keep it wrong).
 
 The search holds frozen DOFs at the frame's start pose (see :mod:`silenv.loop`), so the greedy search's
 probes of them are revisits that cost no render. ``frozen_share`` says how much of the search it held.
@@ -30,6 +33,7 @@ from silenv.cameras import CameraRig
 from silenv.exceptions import OptionError
 from silenv.loop import FrameHook
 from silenv.scene import Scene
+from silenv.session import FrameRecord
 
 __all__ = ["FrameDifferences"]
 
@@ -39,9 +43,14 @@ _NEIGHBOURS = np.ones((3, 3), np.float32)
 class FrameDifferences(FrameHook):
     """Freezes the DOFs whose parts the input shows still; see the module docstring."""
 
-    def __init__(self, scene: Scene, rig: CameraRig, margin_px: int = 2):
+    def __init__(self, scene: Scene, rig: CameraRig, margin_px: int = 2, keep: float = 0.9, window: int = 10):
         if isinstance(margin_px, bool) or not isinstance(margin_px, (int, np.integer)) or not 0 <= margin_px <= 50:
             raise OptionError(f"frame differences: margin_px must be a whole number from 0 to 50, got {margin_px!r}")
+        if isinstance(keep, bool) or not isinstance(keep, (int, float)) or not 0 <= keep <= 1:
+            raise OptionError(f"frame differences: keep must be a number from 0 to 1, got {keep!r}")
+        if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
+            raise OptionError(f"frame differences: window must be a whole number of at least 1, got {window!r}")
+        self.keep, self.window = float(keep), int(window)
         self.scene, self.rig, self.margin = scene, rig, int(margin_px)
         model, space = scene.model, scene.pose_space
         geoms = scene.kinematics.geoms
@@ -63,6 +72,7 @@ class FrameDifferences(FrameHook):
         self._previous: np.ndarray | None = None
         self._changed: np.ndarray | None = None
         self._frozen: np.ndarray | None = None
+        self._ious: list[float] = []  # IoU of the frames closed so far (the last window + 1)
         self.frames = 0  # frames seen, and DOFs frozen over them
         self.frozen_total = 0
 
@@ -108,9 +118,17 @@ class FrameDifferences(FrameHook):
             touched |= near.any(axis=1)
         return touched
 
+    def _worsening(self) -> bool:
+        if len(self._ious) < 2:
+            return False
+        return self._ious[-1] < self.keep * float(np.median(self._ious[:-1]))
+
+    def frame_done(self, record: FrameRecord) -> None:
+        self._ious = [*self._ious[-self.window:], record.iou]
+
     def propose(self, frame: int, pose: np.ndarray, error: float) -> np.ndarray | None:
         self.frames += 1
-        if self._changed is None:
+        if self._changed is None or self._worsening():
             self._frozen = None
             return None
         touched = self._touched(pose)
@@ -125,4 +143,4 @@ class FrameDifferences(FrameHook):
         return {"frozen_share": self.frozen_share}
 
     def __repr__(self) -> str:
-        return f"FrameDifferences(margin_px={self.margin})"
+        return f"FrameDifferences(margin_px={self.margin}, keep={self.keep})"

@@ -72,7 +72,8 @@ CONFIG_FIELDS: tuple[Entry, ...] = (
                           "input: masks:DIR (binary mask images) or video:FILE (a colour video, segmented)"),
     Entry("frames", "frames", "frames to track (null, or `--frames all`: the motion's own length, a recording "
                               "to its end)"),
-    Entry("fps", "Hz", "frame rate of the sequence"),
+    Entry("fps", "Hz", "frame rate of the sequence: a motion is sampled at it, real input is taken to be filmed "
+                       "at it (null: 25 Hz; a video's own rate)"),
     Entry("speed", "factor", "motion speed factor"),
     Entry("start_s", "s", "where in the motion (the recording) the sequence begins"),
     Entry("noise", "", "segmentation noise of the input: none, low, medium, high, or an object such as "
@@ -172,7 +173,9 @@ SUMMARY_KEYS: tuple[Entry, ...] = (
     Entry("init_shape", "", "the shape parameters the model tracked with (fitted by init auto)",
           "init auto or auto-pose"),
     Entry("recovery_attempts", "losses", "losses the loss recovery acted on", "recovery on"),
-    Entry("recovery_successes", "losses", "of those, losses after which a good frame came again", "recovery on"),
+    Entry("recovery_successes", "losses", "of those, losses found again: a good frame came within their recovery "
+                                          "frames (the others were given up, or the run ended first)",
+          "recovery on"),
     Entry("frozen_share", "0-1", "share of DOF-frames the frame differences held still", "frame_differences on"),
     Entry("config", "", "the run's settings as given (RunConfig): `silenv track --config summary.json` repeats "
                         "the run; its keys are the settings below", "runs made from a RunConfig"),

@@ -16,10 +16,12 @@ frame's silhouettes, in stages, each a search the tracker's own optimiser could 
    global pose, each segment's length scale in the next, within ``shape_range``): the greedy search runs
    over the first two levels, then over everything, and again until a round no longer lowers the error by
    ``min_gain`` (a share);
-5. **restarts**: half the renders go to stages 3-4 of the kept orientations; the rest to restarts from
-   the best fit shaken by a few steps in every dimension and refined, the better kept.
+5. **restarts**: half the renders left after stage 2 go to stages 3-4 of the kept orientations (shared
+   equally); the rest, and whatever those did not use, to restarts from the best fit shaken by a few
+   steps in every dimension and refined, the better kept.
 
-Every stage counts its renders; the whole initialisation stops early when ``renders`` are spent. It runs
+Every stage counts its renders; the whole initialisation stops when ``renders`` are spent (the search
+running then finishes its batch: a few renders over). It runs
 before the first frame is tracked, so its renders are not charged to any frame's budget (the summary
 reports them as ``init_renders``).
 
@@ -49,7 +51,8 @@ from silenv.objective import Objective
 from silenv.pose_space import PoseSpace
 from silenv.rendering import Renderer
 
-__all__ = ["Initialisation", "initialise", "rotation_grid", "SHAPE_RANGE", "GRID_DEG", "YAW_DEG"]
+__all__ = ["Initialisation", "initialise", "rotation_grid", "silhouette_moments", "SHAPE_RANGE", "GRID_DEG",
+           "YAW_DEG"]
 
 SHAPE_RANGE = (0.7, 1.4)  # shape scales searched by default
 _SHAPE_STEP = 0.02
@@ -109,7 +112,7 @@ def _descend(problem: Problem, x0: np.ndarray, f0: float, errors: Callable[[np.n
     return opt.best_x.copy(), float(opt.best_f), used
 
 
-def _moments(masks: np.ndarray) -> np.ndarray:
+def silhouette_moments(masks: np.ndarray) -> np.ndarray:
     """Per camera ``(n_cameras, 3)``: centroid x, y and the square root of the area (NaN where empty)."""
     ys, xs = np.arange(masks.shape[1], dtype=np.float64), np.arange(masks.shape[2], dtype=np.float64)
     area = masks.sum(axis=(1, 2)).astype(np.float64)
@@ -135,7 +138,7 @@ class _Fit:
         self.shape = renderer.scene.shape
         self.objective = Objective(renderer, "xor", None)
         self.objective.set_target(target)
-        self.target_moments = _moments(self.objective.target)
+        self.target_moments = silhouette_moments(self.objective.target)
         self.budget = _Budget(renders)
         self.rng = np.random.default_rng(seed)
         self.stages: list[dict[str, Any]] = []
@@ -170,7 +173,7 @@ class _Fit:
         shapes, group = np.unique(x[:, n:], axis=0, return_inverse=True)
         for g, values in enumerate(shapes):
             rows = np.flatnonzero(group.reshape(-1) == g)
-            if values.size:
+            if values.size:  # (apply does nothing when these are the values the model has now)
                 try:
                     self.shape.apply(dict(zip(self.shape_names, values.tolist(), strict=True)))
                 except SceneError:  # a shape this model refuses (a mesh shared by differently scaled segments)
@@ -221,11 +224,11 @@ class _Fit:
                 break
             probes, offsets = _probes(space, pose, translation)
             moved = list(offsets)
-            moments = [_moments(image) for image in self.renderer.render(probes)]
+            moments = [silhouette_moments(image) for image in self.renderer.render(probes)]
             if scale:
                 s0 = shape.values["scale"]
                 shape.apply({"scale": s0 * 1.02})
-                moments.append(_moments(self.renderer.render(pose)))
+                moments.append(silhouette_moments(self.renderer.render(pose)))
                 shape.apply({"scale": s0})
                 moved.append(0.02 * s0)
             self.budget.spend(n + 1)
@@ -280,7 +283,8 @@ class _Fit:
     def _shift_centroids(self, pose: np.ndarray, candidates: np.ndarray, translation: np.ndarray) -> np.ndarray:
         space = self.space
         probes, moved = _probes(space, pose, translation)
-        m = np.stack([_moments(image) for image in self.renderer.render(np.concatenate([probes, candidates]))])
+        images = self.renderer.render(np.concatenate([probes, candidates]))
+        m = np.stack([silhouette_moments(image) for image in images])
         self.budget.spend(len(probes) + len(candidates))
         base, grid = m[: len(probes)], m[len(probes):]
         ok = ~np.isnan(base).any(axis=(0, 2)) & ~np.isnan(self.target_moments).any(axis=1)
@@ -320,10 +324,6 @@ def _added(pose: np.ndarray, index: np.ndarray, delta: np.ndarray) -> np.ndarray
     return out
 
 
-def _moments_of(images: np.ndarray) -> np.ndarray:
-    return np.stack([_moments(im) for im in images])
-
-
 def _sub_problem(problem: Problem, dofs: np.ndarray) -> Problem:
     """The problem restricted to ``dofs``, levels kept in order (empty ones dropped)."""
     where = {int(d): i for i, d in enumerate(dofs)}
@@ -333,13 +333,16 @@ def _sub_problem(problem: Problem, dofs: np.ndarray) -> Problem:
 
 
 def _can_reshape(renderer: Renderer) -> bool:
-    """Whether the model's shape parameters can change (warns with the reason when not)."""
+    """Whether the model's global scale can change (warns with the reason when not). Segments that cannot
+    change are found during the search: their candidates score infinitely badly."""
     shape = renderer.scene.shape
+    now = shape.values
     try:
-        shape.apply(shape.values)
+        shape.apply({"scale": now["scale"] * 1.01})
     except SceneError as exc:
         warnings.warn(f"the shape is not initialised: {exc}", SilenvWarning, stacklevel=3)
         return False
+    shape.apply(now)
     return True
 
 
@@ -349,7 +352,8 @@ def initialise(renderer: Renderer, target: np.ndarray, start: np.ndarray | None 
     """Fit pose and (with ``fit_shape``) shape of ``renderer``'s model to one frame's ``target`` silhouettes.
 
     ``start``: the known start pose, placed anywhere (default: the scene's default pose); its global DOFs
-    are what the search moves first. The model's scene keeps the fitted shape. Renders are counted, not
+    are what the search moves first. The model's scene keeps the fitted shape (or, when the fit raises or is
+    interrupted, the shape it had). Renders are counted, not
     budgeted per frame: ``renders`` bounds the whole initialisation. See the module docstring.
     """
     t0 = time.perf_counter()
@@ -367,8 +371,20 @@ def initialise(renderer: Renderer, target: np.ndarray, start: np.ndarray | None 
         raise InputError("the first frame's silhouettes are empty in every camera: there is nothing to initialise "
                          "on. Start the sequence at a frame where the object is in view")
     pose = space.clip(space.default.copy() if start is None else np.asarray(start, dtype=np.float64))
+    before = renderer.scene.shape.values
+    try:
+        return _initialise(renderer, target, pose, fit_shape, shape_range, int(renders), min_gain, seed, t0)
+    except BaseException:  # an error or Ctrl-C mid-search: the model keeps the shape it came with
+        renderer.scene.shape.apply(before)
+        raise
+
+
+def _initialise(renderer: Renderer, target: np.ndarray, pose: np.ndarray, fit_shape: bool,
+                shape_range: tuple[float, float], renders: int, min_gain: float, seed: int,
+                t0: float) -> Initialisation:
+    space = renderer.scene.pose_space
     scalable = fit_shape and _can_reshape(renderer)
-    fit = _Fit(renderer, target, int(renders), seed, scalable, shape_range)
+    fit = _Fit(renderer, target, renders, seed, scalable, shape_range)
     root = space.levels[0]
     translation = root[~space.is_rotation[root]]
     rotation = root[space.is_rotation[root]]
@@ -386,8 +402,8 @@ def initialise(renderer: Renderer, target: np.ndarray, start: np.ndarray | None 
     upper = np.concatenate(fit.problem.levels[:2])
     every = np.arange(fit.problem.n_dof)
     best, best_error = x, np.inf
-    for i, (x, error) in enumerate(candidates):  # each refined in full: the abductions can change the order
-        share = fit.budget.left // (2 * (len(candidates) - i))  # half the renders for these, half for restarts
+    share = fit.budget.left // (2 * len(candidates))  # half the renders left for these, half for restarts
+    for x, error in candidates:  # each refined in full: the abductions can change the order
         first = fit.renders
         while fit.renders - first < share:
             mark, before = fit.renders, error

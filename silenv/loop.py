@@ -8,9 +8,11 @@ video frame. Each frame:
    this frame (a motion prediction, re-initialisation hypotheses), those are asked for first, as one batch,
    and may ask for extra renders in this frame (loss recovery), which the session grants.
 2. The optimiser starts from the best pose known so far in the frame and is asked until it has nothing
-   left to try or the frame ends. DOFs a hook froze for the frame are held at that start pose in every
-   pose asked (the optimiser is told the errors of the poses as held), so a greedy probe of a frozen DOF
-   revisits the start pose and costs no render.
+   left to try or the frame ends. DOFs a hook froze for the frame (never in a frame given extra renders)
+   are held at that start pose in every pose evaluated: the optimiser is told, for each pose it asked,
+   the error of that pose with the frozen DOFs held, so a greedy probe of a frozen DOF revisits the start
+   pose and costs no render. A population optimiser's own notion of its best (which may carry frozen
+   values never evaluated) does not matter: the session keeps the best pose evaluated.
 3. ``end_frame(record)`` when the session closes the frame: hooks see what it gave (to detect loss).
 
 The :class:`~silenv.tracker.Tracker` drives it by evaluating each batch through the session; the
@@ -133,7 +135,6 @@ class FrameSearch:
         self._frozen: np.ndarray | None = None
         self._held: np.ndarray | None = None  # the optimiser's start pose, where frozen DOFs are held
         self._asked: np.ndarray | None = None  # the optimiser's own ask, before frozen DOFs were held
-        self.frozen_dofs = 0  # frozen DOFs summed over the frames of the run
 
     @classmethod
     def for_session(cls, session: TrackingSession, optimizer: str | Optimizer, seed: int = 0,
@@ -146,7 +147,7 @@ class FrameSearch:
         """Start a run (or an episode): the seeded generator, a fresh optimiser state, the hooks."""
         self.rng = np.random.default_rng(self.seed)
         self.optimizer.setup(self.problem, self.budget)
-        self.frozen_dofs = 0
+        self._held = self._asked = None
         for hook in self.hooks:
             hook.reset(self.problem, self.rng)
 
@@ -160,12 +161,14 @@ class FrameSearch:
                 hook.observe(frame, target)
         proposed = [p for hook in self.hooks if (p := hook.propose(frame, self._pose.copy(), self._error)) is not None]
         self._proposals = self.problem.clip(np.concatenate([np.atleast_2d(p) for p in proposed])) if proposed else None
+        extra = sum(int(hook.extra_renders(frame)) for hook in self.hooks)
         masks = [np.asarray(m, dtype=bool) for hook in self.hooks if (m := hook.frozen(frame)) is not None]
-        self._frozen = np.logical_or.reduce(masks) if masks and np.any(masks) else None
-        self.frozen_dofs += 0 if self._frozen is None else int(self._frozen.sum())
+        # a frame given extra renders is searched in full: hypotheses need every DOF free to be refined
+        self._frozen = np.logical_or.reduce(masks) if masks and np.any(masks) and not extra else None
+        self._held = self._asked = None
         if self._proposals is None:
             self._start_optimizer()
-        return sum(int(hook.extra_renders(frame)) for hook in self.hooks)
+        return extra
 
     def _start_optimizer(self) -> None:
         if self._pose is None:

@@ -493,14 +493,15 @@ class VideoSequence(_StoredTargets):
             check_memory(f"{expected:,} frames of {what} (target images)", expected * width * height,
                          "track fewer frames (frames=)")
             reader = _Reader(capture, frames, start, step)
-            raw = list(segment_frames(reader, **options))
-            kept = raw[start::step][:frames]
-            if not kept:
+            masks, size = [], (0, 0)
+            for i, mask in enumerate(segment_frames(reader, **options)):  # each kept one letterboxed at once
+                if i >= start and (i - start) % step == 0:
+                    size = (mask.shape[1], mask.shape[0])
+                    masks.append(letterbox_mask(mask, width, height))
+            if not masks:
                 raise InputError(f"{what} yields no frames" + (
                     f" from start={start}: it has {reader.decoded}" if reader.decoded else
                     "; it is empty or cannot be decoded"))
-            first = kept[0]
-            masks = [letterbox_mask(m, width, height) for m in kept]
         finally:
             capture.release()
         if frames is not None and len(masks) < frames:
@@ -509,7 +510,7 @@ class VideoSequence(_StoredTargets):
         self.source = source
         self.name = f"video:{camera_name}"
         self.camera_names = [camera_name]
-        self.source_sizes = ((first.shape[1], first.shape[0]),)
+        self.source_sizes = (size,)
         if fps is None:
             fps = float(native) if FPS_RANGE[0] <= native <= FPS_RANGE[1] else _DEFAULT_FPS
         self.fps = fps / step
@@ -564,20 +565,37 @@ def real_input(name: str) -> tuple[str, str] | None:
 
 
 def open_real_input(kind: str, path: str, width: int, height: int, frames: int | None = None,
-                    start_s: float = 0.0, fps: float = _DEFAULT_FPS,
+                    start_s: float = 0.0, fps: float | None = None,
                     segmentation: Mapping[str, Any] | None = None) -> RealSequence:
-    """The sequence of real input ``kind:path`` at the tracking resolution; ``start_s`` seconds in at ``fps``."""
+    """The sequence of real input ``kind:path`` at the tracking resolution, from ``start_s`` seconds in.
+
+    ``fps`` is the input's frame rate; None: a video's own (``CAP_PROP_FPS``), 25 for a mask folder.
+    """
     if not path.strip():
         raise OptionError(f"sequence '{kind}:' names no {'folder' if kind == 'masks' else 'file'}; give {kind}:PATH")
-    start = int(round(start_s * fps))
     if kind == "masks":
         if segmentation:
             raise OptionError("segmentation options are for video input (video:FILE); mask folders are already "
                               "segmented")
-        return MaskFolderSequence(path, width, height, frames=frames, start=start, fps=fps)
+        rate = _DEFAULT_FPS if fps is None else fps
+        return MaskFolderSequence(path, width, height, frames=frames, start=int(round(start_s * rate)), fps=rate)
     if kind == "video":
-        return VideoSequence(path, width, height, frames=frames, start=start, fps=fps, segmentation=segmentation)
+        rate = fps if fps is not None else _native_fps(path) if start_s else _DEFAULT_FPS
+        return VideoSequence(path, width, height, frames=frames, start=int(round(start_s * rate)), fps=fps,
+                             segmentation=segmentation)
     raise OptionError(f"unknown real input kind {kind!r}; use one of {', '.join(REAL_INPUTS)}")
+
+
+def _native_fps(source: str) -> float:
+    """The frame rate a video file reports (25 when it reports none it can be trusted with)."""
+    if _camera_index(source) is not None or not Path(source).is_file():
+        return _DEFAULT_FPS  # a live camera, or a file VideoSequence will refuse with the reason
+    capture = cv2.VideoCapture(source)
+    try:
+        native = float(capture.get(cv2.CAP_PROP_FPS)) if capture.isOpened() else 0.0
+    finally:
+        capture.release()
+    return native if FPS_RANGE[0] <= native <= FPS_RANGE[1] else _DEFAULT_FPS
 
 
 def calibrated_rig(rig: CameraRig, sequence: RealSequence) -> CameraRig:

@@ -42,7 +42,7 @@ import numpy as np
 from optimizers import Problem
 from silenv.cameras import CameraRig
 from silenv.exceptions import OptionError
-from silenv.initialise import GRID_DEG, rotation_grid
+from silenv.initialise import GRID_DEG, rotation_grid, silhouette_moments
 from silenv.loop import FrameHook
 from silenv.pose_space import TRANSLATION
 from silenv.scene import Scene
@@ -53,20 +53,12 @@ __all__ = ["LossRecovery", "RecoveryEvent", "silhouette_centre"]
 
 @dataclass
 class RecoveryEvent:
-    """One loss the hook acted on: the frame it was detected at, and the frame it ended at (None: not yet)."""
+    """One loss the hook acted on: the frame it was detected at, the first good frame after it (None: none
+    yet), or the frame it was given up at (its recovery frames spent without a good frame)."""
 
     detected: int
     recovered: int | None = None
-
-
-def _centroids(target: np.ndarray) -> np.ndarray:
-    """``(n_cameras, 2)`` silhouette centroids in pixels (NaN where a camera's silhouette is empty)."""
-    area = target.sum(axis=(1, 2)).astype(np.float64)
-    ys, xs = np.arange(target.shape[1]), np.arange(target.shape[2])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cx = (target.sum(axis=1) * xs).sum(axis=1) / area
-        cy = (target.sum(axis=2) * ys).sum(axis=1) / area
-    return np.stack([cx, cy], axis=1)
+    given_up: int | None = None
 
 
 def silhouette_centre(rig: CameraRig, target: np.ndarray, prior: np.ndarray) -> np.ndarray | None:
@@ -75,7 +67,7 @@ def silhouette_centre(rig: CameraRig, target: np.ndarray, prior: np.ndarray) -> 
     ``prior`` is a point the answer is pulled towards with a small weight, which fixes the depth that one
     camera alone cannot see. Lens distortion is ignored. None when no camera sees the object.
     """
-    centroids = _centroids(np.asarray(target, dtype=bool))
+    centroids = silhouette_moments(np.asarray(target, dtype=bool))[:, :2]
     a = 1e-3 * np.eye(3)
     b = 1e-3 * np.asarray(prior, dtype=np.float64)
     seen = False
@@ -213,6 +205,15 @@ class LossRecovery(FrameHook):
         per_camera = np.median(np.stack(self._good_camera), axis=0)
         return bool(np.any(record.camera_iou < np.maximum(self.floor, self.drop * per_camera)))
 
+    def _keep_good(self, record: FrameRecord) -> None:
+        self._good.append(record.iou)
+        if len(self._first) < self.window:
+            self._first.append(record.iou)
+        if record.camera_iou is not None:
+            self._good_camera.append(np.asarray(record.camera_iou, dtype=np.float64))
+        self._last_good = record.pose.copy()
+        self._bad_run = 0
+
     def frame_done(self, record: FrameRecord) -> None:
         if self._start is None:
             self._start = record.pose.copy()
@@ -222,21 +223,18 @@ class LossRecovery(FrameHook):
                 self._good.clear()
                 self._first.clear()
                 self._good_camera.clear()
+                self.events[-1].given_up = record.frame
+                self._keep_good(record)
+                return
         if not self._is_bad(record):
-            self._good.append(record.iou)
-            if len(self._first) < self.window:
-                self._first.append(record.iou)
-            if record.camera_iou is not None:
-                self._good_camera.append(np.asarray(record.camera_iou, dtype=np.float64))
-            self._last_good = record.pose.copy()
-            self._bad_run = 0
-            if self.events and self.events[-1].recovered is None:
+            self._keep_good(record)
+            if self.events and self.events[-1].recovered is None and self.events[-1].given_up is None:
                 self.events[-1].recovered = record.frame
                 self._recovering = 0
             return
         self._bad_run += 1
         if self._bad_run >= self.patience and self._recovering == 0:
-            if not self.events or self.events[-1].recovered is not None:
+            if not self.events or self.events[-1].recovered is not None or self.events[-1].given_up is not None:
                 self.events.append(RecoveryEvent(record.frame))
             self._recovering = self.frames
             self._bad_run = 0

@@ -36,9 +36,12 @@ from silenv.recovery import LossRecovery
 from silenv.rendering import Renderer, make_renderer, parse_resolution
 from silenv.scene import load_scene
 from silenv.sequences import TargetSequence, make_sequence, recording
+from silenv.session import initial_pose
 from silenv.tracker import Tracker, TrackingResult
 
-__all__ = ["RunConfig", "Run", "build", "build_world", "build_model", "INIT_MODES"]
+__all__ = ["RunConfig", "Run", "build", "build_world", "build_model", "start_pose", "INIT_MODES"]
+
+DEFAULT_FPS = 25.0  # the frame rate of a sequence whose settings give none (fps null), but a video's
 
 # how a run finds its start pose: the true first pose (synthetic input; else the default), the scene's
 # default pose, or silenv.initialise from the first frame (pose and shape, or the pose only)
@@ -60,7 +63,7 @@ class RunConfig:
     backend_options: dict[str, Any] = field(default_factory=dict)
     sequence: str = "flexion"
     frames: int | None = 60
-    fps: float = 25.0
+    fps: float | None = None
     speed: float = 1.0
     start_s: float = 0.0
     noise: str | dict[str, float] | None = None
@@ -141,7 +144,7 @@ class RunConfig:
                                         or self.frames < 1):
             fail("frames", "a whole number of at least 1, or null for the motion's own length")
         at_least_zero = ("init_noise", "start_s")
-        for name, optional in (("fps", False), ("speed", False), ("realtime_hz", True), ("init_noise", False),
+        for name, optional in (("fps", True), ("speed", False), ("realtime_hz", True), ("init_noise", False),
                                ("start_s", False)):
             value = getattr(self, name)
             if value is None and optional:
@@ -155,8 +158,9 @@ class RunConfig:
         if self.realtime_hz is not None and not low <= self.realtime_hz <= high:
             fail("realtime_hz", f"a number of frames per second from {low:g} to {high:g}, or null")
         for name, (low, high) in (("fps", FPS_RANGE), ("speed", SPEED_RANGE)):
-            if not low <= getattr(self, name) <= high:
-                fail(name, f"a number from {low:g} to {high:g}")
+            value = getattr(self, name)
+            if value is not None and not low <= value <= high:
+                fail(name, f"a number from {low:g} to {high:g}" + (" or null" if name == "fps" else ""))
         prior = self.motion_prior
         if prior is not None and (isinstance(prior, bool) or not isinstance(prior, (int, float))
                                   or not 0.0 <= prior <= 1.0):
@@ -206,6 +210,11 @@ class RunConfig:
         if not isinstance(data, Mapping):
             raise InputError(f"{path} holds no run configuration (a JSON object, or a summary.json with 'config')")
         return cls.from_dict(data)
+
+    @property
+    def motion_fps(self) -> float:
+        """The rate a synthetic motion (or a mask folder) is sampled at: ``fps``, or 25 Hz when it is null."""
+        return DEFAULT_FPS if self.fps is None else float(self.fps)
 
     def hooks(self, model: Renderer) -> list[FrameHook]:
         """The between-frame hooks these settings ask for (motion prior, loss recovery, frame differences),
@@ -265,7 +274,7 @@ def build_world(config: RunConfig) -> tuple[Renderer | None, TargetSequence]:
         return None, open_real_input(*source, width, height, config.frames, config.start_s, config.fps,
                                      config.segmentation)
     renderer = _scene_renderer(config, config.world_shape)
-    sequence = make_sequence(config.sequence, renderer, frames=config.frames, fps=config.fps, speed=config.speed,
+    sequence = make_sequence(config.sequence, renderer, frames=config.frames, fps=config.motion_fps, speed=config.speed,
                              noise=config.noise, seed=config.seed, start=config.start_s)
     return renderer, sequence
 
@@ -296,6 +305,27 @@ def build_model(config: RunConfig, rig: CameraRig | None = None) -> Renderer:
     return _scene_renderer(config, config.model_shape, rig)
 
 
+def start_pose(config: RunConfig, model: Renderer, sequence: TargetSequence,
+               rng: np.random.Generator) -> tuple[np.ndarray, Initialisation | None]:
+    """Where a run (``Run.track``) or an episode (``env.reset``) starts, as ``config.init`` says, and the
+    initialisation when one ran.
+
+    ``truth``: the true first pose where known, else the default pose; ``default``: the default pose; both
+    plus Gaussian noise of ``init_noise`` steps per DOF drawn from ``rng``. ``auto``/``auto-pose``:
+    :func:`silenv.initialise.initialise` on the first frame, from the model's shape as the config sets it
+    (``model_shape``; so every episode starts alike), leaving the fitted shape on the model's scene.
+    """
+    space = model.scene.pose_space
+    if config.init in ("auto", "auto-pose"):
+        model.scene.set_shape({name: config.model_shape.get(name, 1.0) for name in model.scene.shape.names})
+        fit = initialise(model, sequence.target(0), fit_shape=config.init == "auto", renders=config.init_renders,
+                         seed=config.seed)
+        return fit.pose, fit
+    if config.init == "default":
+        return space.clip(space.default + rng.normal(0.0, config.init_noise, space.n_dof) * space.steps), None
+    return initial_pose(model.scene, sequence, rng, config.init_noise), None
+
+
 @dataclass
 class Run:
     """A built run: the model's renderer, the world's renderer and sequence, and the tracker."""
@@ -306,25 +336,16 @@ class Run:
     sequence: TargetSequence
     tracker: Tracker | PolicyTracker
 
-    def start_pose(self) -> tuple[np.ndarray | None, Initialisation | None]:
-        """The start pose the config's ``init`` asks for (None: the tracker's own, the true first pose), and
+    def start_pose(self) -> tuple[np.ndarray, Initialisation | None]:
+        """The start pose the config's ``init`` asks for (:func:`start_pose`, drawn from the run's seed), and
         the initialisation when it ran (which leaves the fitted shape on the model's scene)."""
-        config = self.config
-        space = self.model.scene.pose_space
-        if config.init == "default":
-            noise = np.random.default_rng(config.seed).normal(0.0, config.init_noise, space.n_dof) * space.steps
-            return space.clip(space.default + noise), None
-        if config.init in ("auto", "auto-pose"):
-            fit = initialise(self.model, self.sequence.target(0), fit_shape=config.init == "auto",
-                             renders=config.init_renders, seed=config.seed)
-            return fit.pose, fit
-        return None, None
+        return start_pose(self.config, self.model, self.sequence, np.random.default_rng(self.config.seed))
 
     def track(self, progress: bool = False) -> TrackingResult:
         """Initialise as the config says, then track the sequence; the result's settings hold the config,
         so ``summary.json`` can repeat it."""
         start, fit = self.start_pose()
-        result = self.tracker.run(self.sequence, start=start, init_noise=self.config.init_noise, progress=progress)
+        result = self.tracker.run(self.sequence, start=start, progress=progress)
         result.settings["config"] = self.config.to_dict()
         if fit is not None:
             result.settings.update(fit.summary())

@@ -122,6 +122,8 @@ class ShapeParameters:
                     or not np.isfinite(v) or v <= 0:
                 raise SceneError(f"shape parameter {name!r} must be a positive finite scale, got {v}")
         new = {**self._values, **{k: float(v) for k, v in values.items()}}
+        if new == self._values:  # nothing changes: the geometry (and what is derived from it) stays valid
+            return
         m, base = self._model, self._base
         body_pos = base["body_pos"] * new["scale"]
         body_ipos = base["body_ipos"] * new["scale"]

@@ -12,7 +12,9 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import silenv
 from silenv.env import SilhouetteTrackingEnv
+from silenv.frame_differences import FrameDifferences
 from silenv.loop import ConstantVelocity, FrameHook
+from silenv.recovery import LossRecovery
 from silenv.policies import OptimizerPolicy
 
 SMALL = {"resolution": (80, 60), "frames": 6}
@@ -221,6 +223,37 @@ def test_a_search_through_env_step_equals_the_tracker(optimizer, options, hooks)
                              **options)
     through_tracker = tracker.run(env.sequence, start=start).records
     assert len(through_env) == len(through_tracker) == frames
+    for a, b in zip(through_env, through_tracker, strict=True):
+        assert a.renders == b.renders
+        np.testing.assert_allclose(a.pose, b.pose, atol=1e-9)
+
+
+@pytest.mark.parametrize("optimizer, hook", [
+    ("hierarchical-greedy", "frame-differences"), ("cma-es", "frame-differences"),
+    ("hierarchical-greedy", "recovery"),
+])
+def test_frozen_dofs_and_extra_renders_give_the_same_poses_through_both_doors(optimizer, hook):
+    motion = {"sequence": "random", "speed": 4.0} if hook == "recovery" else {"sequence": "abduction"}
+    env = make(cameras=2, frames=10, init_noise=2.0, renders_per_frame=64, **motion)
+    renderer = env.unwrapped.renderer
+
+    def hooks():
+        if hook == "recovery":  # sensitive enough to act on this sequence
+            return [LossRecovery(renderer.scene, renderer.rig, extra_renders=40, drop=0.99, patience=1)]
+        return [FrameDifferences(renderer.scene, renderer.rig)]
+
+    env_hooks = hooks()
+    policy = OptimizerPolicy(env, optimizer, seed=5, hooks=env_hooks)
+    obs, info = env.reset(seed=4)
+    start = info["pose"].copy()
+    truncated = False
+    while not truncated:
+        obs, r, term, truncated, info = env.step(policy(obs, info))
+    through_env = env.session.records
+    tracker_hooks = hooks()
+    through_tracker = silenv.Tracker(renderer, optimizer, renders_per_frame=64, error="xor", seed=5,
+                                     hooks=tracker_hooks).run(env.sequence, start=start).records
+    assert env_hooks[0].summary() == tracker_hooks[0].summary() and any(env_hooks[0].summary().values())
     for a, b in zip(through_env, through_tracker, strict=True):
         assert a.renders == b.renders
         np.testing.assert_allclose(a.pose, b.pose, atol=1e-9)

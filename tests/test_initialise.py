@@ -44,10 +44,11 @@ def test_initialisation_is_deterministic_and_pose_only_keeps_the_shape():
     world, model = _world_and_model("hand", 1.0)
     space = world.scene.pose_space
     target = SyntheticSequence(world, space.offset({"root_tx": 0.02, "root_rz": 15})[None]).target(0)
+    model.scene.set_shape(scale=0.9)
     first = initialise(model, target, fit_shape=False, renders=1500, seed=3)
     again = initialise(model, target, fit_shape=False, renders=1500, seed=3)
     np.testing.assert_array_equal(first.pose, again.pose)
-    assert first.shape == {name: 1.0 for name in model.scene.shape.names}
+    assert first.shape == {**{name: 1.0 for name in model.scene.shape.names}, "scale": 0.9}  # kept as it was
     assert first.renders <= 1500 + 7
 
 
@@ -86,7 +87,41 @@ def test_init_default_starts_at_the_default_pose_and_truth_at_the_true_one():
     pose, fit = run.start_pose()
     assert fit is None
     np.testing.assert_array_equal(pose, run.model.scene.pose_space.default)
+    noisy = build(RunConfig(sequence="abduction", frames=3, init="default", init_noise=2.0, seed=1))
+    again = build(RunConfig(sequence="abduction", frames=3, init="default", init_noise=2.0, seed=1))
+    np.testing.assert_array_equal(noisy.start_pose()[0], again.start_pose()[0])  # drawn from the run's seed
+    assert np.any(noisy.start_pose()[0] != noisy.model.scene.pose_space.default)
     truth_run = build(RunConfig(sequence="abduction", frames=3))
-    assert truth_run.start_pose() == (None, None)  # the tracker's own start: the true first pose
+    np.testing.assert_array_equal(truth_run.start_pose()[0], truth_run.sequence.truth(0))
     with pytest.raises(OptionError, match="run setting 'init' must be one of truth, default, auto, auto-pose"):
         RunConfig(init="guess")
+
+
+def test_an_interrupted_initialisation_leaves_the_shape_it_found(monkeypatch):
+    world, model = _world_and_model("hand", 0.9)
+    target = SyntheticSequence(world, world.scene.pose_space.default[None]).target(0)
+    calls = {"n": 0}
+    count = model.count
+
+    def interrupting(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] > 300:
+            raise KeyboardInterrupt
+        return count(*args, **kwargs)
+
+    monkeypatch.setattr(model, "count", interrupting)
+    with pytest.raises(KeyboardInterrupt):
+        initialise(model, target)
+    assert model.scene.shape.values == {name: 1.0 for name in model.scene.shape.names}
+
+
+def test_env_episodes_with_init_auto_start_alike_from_the_configured_shape():
+    import gymnasium as gym
+
+    env = gym.make("silenv/HandTracking-v0", cameras=2, sequence="abduction", frames=3, init="auto",
+                   init_renders=800, model_shape={"scale": 0.9})
+    first = env.reset(seed=1)[1]["pose"]
+    shape = dict(env.unwrapped.scene.shape.values)
+    second = env.reset(seed=1)[1]["pose"]
+    np.testing.assert_array_equal(first, second)
+    assert env.unwrapped.scene.shape.values == shape and shape["scale"] != 0.9

@@ -62,7 +62,7 @@ def test_a_colour_video_is_segmented_and_tracked(tmp_path):
     rng = np.random.default_rng(0)
     background = cv2.GaussianBlur(rng.integers(0, 120, (120, 160, 3), dtype=np.uint8), (7, 7), 0)
     path = tmp_path / "hand.avi"
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, (160, 120))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 20.0, (160, 120))  # its own rate
     for frame in [None] * 10 + targets:  # 10 frames of the empty scene first: the background to learn
         image = background.copy()
         if frame is not None:
@@ -72,11 +72,11 @@ def test_a_colour_video_is_segmented_and_tracked(tmp_path):
     calibration = tmp_path / "camera.yaml"
     world.rig.save(calibration)
     out = tmp_path / "run"
-    assert main(["track", "--video", str(path), "--start", "0.4", "--cameras", str(calibration), "--frames", "all",
+    assert main(["track", "--video", str(path), "--start", "0.5", "--cameras", str(calibration), "--frames", "all",
                  "--segmentation", '{"method": "knn", "warmup": 10}', "--quiet", "--no-video",
                  "--out", str(out)]) == 0
     summary = _summary(out)
-    assert summary["frames"] == 8 and summary["cameras"] == ["front"]
+    assert summary["frames"] == 8 and summary["cameras"] == ["front"]  # 0.5 s at the video's 20 Hz: frame 10
     assert summary["mean_iou"] > 0.85
 
 

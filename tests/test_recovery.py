@@ -84,3 +84,41 @@ def test_recovery_options_are_checked():
         LossRecovery(space, rig, grid_deg=())
     with pytest.raises(OptionError, match="run setting 'recovery' must be true or false"):
         RunConfig(recovery="yes")
+
+
+def test_a_loss_not_found_within_its_recovery_frames_is_given_up_not_counted_found():
+    _, model, _ = _jumping_hand()
+    hook = LossRecovery(model.scene, model.rig, patience=2, frames=3)
+    for f in range(5):
+        hook.frame_done(_record(f, 0.9))
+    for f in range(5, 30):  # the IoU falls for good: the search proposes, finds nothing
+        if hook.recovering:
+            hook.propose(f, np.zeros(21), 0.0)
+        hook.frame_done(_record(f, 0.3))
+    assert hook.events[0].recovered is None and hook.events[0].given_up is not None
+    assert hook.summary() == {"recovery_attempts": 1, "recovery_successes": 0}
+    assert not hook.recovering  # the new level is the reference: no extra renders spent on every frame
+
+
+def test_recovery_and_frame_differences_together_still_find_the_track():
+    from silenv.frame_differences import FrameDifferences
+
+    _, model, sequence = _jumping_hand()
+    alone = Tracker(model, hooks=[LossRecovery(model.scene, model.rig)]).run(sequence)
+    both = Tracker(model, hooks=[LossRecovery(model.scene, model.rig),
+                                 FrameDifferences(model.scene, model.rig)]).run(sequence)
+    assert both.ious[-5:].min() > 0.85 and both.ious[-5:].min() >= alone.ious[-5:].min() - 0.02
+
+
+def test_granted_renders_last_one_frame():
+    from silenv.objective import Objective
+
+    _, model, sequence = _jumping_hand()
+    objective = Objective(model, "xor", 10)
+    objective.set_target(sequence.target(0))
+    objective.grant(5)
+    assert objective.frame_budget == 15 and objective.renders_left == 15
+    objective.set_target(sequence.target(1))
+    assert objective.frame_budget == 10
+    with pytest.raises(OptionError, match="extra renders must be a whole number of at least 0"):
+        objective.grant(-1)

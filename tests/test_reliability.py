@@ -185,7 +185,7 @@ def test_measures_are_defined_on_empty_and_full_images():
 
 # --- names in messages --------------------------------------------------------------------------------------
 @pytest.mark.parametrize("argv, fragment", [
-    (["track", "--fps", "nan"], "--fps (run setting 'fps') must be a finite number, got nan"),
+    (["track", "--fps", "nan"], "--fps (run setting 'fps') must be a finite number or null, got nan"),
     (["track", "--speed", "inf"], "--speed (run setting 'speed') must be a finite number"),
     (["track", "--init-noise", "nan"], "--init-noise (run setting 'init_noise') must be a finite number"),
     (["track", "--realtime-hz", "nan"], "--realtime-hz (run setting 'realtime_hz')"),

@@ -30,7 +30,7 @@ def test_configs_round_trip_through_json_and_name_bad_settings():
         RunConfig.from_dict({"budgit": 3})
     with pytest.raises(OptionError, match="'renders_per_frame' must be a whole number from 1 to 1,000,000"):
         RunConfig(renders_per_frame=0)
-    with pytest.raises(OptionError, match="'fps' must be a finite number, got nan"):
+    with pytest.raises(OptionError, match="'fps' must be a finite number or null, got nan"):
         RunConfig(fps=float("nan"))
     with pytest.raises(OptionError, match="'cameras' must be 1, 2 or 3"):
         RunConfig(cameras=True)
