@@ -14,8 +14,8 @@ import silenv
 from silenv.env import SilhouetteTrackingEnv
 from silenv.frame_differences import FrameDifferences
 from silenv.loop import ConstantVelocity, FrameHook
-from silenv.recovery import LossRecovery
 from silenv.policies import OptimizerPolicy
+from silenv.recovery import LossRecovery
 
 SMALL = {"resolution": (80, 60), "frames": 6}
 
@@ -210,19 +210,24 @@ def test_a_search_through_env_step_equals_the_tracker(optimizer, options, hooks)
 
     Stateful optimisers (a swarm's random stream) notice whether the batch that spent a frame's last
     render was told, so this also checks that the env door tells it, as the Tracker does."""
-    frames = 8
-    env = make(cameras=2, sequence="flexion", frames=frames, init_noise=2.0, renders_per_frame=64)
-    policy = OptimizerPolicy(env, optimizer, seed=5, hooks=hooks, **options)
+    env = make(cameras=2, sequence="flexion", frames=8, init_noise=2.0, renders_per_frame=64)
+    _through_both_doors(env, optimizer, hooks, hooks, **options)
+
+
+def _through_both_doors(env, optimizer, env_hooks, tracker_hooks, **options) -> None:
+    """Search ``env``'s sequence through env.step and through the Tracker (64 renders per frame, seed 5):
+    the same poses and renders in every frame."""
+    policy = OptimizerPolicy(env, optimizer, seed=5, hooks=env_hooks, **options)
     obs, info = env.reset(seed=4)
     start = info["pose"].copy()
     truncated = False
     while not truncated:
         obs, r, term, truncated, info = env.step(policy(obs, info))
     through_env = env.session.records
-    tracker = silenv.Tracker(env.renderer, optimizer, renders_per_frame=64, error="xor", seed=5, hooks=hooks,
-                             **options)
+    tracker = silenv.Tracker(env.renderer, optimizer, renders_per_frame=64, error="xor", seed=5,
+                             hooks=tracker_hooks, **options)
     through_tracker = tracker.run(env.sequence, start=start).records
-    assert len(through_env) == len(through_tracker) == frames
+    assert len(through_env) == len(through_tracker) == env.sequence.n_frames
     for a, b in zip(through_env, through_tracker, strict=True):
         assert a.renders == b.renders
         np.testing.assert_allclose(a.pose, b.pose, atol=1e-9)
@@ -242,21 +247,9 @@ def test_frozen_dofs_and_extra_renders_give_the_same_poses_through_both_doors(op
             return [LossRecovery(renderer.scene, renderer.rig, extra_renders=40, drop=0.99, patience=1)]
         return [FrameDifferences(renderer.scene, renderer.rig)]
 
-    env_hooks = hooks()
-    policy = OptimizerPolicy(env, optimizer, seed=5, hooks=env_hooks)
-    obs, info = env.reset(seed=4)
-    start = info["pose"].copy()
-    truncated = False
-    while not truncated:
-        obs, r, term, truncated, info = env.step(policy(obs, info))
-    through_env = env.session.records
-    tracker_hooks = hooks()
-    through_tracker = silenv.Tracker(renderer, optimizer, renders_per_frame=64, error="xor", seed=5,
-                                     hooks=tracker_hooks).run(env.sequence, start=start).records
+    env_hooks, tracker_hooks = hooks(), hooks()
+    _through_both_doors(env, optimizer, env_hooks, tracker_hooks)
     assert env_hooks[0].summary() == tracker_hooks[0].summary() and any(env_hooks[0].summary().values())
-    for a, b in zip(through_env, through_tracker, strict=True):
-        assert a.renders == b.renders
-        np.testing.assert_allclose(a.pose, b.pose, atol=1e-9)
 
 
 def test_any_optimizer_drives_the_env():
