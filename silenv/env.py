@@ -18,7 +18,7 @@ from gymnasium import spaces
 import optimizers
 from silenv.exceptions import InputError, OptionError, PoseError, UsageError
 from silenv.rendering import Renderer, make_renderer
-from silenv.run import RunConfig, _as_config, build_model, build_world, start_pose
+from silenv.run import RunConfig, _as_config, build_model, build_world, input_rig, start_pose
 from silenv.sequences import SyntheticSequence, TargetSequence, make_sequence
 from silenv.session import TrackingSession
 from silenv.visualize import ComparisonView
@@ -139,8 +139,8 @@ class SilhouetteTrackingEnv(gym.Env):
                                          **self.config.backend_options)
         else:
             self.world, self.sequence = build_world(self.config)
-            if renderer is None:
-                renderer = build_model(self.config)
+            if renderer is None:  # real input: seen through its own cameras
+                renderer = build_model(self.config, input_rig(self.config, self.sequence))
         if self.sequence.target(0).shape != renderer.image_shape:
             raise InputError(f"the sequence's targets have shape {self.sequence.target(0).shape} but the model "
                              f"renders {renderer.image_shape} (cameras, H, W); give a renderer with the sequence's "

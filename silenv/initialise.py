@@ -57,6 +57,7 @@ __all__ = ["Initialisation", "initialise", "rotation_grid", "silhouette_moments"
 SHAPE_RANGE = (0.7, 1.4)  # shape scales searched by default
 _SHAPE_STEP = 0.02
 _SHAKE_STEPS = 3.0  # spread of a restart, in steps per dimension
+_MAX_RESTARTS = 100
 GRID_DEG = (-60.0, -30.0, 0.0, 30.0, 60.0)  # root rotation offsets tried about each axis
 YAW_DEG = tuple(float(d) for d in range(-150, 181, 30))  # about the vertical (a free joint's _rz): all round
 _KEEP_ORIENTATIONS = 8  # grid orientations refined over the root level
@@ -176,8 +177,9 @@ class _Fit:
             if values.size:  # (apply does nothing when these are the values the model has now)
                 try:
                     self.shape.apply(dict(zip(self.shape_names, values.tolist(), strict=True)))
-                except SceneError:  # a shape this model refuses (a mesh shared by differently scaled segments)
-                    out[rows] = np.inf
+                except SceneError:  # a shape this model refuses (a mesh shared by differently scaled segments):
+                    out[rows] = np.inf  # charged one render each, so a search among refusals still ends
+                    self.budget.spend(len(rows))
                     continue
             before = self.objective.total_renders
             out[rows] = np.asarray(self.objective.evaluate(x[rows, :n]), dtype=np.float64).reshape(-1)
@@ -414,7 +416,9 @@ def _initialise(renderer: Renderer, target: np.ndarray, pose: np.ndarray, fit_sh
                 break
         if error < best_error:
             best, best_error = x, error
-    while fit.budget.left > 0 and best_error > 0:  # restarts from the best, shaken by a few steps per dimension
+    for _ in range(_MAX_RESTARTS):  # restarts from the best, shaken by a few steps per dimension
+        if fit.budget.left <= 0 or best_error == 0:
+            break
         mark = fit.renders
         shaken = fit.problem.clip(best + fit.rng.normal(0.0, _SHAKE_STEPS, best.size) * fit.problem.steps)
         x, error = fit.refine(shaken, every, 600)

@@ -3,8 +3,10 @@
 A *segment* is a list of bodies (the palm, the three phalanges of a finger, an arm). Scaling a segment by
 ``s`` moves the child bodies of its bodies ``s`` times further along their offsets, moves its geoms and
 sites likewise, and lengthens its geoms: capsules and cylinders along their axis (radius kept), boxes,
-ellipsoids, spheres and meshes in every dimension. The global ``scale`` multiplies every offset and size.
-A geom's factor is the product of the global scale and those of the segments its body is in.
+ellipsoids, spheres and meshes in every dimension. The global ``scale`` multiplies every offset and size
+of the moving object (bodies not welded to the world): it grows about the object's root, so scenery and a
+fixed base (and where the object hangs from it) stay where they are. A geom's factor is the product of
+the global scale and those of the segments its body is in.
 
 A mesh geom is scaled about its own frame (whose offset scales like any geom's), uniformly (an axis of
 its own would need the segment's direction, which a body list does not give), by rewriting its mesh's
@@ -125,12 +127,15 @@ class ShapeParameters:
         if new == self._values:  # nothing changes: the geometry (and what is derived from it) stays valid
             return
         m, base = self._model, self._base
-        body_pos = base["body_pos"] * new["scale"]
-        body_ipos = base["body_ipos"] * new["scale"]
-        geom_pos = base["geom_pos"] * new["scale"]
-        geom_size = base["geom_size"] * new["scale"]
-        site_pos = base["site_pos"] * new["scale"]
-        factor = np.full(m.ngeom, new["scale"])
+        # the global scale grows the moving object about its root: scenery and a fixed base stay as they are
+        moving = m.body_weldid != 0
+        k = new["scale"]
+        body_pos = base["body_pos"] * np.where(moving[m.body_parentid] & moving, k, 1.0)[:, None]
+        body_ipos = base["body_ipos"] * np.where(moving, k, 1.0)[:, None]
+        factor = np.where(moving[m.geom_bodyid], k, 1.0)
+        geom_pos = base["geom_pos"] * factor[:, None]
+        geom_size = base["geom_size"] * factor[:, None]
+        site_pos = base["site_pos"] * np.where(moving[m.site_bodyid], k, 1.0)[:, None]
         for seg, bodies in self.segments.items():
             s = new[seg]
             if s == 1.0:
