@@ -334,8 +334,9 @@ def _cmd_track(args: argparse.Namespace) -> int:
     except OptionError as exc:
         given = {field for dest, field in _TRACK_FIELDS.items() if getattr(args, dest, None) is not None}
         raise _naming_flags(exc, dict.fromkeys(given)) from None
+    start = run.start_pose()  # before the folder: a refused first frame or a Ctrl-C here leaves it alone
     out = prepare_run_folder(args.out, overwrite=args.overwrite)  # before tracking: nothing is lost at the end
-    result = run.track(progress=not args.quiet)  # Ctrl-C or SIGTERM (see main) ends it with the frames done
+    result = run.track(progress=not args.quiet, start=start)  # Ctrl-C or SIGTERM ends it with the frames done
     written = write_report(result, run.model, out, video=not args.no_video, progress=not args.quiet)
     if result.interrupted:
         print(f"interrupted after {len(result.records)} of {run.sequence.n_frames} frames; wrote "

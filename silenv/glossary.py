@@ -75,7 +75,7 @@ CONFIG_FIELDS: tuple[Entry, ...] = (
     Entry("fps", "Hz", "frame rate of the sequence: a motion is sampled at it, real input is taken to be filmed "
                        "at it (null: 25 Hz; a video's own rate)"),
     Entry("speed", "factor", "motion speed factor"),
-    Entry("start_s", "s", "where in the motion (the recording) the sequence begins"),
+    Entry("start_s", "s", "where in the motion (the recording, the real input) the sequence begins, in seconds"),
     Entry("noise", "", "segmentation noise of the input: none, low, medium, high, or an object such as "
                        "{\"boundary\": 1, \"salt_pepper\": 0.01}"),
     Entry("world_shape", "", "shape parameters (scale, segment names) of the world that makes the targets"),

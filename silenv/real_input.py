@@ -6,8 +6,9 @@ hidden folders skipped). Images are ``.png``, ``.jpg`` or ``.jpeg`` files (hidde
 frame in natural name order (``2.png`` before ``10.png``); every camera needs the same number. Each image
 is read as 8-bit grey and thresholded: a value above 127 is the object, anything else background. So any
 image works, not only exactly binary ones: JPEG's ringing round the edges, anti-aliased borders and
-grey-level masks are all cut at mid-grey. An all-background image is a valid frame (the object out of
-view).
+grey-level masks are all cut at mid-grey. A 0/1 image (as numpy writes masks) is read as binary, colour
+images as their grey level, and an RGBA image of one colour from its alpha channel. An all-background
+image is a valid frame (the object out of view).
 
 Letterboxing (:func:`letterbox_geometry`). Images of any size are brought to the tracking resolution
 ``width x height`` without distorting them: scaled to fit inside it (``cv2.INTER_AREA``, then thresholded
@@ -151,10 +152,20 @@ def _read_grey(path: Path) -> np.ndarray:
         data = np.fromfile(path, dtype=np.uint8)
     except OSError as exc:
         raise InputError(f"cannot read image {path}: {exc.strerror or exc}") from None
-    image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if image is None:
         raise InputError(f"image {path} is empty or corrupt (OpenCV cannot decode it as PNG or JPEG); replace it "
                          "or remove it from the folder")
+    if image.dtype == np.uint16:
+        image = (image // 256).astype(np.uint8) if image.max() > 1 else image.astype(np.uint8)
+    if image.ndim == 3:
+        colour = image[..., :3]
+        if image.shape[2] == 4 and colour.min() == colour.max():  # one colour: the mask is in the alpha channel
+            image = np.ascontiguousarray(image[..., 3])
+        else:
+            image = cv2.cvtColor(np.ascontiguousarray(colour), cv2.COLOR_BGR2GRAY)
+    if image.max() == 1:  # a 0/1 mask, as numpy writes them
+        image = image * np.uint8(255)
     return image
 
 
@@ -481,7 +492,8 @@ class VideoSequence(_StoredTargets):
             trouble = "not a video, or in a codec this OpenCV cannot decode; convert it (e.g. to H.264 MP4)"
         else:
             if frames is None:
-                raise OptionError(f"camera {index} is live and never ends: give frames= (how many to record)")
+                raise OptionError(f"camera {index} is live and never ends: give frames= (how many to record; "
+                                  "silenv track --frames N)")
             capture = cv2.VideoCapture(index)
             what, camera_name, trouble = f"camera {index}", f"camera{index}", "no such camera, or it is busy"
         try:
@@ -573,17 +585,29 @@ def open_real_input(kind: str, path: str, width: int, height: int, frames: int |
     """
     if not path.strip():
         raise OptionError(f"sequence '{kind}:' names no {'folder' if kind == 'masks' else 'file'}; give {kind}:PATH")
+    if kind == "masks" and segmentation:
+        raise OptionError("segmentation options are for video input (video:FILE); mask folders are already "
+                          "segmented")
+    if kind not in REAL_INPUTS:
+        raise OptionError(f"unknown real input kind {kind!r}; use one of {', '.join(REAL_INPUTS)}")
     if kind == "masks":
-        if segmentation:
-            raise OptionError("segmentation options are for video input (video:FILE); mask folders are already "
-                              "segmented")
         rate = _DEFAULT_FPS if fps is None else fps
-        return MaskFolderSequence(path, width, height, frames=frames, start=int(round(start_s * rate)), fps=rate)
-    if kind == "video":
+    else:
         rate = fps if fps is not None else _native_fps(path) if start_s else _DEFAULT_FPS
-        return VideoSequence(path, width, height, frames=frames, start=int(round(start_s * rate)), fps=fps,
-                             segmentation=segmentation)
-    raise OptionError(f"unknown real input kind {kind!r}; use one of {', '.join(REAL_INPUTS)}")
+    start = int(round(start_s * rate))
+    try:
+        if kind == "masks":
+            return MaskFolderSequence(path, width, height, frames=frames, start=start, fps=rate)
+        return VideoSequence(path, width, height, frames=frames, start=start, fps=fps, segmentation=segmentation)
+    except OptionError as exc:  # in the run's own terms: seconds, and how to ask for every frame
+        message = str(exc)
+        if "start=" in message:
+            message = f"start_s={start_s:g} s (frame {start} at {rate:g} Hz): {message}"
+        if "runs past the end" in message:
+            message += " (frames null, or silenv track --frames all: to the end)"
+        if message.split(" ", 1)[0] in SEGMENT_OPTIONS:
+            message = f"segmentation option {message}"
+        raise OptionError(message) from None
 
 
 def _native_fps(source: str) -> float:

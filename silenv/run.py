@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,15 +24,24 @@ from typing import Any
 import numpy as np
 
 from silenv.cameras import CameraRig
-from silenv.exceptions import CalibrationError, InputError, OptionError
+from silenv.exceptions import CalibrationError, InputError, OptionError, SilenvWarning
 from silenv.frame_differences import FrameDifferences
 from silenv.glossary import config_doc
 from silenv.initialise import Initialisation, initialise
 from silenv.limits import FPS_RANGE, MAX_INIT_RENDERS, MAX_RENDERS_PER_FRAME, REALTIME_HZ_RANGE, SPEED_RANGE
 from silenv.loop import ConstantVelocity, FrameHook
+from silenv.measures import iou
 from silenv.policy_tracking import PREFIX as POLICY_PREFIX
 from silenv.policy_tracking import PolicyTracker, is_policy, policy_folder
-from silenv.real_input import RealSequence, calibrated_rig, default_camera, open_real_input, real_input
+from silenv.real_input import (
+    MaskFolderSequence,
+    RealSequence,
+    VideoSequence,
+    calibrated_rig,
+    default_camera,
+    open_real_input,
+    real_input,
+)
 from silenv.recovery import LossRecovery
 from silenv.rendering import Renderer, make_renderer, parse_resolution
 from silenv.scene import load_scene
@@ -132,6 +142,9 @@ class RunConfig:
                 fail(name, "true or false")
         if self.init not in INIT_MODES:
             fail("init", f"one of {', '.join(INIT_MODES)}")
+        if self.init in ("auto", "auto-pose") and self.init_noise:
+            fail("init_noise", f"0 with init {self.init!r}, which finds the start pose itself (init_noise offsets "
+                               "init truth or default)")
         if not 1 <= self.init_renders <= MAX_INIT_RENDERS:
             fail("init_renders", f"a whole number from 1 to {MAX_INIT_RENDERS:,}")
         if not 1 <= self.renders_per_frame <= MAX_RENDERS_PER_FRAME:
@@ -267,9 +280,12 @@ def build_world(config: RunConfig) -> tuple[Renderer | None, TargetSequence]:
     """
     source = real_input(config.sequence)
     if source is not None:
-        if config.world_shape:
-            raise OptionError("run setting 'world_shape' shapes a synthetic world; real input (masks:, video:) has "
-                              "none to shape: leave it empty")
+        ignored = {"world_shape": bool(config.world_shape), "noise": config.noise not in (None, "none", {}),
+                   "speed": config.speed != 1.0}
+        for name, given in ignored.items():
+            if given:
+                raise OptionError(f"run setting {name!r} shapes synthetic input; real input (masks:, video:) is "
+                                  f"what was filmed: leave it unset (got {getattr(config, name)!r})")
         width, height = parse_resolution(config.resolution)
         return None, open_real_input(*source, width, height, config.frames, config.start_s, config.fps,
                                      config.segmentation)
@@ -286,6 +302,9 @@ def input_rig(config: RunConfig, sequence: TargetSequence) -> CameraRig | None:
     if not isinstance(sequence, RealSequence):
         return None
     if sequence.rig is not None:
+        if isinstance(config.cameras, str) and Path(config.cameras).is_file():
+            raise CalibrationError(f"the input's folders hold their own calibration files, and run setting "
+                                   f"'cameras' names another ({config.cameras}): give one of the two")
         return sequence.rig
     if isinstance(config.cameras, str) and Path(config.cameras).is_file():
         return calibrated_rig(CameraRig.load(config.cameras), sequence)
@@ -293,8 +312,9 @@ def input_rig(config: RunConfig, sequence: TargetSequence) -> CameraRig | None:
     n_cameras, height, width = sequence.image_shape
     if len(placement) < n_cameras:
         raise CalibrationError(f"the input has {n_cameras} uncalibrated cameras but run setting 'cameras' selects "
-                               f"{len(placement)} of scene {config.scene!r} to place them; select {n_cameras} or "
-                               "calibrate the input (a calibration file per camera folder)")
+                               f"{len(placement)} of scene {config.scene!r} to place them; "
+                               + (f"select {n_cameras} or " if n_cameras <= 3 else "")
+                               + "calibrate the input (a calibration file per camera folder)")
     return CameraRig([default_camera(placement[i], sequence.source_sizes[i], width, height, sequence.camera_names[i])
                       for i in range(n_cameras)])
 
@@ -303,6 +323,10 @@ def build_model(config: RunConfig, rig: CameraRig | None = None) -> Renderer:
     """The model being fitted: its own scene (with ``model_shape``) and renderer, seen through ``rig``
     (default: the scene's cameras the config selects)."""
     return _scene_renderer(config, config.model_shape, rig)
+
+
+_POOR_START_IOU = 0.3  # a start pose overlapping the first frame less than this is warned about
+_FULL_FRAME = 0.6  # an object filling more of a camera's first frame than this is warned about
 
 
 def start_pose(config: RunConfig, model: Renderer, sequence: TargetSequence,
@@ -314,16 +338,60 @@ def start_pose(config: RunConfig, model: Renderer, sequence: TargetSequence,
     plus Gaussian noise of ``init_noise`` steps per DOF drawn from ``rng``. ``auto``/``auto-pose``:
     :func:`silenv.initialise.initialise` on the first frame, from the model's shape as the config sets it
     (``model_shape``; so every episode starts alike), leaving the fitted shape on the model's scene.
+
+    The first frame is checked first (every camera must see the object: InputError, with what to check for
+    the kind of input; an object filling more than 60 % of a camera is warned about), and a start that
+    overlaps it poorly (IoU under 0.3) is warned about (:class:`~silenv.exceptions.SilenvWarning`), with the
+    likely cause.
     """
+    _check_first_frame(sequence, model)
     space = model.scene.pose_space
+    fit = None
     if config.init in ("auto", "auto-pose"):
         model.scene.set_shape({name: config.model_shape.get(name, 1.0) for name in model.scene.shape.names})
         fit = initialise(model, sequence.target(0), fit_shape=config.init == "auto", renders=config.init_renders,
                          seed=config.seed)
-        return fit.pose, fit
-    if config.init == "default":
-        return space.clip(space.default + rng.normal(0.0, config.init_noise, space.n_dof) * space.steps), None
-    return initial_pose(model.scene, sequence, rng, config.init_noise), None
+        pose, overlap = fit.pose, fit.iou
+    else:
+        if config.init == "default":
+            pose = space.clip(space.default + rng.normal(0.0, config.init_noise, space.n_dof) * space.steps)
+        else:
+            pose = initial_pose(model.scene, sequence, rng, config.init_noise)
+        overlap = float(iou(model.render(pose)[None], sequence.target(0))[0])
+    if overlap < _POOR_START_IOU:
+        if fit is not None:
+            cause = ("the initialisation found no good fit: check the calibration (in metres, of these images), "
+                     "that the object is whole in view and well segmented, and that the scene is the object's")
+        elif sequence.has_ground_truth:
+            cause = "the start is far from the first frame (init_noise, or the scene's placement)"
+        else:
+            cause = "real input needs the model placed on it: add init auto (silenv track --init auto)"
+        warnings.warn(f"the start pose overlaps the first frame at IoU {overlap:.2f}: {cause}", SilenvWarning,
+                      stacklevel=2)
+    return pose, fit
+
+
+def _check_first_frame(sequence: TargetSequence, model: Renderer) -> None:
+    target = np.asarray(sequence.target(0))
+    fill = target.mean(axis=(1, 2))
+    for name, share in zip(model.rig.names, fill, strict=True):
+        if share > _FULL_FRAME:
+            warnings.warn(f"the object fills {share:.0%} of camera {name!r}'s first frame: are the masks inverted "
+                          "(the object must be white on black) or the object too close?", SilenvWarning, stacklevel=3)
+    empty = [model.rig.names[c] for c in np.flatnonzero(fill == 0)]
+    if not empty:
+        return
+    if isinstance(sequence, VideoSequence):
+        hint = ("the segmentation found no object: background subtraction learns the background from the first "
+                "'warmup' frames, which must show the scene without the object (start the video earlier, lower "
+                "the warmup, or check 'min_area' in the segmentation options)")
+    elif isinstance(sequence, MaskFolderSequence):
+        hint = ("that camera's first mask is all background (below mid-grey): start at a frame where the object "
+                "is in view (start_s), or check the masks are white on black")
+    else:
+        hint = "the object is behind the camera or off the image: check the calibration and the scene's placement"
+    raise InputError(f"the first frame shows no object in camera(s) {empty}: {hint}; no camera may start "
+                     "without seeing it")
 
 
 @dataclass
@@ -341,11 +409,16 @@ class Run:
         the initialisation when it ran (which leaves the fitted shape on the model's scene)."""
         return start_pose(self.config, self.model, self.sequence, np.random.default_rng(self.config.seed))
 
-    def track(self, progress: bool = False) -> TrackingResult:
-        """Initialise as the config says, then track the sequence; the result's settings hold the config,
-        so ``summary.json`` can repeat it."""
-        start, fit = self.start_pose()
-        result = self.tracker.run(self.sequence, start=start, progress=progress)
+    def track(self, progress: bool = False,
+              start: tuple[np.ndarray, Initialisation | None] | None = None) -> TrackingResult:
+        """Initialise as the config says (or take ``start``, what :meth:`start_pose` gave), then track the
+        sequence; the result's settings hold the config, so ``summary.json`` can repeat it.
+
+        Ctrl-C during the initialisation raises KeyboardInterrupt (nothing is tracked yet); during tracking
+        it ends the run with the frames done (``result.interrupted``).
+        """
+        pose, fit = self.start_pose() if start is None else start
+        result = self.tracker.run(self.sequence, start=pose, progress=progress)
         result.settings["config"] = self.config.to_dict()
         if fit is not None:
             result.settings.update(fit.summary())

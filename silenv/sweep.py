@@ -61,6 +61,7 @@ from silenv.limits import check_memory
 from silenv.output import atomic_path, write_text_atomic
 from silenv.policy_tracking import PREFIX as POLICY_PREFIX
 from silenv.policy_tracking import is_policy, policy_folder
+from silenv.real_input import real_input
 from silenv.run import RunConfig
 from silenv.sequences import recording
 
@@ -73,7 +74,8 @@ TABLE_METRICS = (
     "mean_translation_error_mm", "mean_joint_error_mm", "max_joint_error_mm", "frames_under_5deg",
     "frames_under_10deg", "frames_under_20mm", "frames_under_50mm", "mean_iou", "min_iou", "lost_frames",
     "tracking_loss_rate", "losses", "recovered_losses", "mean_frames_to_reacquire", "mean_pixel_error",
-    "mean_renders_used", "frames", "frames_per_second", "wall_seconds",
+    "mean_renders_used", "frames", "frames_per_second", "wall_seconds", "init_iou", "init_renders",
+    "recovery_attempts", "recovery_successes", "frozen_share",
 )
 _SWEEP_KEYS = {"name", "base", "grid", "seeds"}
 MAX_RUNS = 10_000  # a larger grid is almost surely a mistake (a sweep of 10,000 runs takes hours here)
@@ -118,8 +120,8 @@ def _expand(value: Any, folder: Path, where: str) -> Any:
 
 
 def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
-    """Relative paths taken from the sweep file's folder: a recording's and a policy's always, a scene's and
-    cameras' file when it exists there (else they are names)."""
+    """Relative paths taken from the sweep file's folder: a recording's, real input's (not a camera index)
+    and a policy's always, a scene's and cameras' file when it exists there (else they are names)."""
     out = dict(settings)
     for name in ("scene", "cameras"):
         value = out.get(name)
@@ -130,8 +132,8 @@ def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
             and not Path(policy_folder(optimizer)).is_absolute():
         out["optimizer"] = f"{POLICY_PREFIX}{(folder / policy_folder(optimizer)).resolve()}"
     sequence = out.get("sequence")
-    source = recording(sequence) if isinstance(sequence, str) else None
-    if source is not None and source[1] and not Path(source[1]).is_absolute():
+    source = (recording(sequence) or real_input(sequence)) if isinstance(sequence, str) else None
+    if source is not None and source[1] and not Path(source[1]).is_absolute() and not source[1].isdigit():
         out["sequence"] = f"{source[0]}:{(folder / source[1]).resolve()}"
     return out
 
@@ -141,7 +143,7 @@ def short_label(text: str) -> str:
     folder's; anything else as it is."""
     if is_policy(text):
         return f"{POLICY_PREFIX}{Path(policy_folder(text)).name}"
-    source = recording(text)
+    source = recording(text) or real_input(text)
     return f"{source[0]}:{Path(source[1]).stem}" if source is not None else text
 
 
@@ -265,6 +267,12 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
         source = recording(config.sequence)
         if source is not None and not Path(source[1]).is_file():
             raise InputError(f"{where}: the run {spec.labels}: the recording {source[1] or '(none)'} is not a file")
+        real = real_input(config.sequence)
+        if real is not None and not real[1].isdigit() and not (Path(real[1]).is_dir() if real[0] == "masks"
+                                                               else Path(real[1]).is_file()):
+            what = "folder" if real[0] == "masks" else "file"
+            raise InputError(f"{where}: the run {spec.labels}: the {real[0]} {what} {real[1] or '(none)'} does not "
+                             "exist")
 
 
 # --- one run ------------------------------------------------------------------------------------------

@@ -188,8 +188,10 @@ def summary_table(frame: pd.DataFrame) -> pd.DataFrame:
     frame = frame.assign(method=_series(frame, set()))
     metrics = [m for m in METRICS if m in frame and frame[m].notna().any()]
     grouped = frame.groupby(["case", "method"], sort=False)[metrics]
-    spread = grouped.std(ddof=1).round(3).astype(str).replace("nan", "n/a")  # one seed: no spread
-    out = grouped.mean().round(3).astype(str) + " ± " + spread
+    def text(value: float) -> str:  # one seed has no spread: n/a
+        return "n/a" if pd.isna(value) else f"{value:g}"
+
+    out = grouped.mean().round(3).map(text) + " ± " + grouped.std(ddof=1).round(3).map(text)
     out.columns = [METRICS[m] for m in metrics]
     out["seeds"] = grouped.size()
     out = out.reset_index()

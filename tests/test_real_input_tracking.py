@@ -9,7 +9,7 @@ import pytest
 from silenv.cameras import CameraRig
 from silenv.cli import main
 from silenv.data import data_root
-from silenv.exceptions import OptionError
+from silenv.exceptions import OptionError, SilenvWarning
 from silenv.run import RunConfig, build, build_world
 
 
@@ -86,8 +86,6 @@ def test_real_input_settings_that_cannot_apply_are_refused(tmp_path, capsys):
     assert "give one of --sequence, --bvh, --leap, --masks and --video" in capsys.readouterr().err
     with pytest.raises(OptionError, match="segmentation.*empty unless the sequence is a video"):
         RunConfig(sequence="flexion", segmentation={"method": "knn"})
-    with pytest.raises(OptionError, match="'world_shape' shapes a synthetic world"):
-        build(RunConfig(sequence=f"masks:{tmp_path}", world_shape={"scale": 1.1}))
 
 
 def test_davis_person_masks_track_with_the_body_model():
@@ -98,3 +96,43 @@ def test_davis_person_masks_track_with_the_body_model():
     run = build(RunConfig(scene="body", cameras=1, sequence=f"masks:{folder}", frames=10, init="auto", fps=24))
     result = run.track()
     assert result.summary()["init_iou"] > 0.6 and result.ious.mean() > 0.6
+
+
+def test_a_refused_first_frame_leaves_the_previous_run_alone(tmp_path, capsys):
+    world, targets = _rendered_hand(cameras=1, frames=3)
+    good, empty = tmp_path / "good", tmp_path / "empty"
+    for folder, masks in ((good, targets), (empty, [np.zeros_like(targets[0])] + targets[1:])):
+        folder.mkdir()
+        for f, target in enumerate(masks):
+            assert cv2.imwrite(str(folder / f"{f}.png"), target[0].astype(np.uint8))  # 0/1 masks, as numpy has them
+    out = tmp_path / "run"
+    assert main(["track", "--masks", str(good), "--cameras", "1", "--frames", "all", "--quiet", "--no-video",
+                 "--out", str(out)]) == 0
+    assert _summary(out)["mean_iou"] > 0.9  # 0/1 images read as binary
+    with pytest.raises(SystemExit):
+        main(["track", "--masks", str(empty), "--cameras", "1", "--frames", "all", "--init", "auto", "--quiet",
+              "--out", str(out), "--overwrite"])
+    assert "the first frame shows no object in camera(s) ['empty']: that camera's first mask is all background" \
+        in capsys.readouterr().err
+    assert (out / "summary.json").is_file()  # the previous run is still there
+
+
+def test_real_input_tracked_without_placing_the_model_is_warned_about(tmp_path):
+    _, targets = _rendered_hand(cameras=1, frames=2)
+    folder = tmp_path / "shifted"
+    folder.mkdir()
+    for f, target in enumerate(targets):  # the hand moved far to one side: the default pose misses it
+        assert cv2.imwrite(str(folder / f"{f}.png"), np.roll(target[0], 60, axis=1).astype(np.uint8) * 255)
+    with pytest.warns(SilenvWarning, match="add init auto"):
+        build(RunConfig(sequence=f"masks:{folder}", cameras=1, frames=2)).start_pose()
+
+
+@pytest.mark.parametrize("setting, value", [("noise", "high"), ("speed", 3.0), ("world_shape", {"scale": 1.1})])
+def test_synthetic_only_settings_are_refused_for_real_input(tmp_path, setting, value):
+    with pytest.raises(OptionError, match=f"run setting '{setting}' shapes synthetic input"):
+        build(RunConfig(sequence=f"masks:{tmp_path}", **{setting: value}))
+
+
+def test_init_noise_with_init_auto_is_refused():
+    with pytest.raises(OptionError, match="'init_noise' must be 0 with init 'auto'"):
+        RunConfig(init="auto", init_noise=2.0)

@@ -143,7 +143,8 @@ def test_an_object_no_camera_sees_is_an_error_at_start(tmp_path, capsys):
                           fovy_deg=40)
     CameraRig([scene.cameras[0], away]).save(tmp_path / "away.yaml")
     _fails(["track", "--cameras", str(tmp_path / "away.yaml"), *QUICK, "--out", str(tmp_path / "r")], capsys,
-           "the object is not in view of camera(s) ['away'] at the first frame")
+           "the first frame shows no object in camera(s) ['away']: the object is behind the camera or off the image")
+    assert not (tmp_path / "r").exists()  # refused before the run folder is made
 
 
 def test_frames_where_a_camera_loses_the_object_are_flagged():

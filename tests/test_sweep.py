@@ -58,6 +58,7 @@ def test_a_grid_expands_to_every_combination_with_labels_and_settings():
     ({"base": {"frames": 2}, "grid": {"frames": [2, 2]}}, "give the same run"),
     ({"runs": 3}, "unknown key(s) ['runs']"),
     ({"grid": {"sequence": ["leap:$NO_SUCH_VARIABLE/x.json"]}}, "$NO_SUCH_VARIABLE is not set"),
+    ({"grid": {"sequence": ["masks:/no/such/folder"]}}, "the masks folder /no/such/folder does not exist"),
 ])
 def test_bad_sweep_files_are_refused_before_any_run_saying_what_is_wrong(change, message):
     data = {"grid": {"optimizer": ["random-search"]}, **change}
@@ -243,3 +244,19 @@ def test_bad_workers_and_ray_addresses_are_refused_at_once(tmp_path, capsys):
         with pytest.raises(SystemExit):
             main(["compare", str(config), "--out", str(tmp_path / "o"), "--quiet", *args])
         assert message in capsys.readouterr().err
+
+
+def test_a_sweep_of_one_seed_reports_means_without_a_spread(tmp_path):
+    sweep = tmp_path / "one.yaml"
+    sweep.write_text("name: one seed\nbase: {frames: 2, resolution: 40x30}\ngrid: {renders_per_frame: [50, 60]}\n"
+                     "seeds: 1\n")
+    assert main(["compare", str(sweep), "--out", str(tmp_path / "out"), "--workers", "1", "--quiet"]) == 0
+    report = (tmp_path / "out" / "report.md").read_text()
+    rows = [line for line in report.splitlines() if line.startswith("| hand")]
+    assert len(rows) == 2 and all(" ± n/a" in row and "nan" not in row for row in rows)
+
+
+def test_real_input_paths_in_a_sweep_file_are_taken_from_its_folder(tmp_path):
+    (tmp_path / "masks").mkdir()
+    sweep = sweep_from_dict({"grid": {"sequence": ["masks:masks"]}}, folder=tmp_path)
+    assert {run.config.sequence for run in sweep.runs} == {f"masks:{(tmp_path / 'masks').resolve()}"}
