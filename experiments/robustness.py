@@ -4,7 +4,7 @@
 
 Every figure is measured on synthetic input with known ground truth (hand and body, 2 cameras at 80x60,
 the hierarchical greedy search, 150 renders per frame unless said) and printed as Markdown tables, which
-are also written to ``OUT/robustness.md``. About 3 minutes on 2 cores.
+are also written to ``OUT/robustness.md``. About 1.5 minutes on 2 cores.
 
 - Initialisation: random start offsets (up to 4 cm, 30 deg about each axis, the hand's abductions up to
   8 deg; the body's translations five times larger) and world scales 10-15 % off the model's; the share
