@@ -3,8 +3,8 @@
 ``load_scene`` accepts a built-in name (``hand``, ``body``: a scene description under ``scenes/``), a
 scene description ``.json``, or any MJCF ``.xml``. A scene description is data: the MJCF file, pose-space
 overrides (bounds and steps in degrees or metres, levels as name patterns), shape segments, a camera rig
-and scripted motions. A bare MJCF gets derived bounds and levels, one segment per body, and an automatic
-rig around the model.
+and scripted motions. A bare MJCF gets derived bounds and levels, one segment per body (bodies sharing a
+mesh asset share one, named ``a+b``), and an automatic rig around the model.
 
 What counts as silhouette: geoms in groups 0-2 (MuJoCo's visible default) with non-zero alpha on bodies
 that move (not welded to the world), so floors and scenery never show in a silhouette.
@@ -60,11 +60,7 @@ class Scene:
         self.mjcf_path = mjcf_path
         self.description = description
         self.pose_space = PoseSpace(model, description.get("dofs"))
-        segments = description.get("segments") or {
-            model.body(b).name: [model.body(b).name]
-            for b in range(1, model.nbody)
-            if model.body(b).name and np.any(model.geom_bodyid == b)
-        }
+        segments = description.get("segments") or _default_segments(model)
         self.shape = ShapeParameters(model, segments)
         self.sequences: dict[str, Any] = dict(description.get("sequences", {}))
         # kinds of recorded real motion this scene's DOFs are made from (silenv.sequences.RECORDINGS)
@@ -202,6 +198,29 @@ class Scene:
     def __repr__(self) -> str:
         return (f"Scene({self.name!r}, {self.pose_space.n_dof} DOF, {len(self.part_names)} parts, "
                 f"cameras {self.cameras!r})")
+
+
+def _default_segments(model: mujoco.MjModel) -> dict[str, list[str]]:
+    """One shape segment per named body with geoms; bodies whose geoms share a mesh asset form one segment
+    (named ``a+b``), since a mesh's vertices can have one scale only."""
+    bodies = [b for b in range(1, model.nbody) if model.body(b).name and np.any(model.geom_bodyid == b)]
+    group = {b: b for b in bodies}
+
+    def root(b: int) -> int:
+        while group[b] != b:
+            b = group[b]
+        return b
+
+    for mesh in range(model.nmesh):
+        users = sorted({int(model.geom_bodyid[g]) for g in np.flatnonzero(model.geom_dataid == mesh)
+                        if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH and int(model.geom_bodyid[g]) in group})
+        for other in users[1:]:
+            group[root(other)] = root(users[0])
+    members: dict[int, list[int]] = {}
+    for b in bodies:
+        members.setdefault(root(b), []).append(b)
+    return {"+".join(model.body(b).name for b in chain): [model.body(b).name for b in chain]
+            for chain in sorted(members.values())}
 
 
 def _load_mjcf(path: Path) -> mujoco.MjModel:

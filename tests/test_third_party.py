@@ -90,19 +90,26 @@ def test_a_mujoco_renderer_made_before_a_mesh_is_scaled_draws_the_new_mesh(gl_ok
     assert np.count_nonzero(scaled) > np.count_nonzero(original)
 
 
-def test_a_mesh_shared_by_segments_scales_only_alike():
+def test_a_mesh_shared_by_segments_scales_only_alike(tmp_path):
     scene = silenv.load_scene(ARM, cameras=1)
+    assert scene.shape.segments.keys() == {"mount", "upper_arm+forearm", "hand"}  # the bodies sharing 'link'
     vertices = scene.model.mesh_vert.copy()
-    with pytest.raises(SceneError, match=r"mesh 'link' is shared .*geom 'upper_arm' on body 'upper_arm' \(x1.2\), "
-                                         r"geom 'forearm' on body 'forearm' \(x1\)"):
-        scene.set_shape(upper_arm=1.2)
-    np.testing.assert_array_equal(scene.model.mesh_vert, vertices)  # a refusal changes nothing
-    assert scene.shape.values["upper_arm"] == 1.0
-    scene.set_shape(upper_arm=1.2, forearm=1.2)
+    scene.set_shape({"upper_arm+forearm": 1.2})
     link = scene.model.mesh("link")
     rows = slice(int(link.vertadr[0]), int(link.vertadr[0] + link.vertnum[0]))
     np.testing.assert_allclose(scene.model.mesh_vert[rows], 1.2 * vertices[rows], rtol=1e-6)
-    scene.set_shape(upper_arm=1.0, forearm=1.0, scale=0.9)  # the global scale scales every mesh alike
+    description = tmp_path / "split.json"  # a description may split them: then they must scale alike
+    description.write_text(json.dumps({"mjcf": ARM, "segments": {"upper_arm": ["upper_arm"],
+                                                                 "forearm": ["forearm"], "hand": ["hand"]}}))
+    split = silenv.load_scene(str(description), cameras=1)
+    with pytest.raises(SceneError, match=r"mesh 'link' is shared .*geom 'upper_arm' on body 'upper_arm' \(x1.2\), "
+                                         r"geom 'forearm' on body 'forearm' \(x1\)"):
+        split.set_shape(upper_arm=1.2)
+    np.testing.assert_array_equal(split.model.mesh_vert, vertices)  # a refusal changes nothing
+    assert split.shape.values["upper_arm"] == 1.0
+    split.set_shape(upper_arm=1.2, forearm=1.2)
+    np.testing.assert_allclose(split.model.mesh_vert[rows], 1.2 * vertices[rows], rtol=1e-6)
+    split.set_shape(upper_arm=1.0, forearm=1.0, scale=0.9)  # the global scale scales every mesh alike
 
 
 HFIELD_XML = """<mujoco><asset><hfield name="bumps" nrow="3" ncol="3" size="0.1 0.1 0.02 0.01"/></asset>
