@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import os
 import re
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -479,6 +480,9 @@ class VideoSequence(_StoredTargets):
         unknown = sorted(set(options) - set(SEGMENT_OPTIONS))
         if unknown:
             raise OptionError(f"unknown segmentation option(s) {unknown}; known: {list(SEGMENT_OPTIONS)}")
+        # FFmpeg's own messages ("moov atom not found") would print before silenv's one-line errors, which
+        # say what is wrong; OPENCV_FFMPEG_LOGLEVEL set by the user wins
+        os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
         index = _camera_index(source)
         if index is None:
             if not isinstance(source, (str, Path)):
