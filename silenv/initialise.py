@@ -4,8 +4,9 @@ The paper's section 2.5 starts a track with the object in a known start pose (fo
 together) at an unknown place, orientation and size. :func:`initialise` finds those from the first
 frame's silhouettes, in stages, each a search the tracker's own optimiser could do:
 
-1. **centre**: the global translation that puts the model's silhouette centroid and area on the input's
-   in every camera (Gauss-Newton on centroids and square-rooted areas, the Jacobian by finite differences);
+1. **centre**: the global translation (and, when the shape is fitted, the global scale) that puts the
+   model's silhouette centroid and area on the input's in every camera (Gauss-Newton on centroids and
+   square-rooted areas, the Jacobian by finite differences);
 2. **orient**: a coarse grid of global rotations (every combination of -60..60 degrees in 30-degree steps
    about each rotational root DOF, all round in 30-degree steps about the vertical, a free joint's
    ``_rz``: 300 orientations), the best eight re-centred and refined over the root level, the best two of
@@ -21,9 +22,9 @@ frame's silhouettes, in stages, each a search the tracker's own optimiser could 
    steps in every dimension and refined, the better kept.
 
 Every stage counts its renders; the whole initialisation stops when ``renders`` are spent (the search
-running then finishes its batch: a few renders over). It runs
-before the first frame is tracked, so its renders are not charged to any frame's budget (the summary
-reports them as ``init_renders``).
+running then finishes its batch: a few renders over). It runs before the first frame is tracked, so its
+renders are not charged to any frame's budget (the summary reports them as ``init_renders``). A shape the
+model refuses (a mesh shared by segments scaled apart) scores infinitely badly and costs one render.
 
 What it cannot do: with a single camera, size and distance trade off (a bigger hand further away casts
 the same silhouette), so the fitted scale then follows the start distance more than the input; give two
