@@ -146,6 +146,7 @@ class SilhouetteTrackingEnv(gym.Env):
                              f"renders {renderer.image_shape} (cameras, H, W); give a renderer with the sequence's "
                              "cameras and resolution")
         self.renderer = renderer
+        self._model_shape = renderer.scene.shape.values  # what an initialisation fits from, every episode
         self.scene = self.renderer.scene
         self.render_mode = render_mode
         self.render_scale = int(render_scale)
@@ -195,7 +196,7 @@ class SilhouetteTrackingEnv(gym.Env):
         if "initial_pose" in options:
             start = self.scene.pose_space.validate(options["initial_pose"])[0][0]
         else:  # the run's own rule (an initialisation runs before the first frame, outside its budget)
-            start = start_pose(self.config, self.renderer, self.sequence, self.np_random)[0]
+            start = start_pose(self.config, self.renderer, self.sequence, self.np_random, self._model_shape)[0]
         self.session.start(start)
         self._steps_in_frame = 0
         self._step_error = None

@@ -307,6 +307,8 @@ class _Fit:
 def rotation_grid(degrees: Sequence[Sequence[float]]) -> np.ndarray:
     """Every combination of offsets, one list of ``degrees`` per rotational DOF, in radians:
     ``(product of the lists' lengths, number of lists)``."""
+    if not degrees:  # no rotational DOF: the one (empty) orientation
+        return np.zeros((1, 0))
     combos = np.array(list(itertools.product(*degrees)), dtype=np.float64)
     return np.radians(combos.reshape(-1, len(degrees)))
 

@@ -30,7 +30,7 @@ from silenv.glossary import config_doc
 from silenv.initialise import Initialisation, initialise
 from silenv.limits import FPS_RANGE, MAX_INIT_RENDERS, MAX_RENDERS_PER_FRAME, REALTIME_HZ_RANGE, SPEED_RANGE
 from silenv.loop import ConstantVelocity, FrameHook
-from silenv.measures import iou
+from silenv.measures import binary_silhouettes, iou
 from silenv.policy_tracking import PREFIX as POLICY_PREFIX
 from silenv.policy_tracking import PolicyTracker, is_policy, policy_folder
 from silenv.real_input import (
@@ -329,15 +329,15 @@ _POOR_START_IOU = 0.3  # a start pose overlapping the first frame less than this
 _FULL_FRAME = 0.6  # an object filling more of a camera's first frame than this is warned about
 
 
-def start_pose(config: RunConfig, model: Renderer, sequence: TargetSequence,
-               rng: np.random.Generator) -> tuple[np.ndarray, Initialisation | None]:
+def start_pose(config: RunConfig, model: Renderer, sequence: TargetSequence, rng: np.random.Generator,
+               shape: Mapping[str, float] | None = None) -> tuple[np.ndarray, Initialisation | None]:
     """Where a run (``Run.track``) or an episode (``env.reset``) starts, as ``config.init`` says, and the
     initialisation when one ran.
 
     ``truth``: the true first pose where known, else the default pose; ``default``: the default pose; both
     plus Gaussian noise of ``init_noise`` steps per DOF drawn from ``rng``. ``auto``/``auto-pose``:
-    :func:`silenv.initialise.initialise` on the first frame, from the model's shape as the config sets it
-    (``model_shape``; so every episode starts alike), leaving the fitted shape on the model's scene.
+    :func:`silenv.initialise.initialise` on the first frame, from ``shape`` (default: the config's
+    ``model_shape``), so every episode starts alike, leaving the fitted shape on the model's scene.
 
     The first frame is checked first (every camera must see the object: InputError, with what to check for
     the kind of input; an object filling more than 60 % of a camera is warned about), and a start that
@@ -348,7 +348,8 @@ def start_pose(config: RunConfig, model: Renderer, sequence: TargetSequence,
     space = model.scene.pose_space
     fit = None
     if config.init in ("auto", "auto-pose"):
-        model.scene.set_shape({name: config.model_shape.get(name, 1.0) for name in model.scene.shape.names})
+        given = config.model_shape if shape is None else shape
+        model.scene.set_shape({name: given.get(name, 1.0) for name in model.scene.shape.names})
         fit = initialise(model, sequence.target(0), fit_shape=config.init == "auto", renders=config.init_renders,
                          seed=config.seed)
         pose, overlap = fit.pose, fit.iou
@@ -372,7 +373,7 @@ def start_pose(config: RunConfig, model: Renderer, sequence: TargetSequence,
 
 
 def _check_first_frame(sequence: TargetSequence, model: Renderer) -> None:
-    target = np.asarray(sequence.target(0))
+    target = binary_silhouettes(sequence.target(0))
     fill = target.mean(axis=(1, 2))
     for name, share in zip(model.rig.names, fill, strict=True):
         if share > _FULL_FRAME:

@@ -3,8 +3,8 @@
 ``load_scene`` accepts a built-in name (``hand``, ``body``: a scene description under ``scenes/``), a
 scene description ``.json``, or any MJCF ``.xml``. A scene description is data: the MJCF file, pose-space
 overrides (bounds and steps in degrees or metres, levels as name patterns), shape segments, a camera rig
-and scripted motions. A bare MJCF gets derived bounds and levels, one segment per body (bodies sharing a
-mesh asset share one, named ``a+b``), and an automatic rig around the model.
+and scripted motions. A bare MJCF gets derived bounds and levels, one segment per moving body (bodies
+sharing a mesh asset share one, named ``a+b``), and an automatic rig around the model.
 
 What counts as silhouette: geoms in groups 0-2 (MuJoCo's visible default) with non-zero alpha on bodies
 that move (not welded to the world), so floors and scenery never show in a silhouette.
@@ -201,9 +201,11 @@ class Scene:
 
 
 def _default_segments(model: mujoco.MjModel) -> dict[str, list[str]]:
-    """One shape segment per named body with geoms; bodies whose geoms share a mesh asset form one segment
-    (named ``a+b``), since a mesh's vertices can have one scale only."""
-    bodies = [b for b in range(1, model.nbody) if model.body(b).name and np.any(model.geom_bodyid == b)]
+    """One shape segment per named moving body with geoms (scenery and a fixed base have none: resizing them
+    would move the object as a translation it cannot make); bodies whose geoms share a mesh asset form one
+    segment (named ``a+b``), since a mesh's vertices can have one scale only."""
+    bodies = [b for b in range(1, model.nbody)
+              if model.body(b).name and model.body_weldid[b] != 0 and np.any(model.geom_bodyid == b)]
     group = {b: b for b in bodies}
 
     def root(b: int) -> int:

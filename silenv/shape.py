@@ -113,6 +113,8 @@ class ShapeParameters:
     def apply(self, values: Mapping[str, float]) -> None:
         """Set some parameters (others keep their value) and rewrite the model's geometry from its base.
 
+        Values equal to the current ones change nothing (not even geometry edited by hand since).
+
         Raises SceneError, leaving the model and the values as they were, where the new values would scale
         a geom that cannot be scaled or a mesh shared by geoms with different factors.
         """

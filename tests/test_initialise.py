@@ -125,3 +125,17 @@ def test_env_episodes_with_init_auto_start_alike_from_the_configured_shape():
     second = env.reset(seed=1)[1]["pose"]
     np.testing.assert_array_equal(first, second)
     assert env.unwrapped.scene.shape.values == shape and shape["scale"] != 0.9
+
+
+def test_env_init_auto_pose_keeps_the_shape_of_the_model_it_was_given():
+    import gymnasium as gym
+
+    from silenv.env import SilhouetteTrackingEnv
+
+    world, _ = _world_and_model("hand", 1.2)
+    model = build_model(RunConfig(cameras=2, model_shape={"scale": 1.2}))
+    sequence = SyntheticSequence(world, world.scene.pose_space.offset({"root_rz": 10})[None].repeat(3, axis=0))
+    env: SilhouetteTrackingEnv = gym.make("silenv/HandTracking-v0", sequence=sequence, renderer=model,
+                                          init="auto-pose", init_renders=600).unwrapped
+    _, info = env.reset(seed=0)
+    assert model.scene.shape.values["scale"] == 1.2 and info["iou"] > 0.9

@@ -136,3 +136,23 @@ def test_synthetic_only_settings_are_refused_for_real_input(tmp_path, setting, v
 def test_init_noise_with_init_auto_is_refused():
     with pytest.raises(OptionError, match="'init_noise' must be 0 with init 'auto'"):
         RunConfig(init="auto", init_noise=2.0)
+
+
+def test_0_255_targets_are_not_mistaken_for_a_full_frame():
+    import warnings
+
+    from silenv.run import start_pose
+    from silenv.sequences import TargetSequence
+
+    run = build(RunConfig(sequence="abduction", frames=2))
+
+    class Bytes(TargetSequence):  # a user's own sequence giving 0/255 masks, which the session accepts
+        name, fps = "bytes", 25.0
+        n_frames = 2
+
+        def target(self, frame):
+            return run.sequence.target(frame).astype(np.uint8) * 255
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SilenvWarning)
+        start_pose(run.config, run.model, Bytes(), np.random.default_rng(0))

@@ -122,3 +122,14 @@ def test_granted_renders_last_one_frame():
     assert objective.frame_budget == 10
     with pytest.raises(OptionError, match="extra renders must be a whole number of at least 0"):
         objective.grant(-1)
+
+
+def test_recovery_works_on_a_model_whose_root_does_not_turn(tmp_path):
+    cart = tmp_path / "cart.xml"
+    cart.write_text("""<mujoco><worldbody><geom type="plane" size="2 2 0.1"/>
+      <body name="cart" pos="0 0 0.3"><joint name="slide" type="slide" axis="1 0 0" range="-0.5 0.5"/>
+        <geom type="box" size="0.2 0.1 0.05"/>
+        <body name="pole" pos="0 0 0.05"><joint name="hinge" axis="0 1 0" range="-90 90"/>
+          <geom type="capsule" fromto="0 0 0 0 0 0.6" size="0.03"/></body></body></worldbody></mujoco>""")
+    result = build(RunConfig(scene=str(cart), sequence="random", cameras=1, frames=6, recovery=True)).track()
+    assert len(result.records) == 6 and result.ious.mean() > 0.8

@@ -92,7 +92,7 @@ def test_a_mujoco_renderer_made_before_a_mesh_is_scaled_draws_the_new_mesh(gl_ok
 
 def test_a_mesh_shared_by_segments_scales_only_alike(tmp_path):
     scene = silenv.load_scene(ARM, cameras=1)
-    assert scene.shape.segments.keys() == {"mount", "upper_arm+forearm", "hand"}  # the bodies sharing 'link'
+    assert scene.shape.segments.keys() == {"upper_arm+forearm", "hand"}  # the bodies sharing 'link'; no mount
     vertices = scene.model.mesh_vert.copy()
     scene.set_shape({"upper_arm+forearm": 1.2})
     link = scene.model.mesh("link")
