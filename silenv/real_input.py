@@ -249,6 +249,9 @@ class MaskFolderSequence(_StoredTargets):
     ``CalibrationError`` (a calibration file).
     """
 
+    empty_view_hint = ("that camera's first mask is all background (below mid-grey): start at a frame where the "
+                       "object is in view (start_s), or check the masks are white on black")
+
     def __init__(self, folder: str | Path, width: int, height: int, frames: int | None = None, start: int = 0,
                  fps: float = _DEFAULT_FPS, step: int = 1):
         width, height = _check_common(width, height, frames, start, step)
@@ -469,6 +472,10 @@ class VideoSequence(_StoredTargets):
     and segmented when the sequence is made; the targets' memory is checked first where the frame count
     is known (``frames``, or what the file reports). Targets are read-only arrays.
     """
+
+    empty_view_hint = ("the segmentation found no object: background subtraction learns the background from the "
+                       "first 'warmup' frames, which must show the scene without the object (start the video "
+                       "earlier, lower the warmup, or check 'min_area' in the segmentation options)")
 
     def __init__(self, source: str | Path | int, width: int, height: int, frames: int | None = None,
                  start: int = 0, step: int = 1, fps: float | None = None, calibration: str | Path | None = None,

@@ -34,9 +34,7 @@ from silenv.measures import binary_silhouettes, iou
 from silenv.policy_tracking import PREFIX as POLICY_PREFIX
 from silenv.policy_tracking import PolicyTracker, is_policy, policy_folder
 from silenv.real_input import (
-    MaskFolderSequence,
     RealSequence,
-    VideoSequence,
     calibrated_rig,
     default_camera,
     open_real_input,
@@ -46,7 +44,7 @@ from silenv.recovery import LossRecovery
 from silenv.rendering import Renderer, make_renderer, parse_resolution
 from silenv.scene import load_scene
 from silenv.sequences import TargetSequence, make_sequence, recording
-from silenv.session import initial_pose
+from silenv.session import check_first_frame, initial_pose
 from silenv.tracker import Tracker, TrackingResult
 
 __all__ = ["RunConfig", "Run", "build", "build_world", "build_model", "start_pose", "INIT_MODES"]
@@ -374,25 +372,11 @@ def start_pose(config: RunConfig, model: Renderer, sequence: TargetSequence, rng
 
 def _check_first_frame(sequence: TargetSequence, model: Renderer) -> None:
     target = binary_silhouettes(sequence.target(0))
-    fill = target.mean(axis=(1, 2))
-    for name, share in zip(model.rig.names, fill, strict=True):
+    for name, share in zip(model.rig.names, target.mean(axis=(1, 2)), strict=True):
         if share > _FULL_FRAME:
             warnings.warn(f"the object fills {share:.0%} of camera {name!r}'s first frame: are the masks inverted "
                           "(the object must be white on black) or the object too close?", SilenvWarning, stacklevel=3)
-    empty = [model.rig.names[c] for c in np.flatnonzero(fill == 0)]
-    if not empty:
-        return
-    if isinstance(sequence, VideoSequence):
-        hint = ("the segmentation found no object: background subtraction learns the background from the first "
-                "'warmup' frames, which must show the scene without the object (start the video earlier, lower "
-                "the warmup, or check 'min_area' in the segmentation options)")
-    elif isinstance(sequence, MaskFolderSequence):
-        hint = ("that camera's first mask is all background (below mid-grey): start at a frame where the object "
-                "is in view (start_s), or check the masks are white on black")
-    else:
-        hint = "the object is behind the camera or off the image: check the calibration and the scene's placement"
-    raise InputError(f"the first frame shows no object in camera(s) {empty}: {hint}; no camera may start "
-                     "without seeing it")
+    check_first_frame(sequence, target, model.rig.names)  # as the session will, before anything is written
 
 
 @dataclass

@@ -47,6 +47,9 @@ class TargetSequence(ABC):
 
     name: str
     fps: float
+    # what to check when a camera's first frame shows no object (the session refuses to start then)
+    empty_view_hint = ("the object is behind the camera or off the image: check the calibration and the scene's "
+                       "placement")
 
     @property
     @abstractmethod

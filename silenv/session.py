@@ -29,7 +29,7 @@ from silenv.rendering import Renderer
 from silenv.scene import Scene
 from silenv.sequences import TargetSequence
 
-__all__ = ["TrackingSession", "FrameRecord", "initial_pose"]
+__all__ = ["TrackingSession", "FrameRecord", "initial_pose", "check_first_frame"]
 
 
 @dataclass
@@ -61,6 +61,15 @@ def initial_pose(scene: Scene, sequence: TargetSequence, rng: np.random.Generato
     if init_noise:
         start = start + rng.normal(0.0, init_noise, space.n_dof) * space.steps
     return space.clip(start)
+
+
+def check_first_frame(sequence: TargetSequence, target: np.ndarray, cameras: list[str]) -> None:
+    """Refuse (InputError) a first frame ``target`` (bool, ``(n_cameras, H, W)``) in which a camera sees no
+    object, saying what to check for this kind of input (``sequence.empty_view_hint``)."""
+    empty = [cameras[c] for c in np.flatnonzero(~target.any(axis=(1, 2)))]
+    if empty:
+        raise InputError(f"the first frame shows no object in camera(s) {empty}: {sequence.empty_view_hint}; no "
+                         "camera may start without seeing it")
 
 
 class TrackingSession:
@@ -131,14 +140,7 @@ class TrackingSession:
                 self.sequence.target(i)
         self.records, self.done = [], False
         self._show(0, carry=None)
-        empty = self.objective.empty_cameras
-        if empty:
-            names = [self.renderer.rig.names[c] for c in empty]
-            raise InputError(
-                f"the object is not in view of camera(s) {names} at the first frame (their target silhouettes are "
-                "empty): it is behind the camera or off the image. Check the calibration and the scene's placement; "
-                "no camera may start without seeing it"
-            )
+        check_first_frame(self.sequence, self.objective.target, self.renderer.rig.names)
         self.error = float(self.objective.evaluate(pose))
         self.pose = pose.copy()
         self._t0 = self._frame_start
