@@ -56,7 +56,7 @@ import numpy as np
 from silenv.cameras import Camera, CameraRig
 from silenv.exceptions import CalibrationError, InputError, OptionError, OutputError
 from silenv.limits import FPS_RANGE, check_memory, check_resolution
-from silenv.sequences import TargetSequence
+from silenv.sequences import DEFAULT_FPS, TargetSequence
 
 __all__ = ["Letterbox", "letterbox_geometry", "letterbox_camera", "letterbox_mask", "MaskFolderSequence",
            "segment_frames", "SEGMENT_OPTIONS", "VideoSequence", "save_masks", "IMAGE_SUFFIXES",
@@ -69,7 +69,6 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 CALIBRATION_NAMES = ("calibration.yaml", "calibration.yml", "calibration.xml", "calibration.json")
 SEGMENT_OPTIONS = ("method", "history", "threshold", "open_px", "close_px", "min_area", "warmup", "learning_rate")
 _OBJECT = 127  # grey levels above this are the object
-_DEFAULT_FPS = 25.0
 
 
 class Letterbox(NamedTuple):
@@ -253,7 +252,7 @@ class MaskFolderSequence(_StoredTargets):
                        "object is in view (start_s), or check the masks are white on black")
 
     def __init__(self, folder: str | Path, width: int, height: int, frames: int | None = None, start: int = 0,
-                 fps: float = _DEFAULT_FPS, step: int = 1):
+                 fps: float = DEFAULT_FPS, step: int = 1):
         width, height = _check_common(width, height, frames, start, step)
         fps = _check_fps(fps)
         self.folder = Path(folder)
@@ -510,7 +509,7 @@ class VideoSequence(_StoredTargets):
         try:
             if not capture.isOpened():
                 raise InputError(f"OpenCV cannot open {what}: {trouble}")
-            native = capture.get(cv2.CAP_PROP_FPS)
+            native = _capture_fps(capture)
             reported = int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) if index is None else 0
             expected = frames if frames is not None else len(range(start, max(reported, 0), step))
             check_memory(f"{expected:,} frames of {what} (target images)", expected * width * height,
@@ -535,7 +534,7 @@ class VideoSequence(_StoredTargets):
         self.camera_names = [camera_name]
         self.source_sizes = (size,)
         if fps is None:
-            fps = float(native) if FPS_RANGE[0] <= native <= FPS_RANGE[1] else _DEFAULT_FPS
+            fps = native
         self.fps = fps / step
         self._store(np.stack(masks)[:, None])
         self.rig = None if calibration is None else CameraRig(
@@ -602,9 +601,9 @@ def open_real_input(kind: str, path: str, width: int, height: int, frames: int |
     if kind not in REAL_INPUTS:
         raise OptionError(f"unknown real input kind {kind!r}; use one of {', '.join(REAL_INPUTS)}")
     if kind == "masks":
-        rate = _DEFAULT_FPS if fps is None else fps
+        rate = DEFAULT_FPS if fps is None else fps
     else:
-        rate = fps if fps is not None else _native_fps(path) if start_s else _DEFAULT_FPS
+        rate = fps if fps is not None else _native_fps(path) if start_s else DEFAULT_FPS
     start = int(round(start_s * rate))
     try:
         if kind == "masks":
@@ -622,15 +621,21 @@ def open_real_input(kind: str, path: str, width: int, height: int, frames: int |
 
 
 def _native_fps(source: str) -> float:
-    """The frame rate a video file reports (25 when it reports none it can be trusted with)."""
+    """The frame rate a video file reports (see :func:`_capture_fps`), read before the sequence opens it
+    to turn a start in seconds into a frame."""
     if _camera_index(source) is not None or not Path(source).is_file():
-        return _DEFAULT_FPS  # a live camera, or a file VideoSequence will refuse with the reason
+        return DEFAULT_FPS  # a live camera, or a file VideoSequence will refuse with the reason
     capture = cv2.VideoCapture(source)
     try:
-        native = float(capture.get(cv2.CAP_PROP_FPS)) if capture.isOpened() else 0.0
+        return _capture_fps(capture)
     finally:
         capture.release()
-    return native if FPS_RANGE[0] <= native <= FPS_RANGE[1] else _DEFAULT_FPS
+
+
+def _capture_fps(capture: cv2.VideoCapture) -> float:
+    """The frame rate an opened capture reports, or 25 where it reports none it can be trusted with."""
+    native = float(capture.get(cv2.CAP_PROP_FPS)) if capture.isOpened() else 0.0
+    return native if FPS_RANGE[0] <= native <= FPS_RANGE[1] else DEFAULT_FPS
 
 
 def calibrated_rig(rig: CameraRig, sequence: RealSequence) -> CameraRig:

@@ -43,13 +43,11 @@ from silenv.real_input import (
 from silenv.recovery import LossRecovery
 from silenv.rendering import Renderer, make_renderer, parse_resolution
 from silenv.scene import load_scene
-from silenv.sequences import TargetSequence, make_sequence, recording
+from silenv.sequences import DEFAULT_FPS, TargetSequence, make_sequence, recording
 from silenv.session import check_first_frame, initial_pose
 from silenv.tracker import Tracker, TrackingResult
 
 __all__ = ["RunConfig", "Run", "build", "build_world", "build_model", "start_pose", "INIT_MODES"]
-
-DEFAULT_FPS = 25.0  # the frame rate of a sequence whose settings give none (fps null), but a video's
 
 # how a run finds its start pose: the true first pose (synthetic input; else the default), the scene's
 # default pose, or silenv.initialise from the first frame (pose and shape, or the pose only)

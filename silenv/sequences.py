@@ -36,9 +36,10 @@ from silenv.rendering import Renderer
 from silenv.scene import Scene
 
 __all__ = ["TargetSequence", "SyntheticSequence", "make_sequence", "available_sequences", "scripted_trajectory",
-           "random_trajectory", "recording", "RECORDINGS"]
+           "random_trajectory", "recording", "RECORDINGS", "DEFAULT_FPS"]
 
 BUILTIN = ("random", "static")
+DEFAULT_FPS = 25.0  # a sequence's frame rate where nothing says otherwise (a video says its own)
 _DEFAULT_DURATION_S = 4.0
 
 
@@ -91,7 +92,7 @@ class SyntheticSequence(TargetSequence):
     ``Scene.copy()``) so that changing the fitted model's shape leaves the targets as they are.
     """
 
-    def __init__(self, renderer: Renderer, trajectory: np.ndarray, name: str = "custom", fps: float = 25.0,
+    def __init__(self, renderer: Renderer, trajectory: np.ndarray, name: str = "custom", fps: float = DEFAULT_FPS,
                  noise: None | str | Mapping | SegmentationNoise = None, seed: int = 0,
                  clipped: Mapping[str, float] | None = None):
         traj, _ = renderer.scene.pose_space.validate(trajectory)
@@ -161,7 +162,7 @@ def _frame_times(frames: int, fps: float, speed: float, start: float = 0.0) -> n
     return start + np.arange(frames) / fps * speed
 
 
-def scripted_trajectory(scene: Scene, name: str, frames: int | None = None, fps: float = 25.0,
+def scripted_trajectory(scene: Scene, name: str, frames: int | None = None, fps: float = DEFAULT_FPS,
                         speed: float = 1.0, start: float = 0.0) -> np.ndarray:
     """The scene's scripted motion ``name`` sampled at ``fps``: ``(frames, n_dof)``."""
     spec = scene.sequences[name]
@@ -191,7 +192,7 @@ def scripted_trajectory(scene: Scene, name: str, frames: int | None = None, fps:
     return np.clip(PchipInterpolator(times, poses, axis=0)(t), space.lower, space.upper)
 
 
-def random_trajectory(scene: Scene, frames: int, fps: float = 25.0, speed: float = 1.0, seed: int = 0,
+def random_trajectory(scene: Scene, frames: int, fps: float = DEFAULT_FPS, speed: float = 1.0, seed: int = 0,
                       amplitude: float = 0.1, start: float = 0.0) -> np.ndarray:
     """Smooth random motion of all DOFs from the default pose: ``(frames, n_dof)``.
 
@@ -207,7 +208,7 @@ def random_trajectory(scene: Scene, frames: int, fps: float = 25.0, speed: float
     return space.clip(space.default + amplitude * space.span * wave)
 
 
-def make_sequence(name: str, renderer: Renderer, frames: int | None = None, fps: float = 25.0,
+def make_sequence(name: str, renderer: Renderer, frames: int | None = None, fps: float = DEFAULT_FPS,
                   speed: float = 1.0, noise: None | str | Mapping | SegmentationNoise = None, seed: int = 0,
                   amplitude: float = 0.1, start: float = 0.0) -> SyntheticSequence:
     """A synthetic sequence by name for ``renderer``'s scene and cameras; see the module docstring.
