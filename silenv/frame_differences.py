@@ -101,8 +101,7 @@ class FrameDifferences(FrameHook):
         """Per silhouette geom: whether its projected bounding disc holds a changed pixel in any camera."""
         assert self._changed is not None
         scene = self.scene
-        space = scene.pose_space
-        pos = scene.kinematics.compute(space.qpos_of_valid(space.clip(pose)[None]))[0][0]  # (G, 3)
+        pos = scene.geom_positions(pose)[0]  # (G, 3)
         radius = scene.model.geom_rbound[scene.kinematics.geoms]
         touched = np.zeros(len(pos), dtype=bool)
         for camera, changed in zip(self.rig, self._changed, strict=True):

@@ -84,14 +84,17 @@ class Initialisation:
 
 
 class _Budget:
-    """The renders left to the whole initialisation, and those spent."""
+    """The renders of the whole initialisation: those spent, and those left."""
 
     def __init__(self, renders: int):
-        self.left = renders
+        self.renders = renders
         self.spent = 0
 
+    @property
+    def left(self) -> int:
+        return self.renders - self.spent
+
     def spend(self, n: int) -> None:
-        self.left -= n
         self.spent += n
 
 

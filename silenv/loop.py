@@ -133,7 +133,6 @@ class FrameSearch:
         self._proposals: np.ndarray | None = None
         self._over = False
         self._frozen: np.ndarray | None = None
-        self._held: np.ndarray | None = None  # the optimiser's start pose, where frozen DOFs are held
         self._asked: np.ndarray | None = None  # the optimiser's own ask, before frozen DOFs were held
 
     @classmethod
@@ -147,7 +146,7 @@ class FrameSearch:
         """Start a run (or an episode): the seeded generator, a fresh optimiser state, the hooks."""
         self.rng = np.random.default_rng(self.seed)
         self.optimizer.setup(self.problem, self.budget)
-        self._held = self._asked = None
+        self._asked = None
         for hook in self.hooks:
             hook.reset(self.problem, self.rng)
 
@@ -165,7 +164,7 @@ class FrameSearch:
         masks = [np.asarray(m, dtype=bool) for hook in self.hooks if (m := hook.frozen(frame)) is not None]
         # a frame given extra renders is searched in full: hypotheses need every DOF free to be refined
         self._frozen = np.logical_or.reduce(masks) if masks and np.any(masks) and not extra else None
-        self._held = self._asked = None
+        self._asked = None
         if self._proposals is None:
             self._start_optimizer()
         return extra
@@ -173,7 +172,6 @@ class FrameSearch:
     def _start_optimizer(self) -> None:
         if self._pose is None:
             raise UsageError("call begin_frame() first")
-        self._held = self._pose.copy()
         self.optimizer.start(self._pose, self._error, self.rng)
 
     def ask(self) -> np.ndarray | None:
@@ -187,10 +185,10 @@ class FrameSearch:
         asked = self.optimizer.ask()
         if asked is None or self._frozen is None:
             return asked
-        assert self._held is not None
+        assert self._pose is not None  # the optimiser's start pose (it does not change while it searches)
         self._asked = asked
         held = asked.copy()
-        held[:, self._frozen] = self._held[self._frozen]
+        held[:, self._frozen] = self._pose[self._frozen]
         return held
 
     def tell(self, poses: np.ndarray, errors: np.ndarray) -> None:

@@ -150,8 +150,7 @@ class LossRecovery(FrameHook):
 
     def _geometric_centres(self, poses: np.ndarray) -> np.ndarray:
         """``(B, 3)``: the mean of the silhouette geoms' centres, each weighted by its bounding volume."""
-        space = self.scene.pose_space
-        positions = self.scene.kinematics.compute(space.qpos_of_valid(space.clip(poses)))[0]
+        positions = self.scene.geom_positions(poses)
         weight = self.scene.model.geom_rbound[self.scene.kinematics.geoms] ** 3
         return (positions * weight[None, :, None]).sum(axis=1) / weight.sum()
 

@@ -169,6 +169,12 @@ class Scene:
             out[i, self.model.nbody - 1 :] = d.site_xpos
         return out[0] if single else out
 
+    def geom_positions(self, poses: np.ndarray) -> np.ndarray:
+        """World centres ``(B, G, 3)`` of the silhouette geoms (``kinematics.geoms``) for poses ``(B, n_dof)``,
+        clipped into the bounds; the compiled kinematics, batched, no render."""
+        space = self.pose_space
+        return self.kinematics.compute(space.qpos_of_valid(space.clip(np.atleast_2d(poses))))[0]
+
     def bounding_box(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Axis-aligned world box around the silhouette geoms' bounding spheres at ``pose``."""
         d = self._posed(pose)
