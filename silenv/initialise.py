@@ -239,11 +239,11 @@ class _Fit:
                 moved.append(0.02 * s0)
             self.budget.spend(n + 1)
             m = np.stack(moments)
-            ok = ~np.isnan(m).any(axis=(0, 2)) & ~np.isnan(self.target_moments).any(axis=1)
+            ok = self._seen(m)
             if not np.any(ok):
                 break
             residual = (m[0, ok] - self.target_moments[ok]).ravel()
-            jac = ((m[1:, ok] - m[0, ok]).reshape(n, -1) / np.array(moved)[:, None]).T
+            jac = _jacobian(m, moved, ok, slice(None))
             delta = np.linalg.lstsq(jac, -residual, rcond=None)[0]
             pose = space.clip(_added(pose, translation, delta[: translation.size]))
             small = bool(np.all(np.abs(delta[: translation.size]) < 0.25 * space.steps[translation]))
@@ -286,6 +286,11 @@ class _Fit:
             found.append(self.refine(start, self.problem.levels[0], 300))
         return sorted(found, key=lambda pair: pair[1])
 
+    def _seen(self, probed: np.ndarray) -> np.ndarray:
+        """Cameras ``(n_cameras,)`` whose input and every probe's silhouette ``(k, n_cameras, 3)`` show the
+        object."""
+        return ~np.isnan(probed).any(axis=(0, 2)) & ~np.isnan(self.target_moments).any(axis=1)
+
     def _shift_centroids(self, pose: np.ndarray, candidates: np.ndarray, translation: np.ndarray) -> np.ndarray:
         space = self.space
         probes, moved = _probes(space, pose, translation)
@@ -293,11 +298,11 @@ class _Fit:
         m = np.stack([silhouette_moments(image) for image in images])
         self.budget.spend(len(probes) + len(candidates))
         base, grid = m[: len(probes)], m[len(probes):]
-        ok = ~np.isnan(base).any(axis=(0, 2)) & ~np.isnan(self.target_moments).any(axis=1)
+        ok = self._seen(base)
         if not np.any(ok):
             return candidates
         # centroids only: the area is the depth's and the scale's business, fitted later
-        jac = ((base[1:, ok, :2] - base[0, ok, :2]).reshape(translation.size, -1) / moved[:, None]).T
+        jac = _jacobian(base, moved, ok, slice(0, 2))
         out = candidates.copy()
         for i, moments in enumerate(grid):
             if np.isnan(moments[ok]).any():
@@ -305,6 +310,14 @@ class _Fit:
             residual = (moments[ok, :2] - self.target_moments[ok, :2]).ravel()
             out[i] = space.clip(_added(candidates[i], translation, np.linalg.lstsq(jac, -residual, rcond=None)[0]))
         return out
+
+
+def _jacobian(probed: np.ndarray, moved: Sequence[float] | np.ndarray, cameras: np.ndarray,
+              columns: slice) -> np.ndarray:
+    """Finite-difference Jacobian of the moments (``columns`` of them, in ``cameras``) by the parameters:
+    ``probed[0]`` is the base, ``probed[i]`` the base with parameter ``i - 1`` moved by ``moved[i - 1]``."""
+    change = probed[1:, cameras][..., columns] - probed[0, cameras][..., columns]
+    return (change.reshape(len(moved), -1) / np.asarray(moved, dtype=np.float64)[:, None]).T
 
 
 def rotation_grid(degrees: Sequence[Sequence[float]]) -> np.ndarray:
