@@ -32,6 +32,7 @@ class Entry:
 
 
 _GT = "synthetic input (ground truth known)"
+_INIT = "init auto or auto-pose"
 
 METRICS_COLUMNS: tuple[Entry, ...] = (
     Entry("frame", "index", "the frame's index in the sequence, from 0"),
@@ -165,13 +166,13 @@ SUMMARY_KEYS: tuple[Entry, ...] = (
     Entry("error", "", "the error measure the optimiser minimised (metrics.csv `error`)"),
     Entry("seed", "", "the seed of the run"),
     Entry("hooks", "", "between-frame hooks that ran (e.g. ConstantVelocity for the motion prior)"),
-    Entry("init_renders", "renders", "renders the automatic initialisation spent", "init auto or auto-pose"),
-    Entry("init_seconds", "s", "wall-clock time of the initialisation", "init auto or auto-pose"),
-    Entry("init_iou", "0-1", "IoU of the initialised pose and shape on the first frame", "init auto or auto-pose"),
+    Entry("init_renders", "renders", "renders the automatic initialisation spent", _INIT),
+    Entry("init_seconds", "s", "wall-clock time of the initialisation", _INIT),
+    Entry("init_iou", "0-1", "IoU of the initialised pose and shape on the first frame", _INIT),
     Entry("init_pixel_error", "pixels", "XOR count of the initialised pose and shape on the first frame",
-          "init auto or auto-pose"),
+          _INIT),
     Entry("init_shape", "", "the shape parameters the model tracked with (fitted by init auto)",
-          "init auto or auto-pose"),
+          _INIT),
     Entry("recovery_attempts", "losses", "losses the loss recovery acted on", "recovery on"),
     Entry("recovery_successes", "losses", "of those, losses found again: a good frame came within their recovery "
                                           "frames (the others were given up, or the run ended first)",
