@@ -175,7 +175,8 @@ class LossRecovery(FrameHook):
         if self._xyz is not None and self._target is not None:
             centre = silhouette_centre(self.rig, self._target, self._geometric_centres(good[None])[0])
         starts = [good, pose] + ([self._start] if self._start is not None else [])
-        if self._recovering == self.frames - 1:  # the first recovery frame: the grid of root rotations
+        first = self._recovering == self.frames - 1
+        if first:  # the first recovery frame: the grid of root rotations
             turned = np.repeat(good[None], len(self._grid), axis=0)
             turned[:, self._root_rotation] += self._grid
         else:  # later ones: new draws within the grid's span, not the grid again
@@ -183,7 +184,7 @@ class LossRecovery(FrameHook):
             turned[:, self._root_rotation] += self.rng.uniform(-self._span, self._span,
                                                                (self.samples, self._root_rotation.size))
         centred = self._centred(np.concatenate([np.stack(starts), self.space.clip(turned)]), centre)
-        if self._root_translation.size and self._recovering != self.frames - 1:
+        if self._root_translation.size and not first:
             centred[len(starts):, self._root_translation] += self.rng.uniform(
                 -1, 1, (len(centred) - len(starts), self._root_translation.size)) \
                 * self.translation_spread * self.space.steps[self._root_translation]
