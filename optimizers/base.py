@@ -19,11 +19,21 @@ import numpy as np
 
 from silenv.exceptions import OptionError, UsageError
 
-__all__ = ["Problem", "Optimizer", "SequentialOptimizer", "OptionError"]
+__all__ = ["Problem", "Optimizer", "SequentialOptimizer", "OptionError", "GENERATIONS_PER_FRAME", "population_for"]
 
 
 # how far a told candidate may be from the asked one, as np.allclose: a driver may have rounded it
 _TELL_ATOL, _TELL_RTOL = 1e-9, 1e-5
+
+# a population optimiser left to size its population runs this many generations per frame, as FORTH's PSO
+# does (64 particles x 25 generations at 1,600 renders per frame): whole batches for the renderer, each
+# generation's bookkeeping shared by many candidates, and still many updates of the search per frame
+GENERATIONS_PER_FRAME = 25
+
+
+def population_for(budget: int | None, least: int) -> int:
+    """A population for a per-frame ``budget``: ``budget // GENERATIONS_PER_FRAME``, at least ``least``."""
+    return least if budget is None else max(least, int(budget) // GENERATIONS_PER_FRAME)
 
 
 @dataclass(frozen=True)
@@ -56,7 +66,9 @@ class Problem:
         return self.lower.size
 
     def clip(self, x: np.ndarray) -> np.ndarray:
-        return np.clip(x, self.lower, self.upper)
+        """``x`` moved inside the bounds (a new array; ``np.minimum``/``np.maximum``, several times cheaper
+        than ``np.clip`` on the small batches searches ask for)."""
+        return np.minimum(np.maximum(x, self.lower), self.upper)
 
 
 class Optimizer(ABC):
@@ -138,9 +150,10 @@ class Optimizer(ABC):
             self._pending = None
             return None
         X = np.asarray(X, dtype=np.float64)
-        X = self.problem.clip(X[None] if X.ndim == 1 else X)
+        X = self.problem.clip(X[None] if X.ndim == 1 else X)  # a new array, which nobody else holds
+        X.flags.writeable = False
         self._pending = X
-        return X.copy()
+        return X
 
     @property
     def pending(self) -> np.ndarray | None:
@@ -151,20 +164,25 @@ class Optimizer(ABC):
         """Errors ``f`` of the asked candidates ``X`` (all of them, or a leading part when the frame ended)."""
         if self._pending is None:
             raise UsageError(f"{self.name}: tell() without a pending ask()")
-        X = np.asarray(X, dtype=np.float64)
-        X = X[None] if X.ndim == 1 else X
         f = np.asarray(f, dtype=np.float64).reshape(-1)
+        if X is not self._pending:  # the asked array itself (the usual case) needs no comparison
+            X = np.asarray(X, dtype=np.float64)
+            X = X[None] if X.ndim == 1 else X
+            k = X.shape[0]
+            asked = self._pending[:k]
+            if (k > self._pending.shape[0] or X.shape[1:] != self._pending.shape[1:]
+                    or not ((X == asked).all()
+                            or np.all(np.abs(X - asked) <= _TELL_ATOL + _TELL_RTOL * np.abs(asked)))):
+                raise UsageError(f"{self.name}: tell() must get the asked candidates (or a leading part of them) "
+                                 "and one error each")
         k = X.shape[0]
-        asked = self._pending[:k]
-        if (f.shape != (k,) or k > self._pending.shape[0] or X.shape[1:] != self._pending.shape[1:]
-                or not (np.array_equal(X, asked)
-                        or np.all(np.abs(X - asked) <= _TELL_ATOL + _TELL_RTOL * np.abs(asked)))):
-            raise UsageError(
-                f"{self.name}: tell() must get the asked candidates (or a leading part of them) and one error each"
-            )
-        i = int(np.argmin(f)) if k else 0
-        if k and f[i] < self.best_f:
-            self.best_x, self.best_f = X[i].copy(), float(f[i])
+        if f.shape != (k,):
+            raise UsageError(f"{self.name}: tell() must get the asked candidates (or a leading part of them) and one "
+                             "error each")
+        if k:
+            i = int(f.argmin())
+            if f[i] < self.best_f:
+                self.best_x, self.best_f = X[i].copy(), float(f[i])
         complete = k == self._pending.shape[0]
         pending, self._pending = self._pending, None
         if complete:

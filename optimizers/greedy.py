@@ -93,23 +93,26 @@ class HierarchicalGreedy(SequentialOptimizer):
         call); the choice between them is the same as probing one after the other: the lower error
         below ``fx`` wins, the upward probe on a tie.
         """
-        lo, hi = self.problem.lower[i], self.problem.upper[i]
-        probes = []
-        for direction in (1.0, -1.0):
-            y = x.copy()
-            y[i] = min(max(x[i] + direction * step, lo), hi)
-            if y[i] != x[i]:  # not at the bound
-                probes.append((direction, y))
+        lo, hi = float(self.problem.lower[i]), float(self.problem.upper[i])
+        here = float(x[i])
+        probes = [(direction, value) for direction in (1.0, -1.0)
+                  if (value := min(max(here + direction * step, lo), hi)) != here]  # not at the bound
         if not probes:
             return False, x, fx
         best = None
         if self.options["probe"] == "both":
-            errors = yield np.stack([y for _, y in probes])
-            for (direction, y), fy in zip(probes, errors, strict=True):
+            batch = np.empty((len(probes), x.size))
+            batch[:] = x
+            for row, (_, value) in enumerate(probes):
+                batch[row, i] = value
+            errors = yield batch
+            for row, ((direction, _), fy) in enumerate(zip(probes, errors, strict=True)):
                 if fy < fx and (best is None or fy < best[2]):
-                    best = (direction, y, float(fy))
+                    best = (direction, batch[row], float(fy))
         else:
-            for direction, y in probes:
+            for direction, value in probes:
+                y = x.copy()
+                y[i] = value
                 fy = yield y
                 if fy < fx:
                     best = (direction, y, fy)
@@ -117,11 +120,13 @@ class HierarchicalGreedy(SequentialOptimizer):
         if best is None:
             return False, x, fx
         direction, x, fx = best
+        x = x.copy()
         while True:
-            z = x.copy()
-            z[i] = min(max(x[i] + direction * step, lo), hi)
-            if z[i] == x[i]:
+            value = min(max(float(x[i]) + direction * step, lo), hi)
+            if value == x[i]:
                 break
+            z = x.copy()
+            z[i] = value
             fz = yield z
             if not fz < fx:
                 break

@@ -51,14 +51,24 @@ class ParticleSwarm(Optimizer):
 
     def _tell(self, X: np.ndarray, f: np.ndarray) -> None:
         better = f < self._pf
-        self._pbest[better], self._pf[better] = X[better], f[better]
-        i = int(np.argmin(f))
+        np.copyto(self._pbest, X, where=better[:, None])
+        np.copyto(self._pf, f, where=better)
+        i = int(f.argmin())
         if f[i] < self._gf:
             self._gbest, self._gf = X[i].copy(), float(f[i])
+        # V = chi (V + c1 r1 (pbest - X) + c2 r2 (gbest - X)), in place (the swarm's update is per generation,
+        # on whole arrays; the same arithmetic in the same order as written out)
         r1, r2 = self.rng.random((2, *X.shape))
         o = self.options
-        self._V = self._chi * (self._V + o["c1"] * r1 * (self._pbest - X) + o["c2"] * r2 * (self._gbest - X))
-        moved = X + self._V
+        r1 *= o["c1"]
+        r1 *= self._pbest - X
+        r2 *= o["c2"]
+        r2 *= self._gbest - X
+        velocity = self._V
+        velocity += r1
+        velocity += r2
+        velocity *= self._chi
+        moved = X + velocity
         clipped = self.problem.clip(moved)
-        self._V[clipped != moved] = 0.0
+        np.copyto(velocity, 0.0, where=clipped != moved)
         self._X = clipped

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from optimizers.base import Optimizer, OptionError, check_positive, check_whole
+from optimizers.base import Optimizer, OptionError, check_positive, check_whole, population_for
 from optimizers.registry import register
 
 __all__ = ["RandomSearch"]
@@ -12,13 +12,16 @@ __all__ = ["RandomSearch"]
 
 @register("random-search")
 class RandomSearch(Optimizer):
-    """Each candidate moves a random ``fraction`` of the DOFs (at least one) by ``sigma`` steps (Gaussian)."""
+    """Each candidate moves a random ``fraction`` of the DOFs (at least one) by ``sigma`` steps (Gaussian), around
+    the best pose so far; ``batch`` candidates per ask (None: sized to the budget, 25 batches per frame, at
+    least 8)."""
 
-    defaults = {"batch": 8, "sigma": 2.0, "fraction": 0.3}
+    defaults = {"batch": None, "sigma": 2.0, "fraction": 0.3}
 
     def __init__(self, preset: str | None = None, **options):
         super().__init__(preset, **options)
-        check_whole(self.name, self.options, ["batch"])
+        if self.options["batch"] is not None:
+            check_whole(self.name, self.options, ["batch"])
         check_positive(self.name, self.options, ["sigma", "fraction"])
         if self.options["fraction"] > 1:
             raise OptionError(f"{self.name}: fraction is a share of the DOFs in (0, 1], got {self.options['fraction']}")
@@ -27,7 +30,7 @@ class RandomSearch(Optimizer):
         pass
 
     def _ask(self) -> np.ndarray:
-        k, n = int(self.options["batch"]), self.problem.n_dof
+        k, n = int(self.options["batch"] or population_for(self.budget, 8)), self.problem.n_dof
         mask = self.rng.random((k, n)) < self.options["fraction"]
         mask[np.arange(k), self.rng.integers(0, n, k)] = True
         noise = self.rng.normal(0.0, self.options["sigma"], (k, n)) * self.problem.steps

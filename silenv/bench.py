@@ -11,9 +11,17 @@ One run measures, on the same seeded random poses (``PoseSpace.sample``):
   (hand, ``flexion``, 2 cameras, 80x60, 150 renders per frame, 60 frames, targets drawn beforehand);
 - ``env`` records: ``env.step`` calls per second of one env (hand, 2 cameras, 80x60) driven by the
   greedy search through :class:`~silenv.policies.OptimizerPolicy` (the fastest window of 200 steps);
+- ``search`` records: frames and renders per second of the searches at their budgets, with the ``fast``
+  backend (:data:`SEARCHES`: the main job, PSO at FORTH's budget of 64 particles x 25 generations on the
+  hand and the body, CMA-ES and random search at the same budget), and ``count`` records: the bare
+  renderer's counts per second at PSO's batch, to compare the tracker's rate with;
+- ``load``: the ``search`` and ``count`` measurements again beside ``load`` busy processes that the
+  benchmark starts itself (``python -c "while True: pass"``, stopped when it is done), so that every rate
+  that matters on a shared machine is known idle and loaded from the same run (records carry ``load``);
 - ``compile`` records: how long the first ``fast`` render took in this process and whether numba
   loaded the compiled code from its disk cache; with ``cold_compile``, also ``import silenv`` and a
-  first render in a fresh process with an empty cache (the one-time compilation).
+  first render in a fresh process with an empty cache (the one-time compilation), and the main job's
+  frame rate in that fresh process, to compare with a warm one (compilation is kept off the clock).
 
 :func:`check_targets` compares the records with the speed targets of the fast engine and says, for
 each, the figure reached.
@@ -21,13 +29,14 @@ each, the figure reached.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import platform
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -38,9 +47,10 @@ from silenv.limits import check_memory
 from silenv.measures import iou
 from silenv.rendering import available_backends, make_renderer
 from silenv.scene import load_scene
+from silenv.threads import available_cores
 
 __all__ = ["BenchRecord", "run_benchmark", "check_targets", "format_report", "format_markdown", "machine",
-           "ENV_STEPS_BEFORE"]
+           "ENV_STEPS_BEFORE", "SEARCHES", "busy_processes"]
 
 _REFERENCE = "mujoco"
 # env.step calls per second before the fast engine (commit aaefe96, raycast backend, the greedy search
@@ -52,7 +62,7 @@ ENV_STEPS_BEFORE = 782.0
 class BenchRecord:
     """One measurement; which fields are filled depends on ``kind``."""
 
-    kind: str  # render | agreement | tracking | env | compile | machine
+    kind: str  # render | agreement | tracking | env | search | count | compile | machine
     backend: str
     scene: str = ""
     width: int = 0
@@ -69,6 +79,9 @@ class BenchRecord:
     renders_per_frame: int | None = None
     renders_used_per_frame: float | None = None
     env_steps_per_s: float | None = None
+    load: int = 0  # busy processes running beside the measurement
+    optimizer: str | None = None  # search records: the optimiser and its setting, as a label
+    renders_per_s: float | None = None
     first_call_s: float | None = None
     cache: str | None = None
     description: str | None = None
@@ -105,7 +118,9 @@ scene = silenv.load_scene("hand", cameras=2)
 renderer = silenv.make_renderer(scene, "fast", (80, 60))
 renderer.render(scene.pose_space.default)
 renderer.render(scene.pose_space.sample(__import__("numpy").random.default_rng(0), 4))
-print(time.perf_counter() - start)
+compiled = time.perf_counter() - start
+result = silenv.build().track()  # the main job (make demo's), as a new user's first run
+print(compiled, result.summary()["frames_per_second"])
 """
 
 
@@ -117,7 +132,8 @@ def _cold_compile_record() -> BenchRecord:
                               check=False)
     if done.returncode != 0:
         return BenchRecord("compile", "fast", cache="empty", error=done.stderr.strip().splitlines()[-1])
-    return BenchRecord("compile", "fast", first_call_s=float(done.stdout.split()[-1]),
+    first, fps = (float(v) for v in done.stdout.split()[-2:])
+    return BenchRecord("compile", "fast", first_call_s=first, tracking_fps=fps,
                        cache="empty: import and compile in a fresh process")
 
 
@@ -139,7 +155,7 @@ def _compile_record() -> BenchRecord:
     from silenv.rendering import _raster
 
     scene = load_scene("hand", cameras=2)
-    kernels = [_raster.render_serial, _raster.render_parallel]
+    kernels = [_raster.render_units]
     misses = sum(sum(k.stats.cache_misses.values()) for k in kernels)
     start = time.perf_counter()
     renderer = make_renderer(scene, "fast", (80, 60))
@@ -241,23 +257,108 @@ def _env_record(backend: str, min_seconds: float) -> BenchRecord:
                                env_steps_per_s=window / best)
 
 
+# the searches whose rates matter, each (label, scene, cameras, sequence, optimizer, options, renders per frame)
+SEARCHES: tuple[tuple[str, str, int, str, str, dict[str, Any], int], ...] = (
+    ("paper preset, 150 renders", "hand", 2, "flexion", "hierarchical-greedy", {"preset": "paper"}, 150),
+    ("PSO 64 x 25", "hand", 2, "flexion", "pso", {"particles": 64}, 1600),
+    ("PSO 64 x 25", "body", 3, "walk", "pso", {"particles": 64}, 1600),
+    ("CMA-ES, 1600 renders", "hand", 2, "flexion", "cma-es", {}, 1600),
+    ("random search, 1600 renders", "hand", 2, "flexion", "random-search", {}, 1600),
+)
+_COUNT_BATCH = 64  # PSO's swarm: the batch the tracker's rate is compared with
+
+
+def _search_records(frames: int, load: int, step: Callable[[BenchRecord], BenchRecord]) -> list[BenchRecord]:
+    """Each of :data:`SEARCHES` tracking ``frames`` frames (the main job 60) with targets drawn beforehand;
+    the fastest of two runs after a warm-up, as for renders."""
+    from silenv.sequences import make_sequence
+    from silenv.tracker import Tracker
+
+    records = []
+    for label, scene_name, n_cam, motion, optimizer, options, budget in SEARCHES:
+        scene = load_scene(scene_name, cameras=n_cam)
+        renderer = make_renderer(scene, "fast", (80, 60))
+        n = max(frames, 60) if optimizer == "hierarchical-greedy" else frames
+        sequence = make_sequence(motion, make_renderer(scene.copy(), "fast", (80, 60)), frames=n)
+        for i in range(n):
+            sequence.target(i)  # the cameras' work, not the tracker's
+        tracker = Tracker(renderer, optimizer, renders_per_frame=budget, **options)
+        tracker.run(make_sequence(motion, renderer, frames=2))  # warm-up
+        best = min((tracker.run(sequence) for _ in range(2)), key=lambda r: r.wall_seconds)
+        records.append(step(BenchRecord(
+            "search", "fast", scene_name, 80, 60, n_cam, poses=n, seconds=best.wall_seconds, load=load,
+            optimizer=label, tracking_fps=n / best.wall_seconds, renders_per_frame=budget,
+            renders_used_per_frame=float(best.renders.mean()),
+            renders_per_s=float(best.renders.sum()) / best.wall_seconds)))
+    return records
+
+
+def _count_record(load: int, min_seconds: float, step: Callable[[BenchRecord], BenchRecord]) -> BenchRecord:
+    """The bare renderer's pixel counts per second at PSO's batch (hand, 2 cameras, 80x60), as the tracker
+    asks for them (``count`` against a target, no image)."""
+    from silenv.measures import Target
+
+    scene = load_scene("hand", cameras=2)
+    renderer = make_renderer(scene, "fast", (80, 60))
+    space = scene.pose_space
+    target = Target.of(renderer.render(space.default))
+    poses = space.clip(space.default + np.random.default_rng(0).normal(0.0, 3.0, (_COUNT_BATCH * 8, space.n_dof))
+                       * space.steps)  # a swarm's spread around one pose
+    renderer.count(poses[:_COUNT_BATCH], target)
+    best, start = np.inf, time.perf_counter()
+    while True:
+        begin = time.perf_counter()
+        for i in range(0, len(poses), _COUNT_BATCH):
+            renderer.count(poses[i : i + _COUNT_BATCH], target)
+        best = min(best, time.perf_counter() - begin)
+        if time.perf_counter() - start >= min_seconds:
+            break
+    return step(BenchRecord("count", "fast", "hand", 80, 60, 2, _COUNT_BATCH, len(poses), best, load=load,
+                            renders_per_s=len(poses) / best))
+
+
+_BUSY = "import os\nparent = os.getppid()\nwhile os.getppid() == parent:\n    for _ in range(100000): pass\n"
+
+
+@contextlib.contextmanager
+def busy_processes(count: int) -> Iterator[list[subprocess.Popen]]:
+    """``count`` processes that each keep a core busy, as ``python3 -c "while True: pass"`` does, for as long
+    as the block runs; they also stop on their own when this process dies (they watch their parent)."""
+    procs = [subprocess.Popen([sys.executable, "-c", _BUSY], stdin=subprocess.DEVNULL) for _ in range(count)]
+    try:
+        time.sleep(0.2)  # running before the first measurement
+        yield procs
+    finally:
+        for proc in procs:
+            proc.kill()
+        for proc in procs:
+            proc.wait()
+
+
 def run_benchmark(backends: Sequence[str] | None = None, scenes: Sequence[str] = ("hand", "body"),
                   resolutions: Sequence[tuple[int, int]] = ((80, 60), (160, 120)),
                   cameras: Sequence[int] = (1, 2, 3), batches: Sequence[int] = (1, 16, 64), n_poses: int = 64,
                   min_seconds: float = 0.5, seed: int = 0, agreement_poses: int = 200, tracking_frames: int = 60,
-                  env_seconds: float = 2.0, cold_compile: bool = False,
+                  env_seconds: float = 2.0, cold_compile: bool = False, search_frames: int = 30, load: int = 1,
                   progress: Callable[[BenchRecord], None] | None = None) -> list[BenchRecord]:
-    """Measure everything listed in the module docstring; a backend that fails yields records with ``error``."""
+    """Measure everything listed in the module docstring; a backend that fails yields records with ``error``.
+
+    ``search_frames`` 0 skips the searches (and then ``load``); ``load`` 0 measures idle only.
+    """
     # names as the CLI's flags, then the keyword: the same message serves both doors
     for name, values in (("--batches (batches)", batches), ("--cameras (cameras)", cameras)):
         if not values or any(int(v) != v or v < 1 for v in values):
             raise OptionError(f"{name} must be whole numbers of at least 1, got {list(values)}")
     for name, value, least in (("--poses (n_poses)", n_poses, 1), ("--agreement-poses (agreement_poses)",
                                                                     agreement_poses, 0),
-                               ("--tracking-frames (tracking_frames)", tracking_frames, 0)):
+                               ("--tracking-frames (tracking_frames)", tracking_frames, 0),
+                               ("--search-frames (search_frames)", search_frames, 0), ("--load (load)", load, 0)):
         if int(value) != value or value < least:
             skip = " (0 skips that measurement)" if least == 0 else ""
             raise OptionError(f"{name} must be a whole number of at least {least}{skip}, got {value}")
+    if load > 4 * available_cores():
+        raise OptionError(f"--load (load) must be at most {4 * available_cores()} busy processes (4 per core of this "
+                          f"machine), got {load}")
     if not (np.isfinite(min_seconds) and min_seconds > 0):
         raise OptionError(f"--seconds (min_seconds) must be a finite number of seconds above 0, got {min_seconds}")
     if not (np.isfinite(env_seconds) and env_seconds >= 0):
@@ -300,6 +401,13 @@ def run_benchmark(backends: Sequence[str] | None = None, scenes: Sequence[str] =
                 records.append(step(measure(backend)))
             except Exception as exc:
                 records.append(step(BenchRecord("tracking/env", backend, error=f"{type(exc).__name__}: {exc}")))
+    if search_frames and "fast" in backends:
+        records += _search_records(search_frames, 0, step)
+        records.append(_count_record(0, min_seconds, step))
+        if load:
+            with busy_processes(load):
+                records += _search_records(search_frames, load, step)
+                records.append(_count_record(load, min_seconds, step))
     return records
 
 
@@ -319,14 +427,70 @@ class SpeedTarget:
         if self.reached is None:
             return "not measured"
         if self.unit == "x":
-            return f"{self.reached:,.1f}x"
-        return f"{self.reached:,.0f} {self.unit}" if self.reached >= 100 else f"{self.reached:.4f} {self.unit}"
+            return f"{self.reached:,.1f}x" if self.reached >= 10 else f"{self.reached:.2f}x"
+        if self.reached >= 100:
+            return f"{self.reached:,.0f} {self.unit}"
+        return f"{self.reached:.1f} {self.unit}" if self.reached >= 1 else f"{self.reached:.4f} {self.unit}"
 
 
 def _best_rate(records, backend, scene, res, cams=None) -> float | None:
     rates = [r.silhouettes_per_s for r in records if r.kind == "render" and r.backend == backend and r.scene == scene
              and (r.width, r.height) == res and (cams is None or r.cameras == cams) and r.silhouettes_per_s]
     return max(rates) if rates else None
+
+
+def _search_fps(records: Sequence[BenchRecord], label: str, scene: str, loaded: bool) -> BenchRecord | None:
+    found = [r for r in records if r.kind == "search" and r.optimizer == label and r.scene == scene and not r.error
+             and (r.load > 0) == loaded]
+    return found[0] if found else None
+
+
+def _search_targets(records: Sequence[BenchRecord]) -> list[SpeedTarget]:
+    """The targets of tracking on a shared machine: frame rates idle and loaded, and searches at engine speed."""
+    out: list[SpeedTarget] = []
+
+    def add(what: str, wanted: str, reached: float | None, ok: object, unit: str, detail: str = "") -> None:
+        out.append(SpeedTarget(what, wanted, reached, None if reached is None else bool(ok), unit, detail))
+
+    def ratio(a: float | None, b: float | None) -> float | None:
+        return a / b if a and b else None
+
+    loads = sorted({r.load for r in records if r.kind == "search" and r.load})
+    busy = (f"beside {loads[0]} busy process{'es' if loads[0] > 1 else ''}" if loads
+            else "beside busy processes")
+    wanted = (("paper preset, 150 renders", "hand", 2, 300, None), ("PSO 64 x 25", "hand", 2, 40, 20),
+              ("PSO 64 x 25", "body", 3, 45, 22))
+    for label, scene, cams, idle_min, loaded_min in wanted:
+        idle, loaded = _search_fps(records, label, scene, False), _search_fps(records, label, scene, True)
+        fps_idle = idle.tracking_fps if idle else None
+        fps_loaded = loaded.tracking_fps if loaded else None
+        what = f"{label}, {scene}, {cams} cameras, 80x60"
+        add(f"{what}, idle", f">= {idle_min} frames/s", fps_idle, fps_idle and fps_idle >= idle_min, "frames/s")
+        if loaded_min is None:
+            share = ratio(fps_loaded, fps_idle)
+            add(f"{what}, {busy} / idle", ">= 0.5x", share, share and share >= 0.5, "x",
+                f"{fps_loaded:,.0f} frames/s loaded" if fps_loaded else "")
+        else:
+            add(f"{what}, {busy}", f">= {loaded_min} frames/s", fps_loaded, fps_loaded and fps_loaded >= loaded_min,
+                "frames/s", f"{ratio(fps_loaded, fps_idle):.2f}x idle" if fps_loaded and fps_idle else "")
+    pso = _search_fps(records, "PSO 64 x 25", "hand", False)
+    for label in ("CMA-ES, 1600 renders", "random search, 1600 renders"):
+        other = _search_fps(records, label, "hand", False)
+        share = ratio(other.renders_per_s if other else None, pso.renders_per_s if pso else None)
+        add(f"{label.split(',')[0]} / PSO renders/s, hand, 1600 renders/frame, same run", ">= 0.7x", share,
+            share and share >= 0.7, "x", f"{other.renders_per_s:,.0f} vs {pso.renders_per_s:,.0f} renders/s"
+            if share and other and pso else "")
+    bare = next((r for r in records if r.kind == "count" and r.load == 0 and not r.error), None)
+    share = ratio(pso.renders_per_s if pso else None, bare.renders_per_s if bare else None)
+    add(f"PSO renders/s in the tracker / the bare renderer's at batch {_COUNT_BATCH}, hand", ">= 0.7x", share,
+        share and share >= 0.7, "x", f"bare: {bare.renders_per_s:,.0f} counts/s" if share and bare else "")
+    cold = next((r for r in records if r.kind == "compile" and r.cache and r.cache.startswith("empty")
+                 and r.tracking_fps), None)
+    main = _search_fps(records, "paper preset, 150 renders", "hand", False)
+    share = ratio(cold.tracking_fps if cold else None, main.tracking_fps if main else None)
+    add("main job's frame rate in a fresh environment (compiling) / warm", ">= 0.7x", share, share and share >= 0.7,
+        "x", f"{cold.tracking_fps:,.0f} vs {main.tracking_fps:,.0f} frames/s" if share and cold and main else "")
+    return out
 
 
 def check_targets(records: Sequence[BenchRecord]) -> list[SpeedTarget]:
@@ -358,10 +522,7 @@ def check_targets(records: Sequence[BenchRecord]) -> list[SpeedTarget]:
         add(f"fast vs mujoco IoU, {r.scene} {r.width}x{r.height}, {r.poses} poses", ">= 0.99 mean, >= 0.97 min",
             r.iou_vs_mujoco, r.iou_vs_mujoco >= 0.99 and r.iou_min_vs_mujoco >= 0.97, "mean",
             f"min {r.iou_min_vs_mujoco:.4f}; {r.pixels_differing_from_raycast} pixels differ from raycast")
-    tracking = [r for r in records if r.kind == "tracking" and r.backend == "fast"]
-    fps = tracking[0].tracking_fps if tracking else None
-    add("tracking, paper preset, hand, 2 cameras, 80x60, 150 renders/frame", ">= 100 frames/s", fps,
-        fps and fps >= 100, "frames/s")
+    out += _search_targets(records)
     env = {r.backend: r.env_steps_per_s for r in records if r.kind == "env" and r.env_steps_per_s}
     steps = env.get("fast")
     ratio = steps / ENV_STEPS_BEFORE if steps else None
@@ -421,6 +582,20 @@ def format_report(records: Sequence[BenchRecord]) -> str:
                              f"{r.renders_used_per_frame:.1f} of {r.renders_per_frame} renders per frame used)")
             else:
                 lines.append(f"  {r.backend:<8} env.step {r.env_steps_per_s:8,.0f} steps/s")
+    searches = [r for r in records if r.kind in ("search", "count")]
+    if searches:
+        lines += ["", "searches, fast backend, 80x60 (load: busy processes beside)"]
+        for r in searches:
+            if r.error:
+                lines.append(f"  {r.optimizer or r.kind}: unavailable: {r.error}")
+            elif r.kind == "count":
+                name = f"bare renderer, batch {r.batch}"
+                lines.append(f"  {name:<28} {r.scene:<5} {r.cameras} cams load {r.load}  "
+                             f"{r.renders_per_s:>9,.0f} counts/s")
+            else:
+                lines.append(f"  {r.optimizer:<28} {r.scene:<5} {r.cameras} cams load {r.load}  {r.tracking_fps:7.1f} "
+                             f"frames/s {r.renders_per_s:>9,.0f} renders/s ({r.renders_used_per_frame:.0f} of "
+                             f"{r.renders_per_frame} per frame)")
     lines += ["", "targets"]
     for t in check_targets(records):
         mark = {True: "PASS", False: "MISS", None: "n/a "}[t.passed]
@@ -467,6 +642,20 @@ def format_markdown(records: Sequence[BenchRecord]) -> str:
             fps = f"{loops[backend].tracking_fps:,.1f}" if backend in loops else "-"
             steps = f"{envs[backend].env_steps_per_s:,.0f}" if backend in envs else "-"
             lines.append(f"| `{backend}` | {fps} | {steps} |")
+    search = [r for r in records if r.kind == "search" and not r.error and r.load == 0]
+    if search:
+        loads = sorted({r.load for r in records if r.kind == "search" and r.load})
+        busy = f"beside {loads[0]} busy" if loads else "loaded"
+        lines += ["", f"| search (fast, 80x60) | scene | cameras | renders/frame | frames/s idle | frames/s {busy} | "
+                      f"loaded / idle | renders/s idle |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for r in search:
+            other = _search_fps(records, r.optimizer or "", r.scene, True)
+            loaded = f"{other.tracking_fps:,.1f}" if other and other.tracking_fps else "-"
+            share = f"{other.tracking_fps / r.tracking_fps:.2f}x" if other and other.tracking_fps and r.tracking_fps \
+                else "-"
+            lines.append(f"| {r.optimizer} | {r.scene} | {r.cameras} | {r.renders_used_per_frame:,.0f} of "
+                         f"{r.renders_per_frame} | {r.tracking_fps:,.1f} | {loaded} | {share} | "
+                         f"{r.renders_per_s:,.0f} |")
     lines += ["", "| target | wanted | reached |", "| --- | --- | --- |"]
     for t in check_targets(records):
         mark = {True: " (yes)", False: " (**no**)", None: ""}[t.passed]

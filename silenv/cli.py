@@ -101,6 +101,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         batches=args.batches,
         n_poses=args.poses, min_seconds=args.seconds, seed=args.seed, agreement_poses=args.agreement_poses,
         tracking_frames=args.tracking_frames, env_seconds=args.env_seconds, cold_compile=args.cold_compile,
+        search_frames=args.search_frames, load=args.load,
         progress=lambda r: _advance(bar, f"{r.kind} {r.backend} {r.scene}".strip()),
     )
     bar.close()
@@ -266,6 +267,7 @@ _TRACK_FLAGS: dict[str, tuple[str, Any, list[str] | None]] = {
     "--resolution": ("resolution", str, None),
     "--backend": ("backend", str, ["auto", *available_backends()]),
     "--backend-options": ("backend_options", _json_object, None),
+    "--threads": ("threads", int, None),
     "--sequence": ("sequence", str, None),
     "--frames": ("frames", _frames_arg, None),
     "--fps": ("fps", float, None),
@@ -334,6 +336,10 @@ def _cmd_track(args: argparse.Namespace) -> int:
     except OptionError as exc:
         given = {field for dest, field in _TRACK_FIELDS.items() if getattr(args, dest, None) is not None}
         raise _naming_flags(exc, dict.fromkeys(given)) from None
+    ready = run.model.warm_up()  # its own step: compiling is never inside the frame rate
+    if ready > 1.0 and not args.quiet:
+        print(f"silenv: renderer ready in {ready:.1f} s (the time is not counted in frames_per_second)",
+              file=sys.stderr)
     start = run.start_pose()  # before the folder: a refused first frame or a Ctrl-C here leaves it alone
     out = prepare_run_folder(args.out, overwrite=args.overwrite)  # before tracking: nothing is lost at the end
     result = run.track(progress=not args.quiet, start=start)  # Ctrl-C or SIGTERM ends it with the frames done
@@ -432,6 +438,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agreement-poses", type=int, default=200, help="random poses compared across backends (0: skip)")
     p.add_argument("--tracking-frames", type=int, default=60, help="frames of the tracking measurement (0: skip)")
     p.add_argument("--env-seconds", type=float, default=2.0, help="duration of the env.step measurement (0: skip)")
+    p.add_argument("--search-frames", type=int, default=30,
+                   help="frames of each search measurement: PSO, CMA-ES, random search at 1600 renders per frame "
+                        "(the main job: 60); 0 skips the searches")
+    p.add_argument("--load", type=int, default=1,
+                   help="busy processes to start beside a second measurement of the searches (0: idle only)")
     p.add_argument("--cold-compile", action="store_true",
                    help="also time the one-time compilation: a fresh process with an empty numba cache")
     p.add_argument("--seed", type=int, default=0, help="seed of the random poses")

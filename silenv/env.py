@@ -18,7 +18,7 @@ from gymnasium import spaces
 import optimizers
 from silenv.exceptions import InputError, OptionError, PoseError, UsageError
 from silenv.rendering import Renderer, make_renderer
-from silenv.run import RunConfig, _as_config, build_model, build_world, input_rig, start_pose
+from silenv.run import RunConfig, _as_config, build_model, build_world, input_rig, renderer_options, start_pose
 from silenv.sequences import SyntheticSequence, TargetSequence, make_sequence
 from silenv.session import TrackingSession
 from silenv.visualize import ComparisonView
@@ -27,7 +27,7 @@ __all__ = ["SilhouetteTrackingEnv", "ENV_DEFAULTS"]
 
 # the settings a sequence object or a given renderer= already fixes (so giving them as well is an error)
 _WORLD_SETTINGS = ("cameras", "resolution", "frames", "fps", "speed", "noise", "world_shape")
-_MODEL_SETTINGS = ("cameras", "resolution", "backend", "backend_options", "model_shape")
+_MODEL_SETTINGS = ("cameras", "resolution", "backend", "backend_options", "threads", "model_shape")
 # where the env's defaults differ from RunConfig's (the main job's)
 ENV_DEFAULTS: dict[str, Any] = {"cameras": 1, "sequence": "random", "frames": None, "error": "normalized"}
 # reset(options=...) keys: one for this episode, the others settings kept from this episode on
@@ -73,7 +73,7 @@ class SilhouetteTrackingEnv(gym.Env):
     ``true_pose`` and ``dof_error`` (absolute per DOF, rotations wrapped).
 
     **Settings** (``gymnasium.make`` kwargs): any field of :class:`~silenv.run.RunConfig` (``scene``,
-    ``cameras``, ``resolution``, ``backend``, ``backend_options``, ``sequence``, ``frames``, ``fps``,
+    ``cameras``, ``resolution``, ``backend``, ``backend_options``, ``threads``, ``sequence``, ``frames``, ``fps``,
     ``speed``, ``noise``, ``world_shape``, ``model_shape``, ``renders_per_frame``, ``realtime_hz``,
     ``error``, ``init``, ``init_renders``, ``init_noise``, ``segmentation``, ``seed``; the optimiser fields
     are not used here, nor are ``motion_prior``, ``recovery`` and ``frame_differences`` unless an
@@ -136,7 +136,7 @@ class SilhouetteTrackingEnv(gym.Env):
                 if self.config.model_shape:
                     model_scene.set_shape(self.config.model_shape)
                 renderer = make_renderer(model_scene, self.config.backend, (self.world.width, self.world.height),
-                                         **self.config.backend_options)
+                                         **renderer_options(self.config, model_scene))
         else:
             self.world, self.sequence = build_world(self.config)
             if renderer is None:  # real input: seen through its own cameras

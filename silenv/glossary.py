@@ -67,7 +67,10 @@ CONFIG_FIELDS: tuple[Entry, ...] = (
     Entry("resolution", "WxH", "camera image size, WIDTHxHEIGHT"),
     Entry("backend", "", "renderer backend: auto (fast where it draws the scene, else raycast), fast, raycast or "
                          "mujoco"),
-    Entry("backend_options", "", "options of the renderer backend, e.g. {\"threads\": 1}"),
+    Entry("backend_options", "", "options of the renderer backend, e.g. {\"parallel_units\": 32}"),
+    Entry("threads", "threads", "threads the renderer shares a large batch out to (fast and raycast backends; null: "
+                                "every core this process may use, or SILENV_THREADS; sweeps and training share the "
+                                "cores out between their workers)"),
     Entry("sequence", "", "a scripted motion of the scene, 'random', 'static', a recording of real motion: "
                           "bvh:FILE (body motion capture) or leap:FILE (a Leap Motion hand recording), or real "
                           "input: masks:DIR (binary mask images) or video:FILE (a colour video, segmented)"),
@@ -161,6 +164,8 @@ SUMMARY_KEYS: tuple[Entry, ...] = (
                         "match none"),
     Entry("realtime_hz", "Hz", "the wall-clock rate, or null when frames advance on the budget"),
     Entry("backend", "", "the renderer backend that ran (`auto` resolved)"),
+    Entry("threads", "threads", "threads the renderer could share a batch out to (batches under 16 images run on one; "
+                                "null for the mujoco backend)"),
     Entry("resolution", "[W, H]", "camera image width and height in pixels"),
     Entry("cameras", "", "the cameras' names, in order"),
     Entry("error", "", "the error measure the optimiser minimised (metrics.csv `error`)"),

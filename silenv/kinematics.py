@@ -17,7 +17,6 @@ with ``mj_kinematics``: MuJoCo's ray casting and scene update read body frames t
 
 from __future__ import annotations
 
-from functools import cached_property
 from typing import TYPE_CHECKING
 
 import mujoco
@@ -137,7 +136,7 @@ def _quat_to_mat(q0, q1, q2, q3, out):
     out[2, 1] = 2.0 * (q23 + q01)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def geom_frames(qpos: np.ndarray, body_i: np.ndarray, body_f: np.ndarray, jnt_i: np.ndarray, jnt_f: np.ndarray,
                 qpos0: np.ndarray, geom_body: np.ndarray, geom_f: np.ndarray, geoms: np.ndarray,
                 out_pos: np.ndarray, out_mat: np.ndarray) -> None:
@@ -219,18 +218,35 @@ class GeomFrames:
         self.qpos = qpos
         self.geoms = kinematics.geoms
         self._kinematics = kinematics
+        self._pos: np.ndarray | None = None
+        self._mat: np.ndarray | None = None
 
-    @cached_property
-    def _frames(self) -> tuple[np.ndarray, np.ndarray]:
-        return self._kinematics.compute(self.qpos)
+    def _compute(self) -> None:
+        self._pos, self._mat = self._kinematics.compute(self.qpos)
+
+    @property
+    def computed(self) -> bool:
+        """Whether the world frames have been computed (or :meth:`assign` ed)."""
+        return self._pos is not None
+
+    def assign(self, pos: np.ndarray, mat: np.ndarray) -> None:
+        """Take frames computed elsewhere (a renderer that poses chunks of the batch on several threads, with
+        :meth:`Kinematics.compute_into`)."""
+        self._pos, self._mat = pos, mat
 
     @property
     def pos(self) -> np.ndarray:
-        return self._frames[0]
+        if self._pos is None:
+            self._compute()
+        assert self._pos is not None
+        return self._pos
 
     @property
     def mat(self) -> np.ndarray:
-        return self._frames[1]
+        if self._mat is None:
+            self._compute()
+        assert self._mat is not None
+        return self._mat
 
     def __len__(self) -> int:
         return self.qpos.shape[0]
@@ -258,7 +274,8 @@ class Kinematics:
         self._geom_f = np.concatenate([m.geom_pos, m.geom_quat], axis=1).astype(np.float64)
         self._version = None if self._shape is None else self._shape.version
 
-    def _check_version(self) -> None:
+    def sync(self) -> None:
+        """Re-read the model's offsets if the scene's geometry version changed since they were read."""
         if self._shape is not None and self._shape.version != self._version:
             self.refresh()
 
@@ -268,11 +285,17 @@ class Kinematics:
 
     def compute(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World positions ``(B, G, 3)`` and rotations ``(B, G, 3, 3)`` of :attr:`geoms` for ``qpos``."""
-        self._check_version()
+        self.sync()
         qpos = np.ascontiguousarray(qpos, dtype=np.float64)
         n, g = qpos.shape[0], self.geoms.shape[0]
         pos = np.empty((n, g, 3))
         mat = np.empty((n, g, 3, 3))
+        self.compute_into(qpos, pos, mat)
+        return pos, mat
+
+    def compute_into(self, qpos: np.ndarray, pos: np.ndarray, mat: np.ndarray) -> None:
+        """:meth:`compute` into given C-contiguous arrays (rows of larger ones may be passed, so threads can
+        each pose a part of a batch: the compiled code runs without the GIL). Call :meth:`sync` first, once,
+        in the calling thread."""
         geom_frames(qpos, self._body_i, self._body_f, self._jnt_i, self._jnt_f, self._qpos0, self._geom_body,
                     self._geom_f, self.geoms, pos, mat)
-        return pos, mat

@@ -198,7 +198,8 @@ class FrameSearch:
         if self._proposals is None:
             asked = self.optimizer.pending
             if self._frozen is not None and self._asked is not None:
-                poses = self._asked[: errors.size]  # the optimiser hears about its own asks
+                # the optimiser hears about its own asks
+                poses = self._asked if errors.size == len(self._asked) else self._asked[: errors.size]
             self.optimizer.tell(poses, errors)
             self._over = asked is not None and errors.size < asked.shape[0]
             return
@@ -231,7 +232,7 @@ class FrameSearch:
             errors = session.evaluate_affordable(poses)
             if errors.size == 0:
                 return
-            self.tell(poses[: errors.size], errors)
+            self.tell(poses if errors.size == len(poses) else poses[: errors.size], errors)
 
     def close(self) -> None:
         self.optimizer.close()

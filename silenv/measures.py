@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import cv2
 import numpy as np
@@ -30,8 +30,15 @@ __all__ = ["ErrorMeasure", "Target", "PixelCounts", "count_pixels", "make_error"
 
 
 def xor_from_counts(target_area: ArrayLike, area: ArrayLike, inter: ArrayLike) -> np.ndarray:
-    """Differing pixels from the target's pixels, the model's pixels and their overlap (the one definition)."""
-    return np.asarray(target_area) + np.asarray(area) - 2 * np.asarray(inter)
+    """Differing pixels from the target's pixels, the model's pixels and their overlap (the one definition).
+
+    Arrays and numbers are used as they are (this is every search's inner loop), anything else through
+    ``np.asarray``.
+    """
+    def arr(v: ArrayLike) -> Any:
+        return v if isinstance(v, (np.ndarray, int, np.integer)) else np.asarray(v)
+
+    return arr(target_area) + arr(area) - 2 * arr(inter)
 
 
 def iou_from_counts(target_area: ArrayLike, area: ArrayLike, inter: ArrayLike) -> np.ndarray:
@@ -77,6 +84,11 @@ class Target:
         """Target pixels over all cameras."""
         return int(self.area.sum())
 
+    @cached_property
+    def mask_bytes(self) -> np.ndarray:
+        """:attr:`mask` viewed as ``uint8`` 0/1, as compiled kernels read it."""
+        return self.mask.view(np.uint8)
+
     def __post_init__(self) -> None:
         if not isinstance(self.mask, np.ndarray) or self.mask.dtype != bool or self.mask.ndim != 3:
             raise InputError(f"a Target's mask must be a bool array (cameras, H, W), got "
@@ -103,29 +115,32 @@ class Target:
         return cls(mask, area, weights, float(offset))
 
 
-@dataclass(frozen=True)
 class PixelCounts:
     """Per pose and camera ``(B, C)``: model pixels ``area``, model-and-target pixels ``inter``, and
-    ``weighted``, the target's weights summed over model pixels (None for a target without weights)."""
+    ``weighted``, the target's weights summed over model pixels (None for a target without weights).
 
-    area: np.ndarray
-    inter: np.ndarray
-    target_area: np.ndarray
-    weighted: np.ndarray | None = None
+    A plain class with its totals summed once when made: measures read them for every batch a search
+    asks about, so this sits on the hottest path of tracking.
+    """
 
-    @cached_property
-    def _target_total(self) -> int:
-        return int(self.target_area.sum())
+    __slots__ = ("area", "inter", "target_area", "weighted", "total_area", "total_inter", "_target_total")
 
-    @cached_property
-    def total_area(self) -> np.ndarray:
-        """Model pixels per pose, all cameras, ``(B,)``."""
-        return self.area.sum(axis=1)
+    def __init__(self, area: np.ndarray, inter: np.ndarray, target_area: np.ndarray,
+                 weighted: np.ndarray | None = None):
+        self.area, self.inter, self.target_area, self.weighted = area, inter, target_area, weighted
+        self.total_area: np.ndarray = area.sum(axis=1)  # model pixels per pose, all cameras, (B,)
+        self.total_inter: np.ndarray = inter.sum(axis=1)  # model-and-target pixels per pose, all cameras, (B,)
+        self._target_total = int(target_area.sum())
 
-    @cached_property
-    def total_inter(self) -> np.ndarray:
-        """Model-and-target pixels per pose, all cameras, ``(B,)``."""
-        return self.inter.sum(axis=1)
+    @classmethod
+    def of_pairs(cls, counts: np.ndarray, target: Target, weighted: np.ndarray | None = None) -> PixelCounts:
+        """Counts from one ``(B, C, 2)`` array of (model pixels, model-and-target pixels) per pose and camera,
+        as a renderer's kernel writes them, summed over cameras in one pass."""
+        out = cls.__new__(cls)
+        totals = counts.sum(axis=1)
+        out.area, out.inter, out.target_area, out.weighted = counts[..., 0], counts[..., 1], target.area, weighted
+        out.total_area, out.total_inter, out._target_total = totals[:, 0], totals[:, 1], target.total_area
+        return out
 
     @property
     def xor(self) -> np.ndarray:

@@ -14,6 +14,9 @@ the frame draws it again, which costs time but no budget.
 
 from __future__ import annotations
 
+import itertools
+from typing import NamedTuple
+
 import numpy as np
 
 from silenv.exceptions import BudgetExhausted, InputError, OptionError, UsageError
@@ -28,9 +31,20 @@ _UNBUDGETED_CACHE = 4096  # entries kept when there is no per-frame budget to bo
 _KEPT_IMAGES = 8  # silhouette images kept per frame, most recent first
 
 
+class _Batch(NamedTuple):
+    """One rendered batch, as the cache holds it: each entry is a batch and a row, so a batch of 64 poses is
+    remembered by 64 dictionary entries and no per-pose arrays (the cost of a population search's bookkeeping)."""
+
+    poses: np.ndarray  # (B, n_dof), read-only
+    errors: np.ndarray  # (B,)
+    area: np.ndarray  # (B, C) model pixels per camera
+    inter: np.ndarray  # (B, C) model-and-target pixels per camera
+
+
 def _keys(poses: np.ndarray) -> list[bytes]:
-    quantised = np.round(poses / _KEY_QUANTUM).astype(np.int64)
-    return [row.tobytes() for row in quantised]
+    raw = np.rint(poses * (1.0 / _KEY_QUANTUM)).astype(np.int64).tobytes()
+    width = 8 * poses.shape[1]
+    return [raw[i : i + width] for i in range(0, len(raw), width)]
 
 
 class Objective:
@@ -49,8 +63,8 @@ class Objective:
         self._target: np.ndarray | None = None
         self._prepared_target: Target | None = None
         self._target_area = 0
-        # key -> (pose, error, model pixels, overlap pixels), all cameras summed
-        self._cache: dict[bytes, tuple[np.ndarray, float, int, int]] = {}
+        # key -> (the batch it was rendered in, its row)
+        self._cache: dict[bytes, tuple[_Batch, int]] = {}
         self._images: dict[bytes, np.ndarray] = {}
         self.renders_used = 0
         self._granted = 0  # renders added to this frame's budget by grant()
@@ -90,7 +104,7 @@ class Objective:
         self.evaluations = 0
         self.best_pose, self.best_error, self._best_key = None, np.inf, None
         if carried is not None:
-            self._render(carried[None], _keys(carried[None]), False)
+            self._render(carried[None].copy(), _keys(carried[None]), False)
 
     @property
     def target(self) -> np.ndarray:
@@ -141,17 +155,18 @@ class Objective:
 
     # --- evaluation --------------------------------------------------------------------------------------
     def _new_rows(self, keys: list[bytes]) -> list[int]:
-        seen: set[bytes] = set()
-        rows = []
-        for i, k in enumerate(keys):
-            if k not in self._cache and k not in seen:
-                seen.add(k)
-                rows.append(i)
+        cache = self._cache
+        rows = [i for i, k in enumerate(keys) if k not in cache]
+        if len(rows) > 1 and len({keys[i] for i in rows}) < len(rows):  # a pose repeated within the batch
+            seen: set[bytes] = set()
+            rows = [i for i in rows if not (keys[i] in seen or seen.add(keys[i]))]  # type: ignore[func-returns-value]
         return rows
 
     def _affordable(self, new: list[int], n: int) -> int:
-        left = self.renders_left
-        return n if left is None or len(new) <= left else new[left]
+        if self.renders_per_frame is None:
+            return n
+        left = self.renders_per_frame + self._granted - self.renders_used
+        return n if len(new) <= left else new[left]
 
     def affordable(self, poses: np.ndarray) -> int:
         """How many leading poses of a batch can be evaluated with the renders left."""
@@ -175,10 +190,16 @@ class Objective:
         return float(out[0]) if single else out
 
     def evaluate_affordable(self, poses: np.ndarray) -> np.ndarray:
-        """Errors of the leading poses of a batch that the renders left pay for (maybe none): ``(n,)``."""
+        """Errors of the leading poses of a batch that the renders left pay for (maybe none): ``(n,)``.
+
+        Every search's inner loop: written as one function, with the common case (no pose repeated within the
+        batch, no images to keep) taking no detour.
+        """
         arr, _, keys, new = self._prepare_batch(poses)
         n = self._affordable(new, len(keys))
-        return self._finish(arr[:n], keys[:n], [i for i in new if i < n], False)
+        if n < len(keys):
+            arr, keys, new = arr[:n], keys[:n], [i for i in new if i < n]
+        return self._finish(arr, keys, new, False)
 
     def _prepare_batch(self, poses: np.ndarray) -> tuple[np.ndarray, bool, list[bytes], list[int]]:
         if self._target is None:
@@ -196,8 +217,12 @@ class Objective:
             # no budget bounds the cache: forget all but the best pose and this batch's revisits
             kept = {*keys, self._best_key}
             self._cache = {k: v for k, v in self._cache.items() if k in kept}
+        errors = None
         if new:
-            self._render(arr[new], [keys[i] for i in new], keep)
+            if len(new) == len(keys):
+                errors = self._render(arr.copy(), keys, keep)  # our own copy: its rows are kept
+            else:
+                self._render(arr[new], [keys[i] for i in new], keep)
             self.renders_used += len(new)
             self.total_renders += len(new)
         if keep:
@@ -205,26 +230,31 @@ class Objective:
                 if k not in self._images:
                     self._keep_image(k, self.renderer.render(p))
         self.evaluations += len(keys)
+        if errors is not None:  # every pose was new: their errors are the batch's
+            return errors.copy()
         cache = self._cache
-        return np.array([cache[k][1] for k in keys])
+        return np.array([float(batch.errors[row]) for batch, row in map(cache.__getitem__, keys)])
 
-    def _render(self, poses: np.ndarray, keys: list[bytes], keep: bool) -> None:
-        """Render and score poses (not counted here), and remember them."""
+    def _render(self, poses: np.ndarray, keys: list[bytes], keep: bool) -> np.ndarray:
+        """Render and score validated poses (not counted here), remember them, and return their errors."""
         measure, prepared = self.measure, self._prepared
-        counts, images = self.renderer.count(poses, prepared, images=keep or not measure.uses_counts)
+        counts, images = self.renderer.count_valid(poses, prepared, images=keep or not measure.uses_counts)
         if measure.uses_counts:
             errors = measure.from_counts(counts, prepared)
         else:  # a measure that needs the silhouettes themselves
             assert images is not None
             errors = np.asarray(measure.score(images, prepared), dtype=np.float64)
-        area, inter = counts.total_area.tolist(), counts.total_inter.tolist()
-        for i, (k, e) in enumerate(zip(keys, errors.tolist(), strict=True)):
-            pose = poses[i].copy()
-            self._cache[k] = (pose, e, area[i], inter[i])
-            if images is not None and keep:
+        poses.flags.writeable = False  # its rows are kept (the cache, best_pose): nobody may change them
+        errors = np.asarray(errors, dtype=np.float64)
+        batch = _Batch(poses, errors, counts.area, counts.inter)
+        self._cache.update(zip(keys, zip(itertools.repeat(batch), range(len(keys))), strict=True))
+        if images is not None and keep:
+            for i, k in enumerate(keys):
                 self._keep_image(k, images[i])
-            if e < self.best_error:
-                self.best_error, self.best_pose, self._best_key = e, pose, k
+        i = int(errors.argmin())
+        if errors[i] < self.best_error:
+            self.best_error, self.best_pose, self._best_key = float(errors[i]), poses[i], keys[i]
+        return errors
 
     def _keep_image(self, key: bytes, image: np.ndarray) -> None:
         self._images[key] = image
@@ -232,7 +262,12 @@ class Objective:
             del self._images[next(iter(self._images))]
 
     # --- what is known of evaluated poses ----------------------------------------------------------------
-    def _entry(self, pose: np.ndarray) -> tuple[bytes, tuple[np.ndarray, float, int, int]]:
+    def _entry(self, pose: np.ndarray) -> tuple[bytes, tuple[np.ndarray, float, np.ndarray, np.ndarray]]:
+        """The cache key of an evaluated pose, and its (pose, error, area per camera, overlap per camera)."""
+        key, (batch, row) = self._lookup(pose)
+        return key, (batch.poses[row], float(batch.errors[row]), batch.area[row], batch.inter[row])
+
+    def _lookup(self, pose: np.ndarray) -> tuple[bytes, tuple[_Batch, int]]:
         pose = np.asarray(pose, dtype=np.float64)
         raw = pose.tobytes()
         if raw != self._last_lookup[0]:  # callers ask about one pose several times in a row
@@ -253,16 +288,14 @@ class Objective:
     def iou(self, pose: np.ndarray) -> float:
         """IoU between an evaluated pose's silhouettes and the target, over all cameras."""
         _, (_, _, area, inter) = self._entry(pose)
-        return float(iou_from_counts(self._target_area, area, inter))
+        return float(iou_from_counts(self._target_area, int(area.sum()), int(inter.sum())))
 
     def camera_ious(self, pose: np.ndarray) -> np.ndarray:
-        """IoU per camera ``(n_cameras,)`` of an evaluated pose (its silhouettes drawn again if not kept)."""
-        models = self.silhouettes(pose)
-        target = self.target
-        return iou_from_counts(np.count_nonzero(target, axis=(1, 2)), np.count_nonzero(models, axis=(1, 2)),
-                               np.count_nonzero(models & target, axis=(1, 2)))
+        """IoU per camera ``(n_cameras,)`` of an evaluated pose, from its counts (no image is drawn)."""
+        _, (_, _, area, inter) = self._entry(pose)
+        return iou_from_counts(self._prepared.area, area, inter)
 
     def pixel_error(self, pose: np.ndarray) -> int:
         """Pixels where an evaluated pose's silhouettes and the target differ, summed over cameras."""
         _, (_, _, area, inter) = self._entry(pose)
-        return int(xor_from_counts(self._target_area, area, inter))
+        return int(xor_from_counts(self._target_area, int(area.sum()), int(inter.sum())))

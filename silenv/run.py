@@ -41,13 +41,14 @@ from silenv.real_input import (
     real_input,
 )
 from silenv.recovery import LossRecovery
-from silenv.rendering import Renderer, make_renderer, parse_resolution
-from silenv.scene import load_scene
+from silenv.rendering import Renderer, backend_takes, make_renderer, parse_resolution, resolve_backend
+from silenv.scene import Scene, load_scene
 from silenv.sequences import DEFAULT_FPS, TargetSequence, make_sequence, recording
 from silenv.session import check_first_frame, initial_pose
+from silenv.threads import check_threads
 from silenv.tracker import Tracker, TrackingResult
 
-__all__ = ["RunConfig", "Run", "build", "build_world", "build_model", "start_pose", "INIT_MODES"]
+__all__ = ["RunConfig", "Run", "build", "build_world", "build_model", "start_pose", "INIT_MODES", "renderer_options"]
 
 # how a run finds its start pose: the true first pose (synthetic input; else the default), the scene's
 # default pose, or silenv.initialise from the first frame (pose and shape, or the pose only)
@@ -67,6 +68,7 @@ class RunConfig:
     resolution: str = "80x60"
     backend: str = "auto"
     backend_options: dict[str, Any] = field(default_factory=dict)
+    threads: int | None = None
     sequence: str = "flexion"
     frames: int | None = 60
     fps: float | None = None
@@ -129,6 +131,9 @@ class RunConfig:
             fail("cameras", "1, 2 or 3, a camera name, a list of names, 'mjcf' or a calibration file")
         width, height = parse_resolution(self.resolution)
         object.__setattr__(self, "resolution", f"{width}x{height}")
+        check_threads(self.threads, "run setting 'threads'")
+        if self.threads is not None and "threads" in self.backend_options:
+            fail("threads", "left unset when backend_options gives threads as well (give one of the two)")
         for name in ("renders_per_frame", "seed", "init_renders"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
@@ -262,11 +267,23 @@ def _as_config(config: RunConfig | Mapping[str, Any] | None) -> RunConfig:
                       f"{type(config).__name__}")
 
 
+def renderer_options(config: RunConfig, scene: Scene) -> dict[str, Any]:
+    """The options of the renderer of ``scene`` that ``config`` asks for: ``backend_options`` and ``threads``."""
+    options = dict(config.backend_options)
+    if config.threads is not None:
+        backend = resolve_backend(scene, config.backend)
+        if not backend_takes(backend, "threads"):
+            raise OptionError(f"run setting 'threads' sets the renderer's threads, and backend {backend!r} has none "
+                              "(it renders through OpenGL): leave threads unset, or use backend fast or raycast")
+        options["threads"] = config.threads
+    return options
+
+
 def _scene_renderer(config: RunConfig, shape: Mapping[str, float], rig: CameraRig | None = None) -> Renderer:
     scene = load_scene(config.scene, cameras=config.cameras if rig is None else rig)  # its own MuJoCo model
     if shape:
         scene.set_shape(shape)
-    return make_renderer(scene, config.backend, config.resolution, **config.backend_options)
+    return make_renderer(scene, config.backend, config.resolution, **renderer_options(config, scene))
 
 
 def build_world(config: RunConfig) -> tuple[Renderer | None, TargetSequence]:

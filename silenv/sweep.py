@@ -64,6 +64,7 @@ from silenv.policy_tracking import is_policy, policy_folder
 from silenv.real_input import real_input
 from silenv.run import RunConfig
 from silenv.sequences import recording
+from silenv.threads import THREADS_ENV, available_cores, share_cores
 
 __all__ = ["Sweep", "RunSpec", "load_sweep", "run_sweep", "read_results", "results_table", "run_one",
            "TABLE_METRICS"]
@@ -304,10 +305,16 @@ def run_one(spec: dict[str, Any], folder: str) -> dict[str, Any]:
 
 
 def _worker_init(threads: int) -> None:
-    """A pool worker: numba's threads shared out between the workers (read when numba is first imported);
-    a warning (values clipped to bounds) shown once per worker, not once per run."""
-    os.environ["NUMBA_NUM_THREADS"] = str(threads)
+    """A pool worker: its share of the cores for renderers (``SILENV_THREADS``), PyTorch (a policy's network)
+    and OpenCV, read before any of them starts its threads; a warning (values clipped to bounds) shown once
+    per worker, not once per run."""
+    os.environ[THREADS_ENV] = str(threads)
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):  # torch, numpy's BLAS
+        os.environ[name] = str(threads)
     os.environ.setdefault("MUJOCO_GL", "egl")
+    import cv2
+
+    cv2.setNumThreads(threads)
     warnings.simplefilter("once", SilenvWarning)
 
 
@@ -376,7 +383,7 @@ def _local(tasks: list[dict[str, Any]], folder: str, workers: int) -> Iterator[d
         for task in tasks:
             yield run_one(task, folder)
         return
-    threads = max(1, (os.cpu_count() or 1) // workers)
+    threads = share_cores(workers)
     ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no EGL or OpenMP state inherited
     pool = cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=(threads,))
     futures = [pool.submit(run_one, task, folder) for task in tasks]
@@ -427,7 +434,7 @@ def _check_reachable(address: str) -> None:
 def check_workers(workers: int | None) -> int:
     """The pool size: ``workers``, or one per core; refused when not a whole number, or beyond memory."""
     if workers is None:
-        return os.cpu_count() or 1
+        return available_cores()
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise OptionError(f"--workers (workers) must be a whole number of at least 1, got {workers!r}")
     check_memory(f"{workers} worker processes", workers * _WORKER_BYTES, "use fewer --workers")
@@ -483,6 +490,10 @@ def _run_sweep(sweep: Sweep, folder: Path, workers: int, ray: str | None, progre
     tasks = [{"run_id": s.run_id, "labels": s.labels, "config": s.config.to_dict()}
              for s in sweep.runs if s.run_id not in done]
     workers = min(workers, max(1, len(tasks)))
+    if not ray:  # runs that set their renderer's threads must fit beside each other
+        for spec in sweep.runs:
+            if spec.config.threads is not None:
+                share_cores(workers, spec.config.threads, "workers (--workers)")
     record = folder / "results.jsonl"
     bar = tqdm(total=len(sweep.runs), initial=len(sweep.runs) - len(tasks), desc=f"sweep {sweep.name}",
                unit="run", disable=not progress)

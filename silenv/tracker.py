@@ -150,6 +150,7 @@ class Tracker:
         search = self.search
         search.reset()  # a fresh search state (momentum history, hooks) per run
         session.add_listener(search.end_frame)
+        self.renderer.warm_up()  # compilation, contexts, threads: before the clock, not in the first frame's time
         bar = tqdm(total=sequence.n_frames, desc=f"tracking {sequence.name}", unit="frame", disable=not progress)
         t0 = time.perf_counter()
         session.start(start)
@@ -169,7 +170,8 @@ class Tracker:
             "scene": scene.name, "sequence": sequence.name, "optimizer": self.optimizer.name,
             "optimizer_options": self.optimizer.options, "preset": self.optimizer.preset_name,
             "renders_per_frame": self.renders_per_frame, "realtime_hz": self.realtime_hz,
-            "backend": self.renderer.name, "resolution": [self.renderer.width, self.renderer.height],
+            "backend": self.renderer.name, "threads": getattr(self.renderer, "threads", None),
+            "resolution": [self.renderer.width, self.renderer.height],
             "cameras": self.renderer.rig.names, "error": str(getattr(self.error, "name", self.error)),
             "seed": self.seed, "hooks": [type(h).__name__ for h in search.hooks],
         }

@@ -46,6 +46,7 @@ import numpy as np
 from silenv.exceptions import InputError, OptionError, OutputError
 from silenv.limits import check_memory
 from silenv.output import atomic_path, prepare_run_folder, write_text_atomic
+from silenv.threads import share_cores
 
 if TYPE_CHECKING:  # torch and SB3 load on first use: the command line builds its parser without them
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -342,7 +343,15 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
     tb = importlib.util.find_spec("tensorboard") is not None
     monitor_dir = folder / "monitor"
     monitor_dir.mkdir()
-    vec = _vec_env(kwargs, seed, n_envs, monitor_dir)
+    # the cores shared out: each env worker's renderer and the learner's PyTorch get their share, so that
+    # envs x threads never exceeds the cores (stepping and learning alternate, each on its share)
+    threads = share_cores(n_envs, kwargs.get("threads"), "envs (--envs)")
+    vec = _vec_env({**kwargs, "threads": threads}, seed, n_envs, monitor_dir)
+    renderer_threads = [int(r.threads) for r in vec.get_attr("renderer")]  # as each worker built it
+    import torch
+
+    torch_threads = torch.get_num_threads()
+    torch.set_num_threads(threads)
     try:  # the options were checked by _check_options
         model = cls(spec.policy, vec, seed=seed, verbose=0, tensorboard_log=str(folder / "tb") if tb else None,
                     **options)
@@ -351,6 +360,7 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
         model.learn(total_timesteps=steps, callback=callback, tb_log_name=algo)
         seconds = time.perf_counter() - start
     finally:
+        torch.set_num_threads(torch_threads)
         vec.close()  # the monitor files are complete from here
 
     files = {"model": folder / "model.zip", "policy": folder / "policy.json", "monitor": monitor_dir,
@@ -364,7 +374,8 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
     settings = {
         "algo": algo, "env_kwargs": {**kwargs, "seed": seed}, "seed": seed, "steps": steps,
         "timesteps": int(model.num_timesteps),
-        "n_envs": n_envs, "algo_kwargs": dict(algo_kwargs or {}), "episodes": episodes,
+        "n_envs": n_envs, "threads": {"renderer_per_env": renderer_threads, "torch": threads},
+        "algo_kwargs": dict(algo_kwargs or {}), "episodes": episodes,
         "training_seconds": seconds, "steps_per_second": model.num_timesteps / seconds,
         "versions": _versions(spec), "run_settings": run_settings,
     }

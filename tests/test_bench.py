@@ -2,11 +2,19 @@ import json
 
 import pytest
 
-from silenv.bench import BenchRecord, check_targets, format_markdown, format_report, run_benchmark
+from silenv.bench import (
+    SEARCHES,
+    BenchRecord,
+    busy_processes,
+    check_targets,
+    format_markdown,
+    format_report,
+    run_benchmark,
+)
 from silenv.cli import main
 
 TINY = dict(scenes=["hand"], resolutions=[(80, 60)], cameras=[3], batches=[1, 4], n_poses=4, min_seconds=0.01,
-            agreement_poses=6, tracking_frames=3, env_seconds=0.05)
+            agreement_poses=6, tracking_frames=3, env_seconds=0.05, search_frames=2, load=1)
 
 
 @pytest.fixture(scope="module")
@@ -26,6 +34,31 @@ def test_one_run_measures_every_kind_for_every_backend(records):
     tracking = next(r for r in records if r.kind == "tracking" and r.backend == "fast")
     assert tracking.renders_per_frame == 150 and 0 < tracking.renders_used_per_frame <= 150
     json.dumps([r.to_dict() for r in records])  # serialisable
+
+
+def test_every_search_is_measured_idle_and_beside_a_busy_process(records):
+    searches = [r for r in records if r.kind == "search"]
+    assert {(r.optimizer, r.scene, r.load) for r in searches} == {(label, scene, load) for label, scene, *_ in SEARCHES
+                                                                  for load in (0, 1)}
+    for r in searches:  # the budget clock holds: never more renders than the frame's budget
+        assert 0 < r.renders_used_per_frame <= r.renders_per_frame and r.renders_per_s > 0 and r.tracking_fps > 0
+    assert {r.load for r in records if r.kind == "count"} == {0, 1}
+    targets = {t.what: t for t in check_targets(records)}
+    loaded = targets["paper preset, 150 renders, hand, 2 cameras, 80x60, beside 1 busy process / idle"]
+    idle = next(r for r in searches if r.optimizer.startswith("paper") and r.load == 0)
+    busy = next(r for r in searches if r.optimizer.startswith("paper") and r.load == 1)
+    assert loaded.reached == pytest.approx(busy.tracking_fps / idle.tracking_fps)
+
+
+def test_busy_processes_run_during_the_block_and_are_gone_after():
+    with busy_processes(2) as procs:
+        assert all(p.poll() is None for p in procs)
+    assert all(p.poll() is not None for p in procs)
+
+
+def test_load_is_bounded():
+    with pytest.raises(ValueError, match="--load .* must be at most"):
+        run_benchmark(load=10_000)
 
 
 def test_targets_say_what_was_reached_and_what_was_not_measured(records):
@@ -56,7 +89,8 @@ def test_bench_command_writes_json_and_markdown(tmp_path, capsys):
     out, md = tmp_path / "b" / "bench.json", tmp_path / "bench.md"
     assert main(["bench", "--backends", "fast", "--scenes", "hand", "--resolutions", "80x60", "--cameras", "1",
                  "--batches", "2", "--poses", "2", "--seconds", "0.01", "--agreement-poses", "0", "--tracking-frames",
-                 "0", "--env-seconds", "0", "--quiet", "--json", str(out), "--markdown", str(md)]) == 0
+                 "0", "--env-seconds", "0", "--search-frames", "0", "--quiet", "--json", str(out), "--markdown",
+                 str(md)]) == 0
     rows = json.loads(out.read_text())
     assert {r["kind"] for r in rows} == {"machine", "compile", "render"}
     assert "| `fast` |" in md.read_text() and "wrote" in capsys.readouterr().out

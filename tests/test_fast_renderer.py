@@ -158,9 +158,9 @@ def test_unsupported_geoms_fall_back_to_raycast_once_with_the_reason(tmp_path):
 
 
 def test_bad_thread_counts_are_refused(hand3):
-    with pytest.raises(ValueError, match="threads must be between 1 and"):
+    with pytest.raises(ValueError, match=r"backend option 'threads' must be from 1 to \d+ \(the cores this process"):
         silenv.make_renderer(hand3, "fast", threads=0)
-    with pytest.raises(ValueError, match="parallel_units must be at least 1"):
+    with pytest.raises(ValueError, match="parallel_units' must be a whole number of at least 1"):
         silenv.make_renderer(hand3, "fast", parallel_units=0)
 
 
@@ -173,7 +173,7 @@ def _render_in_child(payload: bytes) -> np.ndarray:
 def test_renders_in_other_processes_after_parallel_use(hand3, method, rng):
     renderer = silenv.make_renderer(hand3, "fast", (80, 60))
     poses = hand3.pose_space.sample(rng, 8)
-    here = renderer.render(poses)  # numba's worker threads now exist in this process
+    here = renderer.render(poses)  # the render pool's helper threads now exist in this process
     with multiprocessing.get_context(method).Pool(1) as pool:
         there = pool.apply(_render_in_child, (pickle.dumps((renderer, poses)),))
     np.testing.assert_array_equal(here, there)
@@ -263,5 +263,5 @@ def test_backend_options_are_checked_after_the_fallback(tmp_path, hand3):
     with pytest.warns(BackendFallbackWarning):
         with pytest.raises(ValueError, match=r"no option\(s\) \['parallel_units'\] \(backend 'auto' fell back"):
             silenv.make_renderer(scene, parallel_units=2)
-    with pytest.raises(ValueError, match="threads must be a whole number, got 1.5"):
+    with pytest.raises(ValueError, match="threads' must be a whole number of threads from 1 to .*got 1.5"):
         silenv.make_renderer(hand3, "fast", threads=1.5)

@@ -101,7 +101,7 @@ def test_an_interrupted_initialisation_leaves_the_shape_it_found(monkeypatch):
     world, model = _world_and_model("hand", 0.9)
     target = SyntheticSequence(world, world.scene.pose_space.default[None]).target(0)
     calls = {"n": 0}
-    count = model.count
+    count = model.count_valid  # what the objective calls
 
     def interrupting(*args, **kwargs):
         calls["n"] += 1
@@ -109,7 +109,7 @@ def test_an_interrupted_initialisation_leaves_the_shape_it_found(monkeypatch):
             raise KeyboardInterrupt
         return count(*args, **kwargs)
 
-    monkeypatch.setattr(model, "count", interrupting)
+    monkeypatch.setattr(model, "count_valid", interrupting)
     with pytest.raises(KeyboardInterrupt):
         initialise(model, target)
     assert model.scene.shape.values == {name: 1.0 for name in model.scene.shape.names}

@@ -20,10 +20,12 @@ from gymnasium import spaces
 import silenv.train
 from silenv.exceptions import InputError, OptionError, OutputError, SilenvError
 from silenv.features import SilhouetteExtractor
+from silenv.threads import available_cores, share_cores
 from silenv.train import add_train_parser, evaluate, load_policy, train
 from silenv.wrappers import make_training_env
 
 ENV = {"cameras": 1, "resolution": "40x30", "frames": 3, "renders_per_frame": 10}
+TORCH_THREADS = torch.get_num_threads()  # what training must leave as it found
 PPO = {"n_steps": 64, "batch_size": 32}
 
 
@@ -139,6 +141,9 @@ def test_two_envs_train_in_worker_processes(tmp_path):
     result = train(tmp_path / "two", "ppo", steps=256, env_kwargs=ENV, n_envs=2, progress=False, eval_episodes=0,
                    algo_kwargs=PPO)
     assert result.settings["n_envs"] == 2 and result.settings["timesteps"] == 256
+    threads = result.settings["threads"]  # the cores shared out: no worker or learner oversubscribes them
+    assert threads["renderer_per_env"] == [share_cores(2)] * 2 and threads["torch"] == share_cores(2)
+    assert sum(threads["renderer_per_env"]) <= available_cores() and torch.get_num_threads() == TORCH_THREADS
     assert sorted(p.name for p in (tmp_path / "two" / "monitor").iterdir()) == ["0.monitor.csv", "1.monitor.csv"]
     assert result.evaluation is None and not (tmp_path / "two" / "evaluation.json").exists()
 

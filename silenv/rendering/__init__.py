@@ -5,11 +5,12 @@ from silenv.rendering.base import (
     BackendFallbackWarning,
     Renderer,
     available_backends,
+    backend_takes,
     make_renderer,
     parse_resolution,
     register_backend,
     resolve_backend,
 )
 
-__all__ = ["BackendFallbackWarning", "Renderer", "available_backends", "make_renderer", "parse_resolution",
-           "register_backend", "resolve_backend"]
+__all__ = ["BackendFallbackWarning", "Renderer", "available_backends", "backend_takes", "make_renderer",
+           "parse_resolution", "register_backend", "resolve_backend"]

@@ -22,7 +22,7 @@ nearest geom's part id per pixel).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange, uintp
+from numba import njit, uintp
 
 SPHERE, CAPSULE, ELLIPSOID, CYLINDER, BOX, MESH = 0, 1, 2, 3, 4, 5
 COUNT, MASK, PARTS = 0, 1, 2
@@ -453,31 +453,22 @@ def _unit(b, c, gpos, gmat, gtype, gpar, gpart, gmesh, mesh_vert, mesh_face, cam
         images[b, c] = mask
 
 
-@njit(cache=True)
-def render_serial(gpos, gmat, gtype, gpar, gpart, gmesh, mesh_vert, mesh_face, cam_r, cam_t, cam_lin, xn, yn, tiles,
-                  mode, target, weights, counts, weighted, images, parts):
-    """All (pose, camera) units of a batch in this thread; see :func:`render_parallel` for the arguments."""
-    n_cam = cam_r.shape[0]
-    for k in range(gpos.shape[0] * n_cam):
-        _unit(k // n_cam, k % n_cam, gpos, gmat, gtype, gpar, gpart, gmesh, mesh_vert, mesh_face, cam_r, cam_t,
-              cam_lin, xn, yn, tiles, mode, target, weights, counts, weighted, images, parts)
-
-
-@njit(cache=True, parallel=True)
-def render_parallel(gpos, gmat, gtype, gpar, gpart, gmesh, mesh_vert, mesh_face, cam_r, cam_t, cam_lin, xn, yn,
-                    tiles, mode, target, weights, counts, weighted, images, parts):
-    """All (pose, camera) units of a batch over numba's threads.
+@njit(cache=True, nogil=True)
+def render_units(first, last, gpos, gmat, gtype, gpar, gpart, gmesh, mesh_vert, mesh_face, cam_r, cam_t, cam_lin, xn,
+                 yn, tiles, mode, target, weights, counts, weighted, images, parts):
+    """The (pose, camera) units ``first`` to ``last - 1`` of a batch (unit ``k`` is pose ``k // C``, camera
+    ``k % C``), without the GIL, so that several Python threads can each draw a share of one batch.
 
     Geoms: ``gpos (B, G, 3)``, ``gmat (B, G, 3, 3)`` world frames, ``gtype (G,)``, ``gpar (G, 9)`` (size,
     box centre, box half-size in the geom frame), ``gpart (G,)``, ``gmesh (G, 4)`` (vertex address and
     count, face address and count) into ``mesh_vert`` and ``mesh_face``. Cameras: ``cam_r (C, 3, 3)``,
     ``cam_t (C, 3)`` world -> camera, ``cam_lin (C, 5)`` (fx, fy, cx, cy, 1 if pinhole without
     distortion), per-pixel normalised coordinates ``xn``, ``yn`` ``(C, H, W)`` and tile bounds ``tiles``.
-    Outputs by ``mode``: ``counts (B, C, 2)`` (model pixels, model-and-target pixels) and ``weighted
-    (B, C)`` (sum of ``weights`` over model pixels; ``weights`` may be empty), ``images (B, C, H, W)``
-    for MASK, ``parts (B, C, H, W)`` for PARTS.
+    Outputs by ``mode``, each unit writing only its own entries: ``counts (B, C, 2)`` (model pixels,
+    model-and-target pixels) and ``weighted (B, C)`` (sum of ``weights`` over model pixels; ``weights``
+    may be empty), ``images (B, C, H, W)`` for MASK, ``parts (B, C, H, W)`` for PARTS.
     """
     n_cam = cam_r.shape[0]
-    for k in prange(gpos.shape[0] * n_cam):
+    for k in range(first, last):
         _unit(k // n_cam, k % n_cam, gpos, gmat, gtype, gpar, gpart, gmesh, mesh_vert, mesh_face, cam_r, cam_t,
               cam_lin, xn, yn, tiles, mode, target, weights, counts, weighted, images, parts)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import inspect
+import time
 import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -18,7 +19,7 @@ from silenv.measures import PixelCounts, Target, count_pixels
 from silenv.scene import Scene
 
 __all__ = ["Renderer", "register_backend", "make_renderer", "available_backends", "parse_resolution", "resolve_backend",
-           "BackendFallbackWarning"]
+           "BackendFallbackWarning", "backend_takes"]
 
 _BACKENDS: dict[str, type[Renderer]] = {}
 
@@ -96,17 +97,34 @@ class Renderer(ABC):
         The counts are what every error measure is computed from (:mod:`silenv.measures`); with
         ``images=False`` a backend that counts in its kernel writes no image at all.
         """
+        arr, _ = self.scene.pose_space.validate(np.atleast_2d(poses))
+        return self.count_valid(arr, target, images)
+
+    def count_valid(self, poses: np.ndarray, target: Target,
+                    images: bool = False) -> tuple[PixelCounts, np.ndarray | None]:
+        """:meth:`count` of poses ``(B, n_dof)`` that :meth:`PoseSpace.validate` has already accepted (the
+        objective validates each batch once); poses not so checked may give wrong counts, not errors."""
         if not isinstance(target, Target):
             raise InputError(f"count() needs a prepared Target (Target.of(silhouettes) or ErrorMeasure.prepare), got "
                             f"{type(target).__name__}")
         if target.mask.shape != self.image_shape:
             raise InputError(f"the target has shape {target.mask.shape}; this renderer draws {self.image_shape}")
-        frames, _ = self.pose(np.atleast_2d(poses))
-        if not len(frames):
+        if not len(poses):
             empty = np.zeros((0, self.n_cameras), dtype=np.int64)
             return (PixelCounts(empty, empty, target.area, None if target.weights is None else empty.astype(float)),
                     np.zeros((0, *self.image_shape), dtype=bool) if images else None)
-        return self._count(frames, target, images)
+        return self._count(self.scene.kinematics.frames(self.scene.pose_space.qpos_of_valid(poses)), target, images)
+
+    def warm_up(self) -> float:
+        """Do the one-time work of a first render now (compiling kernels, making contexts): counts against a
+        target in one call and in a batch large enough to be shared out, so that no later call pays for it.
+        Returns the seconds it took; cheap when already done."""
+        start = time.perf_counter()
+        space = self.scene.pose_space
+        target = Target.of(np.zeros(self.image_shape, dtype=bool))
+        self.count_valid(space.default[None], target)
+        self.count_valid(np.repeat(space.default[None], 16, axis=0), target)
+        return time.perf_counter() - start
 
     @abstractmethod
     def _render_parts(self, frames: GeomFrames, out: np.ndarray) -> None:
@@ -181,6 +199,11 @@ def resolve_backend(scene: Scene, backend: str = "auto") -> str:
         warnings.warn(f"scene {scene.name!r}: {reason}; rendering with the slower 'raycast' backend instead",
                       BackendFallbackWarning, stacklevel=3)
     return "raycast"
+
+
+def backend_takes(backend: str, option: str) -> bool:
+    """Whether the named backend (not ``auto``) has the constructor option ``option``."""
+    return option in inspect.signature(_BACKENDS[backend].__init__).parameters
 
 
 def make_renderer(scene: Scene, backend: str = "auto", resolution: tuple[int, int] | str = (80, 60),

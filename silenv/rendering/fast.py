@@ -6,12 +6,13 @@ primitives (spheres, capsules, ellipsoids, cylinders, boxes) and by triangle ras
 meshes, with image-space culling; see :mod:`silenv.rendering._raster`. :meth:`count` returns the pixel
 counts every error measure needs without writing an image.
 
-Batches of at least ``parallel_units`` (pose, camera) images are spread over numba's threads
-(``threads``, default all cores); smaller ones run in the calling thread, which is cheaper for the
-one- and two-pose calls of a greedy search. Calls from several Python threads at once are serialised.
-A process forked after its parent ran numba's GNU OpenMP threads (vector-env workers started with
-``fork``) renders in its own thread only, since OpenMP cannot start threads there; its parallelism is
-the other worker processes.
+Batches of at least ``parallel_units`` (pose, camera) images are shared out between ``threads``
+threads (default :func:`silenv.threads.default_threads`: the cores this process may use); smaller ones
+run in the calling thread, which is cheaper for the one- and two-pose calls of a greedy search (a
+helper thread takes tens of microseconds to wake, the time of a few images). The threads are silenv's
+own (:class:`silenv.threads.ThreadPool`, around a kernel that releases the GIL), not numba's OpenMP
+layer: they sleep while idle instead of spinning, draw chunks of a batch as they come free, and work
+the same in forked processes and from several Python threads at once.
 
 Compiled code is cached on disk by numba (next to the package, or in ``NUMBA_CACHE_DIR``); the first
 use in a fresh environment compiles for a few tens of seconds, later processes load it in well under
@@ -23,11 +24,7 @@ geoms in the silhouette, and camera-relative details the other backends do not h
 
 from __future__ import annotations
 
-import os
-import threading
-
 import mujoco
-import numba
 import numpy as np
 
 from silenv.exceptions import OptionError, SceneError, UsageError
@@ -36,6 +33,7 @@ from silenv.measures import PixelCounts, Target
 from silenv.rendering import _raster
 from silenv.rendering.base import Renderer, register_backend
 from silenv.scene import Scene
+from silenv.threads import ThreadPool, check_threads, default_threads
 
 __all__ = ["FastRenderer", "unsupported_reason", "needs_compilation"]
 
@@ -47,20 +45,11 @@ _TYPES = {
     int(mujoco.mjtGeom.mjGEOM_BOX): _raster.BOX,
     int(mujoco.mjtGeom.mjGEOM_MESH): _raster.MESH,
 }
-_LOCK = threading.Lock()  # numba's workqueue thread pool must not be entered from two threads at once
-_threads_started = False  # this process has launched numba's threads
-_serial_only = False  # this process was forked after its parent launched GNU OpenMP threads
-
-
-def _after_fork_in_child() -> None:
-    """GNU OpenMP (numba's usual layer on Linux) cannot start threads in a process forked after it ran."""
-    global _serial_only, _threads_started
-    if _threads_started and numba.threading_layer() == "omp":
-        _serial_only = True
-    _threads_started = False
-
-
-os.register_at_fork(after_in_child=_after_fork_in_child)
+# (pose, camera) units from which a batch is shared out between threads: measured with `silenv bench`
+# (hand and body, 1-3 cameras, 80x60): below it a helper thread's wake-up costs more than it saves
+PARALLEL_UNITS = 16
+_MIN_CHUNK = 8
+_POOL = ThreadPool()  # one per process, shared by every fast renderer
 
 
 def needs_compilation() -> bool:
@@ -70,8 +59,7 @@ def needs_compilation() -> bool:
     answers False when it cannot tell.
     """
     try:
-        return all(not kernel._cache._cache_file._load_index()  # type: ignore[attr-defined]
-                   for kernel in (_raster.render_serial, _raster.render_parallel))
+        return not _raster.render_units._cache._cache_file._load_index()  # type: ignore[attr-defined]
     except Exception:  # numba's internals moved: say nothing rather than fail
         return False
 
@@ -95,26 +83,26 @@ class FastRenderer(Renderer):
     """Compiled analytic rasteriser; see the module docstring."""
 
     def __init__(self, scene: Scene, resolution: tuple[int, int] | str = (80, 60), threads: int | None = None,
-                 parallel_units: int = 4):
+                 parallel_units: int = PARALLEL_UNITS):
         super().__init__(scene, resolution)
         reason = unsupported_reason(scene)
         if reason is not None:
             raise SceneError(f"{reason}; use backend='raycast' or 'mujoco' for this scene")
-        cores = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
-        for name, value in (("threads", threads), ("parallel_units", parallel_units)):
-            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer))):
-                raise OptionError(f"{name} must be a whole number, got {value!r}")
-        self.threads = cores if threads is None else int(threads)
-        if not 1 <= self.threads <= cores:
-            raise OptionError(f"threads must be between 1 and {cores} (numba's thread count), got {threads}")
-        if int(parallel_units) < 1:
-            raise OptionError(f"parallel_units must be at least 1, got {parallel_units}")
+        given = check_threads(threads, "backend option 'threads'")
+        self.threads = default_threads() if given is None else given
+        if isinstance(parallel_units, bool) or not isinstance(parallel_units, (int, np.integer)) \
+                or parallel_units < 1:
+            raise OptionError(f"backend option 'parallel_units' must be a whole number of at least 1, got "
+                              f"{parallel_units!r}")
         self.parallel_units = int(parallel_units)
         self._pack_cameras()
         self._geoms = scene.kinematics.geoms
         self._version: int | None = None
         self._no_weights = np.empty((0, 1, 1), dtype=np.float32)
         self._no_target = np.empty((self.n_cameras, 1, 1), dtype=np.uint8)
+        self._no_images = np.empty((1, 1, 1, 1), dtype=np.uint8)
+        self._image_shape = self.image_shape
+        self._no_parts = np.empty((1, 1, 1, 1), dtype=np.int16)
 
     # --- packing ------------------------------------------------------------------------------------------
     def _pack_cameras(self) -> None:
@@ -150,37 +138,54 @@ class FastRenderer(Renderer):
         self._gmesh = mesh
         self._mesh_vert = np.ascontiguousarray(m.mesh_vert, dtype=np.float64).reshape(-1, 3)
         self._mesh_face = np.ascontiguousarray(m.mesh_face, dtype=np.int64).reshape(-1, 3)
+        # the kernel's arguments after the geom frames: the geometry, then the cameras
+        self._fixed = (self._gtype, self._gpar, self._gpart, self._gmesh, self._mesh_vert, self._mesh_face, self._cam_r,
+                       self._cam_t, self._cam_lin, self._xn, self._yn, self._tiles)
         self._version = self.scene.shape.version
 
     # --- the kernel -----------------------------------------------------------------------------------
     def _run(self, frames: GeomFrames, mode: int, target: Target | None) -> tuple[np.ndarray, ...]:
         if self._version != self.scene.shape.version:
             self._pack_geoms()
-        n, (c, h, w) = len(frames), self.image_shape
+        n, (c, h, w) = len(frames), self._image_shape
         if frames.geoms is not self._geoms and not np.array_equal(frames.geoms, self._geoms):
             raise UsageError("frames must hold the scene's silhouette geoms (Scene.kinematics poses them)")
-        gpos, gmat = frames.pos, frames.mat
-        counts = np.zeros((n, c, 2), dtype=np.int64)
-        weighted = np.zeros((n, c))
-        images = np.empty((n, c, h, w) if mode == _raster.MASK else (1, 1, 1, 1), dtype=np.uint8)
-        parts = np.empty((n, c, h, w) if mode == _raster.PARTS else (1, 1, 1, 1), dtype=np.int16)
+        counts = np.empty((n, c, 2), dtype=np.int64)  # every unit writes its own entries
+        weighted = np.empty((n, c))
+        images = np.empty((n, c, h, w), dtype=np.uint8) if mode == _raster.MASK else self._no_images
+        parts = np.empty((n, c, h, w), dtype=np.int16) if mode == _raster.PARTS else self._no_parts
         if target is None:
             tmask, weights = self._no_target, self._no_weights
         else:
-            tmask = target.mask.view(np.uint8)
+            tmask = target.mask_bytes
             weights = self._no_weights if target.weights is None else target.weights
-        args = (gpos, gmat, self._gtype, self._gpar, self._gpart, self._gmesh, self._mesh_vert, self._mesh_face,
-                self._cam_r, self._cam_t, self._cam_lin, self._xn, self._yn, self._tiles, mode, tmask, weights,
-                counts, weighted, images, parts)
-        if self.threads > 1 and n * c >= self.parallel_units and not _serial_only:
-            global _threads_started
-            with _LOCK:
-                if numba.get_num_threads() != self.threads:
-                    numba.set_num_threads(self.threads)
-                _threads_started = True
-                _raster.render_parallel(*args)
+        units = n * c
+        if self.threads > 1 and units >= self.parallel_units:
+            # each thread poses its own chunk of the batch, then draws it; chunks of whole poses, a quarter of a
+            # thread's share (a descheduled thread holds little of the batch), of at least _MIN_CHUNK units
+            # (drawing them outweighs the cost of handing a chunk out)
+            pose_chunk = max(-(-_MIN_CHUNK // c), -(-n // (4 * self.threads)))
+            if frames.computed:
+                gpos, gmat = frames.pos, frames.mat
+            else:
+                gpos, gmat = np.empty((n, self._geoms.size, 3)), np.empty((n, self._geoms.size, 3, 3))
+            pose = not frames.computed
+            kinematics, qpos = self.scene.kinematics, frames.qpos
+            kinematics.sync()
+            fixed = self._fixed
+
+            def work(first: int, last: int) -> None:
+                if pose:
+                    kinematics.compute_into(qpos[first:last], gpos[first:last], gmat[first:last])
+                _raster.render_units(first * c, last * c, gpos, gmat, *fixed, mode, tmask, weights, counts, weighted,
+                                     images, parts)
+
+            _POOL.run(work, n, self.threads, pose_chunk)
+            if pose:
+                frames.assign(gpos, gmat)
         else:
-            _raster.render_serial(*args)
+            _raster.render_units(0, units, frames.pos, frames.mat, *self._fixed, mode, tmask, weights, counts, weighted,
+                                 images, parts)
         return counts, weighted, images, parts
 
     def _render_parts(self, frames: GeomFrames, out: np.ndarray) -> None:
@@ -191,8 +196,7 @@ class FastRenderer(Renderer):
 
     def _count(self, frames: GeomFrames, target: Target, images: bool) -> tuple[PixelCounts, np.ndarray | None]:
         counts, weighted, imgs, _ = self._run(frames, _raster.MASK if images else _raster.COUNT, target)
-        result = PixelCounts(counts[..., 0], counts[..., 1], target.area, weighted if target.weights is not None
-                             else None)
+        result = PixelCounts.of_pairs(counts, target, weighted if target.weights is not None else None)
         return result, (imgs.view(bool) if images else None)
 
     def __repr__(self) -> str:
