@@ -654,7 +654,7 @@ def format_markdown(records: Sequence[BenchRecord]) -> str:
             share = f"{other.tracking_fps / r.tracking_fps:.2f}x" if other and other.tracking_fps and r.tracking_fps \
                 else "-"
             lines.append(f"| {r.optimizer} | {r.scene} | {r.cameras} | {r.renders_used_per_frame:,.0f} of "
-                         f"{r.renders_per_frame} | {r.tracking_fps:,.1f} | {loaded} | {share} | "
+                         f"{r.renders_per_frame:,} | {r.tracking_fps:,.1f} | {loaded} | {share} | "
                          f"{r.renders_per_s:,.0f} |")
     lines += ["", "| target | wanted | reached |", "| --- | --- | --- |"]
     for t in check_targets(records):

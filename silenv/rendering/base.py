@@ -122,8 +122,10 @@ class Renderer(ABC):
         start = time.perf_counter()
         space = self.scene.pose_space
         target = Target.of(np.zeros(self.image_shape, dtype=bool))
-        self.count_valid(space.default[None], target)
-        self.count_valid(np.repeat(space.default[None], 16, axis=0), target)
+        self.count(space.default[None], target)  # through validation, as an objective's first call goes
+        batch = np.repeat(space.default[None], 16, axis=0)
+        batch.flags.writeable = False  # an optimiser's asks are read-only, which compiled code types apart
+        self.count(batch, target)
         return time.perf_counter() - start
 
     @abstractmethod
