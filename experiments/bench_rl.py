@@ -1,8 +1,8 @@
 """Env steps per second for reinforcement learning: one env, vector envs, and SB3's PPO training rate.
 
-Measures the training env stack (:func:`silenv.wrappers.make_training_env`, random actions) on 1 camera
+Measures the training env stack (:func:`silenv.learning.wrappers.make_training_env`, random actions) on 1 camera
 at 40x30 and 2 cameras at 80x60: one env in this process, ``gymnasium.make_vec`` with 2 envs (sync and
-async), and PPO (``silenv.train``) learning on one env. Prints a Markdown table; each figure is the best of
+async), and PPO (``silenv.learning.training``) learning on one env. Prints a Markdown table; each figure is the best of
 ``--repeats`` windows of ``--steps`` steps. Run: ``python experiments/bench_rl.py`` (about a minute).
 """
 
@@ -17,8 +17,8 @@ import gymnasium as gym
 import numpy as np
 
 import silenv  # noqa: F401  (registers the env ids)
-from silenv.train import train
-from silenv.wrappers import make_training_env
+from silenv.learning.training import train
+from silenv.learning.wrappers import make_training_env
 
 SETTINGS = {"1 camera 40x30": {"cameras": 1, "resolution": "40x30"},
             "2 cameras 80x60": {"cameras": 2, "resolution": "80x60"}}

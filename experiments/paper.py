@@ -1,6 +1,6 @@
 """The seed paper's experiments (De La Rivière and Guitton 2004) rerun, on synthetic and real motion.
 
-Each study is a sweep (:mod:`silenv.sweep`) with the paper's settings: 150 renders per frame, 80x60
+Each study is a sweep (:mod:`silenv.experiments.sweep`) with the paper's settings: 150 renders per frame, 80x60
 images, the hierarchical greedy search (paper preset), the tracker starting on the true first pose as in
 the paper, seeds for the noise-free targets' start offsets where the study has them. Studies:
 
@@ -27,9 +27,9 @@ from typing import Any
 
 import pandas as pd
 
-from silenv.data import data_root
-from silenv.sweep import run_sweep, sweep_from_dict
-from silenv.sweep_report import load_table, markdown_table, plot_sweep, summary_table
+from silenv.core.data import data_root
+from silenv.experiments.sweep import run_sweep, sweep_from_dict
+from silenv.experiments.sweep_report import load_table, markdown_table, plot_sweep, summary_table
 
 BASE = {"resolution": "80x60", "renders_per_frame": 150, "optimizer": "hierarchical-greedy", "preset": "paper",
         "frames": None}

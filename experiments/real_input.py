@@ -2,7 +2,7 @@
 
     .venv/bin/python experiments/real_input.py [--out runs/real_input] [--gif experiments/figures/davis_lucia.gif]
 
-For each sequence of ``silhouettes/davis2016`` in the shared data (see silenv.data): ``silenv track --masks
+For each sequence of ``silhouettes/davis2016`` in the shared data (see silenv.core.data): ``silenv track --masks
 DIR --scene body --cameras 1 --init auto --frames all --fps 24`` at 80x60 and at 160x120, with and
 without loss recovery; prints the Markdown table of the README (IoU reached; there is no ground truth)
 and writes the side-by-side video of one run as a small GIF for the README. About 1 minute on 2 cores.
@@ -22,8 +22,8 @@ import numpy as np
 import pandas as pd
 
 from silenv.cli import main as silenv_main
-from silenv.data import data_root
-from silenv.sweep_report import markdown_table
+from silenv.core.data import data_root
+from silenv.experiments.sweep_report import markdown_table
 
 SEQUENCES = ("lucia", "dance-twirl", "tennis")
 GIF_RUN = ("lucia", "160x120", "off")

@@ -1,7 +1,7 @@
 """The README's pictures of a run report: ``python experiments/report_screenshot.py [--run DIR]``.
 
 Tracks the main job (``make demo``'s settings) into ``runs/report-screenshot`` unless ``--run`` names a
-run folder already written, opens its ``report.html`` in headless Chromium (``silenv.browser``) and
+run folder already written, opens its ``report.html`` in headless Chromium (``silenv.output.browser``) and
 writes two screenshots: the top of the page (``report.png``) and the video paused on a frame
 (``report_video.png``), into ``experiments/figures/`` (``--figures`` changes it).
 """
@@ -11,9 +11,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from silenv.browser import VIDEO_PLAYS, file_url, headless_chromium
+from silenv.output.browser import VIDEO_PLAYS, file_url, headless_chromium
 from silenv.cli import main as silenv_main
-from silenv.output import atomic_path
+from silenv.output.files import atomic_path
 
 _SEEK = """
 const done = arguments[arguments.length - 1];

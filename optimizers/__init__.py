@@ -4,9 +4,9 @@ Each works on a :class:`~optimizers.base.Problem` (bounds, steps, hierarchy) thr
 nothing of hands or bodies; see :mod:`optimizers.base` for the protocol.
 """
 
-from optimizers import cmaes, greedy, nelder_mead, pso, random_search  # noqa: F401  (register them)
-from optimizers.base import Optimizer, OptionError, Problem, SequentialOptimizer
-from optimizers.registry import available, describe, make, register
+from silenv.optimizers import cmaes, greedy, nelder_mead, pso, random_search  # noqa: F401  (register them)
+from silenv.optimizers.base import Optimizer, OptionError, Problem, SequentialOptimizer
+from silenv.optimizers.registry import available, describe, make, register
 
 __all__ = ["Optimizer", "OptionError", "Problem", "SequentialOptimizer", "available", "describe", "make",
            "register"]

@@ -17,7 +17,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from silenv.exceptions import OptionError, UsageError
+from silenv.core.exceptions import OptionError, UsageError
 
 __all__ = ["Problem", "Optimizer", "SequentialOptimizer", "OptionError", "GENERATIONS_PER_FRAME", "population_for"]
 

@@ -15,8 +15,8 @@ from __future__ import annotations
 import cma
 import numpy as np
 
-from optimizers.base import Optimizer, Problem, check_positive, check_whole, population_for
-from optimizers.registry import register
+from silenv.optimizers.base import Optimizer, Problem, check_positive, check_whole, population_for
+from silenv.optimizers.registry import register
 
 __all__ = ["CmaEs"]
 

@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from optimizers.base import OptionError, Problem, Search, SequentialOptimizer, check_flags, check_positive
-from optimizers.registry import register
+from silenv.optimizers.base import OptionError, Problem, Search, SequentialOptimizer, check_flags, check_positive
+from silenv.optimizers.registry import register
 
 __all__ = ["HierarchicalGreedy", "CoordinateDescent"]
 

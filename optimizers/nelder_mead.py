@@ -14,8 +14,8 @@ import threading
 import numpy as np
 from scipy.optimize import minimize
 
-from optimizers.base import Optimizer, check_positive
-from optimizers.registry import register
+from silenv.optimizers.base import Optimizer, check_positive
+from silenv.optimizers.registry import register
 
 __all__ = ["NelderMead"]
 

@@ -37,7 +37,7 @@ import nevergrad as ng
 import numpy as np
 from nevergrad.optimization import metamodel, optimizerlib
 
-from optimizers.base import Optimizer, OptionError, Problem, check_positive, check_whole
+from silenv.optimizers.base import Optimizer, OptionError, Problem, check_positive, check_whole
 
 __all__ = ["NevergradOptimizer", "PREFIX", "names", "optimizer_class"]
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from optimizers.base import Optimizer, OptionError, Problem, check_positive, check_whole
-from optimizers.registry import register
+from silenv.optimizers.base import Optimizer, OptionError, Problem, check_positive, check_whole
+from silenv.optimizers.registry import register
 
 __all__ = ["ParticleSwarm"]
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from optimizers.base import Optimizer, OptionError, check_positive, check_whole, population_for
-from optimizers.registry import register
+from silenv.optimizers.base import Optimizer, OptionError, check_positive, check_whole, population_for
+from silenv.optimizers.registry import register
 
 __all__ = ["RandomSearch"]
 

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from types import ModuleType
 from typing import Any
 
-from optimizers.base import Optimizer, OptionError
+from silenv.optimizers.base import Optimizer, OptionError
 
 __all__ = ["register", "make", "available", "describe", "NEVERGRAD_PREFIX"]
 
@@ -38,7 +38,7 @@ def register(name: str) -> Callable[[type[Optimizer]], type[Optimizer]]:
 def _nevergrad_adapter(wanted: str) -> ModuleType:
     """The nevergrad adapter module, imported now; OptionError saying how to install nevergrad if it is absent."""
     try:
-        import optimizers.nevergrad_adapter as adapter
+        import silenv.optimizers.nevergrad_adapter as adapter
     except ModuleNotFoundError as exc:
         if (exc.name or "").split(".")[0] != "nevergrad":
             raise

@@ -3,27 +3,29 @@
 ``RunConfig`` -> ``build`` -> ``Run.track()``; or by hand ``load_scene`` -> ``make_renderer`` ->
 ``make_sequence`` -> ``Tracker(...).run(sequence)``; or the Gymnasium environments
 ``silenv/HandTracking-v0`` and ``silenv/BodyTracking-v0``, and their stacks for reinforcement learning
-``silenv/HandTrackingRL-v0`` and ``silenv/BodyTrackingRL-v0`` (:func:`silenv.wrappers.make_training_env`),
+``silenv/HandTrackingRL-v0`` and ``silenv/BodyTrackingRL-v0`` (:func:`silenv.learning.wrappers.make_training_env`),
 registered on import.
 
-Importing silenv is cheap: the names below are loaded from their modules on first use, so that
-:mod:`silenv.exceptions` can be imported by any part of the project without cycles.
+The package reads as the data flow, one layer per subpackage, each importing only the layers below it
+(checked by import-linter in the test command): ``core`` (errors, checks, limits, threads), ``optimizers``
+(ask/tell, knowing nothing of hands or bodies), ``model`` (scenes, pose space, kinematics, cameras),
+``rendering``, ``input`` (sequences, recordings, masks, video), ``tracking`` (objective, frame loop,
+tracker, run description), ``output`` (run folders, reports), ``learning`` (env, training),
+``experiments`` (sweeps, benchmark) and ``cli``.
+
+Importing silenv is cheap and has no effect beyond registering the Gymnasium ids: the names below are
+loaded from their modules on first use.
 """
 
 from __future__ import annotations
 
 import importlib
-import os
-import sys
 from typing import TYPE_CHECKING, Any
 
-if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
-    os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the first `import mujoco`
+from gymnasium.envs.registration import register as _register
+from gymnasium.envs.registration import registry as _registry
 
-from gymnasium.envs.registration import register as _register  # noqa: E402
-from gymnasium.envs.registration import registry as _registry  # noqa: E402
-
-__version__ = "0.1.0"
+from silenv.core.version import __version__ as __version__
 
 # Safety bounds on episode length (gymnasium's TimeLimit; the env itself truncates after its last frame),
 # derived from the env's defaults (100 frames of the random sequence, 150 renders per frame): the tracking
@@ -32,24 +34,25 @@ __version__ = "0.1.0"
 _TRACKING_MAX_STEPS = 60_000
 _RL_MAX_STEPS = 15_000
 for _scene, _name in (("hand", "Hand"), ("body", "Body")):
-    for _id, _entry, _steps in ((f"silenv/{_name}Tracking-v0", "silenv.env:SilhouetteTrackingEnv", _TRACKING_MAX_STEPS),
-                                (f"silenv/{_name}TrackingRL-v0", "silenv.wrappers:make_training_env", _RL_MAX_STEPS)):
+    for _id, _entry, _steps in ((f"silenv/{_name}Tracking-v0", "silenv.learning.env:SilhouetteTrackingEnv", _TRACKING_MAX_STEPS),
+                                (f"silenv/{_name}TrackingRL-v0", "silenv.learning.wrappers:make_training_env", _RL_MAX_STEPS)):
         if _id not in _registry:
             _register(id=_id, entry_point=_entry, kwargs={"scene": _scene}, max_episode_steps=_steps)
 
 _LAZY = {
-    "silenv.exceptions": ["SilenvError", "SceneError", "CalibrationError", "PoseError", "OptionError", "InputError",
+    "silenv.core.exceptions": ["SilenvError", "SceneError", "CalibrationError", "PoseError", "OptionError", "InputError",
                           "OutputError", "RendererError", "UsageError", "BudgetExhausted"],
-    "silenv.cameras": ["Camera", "CameraRig"],
-    "silenv.objective": ["Objective"],
-    "silenv.pose_space": ["PoseSpace"],
+    "silenv.model.cameras": ["Camera", "CameraRig"],
+    "silenv.tracking.objective": ["Objective"],
+    "silenv.model.pose_space": ["PoseSpace"],
     "silenv.rendering": ["Renderer", "available_backends", "make_renderer"],
-    "silenv.scene": ["Scene", "available_scenes", "load_scene"],
-    "silenv.sequences": ["TargetSequence", "SyntheticSequence", "available_sequences", "make_sequence"],
-    "silenv.session": ["TrackingSession"],
-    "silenv.loop": ["FrameSearch", "FrameHook"],
-    "silenv.tracker": ["Tracker", "TrackingResult"],
-    "silenv.run": ["RunConfig", "Run", "build"],
+    "silenv.model.scene": ["Scene", "available_scenes", "load_scene"],
+    "silenv.input.sequences": ["TargetSequence", "SyntheticSequence", "available_sequences", "make_sequence"],
+    "silenv.tracking.session": ["TrackingSession"],
+    "silenv.tracking.loop": ["FrameSearch", "FrameHook"],
+    "silenv.tracking.tracker": ["Tracker", "TrackingResult"],
+    "silenv.tracking.config": ["RunConfig"],
+    "silenv.tracking.build": ["Run", "build"],
 }
 _WHERE = {name: module for module, names in _LAZY.items() for name in names}
 __all__ = [  # the same names as _LAZY (a test checks), written out for tools that read __all__
@@ -78,8 +81,7 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:
-    from silenv.cameras import Camera, CameraRig
-    from silenv.exceptions import (
+    from silenv.core.exceptions import (
         BudgetExhausted,
         CalibrationError,
         InputError,
@@ -91,12 +93,14 @@ if TYPE_CHECKING:
         SilenvError,
         UsageError,
     )
-    from silenv.loop import FrameHook, FrameSearch
-    from silenv.objective import Objective
-    from silenv.pose_space import PoseSpace
+    from silenv.input.sequences import SyntheticSequence, TargetSequence, available_sequences, make_sequence
+    from silenv.model.cameras import Camera, CameraRig
+    from silenv.model.pose_space import PoseSpace
+    from silenv.model.scene import Scene, available_scenes, load_scene
     from silenv.rendering import Renderer, available_backends, make_renderer
-    from silenv.run import Run, RunConfig, build
-    from silenv.scene import Scene, available_scenes, load_scene
-    from silenv.sequences import SyntheticSequence, TargetSequence, available_sequences, make_sequence
-    from silenv.session import TrackingSession
-    from silenv.tracker import Tracker, TrackingResult
+    from silenv.tracking.build import Run, build
+    from silenv.tracking.config import RunConfig
+    from silenv.tracking.loop import FrameHook, FrameSearch
+    from silenv.tracking.objective import Objective
+    from silenv.tracking.session import TrackingSession
+    from silenv.tracking.tracker import Tracker, TrackingResult

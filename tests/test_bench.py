@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from silenv.bench import (
+from silenv.experiments.bench import (
     SEARCHES,
     BenchRecord,
     busy_processes,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import silenv
-from silenv.cameras import CalibrationError, Camera, CameraRig
+from silenv.model.cameras import CalibrationError, Camera, CameraRig
 
 SPHERE_XML = """<mujoco><worldbody><body name="ball"><freejoint name="root"/><geom name="ball" size="0.02"/></body>
 <camera name="mjcam" pos="0.146 -0.583 0.05" xyaxes="0.97 0.243 0 0 0 1" fovy="35"/></worldbody></mujoco>"""

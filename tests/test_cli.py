@@ -50,12 +50,12 @@ def test_a_user_mistake_is_one_line_and_a_bug_is_a_traceback(tmp_path, capsys, m
     assert err.startswith("silenv track: error: --budget (run setting 'renders_per_frame') must be a whole number")
     assert err.count("\n") == 1  # one line, no traceback
 
-    import silenv.cli
+    import silenv.cli.commands
 
     def broken(args):
         raise KeyError("a bug")
 
-    monkeypatch.setattr(silenv.cli, "_cmd_track", broken)  # the parser picks the command up by name
+    monkeypatch.setattr(silenv.cli.commands, "_cmd_track", broken)  # the parser picks the command up by name
     with pytest.raises(KeyError, match="a bug"):  # not turned into exit status 2: its traceback shows
         main(["track", "--out", str(tmp_path / "y")])
 
@@ -71,13 +71,13 @@ def test_the_package_lists_what_it_loads_lazily():
 
 
 def test_a_call_in_the_wrong_state_is_the_command_line_s_bug(tmp_path, monkeypatch):
-    import silenv.cli
-    from silenv.exceptions import UsageError
+    import silenv.cli.commands
+    from silenv.core.exceptions import UsageError
 
     def misuses(args):
         raise UsageError("call start() first")
 
-    monkeypatch.setattr(silenv.cli, "_cmd_track", misuses)
+    monkeypatch.setattr(silenv.cli.commands, "_cmd_track", misuses)
     with pytest.raises(UsageError):  # a traceback, not "error:" and exit 2
         main(["track", "--out", str(tmp_path / "y")])
 
@@ -85,4 +85,4 @@ def test_a_call_in_the_wrong_state_is_the_command_line_s_bug(tmp_path, monkeypat
 def test_submodules_are_attributes_of_the_package():
     import silenv
 
-    assert silenv.scene.load_scene is silenv.load_scene and silenv.measures.make_error
+    assert silenv.model.scene.load_scene is silenv.load_scene and silenv.tracking.measures.make_error

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 import silenv
-from silenv.cameras import Camera, CameraRig
-from silenv.exceptions import InputError
-from silenv.measures import count_pixels, iou, make_error, xor_count
+from silenv.model.cameras import Camera, CameraRig
+from silenv.core.exceptions import InputError
+from silenv.rendering.counts import count_pixels, iou, xor_count
+from silenv.tracking.measures import make_error
 from silenv.rendering import BackendFallbackWarning, resolve_backend
 
 DATA = os.path.join(os.path.dirname(__file__), "data")
@@ -200,7 +201,7 @@ MULTI_GEOM = """<mujoco><worldbody><body name="a" pos="0 0 0.5"><freejoint/><geo
 
 def test_raycast_culls_with_scaled_bounding_volumes(tmp_path):
     """mj_multiRay culls with each body's bounding-volume hierarchy, which set_shape must keep in step."""
-    from silenv.shape import update_bvh
+    from silenv.model.shape import update_bvh
 
     (tmp_path / "multi.xml").write_text(MULTI_GEOM)
     cam = Camera.look_at("c", (0.0, -1.2, 0.6), (0.1, 0.0, 0.5), 160, 120, fovy_deg=50)
@@ -240,7 +241,7 @@ def test_empty_batches(hand3, backend):
 
 
 def test_count_refuses_targets_it_cannot_read(hand3):
-    from silenv.measures import Target
+    from silenv.rendering.counts import Target
 
     renderer = silenv.make_renderer(hand3, "fast", (80, 60))
     sil = renderer.render(hand3.pose_space.default)

@@ -3,11 +3,12 @@
 import numpy as np
 import pytest
 
-from silenv.exceptions import OptionError
-from silenv.frame_differences import FrameDifferences
-from silenv.run import RunConfig, build, build_model, build_world
-from silenv.sequences import SyntheticSequence
-from silenv.tracker import Tracker
+from silenv.core.exceptions import OptionError
+from silenv.tracking.frame_differences import FrameDifferences
+from silenv.tracking.build import build, build_model, build_world
+from silenv.tracking.config import RunConfig
+from silenv.input.sequences import SyntheticSequence
+from silenv.tracking.tracker import Tracker
 
 
 def _hand():

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from silenv.cli import main
-from silenv.exceptions import InputError, OptionError
-from silenv.initialise import initialise, rotation_grid
-from silenv.run import RunConfig, build, build_model, build_world
-from silenv.sequences import SyntheticSequence
+from silenv.core.exceptions import InputError, OptionError
+from silenv.tracking.initialise import initialise, rotation_grid
+from silenv.tracking.build import build, build_model, build_world
+from silenv.tracking.config import RunConfig
+from silenv.input.sequences import SyntheticSequence
 
 
 def _world_and_model(scene: str, world_scale: float):
@@ -130,7 +131,7 @@ def test_env_episodes_with_init_auto_start_alike_from_the_configured_shape():
 def test_env_init_auto_pose_keeps_the_shape_of_the_model_it_was_given():
     import gymnasium as gym
 
-    from silenv.env import SilhouetteTrackingEnv
+    from silenv.learning.env import SilhouetteTrackingEnv
 
     world, _ = _world_and_model("hand", 1.2)
     model = build_model(RunConfig(cameras=2, model_shape={"scale": 1.2}))

@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import silenv
-from silenv.kinematics import Kinematics
+from silenv.model.kinematics import Kinematics
 
 DATA = os.path.join(os.path.dirname(__file__), "data")
 HUMANOID = os.path.join(os.path.dirname(gymnasium.__file__), "envs", "mujoco", "assets", "humanoid.xml")

@@ -1,4 +1,4 @@
-"""Leap Motion recordings -> hand DOFs (silenv.leap): known synthetic frames, bad files, the real recordings.
+"""Leap Motion recordings -> hand DOFs (silenv.input.leap): known synthetic frames, bad files, the real recordings.
 
 The real recordings live outside the repository (``<workspace>/shared/data/hand``, or ``$SILENV_DATA/hand``);
 their tests skip when the files are absent.
@@ -15,9 +15,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import silenv
-from silenv.data import data_root
-from silenv.exceptions import InputError, OptionError, SceneError
-from silenv.leap import FINGERS, leap_trajectory, read_leap
+from silenv.core.data import data_root
+from silenv.core.exceptions import InputError, OptionError, SceneError
+from silenv.input.leap import FINGERS, leap_trajectory, read_leap
 
 DATA = (data_root() or Path(__file__).resolve().parents[2] / "shared" / "data") / "hand"
 REAL = ("leap_grab.json", "leap_HandSplay-110fps.json", "leap_pinch.json", "leap_gun.json")

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 import silenv
-from silenv.exceptions import OptionError, UsageError
-from silenv.loop import ConstantVelocity, FrameHook, FrameSearch
-from silenv.session import FrameRecord
+from silenv.core.exceptions import OptionError, UsageError
+from silenv.tracking.loop import ConstantVelocity, FrameHook, FrameSearch
+from silenv.tracking.session import FrameRecord
 
 SPACE = silenv.load_scene("hand").pose_space
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from silenv.metrics import frame_dof_errors_deg, joint_errors_mm, loss_runs, moving_in_truth, summarize
+from silenv.tracking.metrics import frame_dof_errors_deg, joint_errors_mm, loss_runs, moving_in_truth, summarize
 
 
 def test_loss_runs_find_each_loss_its_length_and_whether_it_was_recovered():

@@ -1,4 +1,4 @@
-"""BVH reading, forward kinematics and retargeting to the body scene (silenv.mocap).
+"""BVH reading, forward kinematics and retargeting to the body scene (silenv.input.mocap).
 
 Synthetic clips pin the conventions (a known joint rotation gives a known DOF value, for each skeleton
 variant); the real CMU and boxing clips under the shared data folder (``SILENV_DATA`` overrides where it
@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 import silenv
-from silenv.data import data_root
-from silenv.mocap import MotionTrajectory, bvh_trajectory, forward_kinematics, read_bvh
+from silenv.core.data import data_root
+from silenv.input.mocap import MotionTrajectory, bvh_trajectory, forward_kinematics, read_bvh
 
 DATA = data_root() or Path(__file__).resolve().parents[2] / "shared" / "data"
 MOCAP = DATA / "mocap"

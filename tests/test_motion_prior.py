@@ -2,10 +2,11 @@
 
 import numpy as np
 
-from silenv.loop import ConstantVelocity
-from silenv.run import RunConfig, build_model, build_world
-from silenv.sequences import SyntheticSequence
-from silenv.tracker import Tracker
+from silenv.tracking.loop import ConstantVelocity
+from silenv.tracking.build import build_model, build_world
+from silenv.tracking.config import RunConfig
+from silenv.input.sequences import SyntheticSequence
+from silenv.tracking.tracker import Tracker
 
 
 def test_the_motion_prior_helps_on_a_fast_sequence_at_equal_budget():

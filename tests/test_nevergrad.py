@@ -11,10 +11,11 @@ pytest.importorskip("nevergrad")
 from test_optimizers import quadratic, run  # noqa: E402
 
 import optimizers  # noqa: E402
-from optimizers import OptionError, Problem  # noqa: E402
-from optimizers.nevergrad_adapter import NevergradOptimizer  # noqa: E402
-from silenv.exceptions import UsageError  # noqa: E402
-from silenv.run import RunConfig, build  # noqa: E402
+from silenv.optimizers import OptionError, Problem  # noqa: E402
+from silenv.optimizers.nevergrad_adapter import NevergradOptimizer  # noqa: E402
+from silenv.core.exceptions import UsageError  # noqa: E402
+from silenv.tracking.build import build  # noqa: E402
+from silenv.tracking.config import RunConfig
 
 PROBLEM = Problem(-np.ones(5), np.ones(5), np.full(5, 0.05))
 TARGET = np.array([0.3, -0.4, 0.25, -0.1, 0.45])
@@ -63,7 +64,7 @@ def test_unknown_names_and_bad_options_say_what_to_do():
 
 def test_without_nevergrad_the_name_says_how_to_install_it(monkeypatch):
     monkeypatch.setitem(sys.modules, "nevergrad", None)  # `import nevergrad` fails as if it were absent
-    monkeypatch.delitem(sys.modules, "optimizers.nevergrad_adapter")
+    monkeypatch.delitem(sys.modules, "silenv.optimizers.nevergrad_adapter")
     with pytest.raises(OptionError, match=r"optimiser 'nevergrad:NGOpt' needs nevergrad: pip install "
                                           r"'silenv\[nevergrad\]'"):
         optimizers.make("nevergrad:NGOpt")

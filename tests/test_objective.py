@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 import silenv
-from silenv.exceptions import UsageError
-from silenv.measures import make_error
-from silenv.objective import BudgetExhausted, Objective
+from silenv.core.exceptions import UsageError
+from silenv.tracking.measures import make_error
+from silenv.tracking.objective import BudgetExhausted, Objective
 
 
 @pytest.fixture(params=["fast", "raycast"])
@@ -94,7 +94,7 @@ def test_error_measures_on_a_small_known_case():
 
 
 def test_without_a_budget_the_cache_is_bounded_but_keeps_the_best(setup, monkeypatch):
-    import silenv.objective as objective_module
+    import silenv.tracking.objective as objective_module
 
     renderer, space, target_pose, target = setup
     monkeypatch.setattr(objective_module, "_UNBUDGETED_CACHE", 3)
@@ -140,7 +140,7 @@ def test_evaluate_affordable_stops_at_the_budget(setup):
 
 
 def test_a_measure_that_only_scores_images_still_works(setup):
-    from silenv.measures import ErrorMeasure
+    from silenv.tracking.measures import ErrorMeasure
 
     class MissedPixels(ErrorMeasure):
         """Target pixels the model misses: a user's measure written on images only."""
@@ -161,7 +161,7 @@ def test_a_measure_that_only_scores_images_still_works(setup):
 
 
 def test_without_a_budget_a_batch_at_the_cache_bound_keeps_its_revisits(setup, monkeypatch):
-    import silenv.objective as objective_module
+    import silenv.tracking.objective as objective_module
 
     renderer, space, target_pose, target = setup
     monkeypatch.setattr(objective_module, "_UNBUDGETED_CACHE", 3)

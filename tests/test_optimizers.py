@@ -3,9 +3,9 @@ import threading
 import numpy as np
 import pytest
 
-import optimizers
-from optimizers import OptionError, Problem
-from silenv.exceptions import UsageError
+import silenv.optimizers as optimizers
+from silenv.optimizers import OptionError, Problem
+from silenv.core.exceptions import UsageError
 
 
 def quadratic(target):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import silenv
-from silenv.pose_space import PoseError, PoseSpace
+from silenv.model.pose_space import PoseError, PoseSpace
 
 FINGERS = ["thumb", "index", "middle", "ring", "little"]
 ROOT = ["root_tx", "root_ty", "root_tz", "root_rx", "root_ry", "root_rz"]

@@ -2,10 +2,10 @@ import cv2
 import numpy as np
 import pytest
 
-from silenv.cameras import Camera, CameraRig
-from silenv.data import data_root
-from silenv.exceptions import CalibrationError, InputError, OptionError, OutputError
-from silenv.real_input import (
+from silenv.model.cameras import Camera, CameraRig
+from silenv.core.data import data_root
+from silenv.core.exceptions import CalibrationError, InputError, OptionError, OutputError
+from silenv.input.real import (
     Letterbox,
     MaskFolderSequence,
     VideoSequence,

@@ -6,11 +6,12 @@ import cv2
 import numpy as np
 import pytest
 
-from silenv.cameras import CameraRig
+from silenv.model.cameras import CameraRig
 from silenv.cli import main
-from silenv.data import data_root
-from silenv.exceptions import OptionError, SilenvWarning
-from silenv.run import RunConfig, build, build_world
+from silenv.core.data import data_root
+from silenv.core.exceptions import OptionError, SilenvWarning
+from silenv.tracking.build import build, build_world
+from silenv.tracking.config import RunConfig
 
 
 def _rendered_hand(cameras: int = 1, frames: int = 6):
@@ -141,8 +142,8 @@ def test_init_noise_with_init_auto_is_refused():
 def test_0_255_targets_are_not_mistaken_for_a_full_frame():
     import warnings
 
-    from silenv.run import start_pose
-    from silenv.sequences import TargetSequence
+    from silenv.tracking.build import start_pose
+    from silenv.input.sequences import TargetSequence
 
     run = build(RunConfig(sequence="abduction", frames=2))
 

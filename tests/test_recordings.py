@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from silenv.cli import main
-from silenv.data import data_root
-from silenv.exceptions import OptionError
-from silenv.run import RunConfig, build
+from silenv.core.data import data_root
+from silenv.core.exceptions import OptionError
+from silenv.tracking.build import build
+from silenv.tracking.config import RunConfig
 
 DATA = data_root()
 
@@ -72,7 +73,8 @@ def test_a_recording_that_is_not_a_file_is_named(tmp_path):
 
 
 def test_bvh_picks_the_body_and_frames_all_plays_to_the_end(tmp_path):
-    from silenv.cli import build_parser, track_config
+    from silenv.cli.flags import track_config
+    from silenv.cli.commands import build_parser
 
     path = _data(WAVE)
     config = track_config(build_parser().parse_args(["track", "--bvh", path, "--frames", "all", "--fps", "2"]))

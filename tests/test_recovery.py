@@ -3,13 +3,14 @@
 import numpy as np
 import pytest
 
-from silenv.cameras import Camera, CameraRig
-from silenv.exceptions import OptionError
-from silenv.recovery import LossRecovery, silhouette_centre
-from silenv.run import RunConfig, build, build_model, build_world
-from silenv.sequences import SyntheticSequence
-from silenv.session import FrameRecord
-from silenv.tracker import Tracker
+from silenv.model.cameras import Camera, CameraRig
+from silenv.core.exceptions import OptionError
+from silenv.tracking.recovery import LossRecovery, silhouette_centre
+from silenv.tracking.build import build, build_model, build_world
+from silenv.tracking.config import RunConfig
+from silenv.input.sequences import SyntheticSequence
+from silenv.tracking.session import FrameRecord
+from silenv.tracking.tracker import Tracker
 
 
 def _jumping_hand(frames: int = 30, jump_at: int = 10):
@@ -101,7 +102,7 @@ def test_a_loss_not_found_within_its_recovery_frames_is_given_up_not_counted_fou
 
 
 def test_recovery_and_frame_differences_together_still_find_the_track():
-    from silenv.frame_differences import FrameDifferences
+    from silenv.tracking.frame_differences import FrameDifferences
 
     _, model, sequence = _jumping_hand()
     alone = Tracker(model, hooks=[LossRecovery(model.scene, model.rig)]).run(sequence)
@@ -111,7 +112,7 @@ def test_recovery_and_frame_differences_together_still_find_the_track():
 
 
 def test_granted_renders_last_one_frame():
-    from silenv.objective import Objective
+    from silenv.tracking.objective import Objective
 
     _, model, sequence = _jumping_hand()
     objective = Objective(model, "xor", 10)

@@ -13,14 +13,15 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import optimizers
+import silenv.optimizers as optimizers
 import silenv
-from silenv.cameras import Camera, CameraRig
+from silenv.model.cameras import Camera, CameraRig
 from silenv.cli import main
-from silenv.exceptions import InputError, OptionError, SilenvError
-from silenv.limits import CostWarning
-from silenv.measures import make_error
-from silenv.run import RunConfig, build
+from silenv.core.exceptions import InputError, OptionError, SilenvError
+from silenv.core.limits import CostWarning
+from silenv.tracking.measures import make_error
+from silenv.tracking.build import build
+from silenv.tracking.config import RunConfig
 
 QUICK = ["--frames", "3", "--budget", "60", "--quiet", "--no-video"]
 
@@ -67,7 +68,7 @@ def test_a_second_run_into_one_folder_is_refused_unless_overwrite(tmp_path, caps
 
 
 def test_files_appear_whole_or_not_at_all(tmp_path):
-    from silenv.output import atomic_path, write_text_atomic
+    from silenv.output.files import atomic_path, write_text_atomic
 
     target = tmp_path / "summary.json"
     write_text_atomic(target, "old")

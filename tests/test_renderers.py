@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import silenv
-from silenv.measures import iou
-from silenv.pose_space import PoseError
+from silenv.rendering.counts import iou
+from silenv.model.pose_space import PoseError
 
 RES = (80, 60)
 

@@ -13,13 +13,15 @@ import numpy as np
 import pytest
 
 import silenv
-from silenv import glossary
-from silenv.cli import _TRACK_FLAGS, build_parser, main
-from silenv.exceptions import OutputError
-from silenv.report import moving_dofs, video_scale, write_report
-from silenv.run import RunConfig, build
-from silenv.video import h264_writer, write_h264
-from silenv.visualize import BOTH, INPUT_ONLY, MODEL_ONLY, ComparisonView
+from silenv.output import glossary
+from silenv.cli.flags import TRACK_FLAGS
+from silenv.cli.commands import build_parser, main
+from silenv.core.exceptions import OutputError
+from silenv.output.report import moving_dofs, video_scale, write_report
+from silenv.tracking.build import build
+from silenv.tracking.config import RunConfig
+from silenv.output.video import h264_writer, write_h264
+from silenv.output.visualize import BOTH, INPUT_ONLY, MODEL_ONLY, ComparisonView
 
 README = Path(__file__).parent.parent / "README.md"
 
@@ -228,10 +230,10 @@ def test_the_help_shows_the_defaults_the_code_uses_and_the_choices():
     track, render = _help("track"), _help("render")
     d = RunConfig()
     for flag in ("--resolution", "--scene", "--optimizer", "--error"):
-        value = getattr(d, _TRACK_FLAGS[flag][0])
+        value = getattr(d, TRACK_FLAGS[flag].field)
         assert re.search(rf"{flag} \S+ .*?\(default: {re.escape(str(value))}\)", track), flag
     assert f"(default: {d.resolution})" in render and "160x120" not in render
     assert "--backend {auto,fast,mujoco,raycast}" in track and "{chamfer,iou,normalized,xor}" in track
     assert "hierarchical-greedy: fast, paper" in track and "hand: abduction, flexion" in track
-    assert track.count("(default:") >= len(_TRACK_FLAGS)
+    assert track.count("(default:") >= len(TRACK_FLAGS)
     assert "(default: fast,mujoco,raycast)" in _help("bench")

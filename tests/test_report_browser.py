@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from silenv.browser import VIDEO_PLAYS, file_url, find_chromium, headless_chromium
+from silenv.output.browser import VIDEO_PLAYS, file_url, find_chromium, headless_chromium
 from silenv.cli import main
 
 FRAMES, FPS = 10, 25.0

@@ -7,9 +7,10 @@ import pytest
 
 import silenv
 from silenv.cli import main
-from silenv.env import SilhouetteTrackingEnv
-from silenv.exceptions import InputError, OptionError
-from silenv.run import RunConfig, build
+from silenv.learning.env import SilhouetteTrackingEnv
+from silenv.core.exceptions import InputError, OptionError
+from silenv.tracking.build import build
+from silenv.tracking.config import RunConfig
 
 SMALL = dict(frames=4, renders_per_frame=60, resolution="80x60")
 

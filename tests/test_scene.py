@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 import silenv
-from silenv.cameras import CalibrationError
-from silenv.scene import SceneError
+from silenv.model.cameras import CalibrationError
+from silenv.model.scene import SceneError
 
 
 def test_unknown_scene_lists_the_builtin_ones():

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 import silenv
-from silenv.noise import SegmentationNoise, make_noise
-from silenv.sequences import available_sequences, make_sequence
+from silenv.input.noise import SegmentationNoise, make_noise
+from silenv.input.sequences import available_sequences, make_sequence
 
 RES = (80, 60)
 

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from silenv.cli import main
-from silenv.exceptions import InputError, OptionError, OutputError
-from silenv.sweep import load_sweep, read_results, run_sweep, sweep_from_dict
+from silenv.core.exceptions import InputError, OptionError, OutputError
+from silenv.experiments.sweep import load_sweep, read_results, run_sweep, sweep_from_dict
 
 TINY = {
     "name": "tiny",
@@ -165,25 +165,25 @@ def test_plots_and_report_come_from_the_table(tmp_path, capsys):
 
 
 def test_an_interrupted_run_is_not_recorded_and_stops_the_sweep(tmp_path, monkeypatch):
-    import silenv.run
+    import silenv.tracking.build
 
-    track = silenv.run.Run.track
+    track = silenv.tracking.build.Run.track
 
     def cut_short(self, progress=False):
         result = track(self, progress)
         result.interrupted = True  # as Ctrl-C in the middle of the run leaves it
         return result
 
-    monkeypatch.setattr(silenv.run.Run, "track", cut_short)
+    monkeypatch.setattr(silenv.tracking.build.Run, "track", cut_short)
     with pytest.raises(KeyboardInterrupt):
         run_sweep(sweep_from_dict(TINY), tmp_path, workers=1, progress=False)
     assert read_results(tmp_path) == []  # the cut run is not taken for a finished one
 
 
 def test_a_run_that_raises_is_recorded_failed_and_can_be_retried(tmp_path, monkeypatch):
-    import silenv.run
+    import silenv.tracking.build
 
-    build = silenv.run.build
+    build = silenv.tracking.build.build
     broken = {"on": True}
 
     def flaky(config, *args, **kwargs):
@@ -191,7 +191,7 @@ def test_a_run_that_raises_is_recorded_failed_and_can_be_retried(tmp_path, monke
             raise RuntimeError("a library's bug")
         return build(config, *args, **kwargs)
 
-    monkeypatch.setattr(silenv.run, "build", flaky)
+    monkeypatch.setattr(silenv.tracking.build, "build", flaky)
     sweep = sweep_from_dict({**TINY, "seeds": 1})
     rows = _table(run_sweep(sweep, tmp_path, workers=1, progress=False))
     failed = [r for r in rows if r["status"] == "failed"]

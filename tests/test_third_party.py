@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 import silenv
-from silenv.cameras import Camera, CameraRig
+from silenv.model.cameras import Camera, CameraRig
 from silenv.cli import main
-from silenv.scene import SceneError
+from silenv.model.scene import SceneError
 
 DATA = os.path.join(os.path.dirname(__file__), "data")
 ARM = os.path.join(DATA, "fixed_mesh_arm.xml")

@@ -11,11 +11,12 @@ import pytest
 
 import silenv
 import silenv.rendering.fast as fast
-import silenv.threads as threads
-from silenv.exceptions import OptionError
-from silenv.run import RunConfig, build
-from silenv.sweep import run_sweep, sweep_from_dict
-from silenv.threads import ThreadPool, available_cores, check_threads, default_threads, share_cores
+import silenv.core.threads as threads
+from silenv.core.exceptions import OptionError
+from silenv.tracking.build import build
+from silenv.tracking.config import RunConfig
+from silenv.experiments.sweep import run_sweep, sweep_from_dict
+from silenv.core.threads import ThreadPool, available_cores, check_threads, default_threads, share_cores
 
 
 @pytest.fixture

@@ -3,12 +3,12 @@ import os
 import numpy as np
 import pytest
 
-import optimizers
+import silenv.optimizers as optimizers
 import silenv
-from optimizers import OptionError
+from silenv.optimizers import OptionError
 from silenv.cli import main
-from silenv.objective import Objective
-from silenv.sequences import make_sequence
+from silenv.tracking.objective import Objective
+from silenv.input.sequences import make_sequence
 
 RES = (80, 60)
 REFERENCE = os.path.join(os.path.dirname(__file__), "data", "greedy_paper_reference.npz")

@@ -1,4 +1,4 @@
-"""Training, saving, reloading and evaluating SB3 agents (silenv.train), and the features extractor.
+"""Training, saving, reloading and evaluating SB3 agents (silenv.learning.training), and the features extractor.
 
 The trainings are tiny (a few hundred steps on 1 camera at 40x30, 3 frames of 10 renders): they check the
 plumbing, not that anything is learnt.
@@ -17,12 +17,14 @@ import pytest
 import torch
 from gymnasium import spaces
 
-import silenv.train
-from silenv.exceptions import InputError, OptionError, OutputError, SilenvError
-from silenv.features import SilhouetteExtractor
-from silenv.threads import available_cores, share_cores
-from silenv.train import add_train_parser, evaluate, load_policy, train
-from silenv.wrappers import make_training_env
+import silenv.learning.training
+from silenv.core.exceptions import InputError, OptionError, OutputError, SilenvError
+from silenv.learning.features import SilhouetteExtractor
+from silenv.core.threads import available_cores, share_cores
+from silenv.cli.train import add_train_parser
+from silenv.learning.evaluation import evaluate, load_policy
+from silenv.learning.training import train
+from silenv.learning.wrappers import make_training_env
 
 ENV = {"cameras": 1, "resolution": "40x30", "frames": 3, "renders_per_frame": 10}
 TORCH_THREADS = torch.get_num_threads()  # what training must leave as it found
@@ -126,7 +128,8 @@ def test_dqn_trains_on_discrete_actions(tmp_path):
                                            ("tqc", {"learning_starts": 32, "batch_size": 16})])
 def test_an_sb3_contrib_algorithm_trains_reloads_and_tracks(tmp_path, algo, options):
     pytest.importorskip("sb3_contrib")
-    from silenv.run import RunConfig, build
+    from silenv.tracking.build import build
+    from silenv.tracking.config import RunConfig
 
     result = train(tmp_path / algo, algo, steps=128, env_kwargs=ENV, progress=False, eval_episodes=1,
                    algo_kwargs=options)
@@ -204,7 +207,7 @@ def test_load_policy_refuses_folders_without_a_known_policy(ppo_run, tmp_path):
 
 def test_sb3_contrib_algorithms_say_how_to_install_it(monkeypatch):
     real = importlib.util.find_spec
-    monkeypatch.setattr(silenv.train.importlib.util, "find_spec",
+    monkeypatch.setattr(silenv.learning.training.importlib.util, "find_spec",
                         lambda name, *a: None if name == "sb3_contrib" else real(name, *a))
     for algo in ("recurrentppo", "tqc"):
         with pytest.raises(OptionError, match="pip install sb3-contrib"):
@@ -243,7 +246,8 @@ def test_a_trained_policy_tracks_through_silenv_track_as_an_optimizer(ppo_run, t
 
 
 def test_a_policy_is_refused_where_its_observations_would_not_fit(ppo_run):
-    from silenv.run import RunConfig, build
+    from silenv.tracking.build import build
+    from silenv.tracking.config import RunConfig
 
     with pytest.raises(OptionError, match=r"trained on cameras \['front'\] at 40x30; this run has \['front', '.*'\]"):
         build(RunConfig(optimizer=f"sb3:{ppo_run.out}", cameras=2, resolution="40x30", frames=2))
@@ -259,7 +263,7 @@ def test_a_policy_is_refused_where_its_observations_would_not_fit(ppo_run):
 
 
 def test_a_policy_runs_in_a_sweep_beside_the_search_methods(ppo_run, tmp_path):
-    from silenv.sweep import run_sweep, sweep_from_dict
+    from silenv.experiments.sweep import run_sweep, sweep_from_dict
 
     sweep = sweep_from_dict({"base": {**ENV, "frames": 3, "sequence": "flexion"},
                              "grid": {"optimizer": [f"sb3:{ppo_run.out}", "random-search"]}})
@@ -269,7 +273,8 @@ def test_a_policy_runs_in_a_sweep_beside_the_search_methods(ppo_run, tmp_path):
 
 
 def test_a_policy_sees_the_noisy_targets_the_search_methods_see(ppo_run):
-    from silenv.run import RunConfig, build
+    from silenv.tracking.build import build
+    from silenv.tracking.config import RunConfig
 
     config = RunConfig(optimizer=f"sb3:{ppo_run.out}", cameras=1, resolution="40x30", frames=3, renders_per_frame=10,
                        noise="high", seed=3)
@@ -288,7 +293,7 @@ def test_overwrite_keeps_the_old_policy_until_the_new_one_is_written(ppo_run, tm
     def fail(*args, **kwargs):
         raise KeyboardInterrupt  # stopped during training
 
-    monkeypatch.setattr(silenv.train, "_vec_env", fail)
+    monkeypatch.setattr(silenv.learning.training, "vec_env", fail)
     with pytest.raises(KeyboardInterrupt):
         train(out, "ppo", steps=64, env_kwargs=ENV, progress=False, eval_episodes=0, algo_kwargs=PPO, overwrite=True)
     assert (out / "model.zip").read_bytes() == old and (out / "policy.json").exists()

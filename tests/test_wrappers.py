@@ -1,4 +1,4 @@
-"""The training wrappers (silenv.wrappers), the RL ids, reset options speed/init_noise and vector envs."""
+"""The training wrappers (silenv.learning.wrappers), the RL ids, reset options speed/init_noise and vector envs."""
 
 import functools
 import json
@@ -12,8 +12,8 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import silenv
-from silenv.env import SilhouetteTrackingEnv
-from silenv.wrappers import (
+from silenv.learning.env import SilhouetteTrackingEnv
+from silenv.learning.wrappers import (
     CropAround,
     Curriculum,
     DifferenceImage,

@@ -11,12 +11,12 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from silenv.cameras import CameraRig
-from silenv.exceptions import InputError, OptionError
-from silenv.kinematics import GeomFrames
-from silenv.limits import check_resolution
-from silenv.measures import PixelCounts, Target, count_pixels
-from silenv.scene import Scene
+from silenv.core.exceptions import InputError, OptionError
+from silenv.core.limits import check_resolution
+from silenv.model.cameras import CameraRig
+from silenv.model.kinematics import GeomFrames
+from silenv.model.scene import Scene
+from silenv.rendering.counts import PixelCounts, Target, count_pixels
 
 __all__ = ["Renderer", "register_backend", "make_renderer", "available_backends", "parse_resolution", "resolve_backend",
            "BackendFallbackWarning", "backend_takes"]
@@ -44,8 +44,8 @@ def parse_resolution(resolution: tuple[int, int] | str) -> tuple[int, int]:
 class Renderer(ABC):
     """Poses in, boolean silhouettes out: ``(n_dof,) -> (n_cameras, H, W)``, ``(B, n_dof) -> (B, n_cameras, H, W)``.
 
-    Poses are validated and posed once per call by the scene's compiled :class:`~silenv.kinematics.Kinematics`;
-    backends implement :meth:`_render_parts` on the resulting :class:`~silenv.kinematics.GeomFrames`, and
+    Poses are validated and posed once per call by the scene's compiled :class:`~silenv.model.kinematics.Kinematics`;
+    backends implement :meth:`_render_parts` on the resulting :class:`~silenv.model.kinematics.GeomFrames`, and
     may override :meth:`_render_masks` and :meth:`_count` when they can do those more cheaply than by
     drawing part ids. Heavy resources (GL contexts, per-thread data) are created lazily on first use, in
     the process that renders, and dropped when the renderer is pickled, so a renderer can be built in
@@ -94,7 +94,7 @@ class Renderer(ABC):
     def count(self, poses: np.ndarray, target: Target, images: bool = False) -> tuple[PixelCounts, np.ndarray | None]:
         """Pixel counts of a batch of poses ``(B, n_dof)`` against ``target``, and their silhouettes if asked.
 
-        The counts are what every error measure is computed from (:mod:`silenv.measures`); with
+        The counts are what every error measure is computed from (:mod:`silenv.tracking.measures`); with
         ``images=False`` a backend that counts in its kernel writes no image at all.
         """
         arr, _ = self.scene.pose_space.validate(np.atleast_2d(poses))

@@ -7,10 +7,10 @@ meshes, with image-space culling; see :mod:`silenv.rendering._raster`. :meth:`co
 counts every error measure needs without writing an image.
 
 Batches of at least ``parallel_units`` (pose, camera) images are shared out between ``threads``
-threads (default :func:`silenv.threads.default_threads`: the cores this process may use); smaller ones
+threads (default :func:`silenv.core.threads.default_threads`: the cores this process may use); smaller ones
 run in the calling thread, which is cheaper for the one- and two-pose calls of a greedy search (a
 helper thread takes tens of microseconds to wake, the time of a few images). The threads are silenv's
-own (:class:`silenv.threads.ThreadPool`, around a kernel that releases the GIL), not numba's OpenMP
+own (:class:`silenv.core.threads.ThreadPool`, around a kernel that releases the GIL), not numba's OpenMP
 layer: they sleep while idle instead of spinning, draw chunks of a batch as they come free, and work
 the same in forked processes and from several Python threads at once.
 
@@ -27,13 +27,13 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from silenv.exceptions import OptionError, SceneError, UsageError
-from silenv.kinematics import GeomFrames
-from silenv.measures import PixelCounts, Target
+from silenv.core.exceptions import OptionError, SceneError, UsageError
+from silenv.core.threads import ThreadPool, check_threads, default_threads
+from silenv.model.kinematics import GeomFrames
+from silenv.model.scene import Scene
 from silenv.rendering import _raster
 from silenv.rendering.base import Renderer, register_backend
-from silenv.scene import Scene
-from silenv.threads import ThreadPool, check_threads, default_threads
+from silenv.rendering.counts import PixelCounts, Target
 
 __all__ = ["FastRenderer", "unsupported_reason", "needs_compilation"]
 

@@ -6,27 +6,40 @@ calibration (position, orientation and an off-centre frustum for the principal p
 pinhole with square pixels, so cameras with lens distortion or ``fx != fy`` are refused: use the
 ``raycast`` backend for them, or undistort the masks and calibrate with square pixels.
 
-Set ``MUJOCO_GL`` (``egl``, ``osmesa``) before ``mujoco`` is first imported; ``import silenv`` defaults it
-to ``egl`` on headless Linux.
+The OpenGL backend is chosen where the context is made: ``MUJOCO_GL`` (``egl``, ``osmesa``, ``glfw``) when
+set, else EGL on Linux without a display (MuJoCo's default, GLFW, needs one), else MuJoCo's default.
+Importing silenv sets nothing in the environment.
 """
 
 from __future__ import annotations
 
+import importlib
 import os
+import sys
 
 import mujoco
 import numpy as np
 
-from silenv.cameras import Camera
-from silenv.exceptions import CalibrationError, RendererError
-from silenv.kinematics import GeomFrames
+from silenv.core.exceptions import CalibrationError, RendererError
+from silenv.model.cameras import Camera
+from silenv.model.kinematics import GeomFrames
+from silenv.model.scene import Scene
 from silenv.rendering.base import Renderer, register_backend
-from silenv.scene import Scene
 
-__all__ = ["MujocoRenderer"]
+__all__ = ["MujocoRenderer", "gl_context_class"]
 
 _SQUARE_PIXEL_TOL = 1e-6
 _gl_process: int | None = None  # the process that made the first OpenGL context
+
+
+def gl_context_class() -> type:
+    """The class of OpenGL context to make: ``MUJOCO_GL``'s when set, EGL on headless Linux, else MuJoCo's."""
+    backend = os.environ.get("MUJOCO_GL", "").strip().lower()
+    if not backend and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+        backend = "egl"
+    if backend in ("egl", "osmesa"):
+        return importlib.import_module(f"mujoco.{backend}").GLContext  # type: ignore[no-any-return]
+    return mujoco.GLContext  # type: ignore[no-any-return]
 
 
 @register_backend("mujoco")
@@ -66,12 +79,12 @@ class MujocoRenderer(Renderer):
         m.vis.global_.offheight = max(m.vis.global_.offheight, self.height)
         m.vis.quality.offsamples = 0
         try:
-            gl = mujoco.GLContext(self.width, self.height)
+            gl = gl_context_class()(self.width, self.height)
             gl.make_current()
         except Exception as exc:  # the GL backends raise a variety of errors
             raise RendererError(
-                f"could not create an OpenGL context for the 'mujoco' backend ({exc}). On a headless machine set "
-                "MUJOCO_GL=egl (or osmesa) before importing mujoco, and install libegl1 libegl-mesa0 "
+                f"could not create an OpenGL context for the 'mujoco' backend ({exc}). On a headless machine use "
+                "EGL (the default there; MUJOCO_GL=egl) or MUJOCO_GL=osmesa, and install libegl1 libegl-mesa0 "
                 "libgl1-mesa-dri; or use backend='raycast', which needs no OpenGL."
             ) from exc
         self._gl, self._pid = gl, os.getpid()

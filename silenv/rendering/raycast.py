@@ -5,8 +5,8 @@ OpenCV camera model (``fx != fy``, any principal point, distortion). Static geom
 geom groups 3-5 are excluded from the rays, matching :attr:`Scene.silhouette_geoms`.
 
 MuJoCo releases the GIL while casting, so the (pose, camera) images of a call are shared out between
-``threads`` threads (default :func:`silenv.threads.default_threads`, at most 4) of silenv's render pool
-(:class:`silenv.threads.ThreadPool`), each thread with its own ``MjData``.
+``threads`` threads (default :func:`silenv.core.threads.default_threads`, at most 4) of silenv's render pool
+(:class:`silenv.core.threads.ThreadPool`), each thread with its own ``MjData``.
 """
 
 from __future__ import annotations
@@ -16,10 +16,10 @@ import threading
 import mujoco
 import numpy as np
 
-from silenv.kinematics import GeomFrames
+from silenv.core.threads import ThreadPool, check_threads, default_threads
+from silenv.model.kinematics import GeomFrames
+from silenv.model.scene import Scene
 from silenv.rendering.base import Renderer, register_backend
-from silenv.scene import Scene
-from silenv.threads import ThreadPool, check_threads, default_threads
 
 __all__ = ["RaycastRenderer"]
 

@@ -1,0 +1,80 @@
+"""``silenv train``: train an agent in the tracking env, save it, evaluate it, and say where it wrote."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from silenv.cli.args import json_object
+from silenv.core.exceptions import OptionError
+from silenv.learning.algorithms import ALGORITHMS
+from silenv.learning.training import train
+from silenv.model.scene import available_scenes
+
+__all__ = ["add_train_parser"]
+
+
+class _Help(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows the defaults, except where there is nothing to show (a required flag, an on/off switch)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default is False or action.required:
+            return action.help
+        return super()._get_help_string(action)
+
+
+_FLAG_SETTINGS = {"scene": "--scene", "image": "--image", "downsample": "--downsample", "seed": "--seed"}
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    """``silenv train``: train, save, evaluate, and print where it wrote and the evaluation."""
+    for key, flag in _FLAG_SETTINGS.items():
+        if key in args.env:
+            raise OptionError(f"--env: give {key!r} with {flag}, not in --env")
+    env_kwargs = {"scene": args.scene, "image": args.image, "downsample": args.downsample, **args.env}
+    result = train(args.out, args.algo, args.steps, env_kwargs, seed=args.seed, n_envs=args.envs,
+                   progress=not args.quiet, eval_episodes=args.eval_episodes, algo_kwargs=args.options,
+                   overwrite=args.overwrite)
+    s = result.settings
+    print(f"trained {s['algo']} for {s['timesteps']} steps ({s['episodes']} episodes) in "
+          f"{s['training_seconds']:.1f} s, {s['steps_per_second']:.0f} steps/s")
+    print("wrote " + ", ".join(str(p) for p in result.files.values()))
+    if result.evaluation is not None:
+        ev = result.evaluation
+        print(f"evaluation, {ev['episodes']} held-back episodes (seeds {ev['seeds'][0]}..{ev['seeds'][-1]}):")
+        keys = [k for k in ev["policy"] if k != "dof_error"]
+        print(f"  {'':<28} {'policy':>10} {'wait':>10}")
+        for k in keys:
+            print(f"  {k:<28} {ev['policy'][k]:>10.3f} {ev['wait'].get(k, float('nan')):>10.3f}")
+    return 0
+
+
+def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``train`` to ``subparsers`` (an ``ArgumentParser.add_subparsers()`` result); the handler is ``func``."""
+    p = subparsers.add_parser(
+        "train", help="train a stable-baselines3 agent in the tracking env, save it and evaluate it",
+        formatter_class=_Help,
+        description="Train an agent (silenv.learning.wrappers.make_training_env; the features extractor for small "
+                    "silhouettes, silenv.learning.features) and write model.zip, policy.json, the learning curve (CSV, PNG, "
+                    "TensorBoard when installed) and evaluation.json: the policy and a 'wait' baseline on "
+                    "held-back sequences. recurrentppo and tqc need sb3-contrib.")
+    p.add_argument("--algo", choices=list(ALGORITHMS), default="ppo", help="the algorithm")
+    p.add_argument("--scene", choices=available_scenes(), default="hand", help="the scene")
+    p.add_argument("--steps", type=int, default=20000,
+                   help="env steps to train (on-policy algorithms round up to whole rollouts)")
+    p.add_argument("--out", required=True, help="folder to write; refused if it holds a training, unless --overwrite")
+    p.add_argument("--envs", type=int, default=1, help="envs stepped in parallel (more than 1: one process each)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the agent and of env worker 0 (worker k: seed + k)")
+    p.add_argument("--image", choices=["full", "difference", "crop"], default="full",
+                   help="what the agent sees: both silhouettes, their difference, or crops around the object")
+    p.add_argument("--downsample", type=int, default=1, help="shrink the images by this factor")
+    p.add_argument("--env", type=json_object, default={},
+                   help="more env settings as JSON: run settings (cameras, resolution, sequence, frames, "
+                        "renders_per_frame, noise, ...), discrete, curriculum, max_steps, max_episode_steps")
+    p.add_argument("--options", type=json_object, default={},
+                   help="the algorithm's options as JSON, e.g. '{\"n_steps\": 256, \"learning_rate\": 0.0001}'")
+    p.add_argument("--eval-episodes", type=int, default=3, help="held-back episodes to evaluate on (0: none)")
+    p.add_argument("--overwrite", action="store_true", help="replace the training already in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train)
+    return p

@@ -1,0 +1,513 @@
+"""Comparative experiments: a grid of runs from one YAML file, run in parallel, resumable, one table.
+
+A sweep file (YAML or JSON) holds::
+
+    name: optimisers on real motion        # a title for the report
+    base: {resolution: 80x60, frames: 25}   # run settings (RunConfig fields) shared by every run
+    grid:                                   # every combination of these values is run
+      optimizer: [hierarchical-greedy, cma-es]          # a setting: its values
+      motion:                                           # any other key: each value is a group of settings
+        - {label: hand grab, scene: hand, sequence: "leap:$SILENV_DATA/hand/leap_grab.json"}
+        - {scene: body, sequence: walk}
+      renders_per_frame: [75, 150]
+    seeds: 3                                # seeds 0, 1, 2 (or a list of seeds)
+
+``$VAR`` and ``${VAR}`` in strings are expanded from the environment; ``SILENV_DATA`` defaults to the
+shared data folder beside the repository (:func:`silenv.core.data.data_root`). Relative file paths are taken
+from the sweep file's folder. Every run gets the same frames, start poses and seeds for each value of
+the other axes, so optimisers are compared on equal terms.
+
+The sweep folder holds ``results.jsonl`` (one finished run per line, appended and flushed to disk as each
+run ends: the record a sweep resumes from), ``results.csv`` (the table: one row per run of the current
+grid, every axis label, setting and headline metric), ``runs/<run_id>/`` (each run's ``metrics.csv``,
+``summary.json`` and ``report.html``) and ``sweep.json`` (the expanded grid). Run again into the same
+folder, a sweep runs only what is missing: a run killed mid-way is lost and run again, a finished one
+is never repeated. A run that fails (an optimiser refusing its budget, an error in a library) is recorded
+with ``status`` ``failed`` and its message, and the sweep goes on; ``retry_failed`` (``--retry-failed``)
+runs the failed ones again. One sweep at a time writes into a folder.
+
+Runs execute on a local process pool (``workers``; each worker makes its own renderers, and numba's
+threads are shared out between workers) or on Ray (``ray="auto"`` for a running cluster, an address,
+or ``"local"`` to start one here), giving the same table.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import csv
+import fcntl
+import hashlib
+import itertools
+import json
+import multiprocessing
+import os
+import re
+import socket
+import time
+import warnings
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from silenv.core.data import data_root
+from silenv.core.exceptions import InputError, OptionError, OutputError, SilenvError, SilenvWarning, WorkerError
+from silenv.core.limits import check_memory
+from silenv.core.threads import THREADS_ENV, available_cores, share_cores
+from silenv.input.real import real_input
+from silenv.input.sequences import recording
+from silenv.learning.policy_tracking import PREFIX as POLICY_PREFIX
+from silenv.learning.policy_tracking import is_policy, policy_folder
+from silenv.output.files import atomic_path, write_text_atomic
+from silenv.tracking.config import RunConfig
+
+__all__ = ["Sweep", "RunSpec", "load_sweep", "run_sweep", "read_results", "results_table", "run_one",
+           "TABLE_METRICS"]
+
+# the headline metrics of a run kept in the table, in this order (see silenv.output.glossary.SUMMARY_KEYS)
+TABLE_METRICS = (
+    "mean_moving_dof_error_deg", "mean_dof_error_deg", "median_dof_error_deg", "max_dof_error_deg",
+    "mean_translation_error_mm", "mean_joint_error_mm", "max_joint_error_mm", "frames_under_5deg",
+    "frames_under_10deg", "frames_under_20mm", "frames_under_50mm", "mean_iou", "min_iou", "lost_frames",
+    "tracking_loss_rate", "losses", "recovered_losses", "mean_frames_to_reacquire", "mean_pixel_error",
+    "mean_renders_used", "frames", "frames_per_second", "wall_seconds", "init_iou", "init_renders",
+    "recovery_attempts", "recovery_successes", "frozen_share",
+)
+_SWEEP_KEYS = {"name", "base", "grid", "seeds"}
+MAX_RUNS = 10_000  # a larger grid is almost surely a mistake (a sweep of 10,000 runs takes hours here)
+_WORKER_BYTES = 400 * 2**20  # a worker process's memory: Python, numba, torch-free silenv, one run
+_VAR = re.compile(r"\$(\w+|\{\w+\})")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a sweep: its id (a hash of its settings), the label of each axis, and its settings."""
+
+    run_id: str
+    labels: dict[str, str]
+    config: RunConfig
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """An expanded sweep: its name, axis names (``seed`` last) and runs in grid order."""
+
+    name: str
+    axes: list[str]
+    runs: list[RunSpec]
+
+
+def _expand(value: Any, folder: Path, where: str) -> Any:
+    """Environment variables expanded in every string of ``value``; unknown ones are an error."""
+    if isinstance(value, str):
+        def sub(match: re.Match[str]) -> str:
+            var = match.group(1).strip("{}")
+            if var in os.environ:
+                return os.environ[var]
+            if var == "SILENV_DATA" and (root := data_root()) is not None:
+                return str(root)
+            raise OptionError(f"{where}: ${var} is not set in the environment; set it or write the path out")
+        return _VAR.sub(sub, value)
+    if isinstance(value, Mapping):
+        return {k: _expand(v, folder, f"{where}.{k}") for k, v in value.items()}
+    if isinstance(value, list):
+        return [_expand(v, folder, where) for v in value]
+    return value
+
+
+def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
+    """Relative paths taken from the sweep file's folder: a recording's, real input's (not a camera index)
+    and a policy's always, a scene's and cameras' file when it exists there (else they are names)."""
+    out = dict(settings)
+    for name in ("scene", "cameras"):
+        value = out.get(name)
+        if isinstance(value, str) and not Path(value).is_absolute() and (folder / value).is_file():
+            out[name] = str((folder / value).resolve())
+    optimizer = out.get("optimizer")
+    if isinstance(optimizer, str) and is_policy(optimizer) and policy_folder(optimizer) \
+            and not Path(policy_folder(optimizer)).is_absolute():
+        out["optimizer"] = f"{POLICY_PREFIX}{(folder / policy_folder(optimizer)).resolve()}"
+    sequence = out.get("sequence")
+    source = (recording(sequence) or real_input(sequence)) if isinstance(sequence, str) else None
+    if source is not None and source[1] and not Path(source[1]).is_absolute() and not source[1].isdigit():
+        out["sequence"] = f"{source[0]}:{(folder / source[1]).resolve()}"
+    return out
+
+
+def short_label(text: str) -> str:
+    """A setting as a label: a recording (``bvh:FILE``) by its file's name, a policy (``sb3:FOLDER``) by its
+    folder's; anything else as it is."""
+    if is_policy(text):
+        return f"{POLICY_PREFIX}{Path(policy_folder(text)).name}"
+    source = recording(text) or real_input(text)
+    return f"{source[0]}:{Path(source[1]).stem}" if source is not None else text
+
+
+def _label(value: Any) -> str:
+    if isinstance(value, Mapping):
+        if "label" in value:
+            return str(value["label"])
+        return ", ".join(f"{k}={_label(v)}" for k, v in value.items())
+    if isinstance(value, str):
+        return short_label(value)
+    if isinstance(value, list):
+        return ",".join(_label(v) for v in value)
+    return "null" if value is None else str(value)
+
+
+def run_id(config: RunConfig) -> str:
+    """A run's identity: a hash of every setting, so a resumed sweep recognises the runs it has done."""
+    return hashlib.sha1(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and expand a sweep file. Checked here, before any run starts: every run's settings, its
+    optimiser and options, and that the recordings and policies it reads exist; what only running can tell
+    (an optimiser refusing a budget) makes that run ``failed``."""
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        """YAML that refuses a key given twice in one mapping (YAML itself keeps the last silently)."""
+
+        def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+            keys = [self.construct_object(k, deep=deep) for k, _ in node.value]
+            twice = sorted({str(k) for k in keys if keys.count(k) > 1})
+            if twice:
+                raise yaml.constructor.ConstructorError(None, None, f"key(s) {twice} given twice", node.start_mark)
+            return super().construct_mapping(node, deep=deep)
+
+    path = Path(path)
+    try:
+        data = yaml.load(path.read_text(), Loader=Loader)  # noqa: S506  a SafeLoader
+    except OSError as exc:
+        raise InputError(f"cannot read the sweep file {path}: {exc.strerror or exc}") from None
+    except yaml.YAMLError as exc:
+        raise InputError(f"{path} is not valid YAML: {exc}") from None
+    return sweep_from_dict(data, path.parent, str(path))
+
+
+def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -> Sweep:
+    """A sweep from data (as read from its file); ``folder`` anchors relative paths."""
+    if not isinstance(data, Mapping):
+        raise InputError(f"{where} must hold a mapping with 'grid' (and optionally 'name', 'base', 'seeds')")
+    unknown = sorted(set(data) - _SWEEP_KEYS)
+    if unknown:
+        raise InputError(f"{where}: unknown key(s) {unknown}; a sweep has {sorted(_SWEEP_KEYS)}")
+    data = _expand(dict(data), folder, where)
+    base = data.get("base") or {}
+    grid = data.get("grid") or {}
+    if not isinstance(base, Mapping):
+        raise InputError(f"{where}: 'base' must be a mapping of run settings")
+    if not isinstance(grid, Mapping) or not all(isinstance(v, list) and v for v in grid.values()):
+        raise InputError(f"{where}: 'grid' must map each axis to a non-empty list of values")
+    seeds = data.get("seeds", 1)
+    if isinstance(seeds, bool) or not (isinstance(seeds, int) and seeds >= 1 or isinstance(seeds, list) and seeds):
+        raise InputError(f"{where}: 'seeds' must be a count of at least 1 or a list of seeds, got {seeds!r}")
+    seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
+    if "seed" in grid or "seed" in base:
+        raise InputError(f"{where}: give seeds with 'seeds', not as a setting")
+    fields = set(RunConfig.fields())
+    for axis, values in grid.items():
+        if axis not in fields and not all(isinstance(v, Mapping) for v in values):
+            raise InputError(f"{where}: axis {axis!r} is not a run setting, so each of its values must be a group of "
+                             f"settings such as {{scene: hand, sequence: flexion}}; the settings are: "
+                             f"{', '.join(sorted(fields))}")
+    count = len(seed_list) * int(np.prod([len(v) for v in grid.values()]))
+    if count > MAX_RUNS:
+        raise InputError(f"{where}: the grid makes {count:,} runs, more than {MAX_RUNS:,}; sweep fewer values at once")
+    axes = [*grid, "seed"]
+    runs: list[RunSpec] = []
+    seen: set[str] = set()
+    for combo in itertools.product(*grid.values(), seed_list):
+        settings: dict[str, Any] = dict(base)
+        labels: dict[str, str] = {}
+        for axis, value in zip(axes, combo, strict=True):
+            labels[axis] = _label(value)
+            if axis in fields or axis == "seed":
+                settings[axis] = value
+            else:
+                settings.update({k: v for k, v in value.items() if k != "label"})
+        try:
+            config = RunConfig.from_dict(_anchor_paths(settings, folder))
+        except SilenvError as exc:
+            raise OptionError(f"{where}: the run {labels} is not valid: {exc}") from None
+        rid = run_id(config)
+        if rid in seen:
+            raise InputError(f"{where}: two values of the grid give the same run {labels}; remove the repetition")
+        seen.add(rid)
+        runs.append(RunSpec(rid, labels, config))
+    _check_runs(runs, where)
+    return Sweep(str(data.get("name") or where), axes, runs)
+
+
+def _check_runs(runs: list[RunSpec], where: str) -> None:
+    """What can be checked of the runs without running them: optimisers and their options, and that the
+    files they read exist."""
+    import silenv.optimizers as optimizers
+    checked: set[str] = set()
+    for spec in runs:
+        config = spec.config
+        if is_policy(config.optimizer):
+            key = config.optimizer
+            if key not in checked and not (Path(policy_folder(key)) / "policy.json").is_file():
+                raise InputError(f"{where}: the run {spec.labels}: {policy_folder(key)} holds no trained policy "
+                                 "(policy.json)")
+        else:
+            key = json.dumps([config.optimizer, config.preset, config.optimizer_options], sort_keys=True)
+            if key not in checked:
+                try:
+                    optimizers.make(config.optimizer, config.preset, **config.optimizer_options).close()
+                except SilenvError as exc:
+                    raise OptionError(f"{where}: the run {spec.labels}: {exc}") from None
+        checked.add(key)
+        source = recording(config.sequence)
+        if source is not None and not Path(source[1]).is_file():
+            raise InputError(f"{where}: the run {spec.labels}: the recording {source[1] or '(none)'} is not a file")
+        real = real_input(config.sequence)
+        if real is not None and not real[1].isdigit() and not (Path(real[1]).is_dir() if real[0] == "masks"
+                                                               else Path(real[1]).is_file()):
+            what = "folder" if real[0] == "masks" else "file"
+            raise InputError(f"{where}: the run {spec.labels}: the {real[0]} {what} {real[1] or '(none)'} does not "
+                             "exist")
+
+
+# --- one run ------------------------------------------------------------------------------------------
+def run_one(spec: dict[str, Any], folder: str) -> dict[str, Any]:
+    """Run one sweep run (``spec``: run_id, labels, config as data) and write its files under ``folder``.
+
+    Returns its row for ``results.jsonl``. Made for worker processes: it builds its own renderers.
+    """
+    from silenv.output.report import write_report
+    from silenv.tracking.build import build
+
+    row: dict[str, Any] = {"run_id": spec["run_id"], "labels": spec["labels"], "config": spec["config"]}
+    t0 = time.perf_counter()
+    try:
+        run = build(RunConfig.from_dict(spec["config"]))
+        result = run.track()
+    except Exception as exc:  # noqa: BLE001  one run's failure (a user's setting, a library's bug) is its row
+        message = str(exc) if isinstance(exc, SilenvError) else f"{type(exc).__name__}: {exc}"
+        row.update(status="failed", message=message, seconds=time.perf_counter() - t0)
+        return row
+    if result.interrupted:  # Ctrl-C or SIGTERM: the run is not finished and is not recorded
+        raise KeyboardInterrupt
+    write_report(result, run.model, Path(folder) / "runs" / spec["run_id"], video=False, plot=False)
+    summary = result.summary()
+    row.update(status="done", message="", seconds=time.perf_counter() - t0,
+               metrics={k: summary.get(k) for k in TABLE_METRICS if k in summary},
+               moving_dofs=summary.get("moving_dofs", []))
+    return row
+
+
+def _worker_init(threads: int) -> None:
+    """A pool worker: its share of the cores for renderers (``SILENV_THREADS``), PyTorch (a policy's network)
+    and OpenCV, read before any of them starts its threads; a warning (values clipped to bounds) shown once
+    per worker, not once per run."""
+    os.environ[THREADS_ENV] = str(threads)
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):  # torch, numpy's BLAS
+        os.environ[name] = str(threads)
+    import cv2
+
+    cv2.setNumThreads(threads)
+    warnings.simplefilter("once", SilenvWarning)
+
+
+# --- the record --------------------------------------------------------------------------------------
+def read_results(folder: str | Path) -> list[dict[str, Any]]:
+    """The finished runs recorded in ``folder/results.jsonl``. A last line cut short by a kill (no newline)
+    is dropped, and cut from the file so that the next append starts a line of its own."""
+    path = Path(folder) / "results.jsonl"
+    if not path.exists():
+        return []
+    raw = path.read_bytes()
+    *complete, cut = raw.split(b"\n")
+    rows = []
+    for number, line in enumerate(complete, 1):
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            raise InputError(f"{path}, line {number}, is damaged (not only a last line cut short); delete that line "
+                             "(its run will run again) and start the sweep again") from None
+    if cut:
+        with path.open("r+b") as fh:
+            fh.truncate(len(raw) - len(cut))
+    return rows
+
+
+def _append(path: Path, row: dict[str, Any]) -> None:
+    with path.open("a") as fh:
+        fh.write(json.dumps(row) + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def results_table(sweep: Sweep, rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One flat row per run of ``sweep`` that is recorded, in grid order: status, axis labels, metrics, settings."""
+    by_id = {r["run_id"]: r for r in rows}
+    table = []
+    for spec in sweep.runs:
+        row = by_id.get(spec.run_id)
+        if row is None:
+            continue
+        flat: dict[str, Any] = {"run_id": spec.run_id, "status": row["status"], "message": row.get("message", "")}
+        flat.update({f"axis.{a}": spec.labels[a] for a in sweep.axes})
+        flat.update({k: row.get("metrics", {}).get(k, "") for k in TABLE_METRICS})
+        flat["seconds"] = row.get("seconds", "")
+        flat["moving_dofs"] = ";".join(row.get("moving_dofs", []))
+        for key, value in spec.config.to_dict().items():
+            flat[f"config.{key}"] = json.dumps(value) if isinstance(value, (dict, list)) or value is None else value
+        table.append(flat)
+    return table
+
+
+def _write_table(sweep: Sweep, rows: list[dict[str, Any]], folder: Path) -> Path:
+    table = results_table(sweep, rows)
+    path = folder / "results.csv"
+    with atomic_path(path) as temp, temp.open("w", newline="") as fh:
+        if table:
+            writer = csv.DictWriter(fh, fieldnames=list(table[0]))
+            writer.writeheader()
+            writer.writerows(table)
+    return path
+
+
+# --- executors ----------------------------------------------------------------------------------------
+def _local(tasks: list[dict[str, Any]], folder: str, workers: int) -> Iterator[dict[str, Any]]:
+    if workers == 1:
+        for task in tasks:
+            yield run_one(task, folder)
+        return
+    threads = share_cores(workers)
+    ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no EGL or OpenMP state inherited
+    pool = cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=(threads,))
+    futures = [pool.submit(run_one, task, folder) for task in tasks]
+    try:
+        for future in cf.as_completed(futures):
+            try:
+                yield future.result()
+            except BrokenProcessPool:
+                raise WorkerError("a worker process died (killed, or out of memory: try fewer --workers); the "
+                                  "finished runs are kept, run the sweep again to go on") from None
+    finally:  # stopped (Ctrl-C, SIGTERM, an error): no queued run starts, the running ones are dropped
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _on_ray(tasks: list[dict[str, Any]], folder: str, address: str) -> Iterator[dict[str, Any]]:
+    try:
+        import ray
+    except ImportError:
+        raise OptionError("--ray needs Ray: pip install 'silenv[distributed]'") from None
+    if not ray.is_initialized():
+        if address not in ("local", "auto"):
+            _check_reachable(address)
+        try:
+            ray.init(address=None if address == "local" else address, include_dashboard=False, log_to_driver=False,
+                     runtime_env={"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})
+        except ConnectionError as exc:
+            raise OptionError(f"--ray {address}: no Ray cluster to connect to ({exc}); start one (ray start --head) "
+                              "or use --ray local") from None
+    remote = ray.remote(num_cpus=1)(run_one)
+    pending = [remote.remote(task, folder) for task in tasks]
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        yield ray.get(done[0])
+
+
+def _check_reachable(address: str) -> None:
+    """Refuse a Ray address nothing listens at, rather than let Ray retry it for ever."""
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise OptionError(f"--ray {address!r}: give auto, local or HOST:PORT of a Ray cluster's head")
+    try:
+        socket.create_connection((host, int(port)), timeout=5).close()
+    except OSError as exc:
+        raise OptionError(f"--ray {address}: nothing answers there ({exc.strerror or exc}); is the cluster's head "
+                          "running (ray start --head)?") from None
+
+
+def check_workers(workers: int | None) -> int:
+    """The pool size: ``workers``, or one per core; refused when not a whole number, or beyond memory."""
+    if workers is None:
+        return available_cores()
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise OptionError(f"--workers (workers) must be a whole number of at least 1, got {workers!r}")
+    check_memory(f"{workers} worker processes", workers * _WORKER_BYTES, "use fewer --workers")
+    return workers
+
+
+@contextmanager
+def _sweep_folder(folder: Path) -> Iterator[None]:
+    """The sweep's folder, created, and held by this sweep alone while it runs."""
+    if folder.exists() and not folder.is_dir():
+        raise OutputError(f"--out {folder} is a file; give a folder for the sweep")
+    if (folder / "summary.json").exists() and not (folder / "sweep.json").exists():
+        raise OutputError(f"--out {folder} holds a tracking run (summary.json); give another folder for the sweep")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        lock = (folder / ".sweep.lock").open("w")
+    except OSError as exc:
+        raise OutputError(f"--out {folder}: cannot write there ({exc.strerror or exc})") from None
+    try:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise OutputError(f"another sweep is running into {folder}; wait for it, or give another --out") from None
+        yield
+    finally:
+        lock.close()
+
+
+def run_sweep(sweep: Sweep, folder: str | Path, workers: int | None = None, ray: str | None = None,
+              progress: bool = True, after_each: Callable[[dict[str, Any]], None] | None = None,
+              retry_failed: bool = False) -> Path:
+    """Run the runs of ``sweep`` not yet recorded in ``folder``; returns the path of ``results.csv``.
+
+    ``workers`` (default: the machine's cores) sizes the local process pool; ``ray`` runs on Ray instead
+    (see the module docstring). ``retry_failed`` runs again the runs recorded as failed. ``after_each``
+    is called with each finished row, after it is recorded. Ctrl-C or SIGTERM stops the sweep (the
+    ``KeyboardInterrupt`` propagates) with every finished run recorded and the table written.
+    """
+    folder = Path(folder)
+    workers = check_workers(workers)
+    with _sweep_folder(folder):
+        return _run_sweep(sweep, folder, workers, ray, progress, after_each, retry_failed)
+
+
+def _run_sweep(sweep: Sweep, folder: Path, workers: int, ray: str | None, progress: bool,
+               after_each: Callable[[dict[str, Any]], None] | None, retry_failed: bool) -> Path:
+    write_text_atomic(folder / "sweep.json", json.dumps(
+        {"name": sweep.name, "axes": sweep.axes,
+         "runs": [{"run_id": s.run_id, "labels": s.labels, "config": s.config.to_dict()} for s in sweep.runs]},
+        indent=1))
+    rows = read_results(folder)
+    done = {r["run_id"] for r in rows if r.get("status") == "done" or not retry_failed}
+    tasks = [{"run_id": s.run_id, "labels": s.labels, "config": s.config.to_dict()}
+             for s in sweep.runs if s.run_id not in done]
+    workers = min(workers, max(1, len(tasks)))
+    if not ray:  # runs that set their renderer's threads must fit beside each other
+        for spec in sweep.runs:
+            if spec.config.threads is not None:
+                share_cores(workers, spec.config.threads, "workers (--workers)")
+    record = folder / "results.jsonl"
+    bar = tqdm(total=len(sweep.runs), initial=len(sweep.runs) - len(tasks), desc=f"sweep {sweep.name}",
+               unit="run", disable=not progress)
+    finished = _on_ray(tasks, str(folder), ray) if ray else _local(tasks, str(folder), workers)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("once", SilenvWarning)  # the same clipping in every run of a recording: once
+            for row in finished:
+                _append(record, row)
+                rows.append(row)
+                bar.update(1)
+                bar.set_postfix_str(f"last: {row['status']}")
+                if after_each is not None:
+                    after_each(row)
+    finally:
+        bar.close()
+        _write_table(sweep, rows, folder)
+    return folder / "results.csv"

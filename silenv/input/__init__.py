@@ -1,0 +1,1 @@
+"""Target sources: synthetic sequences and their noise, recorded motion (BVH, Leap Motion), mask folders, video."""

@@ -1,0 +1,86 @@
+"""Drive ``env.step`` with any optimiser: a policy whose actions are the increments to its candidates.
+
+:class:`OptimizerPolicy` is the Gymnasium door onto the shared frame loop (:class:`~silenv.tracking.loop.FrameSearch`).
+Each pose the search asks for becomes the action ``pose - current pose``; the error the env reports for
+it is told back once a batch is complete. When the env shows a new frame (``info["frame"]`` changes) the
+batch in flight is told as far as it got (``info["step_error"]`` is the error of the pose the last step
+reached, in the frame it was drawn in) and the search begins the new frame from the pose the env carried
+in, exactly as the Tracker does; closed frames reach the search's hooks through the session, as they
+close. When the search has nothing left to try the policy answers with the all-zero action, which makes
+the env wait for the next frame. So the same search through ``env.step`` and through the Tracker visits
+the same poses. By default the search is the one the env's run description names (its optimiser,
+preset, options, seed and motion prior).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from silenv.core.exceptions import OptionError
+from silenv.optimizers import Optimizer
+from silenv.tracking.loop import FrameHook, FrameSearch
+
+__all__ = ["OptimizerPolicy"]
+
+
+class OptimizerPolicy:
+    """``policy(obs, info) -> action`` for a :class:`~silenv.learning.env.SilhouetteTrackingEnv` (or its wrappers)."""
+
+    def __init__(self, env: gym.Env, optimizer: str | Optimizer | None = None, seed: int | None = None,
+                 preset: str | None = None, hooks: Sequence[FrameHook] | None = None, **options: Any):
+        base = env.unwrapped
+        if not hasattr(base, "session") or not hasattr(base, "config"):
+            raise OptionError(f"OptimizerPolicy drives silenv's tracking env (SilhouetteTrackingEnv), not "
+                              f"{type(base).__name__}")
+        self.session = base.session
+        config = base.config
+        if optimizer is None:  # the env's run description says which search, as for the Tracker door
+            optimizer, preset = config.optimizer, preset if preset is not None else config.preset
+            options = {**config.optimizer_options, **options}
+        if hooks is None:
+            hooks = config.hooks(self.session.renderer)
+        self.search = FrameSearch.for_session(self.session, optimizer, config.seed if seed is None else seed, hooks,
+                                              preset, **options)
+        self.session.add_listener(self.search.end_frame)  # every closed frame, the last one too
+        self._frame: int | None = None
+        self._batch: np.ndarray | None = None
+        self._errors: list[float] = []
+
+    @property
+    def optimizer(self) -> Optimizer:
+        return self.search.optimizer
+
+    def __call__(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
+        pose = info["pose"]
+        if self._frame is None or info["frame"] != self._frame or info["steps_in_frame"] == 0:
+            if info["frame"] == 0 and info["steps_in_frame"] == 0:  # a new episode: the same seed, as the Tracker
+                self.search.reset()
+            elif self._batch is not None:
+                # the step that ended the frame evaluated one more asked pose (its error, in the frame it was
+                # drawn in, is step_error): tell the batch as far as it got, as the Tracker door does
+                if info.get("step_error") is not None and len(self._errors) < len(self._batch):
+                    self._errors.append(info["step_error"])
+                self.search.tell(self._batch[: len(self._errors)], np.asarray(self._errors))
+            self._frame = info["frame"]
+            self.session.grant(self.search.begin_frame(info["frame"], pose, info["error"],
+                                                       self.session.objective.target))
+            self._batch, self._errors = None, []
+        elif self._batch is not None:
+            self._errors.append(info["error"])  # the error of the pose our last action reached
+        while True:
+            if self._batch is not None and len(self._errors) == len(self._batch):
+                self.search.tell(self._batch, np.asarray(self._errors))
+                self._batch, self._errors = None, []
+            if self._batch is None:
+                self._batch = self.search.ask()
+                if self._batch is None:
+                    return np.zeros_like(pose, dtype=np.float32)
+            candidate = self._batch[len(self._errors)]
+            if np.array_equal(candidate, pose):
+                self._errors.append(info["error"])  # already where it wants to be: no step needed
+                continue
+            return candidate - pose

@@ -1,0 +1,115 @@
+"""A trained policy as an optimiser: ``--optimizer sb3:PATH`` in ``silenv track``, sweeps and ``build``.
+
+A search optimiser sees only errors (ask/tell); a policy sees the silhouettes and acts through the
+env's door. :class:`PolicyTracker` therefore tracks a sequence by playing one episode of the policy's
+own training env stack (:func:`silenv.learning.wrappers.make_training_env` with its saved arguments) over the
+run's sequence and model renderer, under the run's render budget, and returns the same
+:class:`~silenv.tracking.tracker.TrackingResult` the Tracker does: the frame records come from the one budget
+clock both doors share, so the figures compare on equal terms.
+
+What is the run's and what is the policy's: the run gives the world (scene, cameras, resolution,
+sequence, noise), the model's renderer, the budget, the error measure and the seed; the policy keeps
+how it acts and what it sees (step size, image variant, downsampling, discrete moves). Its training
+curriculum, motion redraws and episode limit are left out. A run whose observations or actions differ
+in shape from the policy's (other cameras or resolution) is refused with both shapes named.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from silenv.core.exceptions import OptionError
+from silenv.input.sequences import TargetSequence
+from silenv.learning.evaluation import describe_spaces, load_policy
+from silenv.learning.wrappers import make_training_env
+from silenv.model.scene import load_scene
+from silenv.rendering import Renderer
+from silenv.tracking.session import FrameRecord
+from silenv.tracking.tracker import BaseTracker
+
+__all__ = ["PolicyTracker", "PREFIX", "is_policy", "policy_folder"]
+
+PREFIX = "sb3:"
+# training-env arguments that belong to the run (world, model, budget) or to training only
+_NOT_THE_POLICYS = ("cameras", "resolution", "frames", "fps", "speed", "noise", "world_shape", "backend",
+                    "backend_options", "model_shape", "sequence", "seed", "start_s", "renders_per_frame", "realtime_hz",
+                    "error", "init_noise", "curriculum", "promote_at", "window", "max_episode_steps", "new_motion")
+
+
+def is_policy(optimizer: str) -> bool:
+    """Whether an optimiser setting names a trained policy (``sb3:PATH``)."""
+    return isinstance(optimizer, str) and optimizer.startswith(PREFIX)
+
+
+def policy_folder(optimizer: str) -> str:
+    """The folder an ``sb3:FOLDER`` optimiser setting names (empty when it names none)."""
+    return optimizer[len(PREFIX):]
+
+
+class PolicyTracker(BaseTracker):
+    """Tracks sequences with the policy saved in a folder by ``silenv train`` (see the module docstring)."""
+
+    what = "a trained policy"
+
+    def __init__(self, renderer: Renderer, optimizer: str, renders_per_frame: int = 150, error: str = "xor",
+                 realtime_hz: float | None = None, seed: int = 0):
+        super().__init__(renderer, renders_per_frame, error, realtime_hz, seed)
+        path = policy_folder(optimizer) if is_policy(optimizer) else optimizer
+        if not path:
+            raise OptionError("optimizer 'sb3:' names no policy; give sb3:FOLDER (a folder silenv train wrote)")
+        self.path = Path(path)
+        self.model, self.policy_settings = load_policy(self.path)
+        scene = self.policy_settings["env_kwargs"].get("scene", "hand")
+        if scene != renderer.scene.name:
+            raise OptionError(f"the policy in {self.path} was trained on the {scene!r} scene; this run tracks "
+                              f"{renderer.scene.name!r}")
+        trained = self.policy_settings.get("run_settings") or {}
+        if trained:
+            cameras = load_scene(trained["scene"], cameras=trained["cameras"]).cameras.names
+            seen = (list(cameras), trained["resolution"])
+            given = (list(renderer.rig.names), f"{renderer.width}x{renderer.height}")
+            if seen != given:
+                raise OptionError(f"the policy in {self.path} was trained on cameras {seen[0]} at {seen[1]}; this run "
+                                  f"has {given[0]} at {given[1]}: track with the cameras and resolution it was "
+                                  "trained on")
+
+    @property
+    def name(self) -> str:
+        return f"{PREFIX}{self.path}"
+
+    def __repr__(self) -> str:
+        return f"PolicyTracker({self.name!r}, {self.policy_settings['algo']})"
+
+    def _env(self, sequence: TargetSequence) -> Any:
+
+        kwargs = {k: v for k, v in self.policy_settings["env_kwargs"].items() if k not in _NOT_THE_POLICYS}
+        env = make_training_env(**kwargs, sequence=sequence, renderer=self.renderer,
+                                renders_per_frame=self.renders_per_frame, error=self.error,
+                                realtime_hz=self.realtime_hz, seed=self.seed)
+        if env.observation_space != self.model.observation_space or env.action_space != self.model.action_space:
+            raise OptionError(f"the policy in {self.path} was trained with {describe_spaces(self.model)}; this run gives "
+                              f"{describe_spaces(env)}: track with the cameras and resolution it was trained on")
+        return env
+
+    def _track(self, sequence: TargetSequence, start: np.ndarray, closed: Callable[[FrameRecord], None]) -> None:
+        """Play one episode of the policy (deterministic actions) over ``sequence`` from ``start``."""
+        env = self._env(sequence)
+        env.unwrapped.session.add_listener(closed)
+        recurrent = self.policy_settings["algo"] == "recurrentppo"
+        try:
+            # the run's noise, as the Tracker sees it: the same targets for every optimiser at one seed
+            noise_seed = getattr(sequence, "seed", self.seed)
+            obs, _ = env.reset(seed=self.seed, options={"initial_pose": start, "noise_seed": noise_seed})
+            state: Any = None
+            first, done = True, False
+            while not done:
+                action, state = self.model.predict(obs, state=state, deterministic=True,
+                                                   episode_start=np.array([first]) if recurrent else None)
+                obs, _, terminated, truncated, _ = env.step(action)
+                first, done = False, terminated or truncated
+        finally:
+            env.close()

@@ -1,0 +1,280 @@
+"""``report.html``: one page that shows a run to a person, in any browser, with no network.
+
+Everything but the video is inside the file: the styles, the plots and the worst frame as embedded
+PNG (``data:`` URIs). The video and the data files are linked by their names in the run folder, so the
+page is read where the run was written (or the folder copied whole). No scripts: the browser's own
+video controls play the video.
+"""
+
+from __future__ import annotations
+
+import base64
+import datetime
+import json
+from html import escape
+from pathlib import Path
+from string import Template
+from typing import TYPE_CHECKING, Any
+
+import cv2
+import numpy as np
+
+from silenv.output import glossary
+
+if TYPE_CHECKING:  # the report module imports this one
+    from silenv.output.report import RunFigures
+    from silenv.tracking.tracker import TrackingResult
+
+__all__ = ["report_page", "png_uri"]
+
+# headline figures, in the order shown: summary key, label, format
+_HEADLINE = (
+    ("mean_dof_error_deg", "mean DOF error", "{:.2f} deg"),
+    ("median_dof_error_deg", "median DOF error", "{:.2f} deg"),
+    ("max_dof_error_deg", "largest DOF error", "{:.1f} deg"),
+    ("mean_translation_error_mm", "mean translation error", "{:.1f} mm"),
+    ("mean_joint_error_mm", "mean 3D joint error", "{:.1f} mm"),
+    ("max_joint_error_mm", "largest 3D joint error", "{:.1f} mm"),
+    ("mean_iou", "mean IoU", "{:.3f}"),
+    ("min_iou", "lowest IoU", "{:.3f}"),
+    ("lost_frames", "lost frames", "{}"),
+    ("mean_pixel_error", "mean pixels differing", "{:.1f}"),
+    ("mean_renders_used", "renders used per frame", "{:.1f}"),
+    ("frames_per_second", "frames per second", "{:.1f}"),
+    ("skipped_frames", "skipped frames", "{}"),
+    ("frames_with_empty_target", "frames with an empty camera", "{}"),
+)
+
+_STYLE = """
+body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 0; color: #1d2330;
+       background: #f4f5f7; line-height: 1.45; }
+main { max-width: 1060px; margin: 0 auto; padding: 1.2em 1.5em 3em; }
+h1 { font-size: 1.5em; margin: 0.2em 0; } h2 { font-size: 1.15em; margin: 1.6em 0 0.5em; }
+.sub { color: #535b6b; margin: 0 0 1em; }
+.banner { padding: 0.6em 0.9em; border-radius: 6px; margin: 0.8em 0; }
+.ok { background: #e3f3e6; } .warn { background: #fdecc8; }
+.cards { display: grid; grid-template-columns: repeat(auto-fill, minmax(150px, 1fr)); gap: 0.6em; }
+.card { background: #fff; border-radius: 6px; padding: 0.55em 0.8em; box-shadow: 0 1px 2px #0002; }
+.card .v { font-size: 1.25em; font-weight: 600; } .card .k { font-size: 0.8em; color: #535b6b; }
+figure { background: #fff; margin: 0 0 1em; padding: 0.7em; border-radius: 6px; box-shadow: 0 1px 2px #0002; }
+figure img, figure video { max-width: 100%; height: auto; display: block; margin: 0 auto; }
+figcaption { font-size: 0.85em; color: #535b6b; margin-top: 0.4em; }
+table { border-collapse: collapse; background: #fff; font-size: 0.85em; width: 100%; }
+td, th { border-bottom: 1px solid #e2e4e8; padding: 0.3em 0.6em; text-align: left; vertical-align: top; }
+th { background: #eceef2; } code { font-size: 0.95em; }
+.swatch { display: inline-block; width: 0.9em; height: 0.9em; border: 1px solid #888; vertical-align: -0.1em; }
+details { margin: 0.5em 0; } summary { cursor: pointer; font-weight: 600; }
+footer { color: #535b6b; font-size: 0.8em; margin-top: 2em; }
+"""
+
+_PAGE = Template("""<!DOCTYPE html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>$title</title>
+<style>$style</style>
+</head>
+<body>
+<main>
+<h1>$title</h1>
+<p class="sub">$subtitle</p>
+$status
+<h2>Summary</h2>
+<div class="cards">$cards</div>
+<h2>Error over time</h2>
+$errors
+<h2>True and tracked DOFs</h2>
+$angles
+<h2>Video</h2>
+$video
+<h2>The worst frame</h2>
+$worst
+<h2>Error per DOF</h2>
+$per_dof
+<h2>Settings</h2>
+$settings
+<h2>Files</h2>
+$files
+<h2>Glossary</h2>
+$glossary
+<footer>Written by silenv $version on $date. Repeat this run: <code>silenv track --config summary.json --out
+OTHER_FOLDER</code> (in this folder).</footer>
+</main>
+</body>
+</html>
+""")
+
+
+def png_uri(data: bytes) -> str:
+    """PNG bytes as a data: URI, for pages that must open offline."""
+    return "data:image/png;base64," + base64.b64encode(data).decode("ascii")
+
+
+def _picture_uri(rgb: np.ndarray) -> str:
+    ok, data = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise RuntimeError("OpenCV could not encode a PNG")
+    return png_uri(data.tobytes())
+
+
+def _figure(src: str, alt: str, caption: str) -> str:
+    return f'<figure><img src="{src}" alt="{escape(alt)}"><figcaption>{caption}</figcaption></figure>'
+
+
+def _missing(what: str, why: str) -> str:
+    return f'<p class="banner warn">No {escape(what)}: {escape(why)}</p>'
+
+
+def _value(value: Any) -> str:
+    if isinstance(value, (dict, list)):
+        return f"<code>{escape(json.dumps(value))}</code>"
+    return escape("null" if value is None else str(value))
+
+
+def _cards(summary: dict[str, Any]) -> str:
+    cards = []
+    for key, label, fmt in _HEADLINE:
+        if key not in summary:
+            continue
+        value = summary[key]
+        shown = fmt.format(value) if isinstance(value, (int, float)) and value == value else "n/a"
+        if key == "lost_frames":
+            shown += f" of {summary['frames']}"
+        elif key == "mean_renders_used":
+            shown += f" of {summary.get('renders_per_frame')}"
+        entry = glossary.describe("summary.json", key)
+        tip = escape(entry.meaning) if entry else ""
+        cards.append(f'<div class="card" title="{tip}"><div class="v">{escape(shown)}</div>'
+                     f'<div class="k">{escape(label)} <code>{escape(key)}</code></div></div>')
+    return "".join(cards)
+
+
+def _subtitle(summary: dict[str, Any]) -> str:
+    cams = summary.get("cameras") or []
+    res = summary.get("resolution") or ["?", "?"]
+    preset = summary.get("preset")
+    optimizer = f"{summary.get('optimizer')}" + (f" ({preset} preset)" if preset else " (custom options)")
+    clock = (f"frames advance at {summary['realtime_hz']:g} Hz on the wall clock" if summary.get("realtime_hz")
+             else f"{summary.get('renders_per_frame')} renders per frame")
+    return escape(f"{summary.get('scene')} / {summary.get('sequence')} · {len(cams)} camera(s) "
+                  f"({', '.join(cams)}) at {res[0]}x{res[1]} · {optimizer} · {clock} · backend "
+                  f"{summary.get('backend')} · error {summary.get('error')}")
+
+
+def _status(summary: dict[str, Any]) -> str:
+    if summary.get("interrupted"):
+        return (f'<p class="banner warn">Interrupted: {summary["frames"]} of {summary["frames_in_sequence"]} '
+                "frames were tracked before the run was stopped; the figures below cover those.</p>")
+    return f'<p class="banner ok">Complete: {summary["frames"]} frames tracked.</p>'
+
+
+def _angles(result: TrackingResult, written: dict[str, Path], figures: RunFigures) -> str:
+    names = result.scene.pose_space.names
+    space = result.scene.pose_space
+    if "angles" in written:
+        truth = "grey: true value, red: tracked" if result.truths is not None else "tracked value (no ground truth)"
+        block = _figure(png_uri(written["angles"].read_bytes()), "true and tracked DOF values",
+                        f"{len(figures.moving)} DOFs that move ({truth}); see <code>angles.png</code>.")
+    elif not figures.moving:
+        block = _missing("DOF plot", "no DOF moves in this run")
+    else:
+        block = _missing("DOF plot", "plots were turned off")
+    if figures.still and result.records:
+        first = result.poses[0]
+        values = [f"<code>{escape(names[i])}</code> "
+                  f"({np.degrees(first[i]) if space.is_rotation[i] else 1000 * first[i]:.1f} "
+                  f"{'deg' if space.is_rotation[i] else 'mm'})" for i in figures.still]
+        block += (f"<p>Still (not drawn; true and tracked values stay within 0.5 deg or 1 mm): "
+                  f"{', '.join(values)}.</p>")
+    return block
+
+
+def _video(written: dict[str, Path]) -> str:
+    if "video" not in written:
+        return _missing("video", "it was turned off (--no-video); run again without it to get one")
+    from silenv.output.visualize import LEGEND
+
+    legend = " ".join(f'<span class="swatch" style="background: rgb{colour}"></span> {escape(label)}'
+                      for label, colour in LEGEND)
+    name = escape(written["video"].name)
+    return (f'<figure><video id="video" controls muted loop playsinline preload="auto" src="{name}">'
+            f'Your browser cannot play this video: <a href="{name}">download it</a>.</video>'
+            f"<figcaption>Per camera: the input silhouette, the model's, and their overlay ({legend}); "
+            f"frame number, pixels that differ and IoU on top. H.264, <a href=\"{name}\">{name}</a>."
+            "</figcaption></figure>")
+
+
+def _per_dof(result: TrackingResult) -> str:
+    truths = result.truths
+    if truths is None or not result.records:
+        return "<p>No ground truth: this input's true pose is unknown.</p>"
+    space = result.scene.pose_space
+    err = np.abs(space.difference(result.poses, truths))
+    scale = np.where(space.is_rotation, 180.0 / np.pi, 1000.0)
+    err = err * scale
+    order = np.argsort(-err.mean(axis=0), kind="stable")
+    rows = "".join(f"<tr><td><code>{escape(space.names[i])}</code></td><td>{err[:, i].mean():.2f}</td>"
+                   f"<td>{err[:, i].max():.2f}</td><td>{'deg' if space.is_rotation[i] else 'mm'}</td></tr>"
+                   for i in order)
+    return ("<details open><summary>Mean and largest absolute error of each DOF, largest first</summary>"
+            f"<table><tr><th>DOF</th><th>mean</th><th>largest</th><th>unit</th></tr>{rows}</table></details>")
+
+
+def _settings(summary: dict[str, Any]) -> str:
+    config = summary.get("config") or {}
+    rows = "".join(f"<tr><td><code>{escape(k)}</code></td><td>{_value(v)}</td><td>"
+                   f"{escape(e.meaning) if (e := glossary.describe('summary.json', 'config.' + k)) else ''}</td></tr>"
+                   for k, v in config.items())
+    ran = ("backend", "preset", "optimizer_options", "cameras", "resolution", "hooks", "seed")
+    ran_rows = "".join(f"<tr><td><code>{k}</code></td><td>{_value(summary.get(k))}</td></tr>"
+                       for k in ran if k in summary)
+    given = (f"<table><tr><th>setting</th><th>value</th><th>meaning</th></tr>{rows}</table>" if config
+             else "<p>This run was not made from a RunConfig.</p>")
+    return (f"<p>As given (<code>summary.json</code> <code>config</code>):</p>{given}"
+            f"<p>As it ran:</p><table><tr><th>key</th><th>value</th></tr>{ran_rows}</table>")
+
+
+def _files(written: dict[str, Path]) -> str:
+    what = {"metrics": "one row per frame", "summary": "the summary figures and settings",
+            "video": "the side-by-side video (H.264)", "errors": "the error plot", "angles": "the DOF plot"}
+    items = [f'<li><a href="{escape(p.name)}">{escape(p.name)}</a>: {what[k]}</li>'
+             for k, p in sorted(written.items()) if k in what]
+    if "summary" not in written:
+        items.append('<li><a href="summary.json">summary.json</a>: the summary figures and settings</li>')
+    return "<ul>" + "".join(items) + "</ul>"
+
+
+def _glossary() -> str:
+    def table(entries: tuple[glossary.Entry, ...], what: str) -> str:
+        rows = "".join(f"<tr><td><code>{escape(e.name)}</code></td><td>{escape(e.unit)}</td>"
+                       f"<td>{escape(e.meaning)}</td><td>{escape(e.when)}</td></tr>" for e in entries)
+        return f"<table><tr><th>{what}</th><th>unit</th><th>meaning</th><th>present</th></tr>{rows}</table>"
+
+    return (f"<details><summary>metrics.csv columns</summary>{table(glossary.METRICS_COLUMNS, 'column')}</details>"
+            f"<details><summary>summary.json keys</summary>{table(glossary.SUMMARY_KEYS, 'key')}</details>")
+
+
+def report_page(result: TrackingResult, summary: dict[str, Any], written: dict[str, Path],
+                figures: RunFigures) -> str:
+    """The page's HTML for a run whose files ``written`` (by kind) are already in the run folder."""
+    title = f"silenv run: {summary.get('scene')} / {summary.get('sequence')}, {summary.get('optimizer')}"
+    if "errors" in written:
+        errors = _figure(png_uri(written["errors"].read_bytes()), "error and IoU over time",
+                         "Pixels that differ between input and model (XOR, summed over cameras), the IoU (a frame "
+                         "below the dashed line counts as lost) and, with ground truth, the mean 3D joint error.")
+    else:
+        errors = _missing("error plot", "plots were turned off" if result.records else "no frame was tracked")
+    if figures.worst_picture is not None:
+        worst = _figure(_picture_uri(figures.worst_picture), "the frame with the lowest IoU",
+                        f"Frame {figures.worst_frame}, the one with the lowest IoU: input, model and overlay per "
+                        "camera.")
+    else:
+        worst = _missing("frame", "no frame was tracked")
+    return _PAGE.substitute(
+        title=escape(title), style=_STYLE, subtitle=_subtitle(summary), status=_status(summary),
+        cards=_cards(summary), errors=errors, angles=_angles(result, written, figures), video=_video(written),
+        worst=worst, per_dof=_per_dof(result), settings=_settings(summary), files=_files(written),
+        glossary=_glossary(), version=escape(str(summary.get("silenv_version"))),
+        date=datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+    )

@@ -1,0 +1,245 @@
+"""The run description: every setting of a tracking run, checked when it is made, as plain data.
+
+A :class:`RunConfig` holds every setting of a tracking run (scene, cameras, resolution, renderer backend
+and its options, sequence, noise, the world's and the model's shapes, optimiser with preset and options,
+budget, clock, start, seed). It is plain data: ``to_dict``/``from_dict`` round-trip through JSON, and a
+run folder's ``summary.json`` stores it under ``"config"``, so ``silenv track --config runs/x/summary.json``
+repeats the run. Unknown or ill-typed settings raise :class:`~silenv.core.exceptions.OptionError` naming
+them. :mod:`silenv.tracking.build` makes the run. What each setting means is written once, in
+:data:`silenv.output.glossary.CONFIG_FIELDS`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from silenv.core.exceptions import InputError, OptionError
+from silenv.core.limits import FPS_RANGE, MAX_INIT_RENDERS, MAX_RENDERS_PER_FRAME, REALTIME_HZ_RANGE, SPEED_RANGE
+from silenv.core.threads import check_threads
+from silenv.input.real import real_input
+from silenv.input.sequences import DEFAULT_FPS, recording
+from silenv.rendering import Renderer, available_backends, parse_resolution
+from silenv.tracking.frame_differences import FrameDifferences
+from silenv.tracking.loop import ConstantVelocity, FrameHook
+from silenv.tracking.measures import available_errors
+from silenv.tracking.recovery import LossRecovery
+
+__all__ = ["RunConfig", "INIT_MODES", "as_config"]
+
+# how a run finds its start pose: the true first pose (synthetic input; else the default), the scene's
+# default pose, or silenv.tracking.initialise from the first frame (pose and shape, or the pose only)
+INIT_MODES = ("truth", "default", "auto", "auto-pose")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Every setting of a tracking run; the defaults are the main job's (``make demo``).
+
+    What each setting means is written once, in :data:`silenv.output.glossary.CONFIG_FIELDS` (``silenv track
+    --help`` and the README's tables show it). A field's ``choices`` metadata lists the values it takes.
+    """
+
+    scene: str = "hand"
+    cameras: int | str | list[str] = 2
+    resolution: str = "80x60"
+    backend: str = field(default="auto", metadata={"choices": lambda: ["auto", *available_backends()]})
+    backend_options: dict[str, Any] = field(default_factory=dict)
+    threads: int | None = None
+    sequence: str = "flexion"
+    frames: int | None = 60
+    fps: float | None = None
+    speed: float = 1.0
+    start_s: float = 0.0
+    noise: str | dict[str, float] | None = None
+    world_shape: dict[str, float] = field(default_factory=dict)
+    model_shape: dict[str, float] = field(default_factory=dict)
+    optimizer: str = "hierarchical-greedy"
+    preset: str | None = None
+    optimizer_options: dict[str, Any] = field(default_factory=dict)
+    renders_per_frame: int = 150
+    motion_prior: float | None = None
+    recovery: bool = False
+    frame_differences: bool = False
+    realtime_hz: float | None = None
+    error: str = field(default="xor", metadata={"choices": available_errors})
+    init: str = field(default="truth", metadata={"choices": lambda: INIT_MODES})
+    init_renders: int = 6000
+    init_noise: float = 0.0
+    segmentation: dict[str, Any] = field(default_factory=dict)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        def fail(name: str, wanted: str) -> None:
+            raise OptionError(f"run setting {name!r} must be {wanted}, got {getattr(self, name)!r}")
+
+        for name in ("scene", "backend", "sequence", "optimizer", "error"):
+            if not isinstance(getattr(self, name), str) or not getattr(self, name):
+                fail(name, "a non-empty string")
+        for name in ("backend_options", "world_shape", "model_shape", "optimizer_options", "segmentation"):
+            if not isinstance(getattr(self, name), Mapping) or not all(isinstance(k, str) for k in getattr(self, name)):
+                fail(name, "a mapping (a JSON object) with names as keys")
+            object.__setattr__(self, name, dict(getattr(self, name)))
+        for name in ("world_shape", "model_shape"):
+            for key, value in getattr(self, name).items():
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < float("inf"):
+                    raise OptionError(f"run setting {name!r}: shape parameter {key!r} must be a positive scale, got "
+                                      f"{value!r}")
+        for name in ("scene", "cameras"):  # a file given by a relative path: stored absolute, to repeat from anywhere
+            value = getattr(self, name)
+            if isinstance(value, str) and ("/" in value or value.endswith((".json", ".xml", ".yaml", ".yml"))) \
+                    and Path(value).is_file():
+                object.__setattr__(self, name, str(Path(value).resolve()))
+        kind, named, path = self.optimizer.partition(":")
+        if named and path.strip() and Path(path).exists():  # a plugin's folder (sb3:FOLDER), stored absolute too
+            object.__setattr__(self, "optimizer", f"{kind}:{Path(path).resolve()}")
+        source = recording(self.sequence) or real_input(self.sequence)
+        if source is not None and source[1] and Path(source[1]).exists():  # stored absolute, like files above
+            object.__setattr__(self, "sequence", f"{source[0]}:{Path(source[1]).resolve()}")
+        if self.segmentation and not (source is not None and source[0] == "video"):
+            fail("segmentation", "empty unless the sequence is a video (video:FILE)")
+        cameras = self.cameras
+        if isinstance(cameras, (list, tuple)):
+            if not cameras or not all(isinstance(c, str) for c in cameras):
+                fail("cameras", "1, 2 or 3, a camera name, a list of names, 'mjcf' or a calibration file")
+            object.__setattr__(self, "cameras", list(cameras))
+        elif isinstance(cameras, bool) or not isinstance(cameras, (int, str)):
+            fail("cameras", "1, 2 or 3, a camera name, a list of names, 'mjcf' or a calibration file")
+        width, height = parse_resolution(self.resolution)
+        object.__setattr__(self, "resolution", f"{width}x{height}")
+        check_threads(self.threads, "run setting 'threads'")
+        if self.threads is not None and "threads" in self.backend_options:
+            fail("threads", "left unset when backend_options gives threads as well (give one of the two)")
+        for name in ("renders_per_frame", "seed", "init_renders"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                fail(name, "a whole number")
+        for name in ("recovery", "frame_differences"):
+            if not isinstance(getattr(self, name), bool):
+                fail(name, "true or false")
+        if self.init not in INIT_MODES:
+            fail("init", f"one of {', '.join(INIT_MODES)}")
+        if self.init in ("auto", "auto-pose") and self.init_noise:
+            fail("init_noise", f"0 with init {self.init!r}, which finds the start pose itself (init_noise offsets "
+                               "init truth or default)")
+        if not 1 <= self.init_renders <= MAX_INIT_RENDERS:
+            fail("init_renders", f"a whole number from 1 to {MAX_INIT_RENDERS:,}")
+        if not 1 <= self.renders_per_frame <= MAX_RENDERS_PER_FRAME:
+            fail("renders_per_frame", f"a whole number from 1 to {MAX_RENDERS_PER_FRAME:,} (renders per frame)")
+        if self.seed < 0:
+            fail("seed", "a whole number of at least 0")
+        if isinstance(self.cameras, str) and not self.cameras.strip():
+            fail("cameras", "1, 2 or 3, a camera name, a list of names, 'mjcf' or a calibration file, not empty")
+        if self.frames is not None and (isinstance(self.frames, bool) or not isinstance(self.frames, int)
+                                        or self.frames < 1):
+            fail("frames", "a whole number of at least 1, or null for the motion's own length")
+        at_least_zero = ("init_noise", "start_s")
+        for name, optional in (("fps", True), ("speed", False), ("realtime_hz", True), ("init_noise", False),
+                               ("start_s", False)):
+            value = getattr(self, name)
+            if value is None and optional:
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value == value \
+                    or value in (float("inf"), float("-inf")):
+                fail(name, "a finite number" + (" or null" if optional else ""))
+            if (value <= 0 and name not in at_least_zero) or value < 0:
+                fail(name, "at least 0" if name in at_least_zero else "above 0")
+        low, high = REALTIME_HZ_RANGE
+        if self.realtime_hz is not None and not low <= self.realtime_hz <= high:
+            fail("realtime_hz", f"a number of frames per second from {low:g} to {high:g}, or null")
+        for name, (low, high) in (("fps", FPS_RANGE), ("speed", SPEED_RANGE)):
+            value = getattr(self, name)
+            if value is not None and not low <= value <= high:
+                fail(name, f"a number from {low:g} to {high:g}" + (" or null" if name == "fps" else ""))
+        prior = self.motion_prior
+        if prior is not None and (isinstance(prior, bool) or not isinstance(prior, (int, float))
+                                  or not 0.0 <= prior <= 1.0):
+            fail("motion_prior", "null or a damping from 0 to 1")
+        if self.preset is not None and not isinstance(self.preset, str):
+            fail("preset", "a preset name or null")
+        if self.noise is not None and not isinstance(self.noise, (str, Mapping)):
+            fail("noise", "a level name (none, low, medium, high), a JSON object of settings, or null")
+
+    # --- as data -----------------------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """The settings as JSON-ready data."""
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    @classmethod
+    def fields(cls) -> list[str]:
+        return [f.name for f in dataclasses.fields(cls)]
+
+    def __hash__(self) -> int:  # by value, as equality is (the dict fields make the default hash fail)
+        return hash(json.dumps(self.to_dict(), sort_keys=True))
+
+    @classmethod
+    def from_dict(cls, settings: Mapping[str, Any]) -> RunConfig:
+        """A config from data (unknown keys raise OptionError listing the known ones)."""
+        if not isinstance(settings, Mapping):
+            raise OptionError(f"run settings must be a mapping (a JSON object), got {type(settings).__name__}")
+        unknown = sorted((str(k) for k in set(settings) - set(cls.fields())), key=str)
+        if unknown:
+            raise OptionError(f"unknown run setting(s) {unknown}; the settings are: {', '.join(cls.fields())}")
+        return cls(**settings)
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> RunConfig:
+        """Read a config from JSON: a run folder's ``summary.json`` (its ``"config"``) or a bare config."""
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text())
+        except OSError as exc:
+            raise InputError(f"cannot read the run configuration {path}: {exc.strerror or exc}") from None
+        except json.JSONDecodeError as exc:
+            raise InputError(f"{path} is not valid JSON: {exc}") from None
+        if isinstance(data, Mapping) and isinstance(data.get("config"), Mapping):
+            data = data["config"]
+        elif isinstance(data, Mapping) and "mean_iou" in data:
+            raise InputError(f"{path} is a run summary without the run's settings (\"config\"): it was written before "
+                             "silenv stored them, so the run cannot be repeated from it")
+        if not isinstance(data, Mapping):
+            raise InputError(f"{path} holds no run configuration (a JSON object, or a summary.json with 'config')")
+        return cls.from_dict(data)
+
+    @property
+    def motion_fps(self) -> float:
+        """The rate a synthetic motion (or a mask folder) is sampled at: ``fps``, or 25 Hz when it is null."""
+        return DEFAULT_FPS if self.fps is None else float(self.fps)
+
+    def hooks(self, model: Renderer) -> list[FrameHook]:
+        """The between-frame hooks these settings ask for (motion prior, loss recovery, frame differences),
+        for the model being fitted by ``model``."""
+        hooks: list[FrameHook] = [] if self.motion_prior is None else [ConstantVelocity(self.motion_prior)]
+        if self.recovery:
+            hooks.append(LossRecovery(model.scene, model.rig, extra_renders=self.renders_per_frame))
+        if self.frame_differences:
+            hooks.append(FrameDifferences(model.scene, model.rig))
+        return hooks
+
+    @property
+    def uses_hooks(self) -> bool:
+        """Whether the settings ask for any between-frame hook."""
+        return self.motion_prior is not None or self.recovery or self.frame_differences
+
+    def replace(self, **changes: Any) -> RunConfig:
+        """A copy with some settings changed (unknown ones raise OptionError)."""
+        unknown = sorted(set(changes) - set(self.fields()))
+        if unknown:
+            raise OptionError(f"unknown run setting(s) {unknown}; the settings are: {', '.join(self.fields())}")
+        return dataclasses.replace(self, **changes)
+
+
+def as_config(config: RunConfig | Mapping[str, Any] | None) -> RunConfig:
+    """``config`` as a RunConfig: the defaults for None, a mapping read with :meth:`RunConfig.from_dict`."""
+    if config is None:
+        return RunConfig()
+    if isinstance(config, RunConfig):
+        return config
+    if isinstance(config, Mapping):
+        return RunConfig.from_dict(config)
+    raise OptionError(f"a run configuration must be a RunConfig or a mapping of its settings, got "
+                      f"{type(config).__name__}")
