@@ -11,8 +11,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from silenv.output.browser import VIDEO_PLAYS, file_url, headless_chromium
 from silenv.cli import main as silenv_main
+from silenv.output.browser import VIDEO_PLAYS, file_url, headless_chromium
 from silenv.output.files import atomic_path
 
 _SEEK = """

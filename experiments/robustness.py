@@ -28,13 +28,13 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from silenv.tracking.initialise import initialise
-from silenv.tracking.metrics import joint_errors_mm
+from silenv.experiments.sweep_report import markdown_table
+from silenv.input.sequences import SyntheticSequence
+from silenv.model.scene import scripted_motions
 from silenv.tracking.build import build, build_model, build_world
 from silenv.tracking.config import RunConfig
-from silenv.model.scene import scripted_motions
-from silenv.input.sequences import SyntheticSequence
-from silenv.experiments.sweep_report import markdown_table
+from silenv.tracking.initialise import initialise
+from silenv.tracking.metrics import joint_errors_mm
 from silenv.tracking.tracker import Tracker
 
 SCALE_OFF = (0.85, 0.87, 0.9, 1.1, 1.13, 1.15)

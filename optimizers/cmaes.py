@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import cma
 import numpy as np
-
 from silenv.optimizers.base import Optimizer, Problem, check_positive, check_whole, population_for
 from silenv.optimizers.registry import register
 

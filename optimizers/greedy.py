@@ -19,7 +19,6 @@ from collections.abc import Generator
 from typing import Any
 
 import numpy as np
-
 from silenv.optimizers.base import OptionError, Problem, Search, SequentialOptimizer, check_flags, check_positive
 from silenv.optimizers.registry import register
 

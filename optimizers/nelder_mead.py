@@ -13,7 +13,6 @@ import threading
 
 import numpy as np
 from scipy.optimize import minimize
-
 from silenv.optimizers.base import Optimizer, check_positive
 from silenv.optimizers.registry import register
 

@@ -36,7 +36,6 @@ from typing import Any, ClassVar, cast
 import nevergrad as ng
 import numpy as np
 from nevergrad.optimization import metamodel, optimizerlib
-
 from silenv.optimizers.base import Optimizer, OptionError, Problem, check_positive, check_whole
 
 __all__ = ["NevergradOptimizer", "PREFIX", "names", "optimizer_class"]

@@ -9,7 +9,6 @@ clipped back and its velocity along that DOF zeroed.
 from __future__ import annotations
 
 import numpy as np
-
 from silenv.optimizers.base import Optimizer, OptionError, Problem, check_positive, check_whole
 from silenv.optimizers.registry import register
 

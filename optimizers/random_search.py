@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-
 from silenv.optimizers.base import Optimizer, OptionError, check_positive, check_whole, population_for
 from silenv.optimizers.registry import register
 

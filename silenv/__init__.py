@@ -34,14 +34,16 @@ from silenv.core.version import __version__ as __version__
 _TRACKING_MAX_STEPS = 60_000
 _RL_MAX_STEPS = 15_000
 for _scene, _name in (("hand", "Hand"), ("body", "Body")):
-    for _id, _entry, _steps in ((f"silenv/{_name}Tracking-v0", "silenv.learning.env:SilhouetteTrackingEnv", _TRACKING_MAX_STEPS),
-                                (f"silenv/{_name}TrackingRL-v0", "silenv.learning.wrappers:make_training_env", _RL_MAX_STEPS)):
+    for _id, _entry, _steps in ((f"silenv/{_name}Tracking-v0", "silenv.learning.env:SilhouetteTrackingEnv",
+                                 _TRACKING_MAX_STEPS),
+                                (f"silenv/{_name}TrackingRL-v0", "silenv.learning.wrappers:make_training_env",
+                                 _RL_MAX_STEPS)):
         if _id not in _registry:
             _register(id=_id, entry_point=_entry, kwargs={"scene": _scene}, max_episode_steps=_steps)
 
 _LAZY = {
-    "silenv.core.exceptions": ["SilenvError", "SceneError", "CalibrationError", "PoseError", "OptionError", "InputError",
-                          "OutputError", "RendererError", "UsageError", "BudgetExhausted"],
+    "silenv.core.exceptions": ["SilenvError", "SceneError", "CalibrationError", "PoseError", "OptionError",
+                               "InputError", "OutputError", "RendererError", "UsageError", "BudgetExhausted"],
     "silenv.model.cameras": ["Camera", "CameraRig"],
     "silenv.tracking.objective": ["Objective"],
     "silenv.model.pose_space": ["PoseSpace"],

@@ -2,6 +2,7 @@ import json
 
 import pytest
 
+from silenv.cli import main
 from silenv.experiments.bench import (
     SEARCHES,
     BenchRecord,
@@ -11,7 +12,6 @@ from silenv.experiments.bench import (
     format_report,
     run_benchmark,
 )
-from silenv.cli import main
 
 TINY = dict(scenes=["hand"], resolutions=[(80, 60)], cameras=[3], batches=[1, 4], n_poses=4, min_seconds=0.01,
             agreement_poses=6, tracking_frames=3, env_seconds=0.05, search_frames=2, load=1)

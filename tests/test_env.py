@@ -12,9 +12,9 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import silenv
 from silenv.learning.env import SilhouetteTrackingEnv
+from silenv.learning.policies import OptimizerPolicy
 from silenv.tracking.frame_differences import FrameDifferences
 from silenv.tracking.loop import ConstantVelocity, FrameHook
-from silenv.learning.policies import OptimizerPolicy
 from silenv.tracking.recovery import LossRecovery
 
 SMALL = {"resolution": (80, 60), "frames": 6}

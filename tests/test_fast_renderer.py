@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 import silenv
-from silenv.model.cameras import Camera, CameraRig
 from silenv.core.exceptions import InputError
+from silenv.model.cameras import Camera, CameraRig
+from silenv.rendering import BackendFallbackWarning, resolve_backend
 from silenv.rendering.counts import count_pixels, iou, xor_count
 from silenv.tracking.measures import make_error
-from silenv.rendering import BackendFallbackWarning, resolve_backend
 
 DATA = os.path.join(os.path.dirname(__file__), "data")
 MIXED = os.path.join(DATA, "mixed_mesh.xml")
@@ -260,7 +260,7 @@ def test_backend_options_are_checked_after_the_fallback(tmp_path, hand3):
     xml.write_text("""<mujoco><asset><hfield name="h" nrow="3" ncol="3" size="0.1 0.1 0.02 0.01"/></asset>
 <worldbody><body name="b"><freejoint/><geom type="hfield" hfield="h"/></body></worldbody></mujoco>""")
     scene = silenv.load_scene(xml)
-    silenv.rendering.base._fallbacks_reported.clear()  # this test wants to see the warning
+    silenv.rendering.factory._fallbacks_reported.clear()  # this test wants to see the warning
     with pytest.warns(BackendFallbackWarning):
         with pytest.raises(ValueError, match=r"no option\(s\) \['parallel_units'\] \(backend 'auto' fell back"):
             silenv.make_renderer(scene, parallel_units=2)

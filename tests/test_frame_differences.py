@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from silenv.core.exceptions import OptionError
-from silenv.tracking.frame_differences import FrameDifferences
+from silenv.input.sequences import SyntheticSequence
 from silenv.tracking.build import build, build_model, build_world
 from silenv.tracking.config import RunConfig
-from silenv.input.sequences import SyntheticSequence
+from silenv.tracking.frame_differences import FrameDifferences
 from silenv.tracking.tracker import Tracker
 
 

@@ -7,10 +7,10 @@ import pytest
 
 from silenv.cli import main
 from silenv.core.exceptions import InputError, OptionError
-from silenv.tracking.initialise import initialise, rotation_grid
+from silenv.input.sequences import SyntheticSequence
 from silenv.tracking.build import build, build_model, build_world
 from silenv.tracking.config import RunConfig
-from silenv.input.sequences import SyntheticSequence
+from silenv.tracking.initialise import initialise, rotation_grid
 
 
 def _world_and_model(scene: str, world_scale: float):

@@ -2,10 +2,10 @@
 
 import numpy as np
 
-from silenv.tracking.loop import ConstantVelocity
+from silenv.input.sequences import SyntheticSequence
 from silenv.tracking.build import build_model, build_world
 from silenv.tracking.config import RunConfig
-from silenv.input.sequences import SyntheticSequence
+from silenv.tracking.loop import ConstantVelocity
 from silenv.tracking.tracker import Tracker
 
 

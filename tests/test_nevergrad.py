@@ -8,11 +8,11 @@ import pytest
 
 pytest.importorskip("nevergrad")
 
+from silenv.optimizers import OptionError, Problem  # noqa: E402
+from silenv.optimizers.nevergrad_adapter import NevergradOptimizer  # noqa: E402
 from test_optimizers import quadratic, run  # noqa: E402
 
 import optimizers  # noqa: E402
-from silenv.optimizers import OptionError, Problem  # noqa: E402
-from silenv.optimizers.nevergrad_adapter import NevergradOptimizer  # noqa: E402
 from silenv.core.exceptions import UsageError  # noqa: E402
 from silenv.tracking.build import build  # noqa: E402
 from silenv.tracking.config import RunConfig

@@ -2,9 +2,9 @@ import threading
 
 import numpy as np
 import pytest
-
 import silenv.optimizers as optimizers
 from silenv.optimizers import OptionError, Problem
+
 from silenv.core.exceptions import UsageError
 
 

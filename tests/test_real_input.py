@@ -2,7 +2,6 @@ import cv2
 import numpy as np
 import pytest
 
-from silenv.model.cameras import Camera, CameraRig
 from silenv.core.data import data_root
 from silenv.core.exceptions import CalibrationError, InputError, OptionError, OutputError
 from silenv.input.real import (
@@ -15,6 +14,7 @@ from silenv.input.real import (
     save_masks,
     segment_frames,
 )
+from silenv.model.cameras import Camera, CameraRig
 
 W, H = 80, 60
 

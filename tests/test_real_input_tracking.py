@@ -6,10 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
-from silenv.model.cameras import CameraRig
 from silenv.cli import main
 from silenv.core.data import data_root
 from silenv.core.exceptions import OptionError, SilenvWarning
+from silenv.model.cameras import CameraRig
 from silenv.tracking.build import build, build_world
 from silenv.tracking.config import RunConfig
 
@@ -142,8 +142,8 @@ def test_init_noise_with_init_auto_is_refused():
 def test_0_255_targets_are_not_mistaken_for_a_full_frame():
     import warnings
 
-    from silenv.tracking.build import start_pose
     from silenv.input.sequences import TargetSequence
+    from silenv.tracking.build import start_pose
 
     run = build(RunConfig(sequence="abduction", frames=2))
 

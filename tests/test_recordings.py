@@ -73,8 +73,8 @@ def test_a_recording_that_is_not_a_file_is_named(tmp_path):
 
 
 def test_bvh_picks_the_body_and_frames_all_plays_to_the_end(tmp_path):
-    from silenv.cli.flags import track_config
     from silenv.cli.commands import build_parser
+    from silenv.cli.flags import track_config
 
     path = _data(WAVE)
     config = track_config(build_parser().parse_args(["track", "--bvh", path, "--frames", "all", "--fps", "2"]))

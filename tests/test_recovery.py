@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from silenv.model.cameras import Camera, CameraRig
 from silenv.core.exceptions import OptionError
-from silenv.tracking.recovery import LossRecovery, silhouette_centre
+from silenv.input.sequences import SyntheticSequence
+from silenv.model.cameras import Camera, CameraRig
 from silenv.tracking.build import build, build_model, build_world
 from silenv.tracking.config import RunConfig
-from silenv.input.sequences import SyntheticSequence
+from silenv.tracking.recovery import LossRecovery, silhouette_centre
 from silenv.tracking.session import FrameRecord
 from silenv.tracking.tracker import Tracker
 

@@ -10,18 +10,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import silenv.optimizers as optimizers
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import silenv.optimizers as optimizers
 import silenv
-from silenv.model.cameras import Camera, CameraRig
 from silenv.cli import main
 from silenv.core.exceptions import InputError, OptionError, SilenvError
 from silenv.core.limits import CostWarning
-from silenv.tracking.measures import make_error
+from silenv.model.cameras import Camera, CameraRig
 from silenv.tracking.build import build
 from silenv.tracking.config import RunConfig
+from silenv.tracking.measures import make_error
 
 QUICK = ["--frames", "3", "--budget", "60", "--quiet", "--no-video"]
 

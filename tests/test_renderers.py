@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import silenv
-from silenv.rendering.counts import iou
 from silenv.model.pose_space import PoseError
+from silenv.rendering.counts import iou
 
 RES = (80, 60)
 

@@ -13,15 +13,15 @@ import numpy as np
 import pytest
 
 import silenv
-from silenv.output import glossary
-from silenv.cli.flags import TRACK_FLAGS
 from silenv.cli.commands import build_parser, main
+from silenv.cli.flags import TRACK_FLAGS
 from silenv.core.exceptions import OutputError
+from silenv.output import glossary
 from silenv.output.report import moving_dofs, video_scale, write_report
-from silenv.tracking.build import build
-from silenv.tracking.config import RunConfig
 from silenv.output.video import h264_writer, write_h264
 from silenv.output.visualize import BOTH, INPUT_ONLY, MODEL_ONLY, ComparisonView
+from silenv.tracking.build import build
+from silenv.tracking.config import RunConfig
 
 README = Path(__file__).parent.parent / "README.md"
 

@@ -7,8 +7,8 @@ import os
 
 import pytest
 
-from silenv.output.browser import VIDEO_PLAYS, file_url, find_chromium, headless_chromium
 from silenv.cli import main
+from silenv.output.browser import VIDEO_PLAYS, file_url, find_chromium, headless_chromium
 
 FRAMES, FPS = 10, 25.0
 

@@ -7,8 +7,8 @@ import pytest
 
 import silenv
 from silenv.cli import main
-from silenv.learning.env import SilhouetteTrackingEnv
 from silenv.core.exceptions import InputError, OptionError
+from silenv.learning.env import SilhouetteTrackingEnv
 from silenv.tracking.build import build
 from silenv.tracking.config import RunConfig
 

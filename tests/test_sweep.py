@@ -181,9 +181,9 @@ def test_an_interrupted_run_is_not_recorded_and_stops_the_sweep(tmp_path, monkey
 
 
 def test_a_run_that_raises_is_recorded_failed_and_can_be_retried(tmp_path, monkeypatch):
-    import silenv.tracking.build
+    import silenv.experiments.sweep
 
-    build = silenv.tracking.build.build
+    build = silenv.experiments.sweep.build
     broken = {"on": True}
 
     def flaky(config, *args, **kwargs):
@@ -191,7 +191,7 @@ def test_a_run_that_raises_is_recorded_failed_and_can_be_retried(tmp_path, monke
             raise RuntimeError("a library's bug")
         return build(config, *args, **kwargs)
 
-    monkeypatch.setattr(silenv.tracking.build, "build", flaky)
+    monkeypatch.setattr(silenv.experiments.sweep, "build", flaky)
     sweep = sweep_from_dict({**TINY, "seeds": 1})
     rows = _table(run_sweep(sweep, tmp_path, workers=1, progress=False))
     failed = [r for r in rows if r["status"] == "failed"]

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 import silenv
-from silenv.model.cameras import Camera, CameraRig
 from silenv.cli import main
+from silenv.model.cameras import Camera, CameraRig
 from silenv.model.scene import SceneError
 
 DATA = os.path.join(os.path.dirname(__file__), "data")

@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 import silenv
-import silenv.rendering.fast as fast
 import silenv.core.threads as threads
+import silenv.rendering.fast as fast
 from silenv.core.exceptions import OptionError
+from silenv.core.threads import ThreadPool, available_cores, check_threads, default_threads, share_cores
+from silenv.experiments.sweep import run_sweep, sweep_from_dict
 from silenv.tracking.build import build
 from silenv.tracking.config import RunConfig
-from silenv.experiments.sweep import run_sweep, sweep_from_dict
-from silenv.core.threads import ThreadPool, available_cores, check_threads, default_threads, share_cores
 
 
 @pytest.fixture

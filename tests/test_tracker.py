@@ -2,13 +2,13 @@ import os
 
 import numpy as np
 import pytest
-
 import silenv.optimizers as optimizers
-import silenv
 from silenv.optimizers import OptionError
+
+import silenv
 from silenv.cli import main
-from silenv.tracking.objective import Objective
 from silenv.input.sequences import make_sequence
+from silenv.tracking.objective import Objective
 
 RES = (80, 60)
 REFERENCE = os.path.join(os.path.dirname(__file__), "data", "greedy_paper_reference.npz")

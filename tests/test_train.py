@@ -18,11 +18,11 @@ import torch
 from gymnasium import spaces
 
 import silenv.learning.training
-from silenv.core.exceptions import InputError, OptionError, OutputError, SilenvError
-from silenv.learning.features import SilhouetteExtractor
-from silenv.core.threads import available_cores, share_cores
 from silenv.cli.train import add_train_parser
+from silenv.core.exceptions import InputError, OptionError, OutputError, SilenvError
+from silenv.core.threads import available_cores, share_cores
 from silenv.learning.evaluation import evaluate, load_policy
+from silenv.learning.features import SilhouetteExtractor
 from silenv.learning.training import train
 from silenv.learning.wrappers import make_training_env
 

@@ -15,7 +15,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm.auto import tqdm
 
+from silenv import load_scene, make_renderer
 from silenv.cli.args import (
     Help,
     magnification,
@@ -24,12 +26,21 @@ from silenv.cli.args import (
     whole_numbers,
 )
 from silenv.cli.flags import TRACK_FIELDS, add_run_flags, naming_flags, track_config
+from silenv.cli.train import add_train_parser
 from silenv.core.exceptions import InputError, OptionError, OutputError, SilenvError, UsageError
+from silenv.core.version import __version__
+from silenv.experiments.bench import format_markdown, format_report, run_benchmark
+from silenv.experiments.sweep import check_workers, load_sweep, read_results, results_table, run_sweep
+from silenv.experiments.sweep_report import plot_sweep
 from silenv.model.pose_space import PoseSpace
 from silenv.model.scene import available_scenes
 from silenv.output import glossary
 from silenv.output.files import check_output_file, prepare_run_folder, write_text_atomic
+from silenv.output.report import write_report
+from silenv.output.visualize import parts_image, save_png, silhouette_strip
 from silenv.rendering import available_backends
+from silenv.rendering.fast import needs_compilation
+from silenv.tracking.build import build
 
 __all__ = ["main"]
 
@@ -50,8 +61,6 @@ def _parse_pose(text: str, space: PoseSpace, seed: int) -> np.ndarray:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-    from silenv import load_scene, make_renderer
-    from silenv.output.visualize import parts_image, save_png, silhouette_strip
 
     check_output_file(args.out, "--out")
     scene = load_scene(args.scene, cameras=args.cameras)
@@ -73,9 +82,7 @@ def _advance(bar: Any, text: str) -> None:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from tqdm.auto import tqdm
 
-    from silenv.experiments.bench import format_markdown, format_report, run_benchmark
 
     # fail now, not after minutes of measuring
     out = check_output_file(args.json, "--json") if args.json is not None else None
@@ -109,8 +116,6 @@ def _cmd_outputs(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from silenv.experiments.sweep import check_workers, load_sweep, read_results, results_table, run_sweep
-    from silenv.experiments.sweep_report import plot_sweep
 
     check_workers(args.workers)
     sweep = load_sweep(args.config)  # every run checked before any starts
@@ -132,7 +137,6 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from silenv.experiments.sweep_report import plot_sweep
 
     if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
         raise OutputError(f"--out {args.out} is a file; give a folder for the plots and report")
@@ -147,8 +151,6 @@ class _Terminated(KeyboardInterrupt):
 
 
 def _cmd_track(args: argparse.Namespace) -> int:
-    from silenv.output.report import write_report
-    from silenv.tracking.build import build
 
     config = track_config(args)
     try:
@@ -184,7 +186,6 @@ def _cmd_track(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from silenv.core.version import __version__
 
     parser = argparse.ArgumentParser(prog="silenv", description=__doc__)
     parser.add_argument("--version", action="version", version=f"silenv {__version__}")
@@ -258,9 +259,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add_parser("compare", help="run a sweep of tracking runs from a YAML file: one table, plots and a report",
                    description="Run every combination of a sweep file's grid (optimisers, scenes, sequences, "
-                               "cameras, budgets, noise, seeds; see silenv.experiments.sweep) and write results.csv, one folder "
-                               "per run, plots and report.md/report.html. Run again into the same --out, it runs "
-                               "only what is missing.")
+                               "cameras, budgets, noise, seeds; see silenv.experiments.sweep) and write results.csv, "
+                               "one folder per run, plots and report.md/report.html. Run again into the same --out, "
+                               "it runs only what is missing.")
     p.add_argument("config", help="the sweep file (YAML or JSON)")
     p.add_argument("--out", help="the sweep's folder (default: runs/compare/<the file's name>)")
     p.add_argument("--workers", type=int, default=None,
@@ -277,7 +278,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="folder for the plots and report (default: the table's folder)")
     p.set_defaults(func=_cmd_plot)
 
-    from silenv.cli.train import add_train_parser
 
     add_train_parser(sub)
 
@@ -292,7 +292,6 @@ def _announce_compilation(args: argparse.Namespace) -> None:
         uses_fast = "fast" in args.backends
     else:  # track's --backend is absent unless given (its default comes from the config)
         uses_fast = getattr(args, "backend", "auto") in ("auto", "fast")
-    from silenv.rendering.fast import needs_compilation
 
     if uses_fast and needs_compilation():
         print("silenv: compiling the 'fast' renderer for this machine (about 30 s on 2 cores, once; later runs load "

@@ -54,10 +54,10 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "train", help="train a stable-baselines3 agent in the tracking env, save it and evaluate it",
         formatter_class=_Help,
-        description="Train an agent (silenv.learning.wrappers.make_training_env; the features extractor for small "
-                    "silhouettes, silenv.learning.features) and write model.zip, policy.json, the learning curve (CSV, PNG, "
-                    "TensorBoard when installed) and evaluation.json: the policy and a 'wait' baseline on "
-                    "held-back sequences. recurrentppo and tqc need sb3-contrib.")
+        description="Train an agent (silenv.learning.wrappers.make_training_env; the features extractor for "
+                    "small silhouettes, silenv.learning.features) and write model.zip, policy.json, the learning "
+                    "curve (CSV, PNG, TensorBoard when installed) and evaluation.json: the policy and a 'wait' "
+                    "baseline on held-back sequences. recurrentppo and tqc need sb3-contrib.")
     p.add_argument("--algo", choices=list(ALGORITHMS), default="ppo", help="the algorithm")
     p.add_argument("--scene", choices=available_scenes(), default="hand", help="the scene")
     p.add_argument("--steps", type=int, default=20000,

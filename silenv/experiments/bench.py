@@ -45,9 +45,14 @@ import numpy as np
 from silenv.core.exceptions import OptionError
 from silenv.core.limits import check_memory
 from silenv.core.threads import available_cores
+from silenv.input.sequences import make_sequence
+from silenv.learning.env import SilhouetteTrackingEnv
+from silenv.learning.policies import OptimizerPolicy
 from silenv.model.scene import load_scene
 from silenv.rendering import available_backends, make_renderer
-from silenv.rendering.counts import iou
+from silenv.rendering.counts import Target, iou
+from silenv.rendering.fast import kernel_compilations
+from silenv.tracking.tracker import Tracker
 
 __all__ = ["BenchRecord", "run_benchmark", "check_targets", "format_report", "format_markdown", "machine",
            "ENV_STEPS_BEFORE", "SEARCHES", "busy_processes"]
@@ -152,17 +157,14 @@ def machine() -> str:
 
 def _compile_record() -> BenchRecord:
     """Time the first ``fast`` render of this process (numba compiles, or loads its disk cache)."""
-    from silenv.rendering import _raster
-
     scene = load_scene("hand", cameras=2)
-    kernels = [_raster.render_units]
-    misses = sum(sum(k.stats.cache_misses.values()) for k in kernels)
+    misses = kernel_compilations()
     start = time.perf_counter()
     renderer = make_renderer(scene, "fast", (80, 60))
     renderer.render(scene.pose_space.default)
     renderer.render(scene.pose_space.sample(np.random.default_rng(0), 4))
     elapsed = time.perf_counter() - start
-    compiled = sum(sum(k.stats.cache_misses.values()) for k in kernels) > misses
+    compiled = kernel_compilations() > misses
     return BenchRecord("compile", "fast", first_call_s=elapsed, cache="miss: compiled" if compiled else "hit: loaded")
 
 
@@ -219,8 +221,6 @@ def _agreement_records(backends, scenes, resolutions, n_poses, seed, step):
 
 
 def _tracking_record(backend: str, frames: int) -> BenchRecord:
-    from silenv.input.sequences import make_sequence
-    from silenv.tracking.tracker import Tracker
 
     scene = load_scene("hand", cameras=2)
     renderer = make_renderer(scene, backend, (80, 60))
@@ -236,8 +236,6 @@ def _tracking_record(backend: str, frames: int) -> BenchRecord:
 
 
 def _env_record(backend: str, min_seconds: float) -> BenchRecord:
-    from silenv.learning.env import SilhouetteTrackingEnv
-    from silenv.learning.policies import OptimizerPolicy
 
     env = SilhouetteTrackingEnv(scene="hand", cameras=2, resolution=(80, 60), sequence="flexion", frames=60,
                                 backend=backend)
@@ -271,8 +269,6 @@ _COUNT_BATCH = 64  # PSO's swarm: the batch the tracker's rate is compared with
 def _search_records(frames: int, load: int, step: Callable[[BenchRecord], BenchRecord]) -> list[BenchRecord]:
     """Each of :data:`SEARCHES` tracking ``frames`` frames (the main job 60) with targets drawn beforehand;
     the fastest of two runs after a warm-up, as for renders."""
-    from silenv.input.sequences import make_sequence
-    from silenv.tracking.tracker import Tracker
 
     records = []
     for label, scene_name, n_cam, motion, optimizer, options, budget in SEARCHES:
@@ -296,7 +292,6 @@ def _search_records(frames: int, load: int, step: Callable[[BenchRecord], BenchR
 def _count_record(load: int, min_seconds: float, step: Callable[[BenchRecord], BenchRecord]) -> BenchRecord:
     """The bare renderer's pixel counts per second at PSO's batch (hand, 2 cameras, 80x60), as the tracker
     asks for them (``count`` against a target, no image)."""
-    from silenv.rendering.counts import Target
 
     scene = load_scene("hand", cameras=2)
     renderer = make_renderer(scene, "fast", (80, 60))

@@ -52,9 +52,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
+import yaml
 from tqdm.auto import tqdm
 
+import silenv.optimizers as optimizers
 from silenv.core.data import data_root
 from silenv.core.exceptions import InputError, OptionError, OutputError, SilenvError, SilenvWarning, WorkerError
 from silenv.core.limits import check_memory
@@ -64,6 +67,8 @@ from silenv.input.sequences import recording
 from silenv.learning.policy_tracking import PREFIX as POLICY_PREFIX
 from silenv.learning.policy_tracking import is_policy, policy_folder
 from silenv.output.files import atomic_path, write_text_atomic
+from silenv.output.report import write_report
+from silenv.tracking.build import build
 from silenv.tracking.config import RunConfig
 
 __all__ = ["Sweep", "RunSpec", "load_sweep", "run_sweep", "read_results", "results_table", "run_one",
@@ -169,7 +174,6 @@ def load_sweep(path: str | Path) -> Sweep:
     """Read and expand a sweep file. Checked here, before any run starts: every run's settings, its
     optimiser and options, and that the recordings and policies it reads exist; what only running can tell
     (an optimiser refusing a budget) makes that run ``failed``."""
-    import yaml
 
     class Loader(yaml.SafeLoader):
         """YAML that refuses a key given twice in one mapping (YAML itself keeps the last silently)."""
@@ -248,7 +252,6 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
 def _check_runs(runs: list[RunSpec], where: str) -> None:
     """What can be checked of the runs without running them: optimisers and their options, and that the
     files they read exist."""
-    import silenv.optimizers as optimizers
     checked: set[str] = set()
     for spec in runs:
         config = spec.config
@@ -282,8 +285,6 @@ def run_one(spec: dict[str, Any], folder: str) -> dict[str, Any]:
 
     Returns its row for ``results.jsonl``. Made for worker processes: it builds its own renderers.
     """
-    from silenv.output.report import write_report
-    from silenv.tracking.build import build
 
     row: dict[str, Any] = {"run_id": spec["run_id"], "labels": spec["labels"], "config": spec["config"]}
     t0 = time.perf_counter()
@@ -311,7 +312,6 @@ def _worker_init(threads: int) -> None:
     os.environ[THREADS_ENV] = str(threads)
     for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):  # torch, numpy's BLAS
         os.environ[name] = str(threads)
-    import cv2
 
     cv2.setNumThreads(threads)
     warnings.simplefilter("once", SilenvWarning)

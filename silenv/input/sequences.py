@@ -31,6 +31,8 @@ from scipy.interpolate import PchipInterpolator
 
 from silenv.core.exceptions import InputError, OptionError, PoseError, SceneError
 from silenv.core.limits import FPS_RANGE, SPEED_RANGE, check_memory
+from silenv.input.leap import leap_trajectory
+from silenv.input.mocap import bvh_trajectory
 from silenv.input.noise import SegmentationNoise, make_noise
 from silenv.model.scene import Scene
 from silenv.rendering import Renderer
@@ -255,10 +257,7 @@ def _recorded_sequence(kind: str, path: str, renderer: Renderer, frames: int | N
     """The sequence of a recording (``bvh:FILE``, ``leap:FILE``), converted to the scene's DOFs."""
     if not path.strip():
         raise OptionError(f"sequence '{kind}:' names no file; give {kind}:PATH")
-    if kind == "bvh":
-        from silenv.input.mocap import bvh_trajectory as convert
-    else:
-        from silenv.input.leap import leap_trajectory as convert
+    convert = bvh_trajectory if kind == "bvh" else leap_trajectory
     motion = convert(renderer.scene, path, fps=fps, start=start, frames=frames, speed=speed)
     n_cam, height, width = renderer.image_shape
     check_memory(f"{len(motion.poses):,} frames of {path} (target images)", len(motion.poses) * n_cam * height * width,

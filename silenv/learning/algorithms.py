@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import gymnasium as gym
 
 from silenv.core.exceptions import OptionError
+from silenv.core.version import __version__
 
 if TYPE_CHECKING:  # torch and SB3 load on first use
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -59,7 +60,6 @@ def versions(spec: Algorithm) -> dict[str, str]:
     import stable_baselines3
     import torch
 
-    from silenv.core.version import __version__
 
     out = {"silenv": __version__, "stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
            "gymnasium": gym.__version__}

@@ -18,6 +18,7 @@ from gymnasium import spaces
 import silenv.optimizers as optimizers
 from silenv.core.exceptions import InputError, OptionError, PoseError, UsageError
 from silenv.input.sequences import SyntheticSequence, TargetSequence, make_sequence
+from silenv.output.viewer import Viewer, check_viewer
 from silenv.output.visualize import ComparisonView
 from silenv.rendering import Renderer, make_renderer
 from silenv.tracking.build import build_model, build_world, input_rig, renderer_options, start_pose
@@ -105,7 +106,6 @@ class SilhouetteTrackingEnv(gym.Env):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise OptionError(f"render_mode must be None, 'human' or 'rgb_array', got {render_mode!r}")
         if render_mode == "human":
-            from silenv.output.viewer import check_viewer
 
             check_viewer()  # before the work of building: say now what is missing
         if isinstance(render_scale, bool) or not isinstance(render_scale, int) or not 1 <= render_scale <= 16:
@@ -258,7 +258,6 @@ class SilhouetteTrackingEnv(gym.Env):
         if self.render_mode == "rgb_array":
             return picture
         if self._viewer is None:
-            from silenv.output.viewer import Viewer
 
             self._viewer = Viewer(f"silenv: {self.scene.name} / {self.sequence.name}")
         self._viewer.show(picture)

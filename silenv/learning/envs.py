@@ -18,6 +18,7 @@ import numpy as np
 from silenv.core.checks import mapping
 from silenv.core.exceptions import OptionError
 from silenv.learning.algorithms import Algorithm
+from silenv.learning.wrappers import make_training_env
 
 if TYPE_CHECKING:
     from stable_baselines3.common.vec_env import VecEnv
@@ -30,7 +31,6 @@ __all__ = ["training_env_kwargs", "make_env", "tracking_env", "vec_env", "wait_a
 def training_env_kwargs(name: str, algo: Algorithm, env_kwargs: Mapping[str, Any] | None) -> dict[str, Any]:
     """The env kwargs as saved with the policy: every argument of make_training_env written out (its defaults
     too, so that the saved policy rebuilds its env if those change) and discrete actions where needed."""
-    from silenv.learning.wrappers import make_training_env
 
     kwargs = mapping(env_kwargs, "env_kwargs", json_ready=True)
     if "seed" in kwargs:
@@ -52,7 +52,6 @@ def training_env_kwargs(name: str, algo: Algorithm, env_kwargs: Mapping[str, Any
 
 def make_env(env_kwargs: Mapping[str, Any], seed: int, monitor_file: str | None = None) -> gym.Env:
     """One training env; module-level so that SubprocVecEnv workers (spawned) can unpickle it and build there."""
-    from silenv.learning.wrappers import make_training_env
 
     env = make_training_env(**{**env_kwargs, "seed": seed})
     if monitor_file is None:

@@ -91,8 +91,8 @@ class PolicyTracker(BaseTracker):
                                 renders_per_frame=self.renders_per_frame, error=self.error,
                                 realtime_hz=self.realtime_hz, seed=self.seed)
         if env.observation_space != self.model.observation_space or env.action_space != self.model.action_space:
-            raise OptionError(f"the policy in {self.path} was trained with {describe_spaces(self.model)}; this run gives "
-                              f"{describe_spaces(env)}: track with the cameras and resolution it was trained on")
+            raise OptionError(f"the policy in {self.path} was trained with {describe_spaces(self.model)}; this run "
+                              f"gives {describe_spaces(env)}: track with the cameras and resolution it was trained on")
         return env
 
     def _track(self, sequence: TargetSequence, start: np.ndarray, closed: Callable[[FrameRecord], None]) -> None:

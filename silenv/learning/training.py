@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import gymnasium as gym
 import numpy as np
+from tqdm.auto import tqdm
 
 from silenv.core.checks import mapping, whole
 from silenv.core.exceptions import OptionError, OutputError
@@ -45,6 +46,7 @@ from silenv.core.threads import share_cores
 from silenv.learning.algorithms import REPLAY_BUFFER, Algorithm, algorithm, versions
 from silenv.learning.envs import make_env, tracking_env, training_env_kwargs, vec_env
 from silenv.learning.evaluation import evaluate_model
+from silenv.learning.features import SilhouetteExtractor
 from silenv.output.files import atomic_path, prepare_run_folder, write_text_atomic
 
 if TYPE_CHECKING:  # torch and SB3 load on first use: the command line builds its parser without them
@@ -167,7 +169,6 @@ def _learning_curve(monitor_dir: Path, csv_path: Path, png_path: Path, title: st
 def _progress_bar(total: int, desc: str) -> BaseCallback:
     """A tqdm bar over the training steps, as an SB3 callback (SB3's own bar needs rich as well)."""
     from stable_baselines3.common.callbacks import BaseCallback
-    from tqdm.auto import tqdm
 
     class Bar(BaseCallback):
         def _on_training_start(self) -> None:
@@ -217,7 +218,6 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
                      "train fewer --steps, or give a smaller buffer_size in --options")
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm  # torch loads here, after the checks
 
-    from silenv.learning.features import SilhouetteExtractor
 
     options["policy_kwargs"] = {"features_extractor_class": SilhouetteExtractor, **options.get("policy_kwargs", {})}
     if issubclass(cls, OffPolicyAlgorithm):

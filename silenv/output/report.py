@@ -16,7 +16,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +24,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from silenv.output.files import atomic_path, write_text_atomic
+from silenv.output.report_html import RunFigures, report_page
 from silenv.output.video import h264_writer
 from silenv.output.visualize import ComparisonView
 from silenv.rendering import Renderer
@@ -35,8 +35,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-__all__ = ["write_report", "write_metrics_csv", "plot_errors", "plot_angles", "moving_dofs", "write_video",
-           "RunFigures"]
+__all__ = ["write_report", "write_metrics_csv", "plot_errors", "plot_angles", "moving_dofs", "write_video"]
 
 _RENDER_CHUNK = 64  # poses rendered at once for the video
 
@@ -210,16 +209,6 @@ def write_video(result: TrackingResult, renderer: Renderer, path: Path, progress
     return path
 
 
-@dataclass
-class RunFigures:
-    """What the report page shows besides the files: which DOFs move, and a picture of the worst frame."""
-
-    moving: list[int]
-    still: list[int]
-    worst_frame: int | None
-    worst_picture: np.ndarray | None
-
-
 def _worst_frame(result: TrackingResult, renderer: Renderer) -> tuple[int | None, np.ndarray | None]:
     if not result.records:
         return None, None
@@ -242,8 +231,6 @@ def write_report(result: TrackingResult, renderer: Renderer, out: str | Path, vi
     :func:`silenv.output.files.prepare_run_folder`. ``plot=False`` leaves out the plots, ``video=False`` the
     video; the page is written in any case and says what is missing.
     """
-    from silenv.output.report_html import report_page
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = {"metrics": out / "metrics.csv"}

@@ -11,21 +11,30 @@ from __future__ import annotations
 import base64
 import datetime
 import json
+from dataclasses import dataclass
 from html import escape
 from pathlib import Path
 from string import Template
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import cv2
 import numpy as np
 
 from silenv.output import glossary
+from silenv.output.visualize import LEGEND
+from silenv.tracking.tracker import TrackingResult
 
-if TYPE_CHECKING:  # the report module imports this one
-    from silenv.output.report import RunFigures
-    from silenv.tracking.tracker import TrackingResult
+__all__ = ["report_page", "png_uri", "RunFigures"]
 
-__all__ = ["report_page", "png_uri"]
+
+@dataclass
+class RunFigures:
+    """What the report page shows besides the files: which DOFs move, and a picture of the worst frame."""
+
+    moving: list[int]
+    still: list[int]
+    worst_frame: int | None
+    worst_picture: np.ndarray | None
 
 # headline figures, in the order shown: summary key, label, format
 _HEADLINE = (
@@ -193,7 +202,6 @@ def _angles(result: TrackingResult, written: dict[str, Path], figures: RunFigure
 def _video(written: dict[str, Path]) -> str:
     if "video" not in written:
         return _missing("video", "it was turned off (--no-video); run again without it to get one")
-    from silenv.output.visualize import LEGEND
 
     legend = " ".join(f'<span class="swatch" style="background: rgb{colour}"></span> {escape(label)}'
                       for label, colour in LEGEND)

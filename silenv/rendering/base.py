@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import inspect
 import time
-import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import Any, ClassVar
@@ -18,8 +16,7 @@ from silenv.model.kinematics import GeomFrames
 from silenv.model.scene import Scene
 from silenv.rendering.counts import PixelCounts, Target, count_pixels
 
-__all__ = ["Renderer", "register_backend", "make_renderer", "available_backends", "parse_resolution", "resolve_backend",
-           "BackendFallbackWarning", "backend_takes"]
+__all__ = ["Renderer", "register_backend", "available_backends", "backend_class", "parse_resolution"]
 
 _BACKENDS: dict[str, type[Renderer]] = {}
 
@@ -172,55 +169,13 @@ def register_backend(name: str) -> Callable[[type[Renderer]], type[Renderer]]:
 
 
 def available_backends() -> list[str]:
+    """Names of the registered renderer backends."""
     return sorted(_BACKENDS)
 
 
-class BackendFallbackWarning(UserWarning):
-    """``backend="auto"`` could not use the ``fast`` backend for a scene and used ``raycast`` instead."""
-
-
-_fallbacks_reported: set[str] = set()
-
-
-def resolve_backend(scene: Scene, backend: str = "auto") -> str:
-    """The backend ``make_renderer`` uses: ``auto`` is ``fast`` where it draws the scene, else ``raycast``.
-
-    A fallback is reported once per reason with a :class:`BackendFallbackWarning`.
-    """
-    if backend != "auto":
-        if backend not in _BACKENDS:
-            raise OptionError(f"unknown renderer backend {backend!r}; available: {['auto', *available_backends()]}")
-        return backend
-    from silenv.rendering.fast import unsupported_reason
-
-    reason = unsupported_reason(scene)
-    if reason is None:
-        return "fast"
-    if reason not in _fallbacks_reported:
-        _fallbacks_reported.add(reason)
-        warnings.warn(f"scene {scene.name!r}: {reason}; rendering with the slower 'raycast' backend instead",
-                      BackendFallbackWarning, stacklevel=3)
-    return "raycast"
-
-
-def backend_takes(backend: str, option: str) -> bool:
-    """Whether the named backend (not ``auto``) has the constructor option ``option``."""
-    return option in inspect.signature(_BACKENDS[backend].__init__).parameters
-
-
-def make_renderer(scene: Scene, backend: str = "auto", resolution: tuple[int, int] | str = (80, 60),
-                  **options: Any) -> Renderer:
-    """A renderer of ``scene``'s cameras at ``resolution`` (W, H) with the named backend.
-
-    ``backend="auto"`` (the default) picks ``fast`` wherever it supports the scene, otherwise ``raycast``
-    with a warning that says why; see :func:`resolve_backend`.
-    """
-    chosen = resolve_backend(scene, backend)
-    cls = _BACKENDS[chosen]
-    accepted = set(inspect.signature(cls.__init__).parameters) - {"self", "scene", "resolution"}
-    unknown = sorted(set(options) - accepted)
-    if unknown:
-        why = f" (backend 'auto' fell back to {chosen!r} for this scene)" if backend != chosen else ""
-        raise OptionError(f"backend {chosen!r} has no option(s) {unknown}{why}; its options: "
-                         f"{sorted(accepted) or 'none'}")
-    return cls(scene, resolution, **options)
+def backend_class(name: str) -> type[Renderer]:
+    """The renderer class registered as ``name`` (OptionError naming the registered ones otherwise)."""
+    try:
+        return _BACKENDS[name]
+    except KeyError:
+        raise OptionError(f"unknown renderer backend {name!r}; available: {['auto', *available_backends()]}") from None

@@ -35,7 +35,7 @@ from silenv.rendering import _raster
 from silenv.rendering.base import Renderer, register_backend
 from silenv.rendering.counts import PixelCounts, Target
 
-__all__ = ["FastRenderer", "unsupported_reason", "needs_compilation"]
+__all__ = ["FastRenderer", "unsupported_reason", "needs_compilation", "kernel_compilations", "PARALLEL_UNITS"]
 
 _TYPES = {
     int(mujoco.mjtGeom.mjGEOM_SPHERE): _raster.SPHERE,
@@ -62,6 +62,11 @@ def needs_compilation() -> bool:
         return not _raster.render_units._cache._cache_file._load_index()  # type: ignore[attr-defined]
     except Exception:  # numba's internals moved: say nothing rather than fail
         return False
+
+
+def kernel_compilations() -> int:
+    """How many times this process compiled the kernel rather than loading it from numba's disk cache."""
+    return sum(_raster.render_units.stats.cache_misses.values())
 
 
 def unsupported_reason(scene: Scene) -> str | None:

@@ -38,8 +38,8 @@ def gl_context_class() -> type:
     if not backend and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
         backend = "egl"
     if backend in ("egl", "osmesa"):
-        return importlib.import_module(f"mujoco.{backend}").GLContext  # type: ignore[no-any-return]
-    return mujoco.GLContext  # type: ignore[no-any-return]
+        return importlib.import_module(f"mujoco.{backend}").GLContext
+    return mujoco.GLContext
 
 
 @register_backend("mujoco")

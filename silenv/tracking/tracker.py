@@ -16,7 +16,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -33,7 +33,7 @@ from silenv.tracking.measures import ErrorMeasure
 from silenv.tracking.metrics import summarize
 from silenv.tracking.session import FrameRecord, TrackingSession, initial_pose
 
-__all__ = ["BaseTracker", "Tracker", "TrackingResult"]
+__all__ = ["BaseTracker", "Tracker", "TrackingResult", "TrackerPlugin"]
 
 
 @dataclass
@@ -138,7 +138,7 @@ class BaseTracker(ABC):
 
     def run(self, sequence: TargetSequence, start: np.ndarray | None = None, init_noise: float = 0.0,
             progress: bool = False) -> TrackingResult:
-        """Track every frame of ``sequence`` from ``start`` (default: see :func:`~silenv.tracking.session.initial_pose`).
+        """Track every frame of ``sequence`` from ``start`` (default: :func:`~silenv.tracking.session.initial_pose`).
 
         A ``KeyboardInterrupt`` (Ctrl-C) stops the run cleanly: the result holds the frames done so far and
         ``interrupted`` is True.
@@ -172,6 +172,16 @@ class BaseTracker(ABC):
             "seed": self.seed, **self._settings(),
         }
         return TrackingResult(scene, sequence, records, settings, time.perf_counter() - t0, interrupted)
+
+
+class TrackerPlugin(Protocol):
+    """What a tracker plug-in (an entry point of :data:`silenv.tracking.build.TRACKER_PLUGINS`) provides: how its
+    trackers are named in messages, and how one is made for a run (a BaseTracker subclass is one)."""
+
+    what: str
+
+    def __call__(self, renderer: Renderer, optimizer: str, *, renders_per_frame: int, error: str,
+                 realtime_hz: float | None, seed: int) -> BaseTracker: ...
 
 
 class Tracker(BaseTracker):

@@ -1,0 +1,73 @@
+"""The package's layout: no module takes a private name from another, and a user's own ``optimizers`` or
+``scenes`` in the working folder cannot shadow silenv's. (The layers and the absence of import cycles are
+checked by import-linter in ``make test``, with the contracts in pyproject.toml.)"""
+
+import ast
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import silenv
+
+ROOT = Path(silenv.__file__).resolve().parent.parent
+SOURCES = {"silenv": ROOT / "silenv", "silenv.optimizers": ROOT / "optimizers"}
+
+
+def _modules():
+    for package, folder in SOURCES.items():
+        for path in sorted(folder.rglob("*.py")):
+            if package == "silenv" and "optimizers" in path.relative_to(folder).parts[:1]:
+                continue
+            parts = path.relative_to(folder).with_suffix("").parts
+            name = ".".join((package, *parts)).removesuffix(".__init__")
+            yield name, path
+
+
+def _private_imports(name, path):
+    """``from X import _y`` where X is another silenv module (a name private to X); a package's private module
+    (``silenv.rendering._raster``) may be imported by the modules of that package only."""
+    package = name.rpartition(".")[0]
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0 \
+                and node.module.startswith("silenv") and node.module != name:
+            for alias in node.names:
+                private = alias.name.startswith("_") and not alias.name.startswith("__")
+                own_private_module = node.module == package and (ROOT / "silenv" / package.partition(".")[2]
+                                                                 / f"{alias.name}.py").is_file()
+                if private and not own_private_module:
+                    yield f"{path.relative_to(ROOT)}:{node.lineno}: from {node.module} import {alias.name}"
+
+
+def test_no_module_imports_a_private_name_of_another():
+    found = [line for name, path in _modules() for line in _private_imports(name, path)]
+    assert found == [], "private names taken across modules:\n" + "\n".join(found)
+
+
+def test_every_module_is_in_a_layer():
+    layers = {"core", "optimizers", "model", "rendering", "input", "tracking", "output", "learning", "experiments",
+              "cli", "scenes"}
+    loose = [name for name, _ in _modules() if name.count(".") == 1 and name.split(".")[1] not in layers
+             and name not in ("silenv.__main__",)]
+    assert loose == [], f"modules outside the layers: {loose}"
+
+
+def test_a_users_optimizers_and_scenes_in_the_working_folder_do_not_shadow_silenvs(tmp_path):
+    (tmp_path / "optimizers.py").write_text("raise ImportError('the user\\'s own optimizers module')\n")
+    (tmp_path / "scenes").mkdir()
+    (tmp_path / "scenes" / "__init__.py").write_text("")
+    (tmp_path / "scenes" / "mine.json").write_text("{}")
+    code = textwrap.dedent("""
+        import silenv
+        import silenv.optimizers
+        assert silenv.available_scenes() == ["body", "hand"], silenv.available_scenes()
+        result = silenv.build(frames=2, resolution="40x30").track()
+        print(len(result.records), silenv.optimizers.__name__)
+    """)
+    env = {**os.environ, "PYTHONPATH": str(tmp_path)}  # the folder first on the path, as a user's cwd is
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["2", "silenv.optimizers"]
