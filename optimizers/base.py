@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from silenv.core.checks import is_finite_number, is_flag, is_whole
 from silenv.core.exceptions import OptionError, UsageError
 
 __all__ = ["Problem", "Optimizer", "SequentialOptimizer", "OptionError", "GENERATIONS_PER_FRAME", "population_for"]
@@ -244,8 +245,7 @@ def check_positive(name: str, options: Mapping[str, Any], keys: Sequence[str]) -
     """Raise OptionError for any of ``keys`` that is not a positive, finite number (a bool is not one)."""
     for key in keys:
         value = options[key]
-        if (isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating))
-                or not (np.isfinite(value) and value > 0)):
+        if not (is_finite_number(value) and value > 0):
             raise OptionError(f"{name}: option {key!r} must be a positive, finite number, got {value!r}")
 
 
@@ -253,12 +253,12 @@ def check_whole(name: str, options: Mapping[str, Any], keys: Sequence[str], leas
     """Raise OptionError for any of ``keys`` that is not a whole number of at least ``least``."""
     for key in keys:
         value = options[key]
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < least:
+        if not is_whole(value) or value < least:
             raise OptionError(f"{name}: option {key!r} must be a whole number of at least {least}, got {value!r}")
 
 
 def check_flags(name: str, options: Mapping[str, Any], keys: Sequence[str]) -> None:
     """Raise OptionError for any of ``keys`` that is not True or False."""
     for key in keys:
-        if not isinstance(options[key], (bool, np.bool_)):
+        if not is_flag(options[key]):
             raise OptionError(f"{name}: option {key!r} must be true or false, got {options[key]!r}")

@@ -19,7 +19,7 @@ import numpy as np
 
 from silenv.core.exceptions import OptionError
 
-__all__ = ["whole", "number", "flag", "mapping", "one_of", "is_whole", "is_number"]
+__all__ = ["whole", "number", "flag", "mapping", "one_of", "is_whole", "is_number", "is_finite_number", "is_flag"]
 
 
 def is_whole(value: object) -> bool:
@@ -30,6 +30,11 @@ def is_whole(value: object) -> bool:
 def is_number(value: object) -> bool:
     """Whether ``value`` is a real number (integer or float, Python or numpy, not a bool)."""
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
+def is_finite_number(value: object) -> bool:
+    """Whether ``value`` is a real number that is neither NaN nor infinite."""
+    return is_number(value) and math.isfinite(float(value))  # type: ignore[arg-type]
 
 
 def _range_text(least: float | None, most: float | None, above: float | None = None) -> str:
@@ -66,9 +71,14 @@ def number(value: object, what: str, least: float | None = None, most: float | N
     return float(value)  # type: ignore[arg-type]
 
 
+def is_flag(value: object) -> bool:
+    """Whether ``value`` is True or False (numpy's too)."""
+    return isinstance(value, (bool, np.bool_))
+
+
 def flag(value: object, what: str) -> bool:
     """``value`` if it is True or False (numpy's too)."""
-    if not isinstance(value, (bool, np.bool_)):
+    if not is_flag(value):
         raise OptionError(f"{what} must be true or false, got {value!r}")
     return bool(value)
 

@@ -16,11 +16,11 @@
 from __future__ import annotations
 
 import itertools
-import numbers
 import os
 import threading
 from collections.abc import Callable
 
+from silenv.core.checks import is_whole
 from silenv.core.exceptions import OptionError
 
 __all__ = ["available_cores", "default_threads", "check_threads", "share_cores", "ThreadPool", "THREADS_ENV"]
@@ -42,7 +42,7 @@ def check_threads(value: object, what: str = "threads") -> int | None:
     if value is None:
         return None
     cores = available_cores()
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+    if not is_whole(value):
         raise OptionError(f"{what} must be a whole number of threads from 1 to {cores}, or null for all of this "
                           f"process's cores, got {value!r}")
     count = int(value)

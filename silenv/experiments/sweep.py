@@ -58,6 +58,7 @@ import yaml
 from tqdm.auto import tqdm
 
 import silenv.optimizers as optimizers
+from silenv.core.checks import is_whole
 from silenv.core.data import data_root
 from silenv.core.exceptions import InputError, OptionError, OutputError, SilenvError, SilenvWarning, WorkerError
 from silenv.core.limits import check_memory
@@ -210,7 +211,7 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
     if not isinstance(grid, Mapping) or not all(isinstance(v, list) and v for v in grid.values()):
         raise InputError(f"{where}: 'grid' must map each axis to a non-empty list of values")
     seeds = data.get("seeds", 1)
-    if isinstance(seeds, bool) or not (isinstance(seeds, int) and seeds >= 1 or isinstance(seeds, list) and seeds):
+    if not (is_whole(seeds) and seeds >= 1 or isinstance(seeds, list) and seeds):
         raise InputError(f"{where}: 'seeds' must be a count of at least 1 or a list of seeds, got {seeds!r}")
     seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
     if "seed" in grid or "seed" in base:
@@ -434,7 +435,7 @@ def check_workers(workers: int | None) -> int:
     """The pool size: ``workers``, or one per core; refused when not a whole number, or beyond memory."""
     if workers is None:
         return available_cores()
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+    if not is_whole(workers) or workers < 1:
         raise OptionError(f"--workers (workers) must be a whole number of at least 1, got {workers!r}")
     check_memory(f"{workers} worker processes", workers * _WORKER_BYTES, "use fewer --workers")
     return workers

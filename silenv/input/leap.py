@@ -74,6 +74,7 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from silenv.core.checks import is_number, is_whole
 from silenv.core.exceptions import InputError, OptionError, SceneError
 from silenv.core.limits import FPS_RANGE, SPEED_RANGE
 from silenv.input.mocap import MotionTrajectory
@@ -180,7 +181,7 @@ def _parse_frame(frame: Any, where: str) -> tuple[float, list[np.ndarray], np.nd
         if pointable.get("handId") != hand.get("id") or pointable.get("tool"):
             continue
         kind = pointable.get("type")
-        if not isinstance(kind, int) or isinstance(kind, bool) or not 0 <= kind < len(FINGERS):
+        if not is_whole(kind) or not 0 <= kind < len(FINGERS):
             raise InputError(f"{where}: a finger's \"type\" must be 0 (thumb) to 4 (pinky), got {kind!r}")
         fingers[kind] = np.array([_vector(pointable.get(key), f"{where}: {FINGERS[kind]} \"{key}\"")
                                   for key in _JOINT_KEYS])
@@ -195,7 +196,7 @@ def _parse_frame(frame: Any, where: str) -> tuple[float, list[np.ndarray], np.nd
 
 
 def _number(value: Any, what: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+    if not is_number(value) or not math.isfinite(value):
         raise InputError(f"{what} must be a finite number, got {value!r}; expected {_FORMAT_HINT}")
     return float(value)
 
@@ -300,11 +301,11 @@ def _sample_times(recording: LeapRecording, fps: float, start: float, frames: in
                   speed: float) -> np.ndarray:
     """Recording times of the trajectory's frames; OptionError for arguments the recording cannot meet."""
     for label, value, (low, high) in (("fps", fps, FPS_RANGE), ("speed", speed, SPEED_RANGE)):
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+        if not is_number(value) \
                 or not (np.isfinite(value) and low <= value <= high):
             raise OptionError(f"{label} must be a number from {low:g} to {high:g}, got {value!r}")
     end = float(recording.times_s[-1])
-    if isinstance(start, bool) or not isinstance(start, (int, float, np.integer, np.floating)) \
+    if not is_number(start) \
             or not (np.isfinite(start) and 0 <= start <= end):
         raise OptionError(f"start must be seconds from 0 to {end:.3f}, the length of {recording.source} (from its "
                           f"first frame with a hand), got {start!r}")
@@ -312,7 +313,7 @@ def _sample_times(recording: LeapRecording, fps: float, start: float, frames: in
     available = int(math.floor((end - start) / step + 1e-9)) + 1
     if frames is None:
         frames = available
-    elif isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or not 1 <= frames <= available:
+    elif not is_whole(frames) or not 1 <= frames <= available:
         raise OptionError(f"frames must be a whole number from 1 to {available} (what {recording.source} holds "
                           f"from start={start:g} s at fps={fps:g} and speed={speed:g}), got {frames!r}; "
                           "or None for all of them")

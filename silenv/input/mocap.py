@@ -116,6 +116,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from silenv.core.checks import is_finite_number, is_whole
 from silenv.core.exceptions import InputError, OptionError, SceneError, SilenvWarning
 from silenv.model.pose_space import PoseSpace
 
@@ -600,17 +601,12 @@ def _limb(parent: np.ndarray, upper: np.ndarray, lower: np.ndarray, signs: np.nd
 
 
 # --- retargeting ------------------------------------------------------------------------------------------------
-def _is_number(value: object) -> bool:
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_)) \
-        and math.isfinite(value)
-
-
 def _sample_times(clip: BvhClip, fps: float, start: float, frames: int | None, speed: float) -> np.ndarray:
     """The recording's times (seconds) of the output frames; OptionError naming a bad argument."""
     for label, value in (("fps", fps), ("speed", speed)):
-        if not (_is_number(value) and value > 0):
+        if not (is_finite_number(value) and value > 0):
             raise OptionError(f"{label} must be a positive number, got {value!r}")
-    if not (_is_number(start) and start >= 0):
+    if not (is_finite_number(start) and start >= 0):
         raise OptionError(f"start must be a time in seconds of at least 0, got {start!r}")
     if start > clip.duration:
         raise OptionError(f"start={start:g} s is beyond the end of {clip.source}, which lasts {clip.duration:g} s")
@@ -618,7 +614,7 @@ def _sample_times(clip: BvhClip, fps: float, start: float, frames: int | None, s
     available = int(math.floor((clip.duration - start) / step + 1e-9)) + 1
     if frames is None:
         frames = available
-    elif isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 1:
+    elif not is_whole(frames) or frames < 1:
         raise OptionError(f"frames must be a whole number of at least 1 (or None for the rest of the clip), "
                           f"got {frames!r}")
     elif frames > available:

@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
+from silenv.core.checks import is_number, is_whole
 from silenv.core.exceptions import OptionError
 
 __all__ = ["SegmentationNoise", "make_noise"]
@@ -38,11 +39,11 @@ class SegmentationNoise:
     def __post_init__(self) -> None:
         for name in ("boundary", "missing_blobs"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            if not is_whole(value) or value < 0:
                 raise OptionError(f"noise {name} must be a whole number of at least 0, got {value!r}")
         for name in ("salt_pepper", "blob_size"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
+            if not is_number(value) or value != value:
                 raise OptionError(f"noise {name} must be a number, got {value!r}")
         if not 0.0 <= self.salt_pepper <= 1.0:
             raise OptionError(f"noise salt_pepper is a fraction of pixels in [0, 1], got {self.salt_pepper}")

@@ -53,6 +53,7 @@ from typing import Any, NamedTuple
 import cv2
 import numpy as np
 
+from silenv.core.checks import is_number, whole
 from silenv.core.exceptions import CalibrationError, InputError, OptionError, OutputError
 from silenv.core.limits import FPS_RANGE, check_memory, check_resolution
 from silenv.input.sequences import DEFAULT_FPS, TargetSequence
@@ -81,16 +82,10 @@ class Letterbox(NamedTuple):
     new_h: int
 
 
-def _whole(value: object, label: str, low: int) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < low:
-        raise OptionError(f"{label} must be a whole number of at least {low}, got {value!r}")
-    return int(value)
-
-
 def letterbox_geometry(src_w: int, src_h: int, width: int, height: int) -> Letterbox:
     """The largest fit of a ``src_w x src_h`` image inside ``width x height``, centred (whole pixels)."""
-    src_w, src_h = _whole(src_w, "source width", 1), _whole(src_h, "source height", 1)
-    width, height = _whole(width, "width", 1), _whole(height, "height", 1)
+    src_w, src_h = whole(src_w, "source width", 1), whole(src_h, "source height", 1)
+    width, height = whole(width, "width", 1), whole(height, "height", 1)
     scale = min(width / src_w, height / src_h)
     new_w = min(width, max(1, round(src_w * scale)))
     new_h = min(height, max(1, round(src_h * scale)))
@@ -190,18 +185,18 @@ def _letterboxed_calibration(camera: Camera, what: str, size: tuple[int, int], w
 
 
 def _check_common(width: int, height: int, frames: int | None, start: int, step: int) -> tuple[int, int]:
-    width, height = _whole(width, "width", 1), _whole(height, "height", 1)
+    width, height = whole(width, "width", 1), whole(height, "height", 1)
     check_resolution(width, height)
     if frames is not None:
-        _whole(frames, "frames", 1)
-    _whole(start, "start (the first frame's index)", 0)
-    _whole(step, "step", 1)
+        whole(frames, "frames", 1)
+    whole(start, "start (the first frame's index)", 0)
+    whole(step, "step", 1)
     return width, height
 
 
 def _check_fps(fps: float) -> float:
     low, high = FPS_RANGE
-    if isinstance(fps, bool) or not isinstance(fps, (int, float, np.integer, np.floating)) \
+    if not is_number(fps) \
             or not (np.isfinite(fps) and low <= fps <= high):
         raise OptionError(f"fps must be a number from {low:g} to {high:g}, got {fps!r}")
     return float(fps)
@@ -381,15 +376,15 @@ def segment_frames(frames: Iterable[np.ndarray], method: str = "mog2", history: 
     """
     if method not in ("mog2", "knn"):
         raise OptionError(f"segmentation method must be 'mog2' or 'knn', got {method!r}")
-    history = _whole(history, "segmentation history", 1)
-    open_px, close_px = _whole(open_px, "open_px", 0), _whole(close_px, "close_px", 0)
-    min_area, warmup = _whole(min_area, "min_area", 0), _whole(warmup, "warmup", 1)
-    if threshold is not None and (isinstance(threshold, bool) or not isinstance(threshold, (int, float))
+    history = whole(history, "segmentation history", 1)
+    open_px, close_px = whole(open_px, "open_px", 0), whole(close_px, "close_px", 0)
+    min_area, warmup = whole(min_area, "min_area", 0), whole(warmup, "warmup", 1)
+    if threshold is not None and (not is_number(threshold)
                                   or not (np.isfinite(threshold) and threshold > 0)):
         raise OptionError(f"segmentation threshold must be a positive number (or None for OpenCV's default), "
                           f"got {threshold!r}")
     rate = 1.0 / history if learning_rate is None else learning_rate
-    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not 0.0 <= rate <= 1.0:
+    if not is_number(rate) or not 0.0 <= rate <= 1.0:
         raise OptionError(f"learning_rate must be a number from 0 to 1 (or None for 1 / history), got {rate!r}")
     if method == "knn" and rate == 0:
         raise OptionError("learning_rate 0 breaks OpenCV's KNN model; give a small positive rate (e.g. 1e-6) to "

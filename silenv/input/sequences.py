@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
+from silenv.core.checks import is_number, is_whole, whole
 from silenv.core.exceptions import InputError, OptionError, PoseError, SceneError
 from silenv.core.limits import FPS_RANGE, SPEED_RANGE, check_memory
 from silenv.input.leap import leap_trajectory
@@ -80,7 +81,7 @@ class TargetSequence(ABC):
         return self.n_frames
 
     def _check(self, frame: int) -> int:
-        if isinstance(frame, (bool, np.bool_)) or not isinstance(frame, (int, np.integer)) \
+        if not is_whole(frame) \
                 or not 0 <= frame < self.n_frames:
             raise InputError(f"frame {frame!r} is not a frame of sequence {self.name!r}, which has frames 0 to "
                              f"{self.n_frames - 1}")
@@ -221,14 +222,14 @@ def make_sequence(name: str, renderer: Renderer, frames: int | None = None, fps:
     """
     scene = renderer.scene
     for label, value, (low, high) in (("fps", fps, FPS_RANGE), ("speed", speed, SPEED_RANGE)):
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+        if not is_number(value) \
                 or not (np.isfinite(value) and low <= value <= high):
             raise OptionError(f"{label} must be a number from {low:g} to {high:g}, got {value!r}")
-    if isinstance(start, bool) or not isinstance(start, (int, float, np.integer, np.floating)) \
+    if not is_number(start) \
             or not (np.isfinite(start) and start >= 0):
         raise OptionError(f"start must be a time in seconds of at least 0, got {start!r}")
-    if frames is not None and (isinstance(frames, bool) or int(frames) != frames or frames < 1):
-        raise OptionError(f"frames must be a whole number of at least 1, got {frames!r}")
+    if frames is not None:
+        whole(frames, "frames", 1)
     source = recording(name)
     if source is not None:
         return _recorded_sequence(*source, renderer, frames, fps, speed, noise, seed, start)

@@ -16,6 +16,7 @@ import numpy as np
 from gymnasium import spaces
 
 import silenv.optimizers as optimizers
+from silenv.core.checks import is_whole, whole
 from silenv.core.exceptions import InputError, OptionError, PoseError, UsageError
 from silenv.input.sequences import SyntheticSequence, TargetSequence, make_sequence
 from silenv.output.viewer import Viewer, check_viewer
@@ -108,7 +109,7 @@ class SilhouetteTrackingEnv(gym.Env):
         if render_mode == "human":
 
             check_viewer()  # before the work of building: say now what is missing
-        if isinstance(render_scale, bool) or not isinstance(render_scale, int) or not 1 <= render_scale <= 16:
+        if not is_whole(render_scale) or not 1 <= render_scale <= 16:
             raise OptionError(f"render_scale must be a whole number of pixels from 1 to 16, got {render_scale!r}")
         if renderer is not None and not isinstance(renderer, Renderer):
             raise OptionError(f"renderer must be a silenv Renderer (make_renderer), got {type(renderer).__name__}")
@@ -156,9 +157,8 @@ class SilhouetteTrackingEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": self.sequence.fps}
         self.init_noise = self.config.init_noise
         self.renders_per_frame = self.config.renders_per_frame
-        if max_steps_per_frame is not None and (isinstance(max_steps_per_frame, bool)
-                                                or not isinstance(max_steps_per_frame, int) or max_steps_per_frame < 1):
-            raise OptionError(f"max_steps_per_frame must be a whole number of at least 1, got {max_steps_per_frame!r}")
+        if max_steps_per_frame is not None:
+            whole(max_steps_per_frame, "max_steps_per_frame", 1)
         # a guard against episodes of endless revisits; under a wall clock time always moves the frames on
         default_steps = None if self.config.realtime_hz else 4 * self.renders_per_frame
         self.max_steps_per_frame = max_steps_per_frame or default_steps
@@ -191,7 +191,7 @@ class SilhouetteTrackingEnv(gym.Env):
                               f"{', '.join((*_EPISODE_OPTIONS, *_SETTING_OPTIONS))}")
         self._change_settings({k: options[k] for k in _SETTING_OPTIONS if k in options})
         noise_seed = options.get("noise_seed")
-        if noise_seed is not None and (isinstance(noise_seed, bool) or not isinstance(noise_seed, (int, np.integer))):
+        if noise_seed is not None and (not is_whole(noise_seed)):
             raise OptionError(f"reset option noise_seed must be a whole number, got {noise_seed!r}")
         self.sequence.reseed(int(self.np_random.integers(2**31 - 1)) if noise_seed is None else int(noise_seed))
         if "initial_pose" in options:

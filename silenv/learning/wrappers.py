@@ -36,6 +36,7 @@ from gymnasium import spaces
 from gymnasium.utils import RecordConstructorArgs
 from gymnasium.wrappers import TimeLimit
 
+from silenv.core.checks import is_flag, is_number, whole
 from silenv.core.exceptions import OptionError, PoseError
 from silenv.learning.env import SilhouetteTrackingEnv
 from silenv.model.pose_space import PoseSpace
@@ -88,16 +89,10 @@ def _resize(images: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 
 
 def _check_number(name: str, value: object, positive: bool = True) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+    if not is_number(value) \
             or not math.isfinite(value) or (positive and value <= 0):
         raise OptionError(f"{name} must be a {'positive ' if positive else ''}finite number, got {value!r}")
     return float(value)
-
-
-def _check_whole(name: str, value: object, least: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
-        raise OptionError(f"{name} must be a whole number of at least {least}, got {value!r}")
-    return int(value)
 
 
 class StepActions(gym.ActionWrapper, RecordConstructorArgs):
@@ -251,7 +246,7 @@ class CropAround(gym.ObservationWrapper, RecordConstructorArgs):
             raise OptionError(f"CropAround needs 'target' and 'model' images; got {env.observation_space}")
         if isinstance(size, (str, bytes)) or not isinstance(size, Sequence) or len(size) != 2:
             raise OptionError(f"size must be (width, height) in pixels, got {size!r}")
-        self.size = (_check_whole("crop width", size[0], 1), _check_whole("crop height", size[1], 1))
+        self.size = (whole(size[0], "crop width", 1), whole(size[1], "crop height", 1))
         if max(self.size) > _MAX_CROP:
             raise OptionError(f"a crop of {self.size[0]}x{self.size[1]} is beyond {_MAX_CROP} pixels a side: the "
                               "silhouettes are 160x120 at most")
@@ -317,7 +312,7 @@ class Downsample(gym.ObservationWrapper, RecordConstructorArgs):
         RecordConstructorArgs.__init__(self, factor=factor)
         gym.ObservationWrapper.__init__(self, env)
         inner = _dict_space(env, self.IMAGES, "Downsample")
-        self.factor = _check_whole("factor", factor, 1)
+        self.factor = whole(factor, "factor", 1)
         self.keys = [k for k in self.IMAGES if k in inner]
         shape = inner[self.keys[0]].shape
         assert shape is not None
@@ -375,7 +370,7 @@ class Curriculum(gym.Wrapper, RecordConstructorArgs):
                 raise OptionError(f"curriculum level {i}: {exc}") from None
             self.levels.append(checked)
         self.promote_at = _check_number("promote_at", promote_at, positive=False)
-        self.window = _check_whole("window", window, 1)
+        self.window = whole(window, "window", 1)
         self.level = 0
         self.returns: deque[float] = deque(maxlen=self.window)  # of the last episodes at the current level
         self._return = 0.0
@@ -450,12 +445,12 @@ def make_training_env(scene: str = "hand", *, max_steps: float = 3.0, image: str
     if image not in IMAGE_VARIANTS:
         raise OptionError(f"image must be one of {IMAGE_VARIANTS}, got {image!r}")
     _check_number("max_steps", max_steps)  # checked here as well, before the work of building the env
-    downsample = _check_whole("downsample", downsample, 1)
-    if not isinstance(discrete, bool):
+    downsample = whole(downsample, "downsample", 1)
+    if not is_flag(discrete):
         raise OptionError(f"discrete must be true or false, got {discrete!r}")
     if max_episode_steps is not None:
-        max_episode_steps = _check_whole("max_episode_steps", max_episode_steps, 1)
-    if not isinstance(new_motion, bool):
+        max_episode_steps = whole(max_episode_steps, "max_episode_steps", 1)
+    if not is_flag(new_motion):
         raise OptionError(f"new_motion must be true or false, got {new_motion!r}")
     env: gym.Env = SilhouetteTrackingEnv(scene=scene, **settings)
     if new_motion:

@@ -33,6 +33,7 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from silenv.core.checks import is_finite_number
 from silenv.core.exceptions import PoseError, SceneError
 from silenv.model.kinematics import first_invalid, poses_to_qpos
 
@@ -224,7 +225,7 @@ class PoseSpace:
             return list(table.items())
 
         for pattern, pair in entries("bounds"):
-            if not (isinstance(pair, Sequence) and len(pair) == 2 and all(_is_number(v) for v in pair)):
+            if not (isinstance(pair, Sequence) and len(pair) == 2 and all(is_finite_number(v) for v in pair)):
                 raise SceneError(f"bounds of {pattern!r} must be [lower, upper] numbers (degrees or metres), got "
                                  f"{pair!r}")
             idx = self.match(pattern)
@@ -232,7 +233,7 @@ class PoseSpace:
             self.upper[idx] = self._to_internal(idx, pair[1])
         for key, target in (("steps", self.steps), ("default", self.default)):
             for pattern, value in entries(key):
-                if not _is_number(value):
+                if not is_finite_number(value):
                     raise SceneError(f"{key} of {pattern!r} must be a number (degrees or metres), got {value!r}")
                 idx = self.match(pattern)
                 target[idx] = self._to_internal(idx, value)
@@ -323,7 +324,7 @@ class PoseSpace:
         if not isinstance(offsets, Mapping):
             raise PoseError(f"offsets must map DOF name patterns to degrees or metres, got {offsets!r}")
         for pattern, value in offsets.items():
-            if not _is_number(value):
+            if not is_finite_number(value):
                 raise PoseError(f"the offset of {pattern!r} must be a number (degrees or metres), got {value!r}")
             idx = self.match(pattern)
             pose[idx] += self._to_internal(idx, value)
@@ -397,11 +398,6 @@ def _object_extent(model: mujoco.MjModel) -> float:
     centre, radius = data.geom_xpos[moving], model.geom_rbound[moving, None]
     extent = float(np.linalg.norm((centre + radius).max(axis=0) - (centre - radius).min(axis=0)))
     return extent if extent > 0 else 1.0
-
-
-def _is_number(value: object) -> bool:
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_)) \
-        and bool(np.isfinite(value))
 
 
 def _quat_to_euler(quats: np.ndarray) -> np.ndarray:

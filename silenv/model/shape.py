@@ -35,6 +35,7 @@ from collections.abc import Mapping, Sequence
 import mujoco
 import numpy as np
 
+from silenv.core.checks import is_number
 from silenv.core.exceptions import SceneError
 
 __all__ = ["ShapeParameters"]
@@ -122,7 +123,7 @@ class ShapeParameters:
         if unknown:
             raise SceneError(f"unknown shape parameter(s) {unknown}; this scene has {self.names}")
         for name, v in values.items():
-            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)) \
+            if not is_number(v) \
                     or not np.isfinite(v) or v <= 0:
                 raise SceneError(f"shape parameter {name!r} must be a positive finite scale, got {v}")
         new = {**self._values, **{k: float(v) for k, v in values.items()}}

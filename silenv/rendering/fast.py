@@ -27,6 +27,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from silenv.core.checks import is_whole
 from silenv.core.exceptions import OptionError, SceneError, UsageError
 from silenv.core.threads import ThreadPool, check_threads, default_threads
 from silenv.model.kinematics import GeomFrames
@@ -95,7 +96,7 @@ class FastRenderer(Renderer):
             raise SceneError(f"{reason}; use backend='raycast' or 'mujoco' for this scene")
         given = check_threads(threads, "backend option 'threads'")
         self.threads = default_threads() if given is None else given
-        if isinstance(parallel_units, bool) or not isinstance(parallel_units, (int, np.integer)) \
+        if not is_whole(parallel_units) \
                 or parallel_units < 1:
             raise OptionError(f"backend option 'parallel_units' must be a whole number of at least 1, got "
                               f"{parallel_units!r}")

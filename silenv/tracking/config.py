@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from silenv.core.checks import is_flag, is_number, is_whole
 from silenv.core.exceptions import InputError, OptionError
 from silenv.core.limits import FPS_RANGE, MAX_INIT_RENDERS, MAX_RENDERS_PER_FRAME, REALTIME_HZ_RANGE, SPEED_RANGE
 from silenv.core.threads import check_threads
@@ -86,7 +87,7 @@ class RunConfig:
             object.__setattr__(self, name, dict(getattr(self, name)))
         for name in ("world_shape", "model_shape"):
             for key, value in getattr(self, name).items():
-                if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < float("inf"):
+                if not is_number(value) or not 0 < value < float("inf"):
                     raise OptionError(f"run setting {name!r}: shape parameter {key!r} must be a positive scale, got "
                                       f"{value!r}")
         for name in ("scene", "cameras"):  # a file given by a relative path: stored absolute, to repeat from anywhere
@@ -107,7 +108,7 @@ class RunConfig:
             if not cameras or not all(isinstance(c, str) for c in cameras):
                 fail("cameras", "1, 2 or 3, a camera name, a list of names, 'mjcf' or a calibration file")
             object.__setattr__(self, "cameras", list(cameras))
-        elif isinstance(cameras, bool) or not isinstance(cameras, (int, str)):
+        elif not (is_whole(cameras) or isinstance(cameras, str)):
             fail("cameras", "1, 2 or 3, a camera name, a list of names, 'mjcf' or a calibration file")
         width, height = parse_resolution(self.resolution)
         object.__setattr__(self, "resolution", f"{width}x{height}")
@@ -116,10 +117,10 @@ class RunConfig:
             fail("threads", "left unset when backend_options gives threads as well (give one of the two)")
         for name in ("renders_per_frame", "seed", "init_renders"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int):
+            if not is_whole(value):
                 fail(name, "a whole number")
         for name in ("recovery", "frame_differences"):
-            if not isinstance(getattr(self, name), bool):
+            if not is_flag(getattr(self, name)):
                 fail(name, "true or false")
         if self.init not in INIT_MODES:
             fail("init", f"one of {', '.join(INIT_MODES)}")
@@ -134,7 +135,7 @@ class RunConfig:
             fail("seed", "a whole number of at least 0")
         if isinstance(self.cameras, str) and not self.cameras.strip():
             fail("cameras", "1, 2 or 3, a camera name, a list of names, 'mjcf' or a calibration file, not empty")
-        if self.frames is not None and (isinstance(self.frames, bool) or not isinstance(self.frames, int)
+        if self.frames is not None and (not is_whole(self.frames)
                                         or self.frames < 1):
             fail("frames", "a whole number of at least 1, or null for the motion's own length")
         at_least_zero = ("init_noise", "start_s")
@@ -143,7 +144,7 @@ class RunConfig:
             value = getattr(self, name)
             if value is None and optional:
                 continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value == value \
+            if not is_number(value) or not value == value \
                     or value in (float("inf"), float("-inf")):
                 fail(name, "a finite number" + (" or null" if optional else ""))
             if (value <= 0 and name not in at_least_zero) or value < 0:
@@ -156,7 +157,7 @@ class RunConfig:
             if value is not None and not low <= value <= high:
                 fail(name, f"a number from {low:g} to {high:g}" + (" or null" if name == "fps" else ""))
         prior = self.motion_prior
-        if prior is not None and (isinstance(prior, bool) or not isinstance(prior, (int, float))
+        if prior is not None and (not is_number(prior)
                                   or not 0.0 <= prior <= 1.0):
             fail("motion_prior", "null or a damping from 0 to 1")
         if self.preset is not None and not isinstance(self.preset, str):

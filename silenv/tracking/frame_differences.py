@@ -28,6 +28,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from silenv.core.checks import is_number, is_whole
 from silenv.core.exceptions import OptionError
 from silenv.model.cameras import CameraRig
 from silenv.model.scene import Scene
@@ -44,11 +45,11 @@ class FrameDifferences(FrameHook):
     """Freezes the DOFs whose parts the input shows still; see the module docstring."""
 
     def __init__(self, scene: Scene, rig: CameraRig, margin_px: int = 2, keep: float = 0.9, window: int = 10):
-        if isinstance(margin_px, bool) or not isinstance(margin_px, (int, np.integer)) or not 0 <= margin_px <= 50:
+        if not is_whole(margin_px) or not 0 <= margin_px <= 50:
             raise OptionError(f"frame differences: margin_px must be a whole number from 0 to 50, got {margin_px!r}")
-        if isinstance(keep, bool) or not isinstance(keep, (int, float)) or not 0 <= keep <= 1:
+        if not is_number(keep) or not 0 <= keep <= 1:
             raise OptionError(f"frame differences: keep must be a number from 0 to 1, got {keep!r}")
-        if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
+        if not is_whole(window) or window < 1:
             raise OptionError(f"frame differences: window must be a whole number of at least 1, got {window!r}")
         self.keep, self.window = float(keep), int(window)
         self.scene, self.rig, self.margin = scene, rig, int(margin_px)

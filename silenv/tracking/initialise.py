@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 import silenv.optimizers as optimizers
+from silenv.core.checks import is_whole
 from silenv.core.exceptions import InputError, OptionError, SceneError, SilenvWarning
 from silenv.model.pose_space import PoseSpace
 from silenv.optimizers import Problem
@@ -379,7 +380,7 @@ def initialise(renderer: Renderer, target: np.ndarray, start: np.ndarray | None 
     """
     t0 = time.perf_counter()
     space = renderer.scene.pose_space
-    if isinstance(renders, bool) or not isinstance(renders, (int, np.integer)) or renders < 1:
+    if not is_whole(renders) or renders < 1:
         raise OptionError(f"renders must be a whole number of at least 1, got {renders!r}")
     lo, hi = shape_range
     if not 0 < lo < 1 < hi:

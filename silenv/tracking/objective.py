@@ -19,6 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from silenv.core.checks import is_whole
 from silenv.core.exceptions import BudgetExhausted, InputError, OptionError, UsageError
 from silenv.core.limits import MAX_RENDERS_PER_FRAME
 from silenv.rendering import Renderer
@@ -53,7 +54,7 @@ class Objective:
 
     def __init__(self, renderer: Renderer, error: str | ErrorMeasure = "xor", renders_per_frame: int | None = 150):
         if renders_per_frame is not None and (
-                isinstance(renders_per_frame, bool) or not isinstance(renders_per_frame, (int, np.integer))
+                not is_whole(renders_per_frame)
                 or not 1 <= renders_per_frame <= MAX_RENDERS_PER_FRAME):
             raise OptionError(f"renders_per_frame must be a whole number from 1 to {MAX_RENDERS_PER_FRAME:,} (or None "
                               f"for no limit), got {renders_per_frame!r}")
@@ -127,7 +128,7 @@ class Objective:
 
     def grant(self, renders: int) -> None:
         """Raise this frame's budget by ``renders`` (until the next :meth:`set_target`)."""
-        if isinstance(renders, bool) or not isinstance(renders, (int, np.integer)) or renders < 0:
+        if not is_whole(renders) or renders < 0:
             raise OptionError(f"extra renders must be a whole number of at least 0, got {renders!r}")
         self._granted += int(renders)
 

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from silenv.core.checks import is_number, is_whole
 from silenv.core.exceptions import OptionError
 from silenv.model.cameras import CameraRig
 from silenv.model.pose_space import TRANSLATION
@@ -93,13 +94,13 @@ class LossRecovery(FrameHook):
                  floor: float = 0.3, patience: int = 2, frames: int = 3, samples: int = 60,
                  grid_deg: tuple[float, ...] = GRID_DEG, translation_spread: float = 3.0, window: int = 10):
         for name, value, low, high in (("drop", drop, 0.0, 1.0), ("floor", floor, 0.0, 1.0)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
+            if not is_number(value) or not low <= value <= high:
                 raise OptionError(f"loss recovery: {name} must be a number from {low:g} to {high:g}, got {value!r}")
         for name, value, low in (("extra_renders", extra_renders, 0), ("patience", patience, 1),
                                  ("frames", frames, 1), ("samples", samples, 0), ("window", window, 1)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            if not is_whole(value) or value < low:
                 raise OptionError(f"loss recovery: {name} must be a whole number of at least {low}, got {value!r}")
-        if isinstance(translation_spread, bool) or not isinstance(translation_spread, (int, float)) \
+        if not is_number(translation_spread) \
                 or not 0 <= translation_spread < float("inf"):
             raise OptionError(f"loss recovery: translation_spread must be a number of at least 0, got "
                               f"{translation_spread!r}")
