@@ -13,7 +13,7 @@ import json
 import math
 import numbers
 from collections.abc import Iterable, Mapping
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 
@@ -22,19 +22,19 @@ from silenv.core.exceptions import OptionError
 __all__ = ["whole", "number", "flag", "mapping", "one_of", "is_whole", "is_number", "is_finite_number", "is_flag"]
 
 
-def is_whole(value: object) -> bool:
+def is_whole(value: object) -> TypeGuard[int]:
     """Whether ``value`` is a whole number (Python or numpy integer, not a bool)."""
     return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
 
 
-def is_number(value: object) -> bool:
+def is_number(value: object) -> TypeGuard[float]:
     """Whether ``value`` is a real number (integer or float, Python or numpy, not a bool)."""
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
 
 
-def is_finite_number(value: object) -> bool:
+def is_finite_number(value: object) -> TypeGuard[float]:
     """Whether ``value`` is a real number that is neither NaN nor infinite."""
-    return is_number(value) and math.isfinite(float(value))  # type: ignore[arg-type]
+    return is_number(value) and math.isfinite(float(value))
 
 
 def _range_text(least: float | None, most: float | None, above: float | None = None) -> str:
@@ -51,27 +51,27 @@ def _range_text(least: float | None, most: float | None, above: float | None = N
 
 def whole(value: object, what: str, least: int | None = None, most: int | None = None) -> int:
     """``value`` as an ``int`` if it is a whole number within ``[least, most]`` (either may be None)."""
-    if not is_whole(value) or (least is not None and value < least) or (most is not None and value > most):  # type: ignore[operator]
+    if not is_whole(value) or (least is not None and value < least) or (most is not None and value > most):
         raise OptionError(f"{what} must be a whole number{_range_text(least, most)}, got {value!r}")
-    return int(value)  # type: ignore[call-overload]
+    return int(value)
 
 
 def number(value: object, what: str, least: float | None = None, most: float | None = None,
            above: float | None = None) -> float:
     """``value`` as a finite ``float`` within ``[least, most]`` and strictly above ``above`` (each optional)."""
-    ok = is_number(value) and math.isfinite(float(value))  # type: ignore[arg-type]
-    if ok:
-        x = float(value)  # type: ignore[arg-type]
+    ok = is_finite_number(value)
+    if is_finite_number(value):
+        x = float(value)
         ok = (least is None or x >= least) and (most is None or x <= most) and (above is None or x > above)
     if not ok:
         rng = _range_text(least, most, above)
         if above is not None and most is not None:
             rng = f" above {above:g} and at most {most:g}"
         raise OptionError(f"{what} must be a finite number{rng}, got {value!r}")
-    return float(value)  # type: ignore[arg-type]
+    return float(value)  # type: ignore[arg-type]  # checked finite above
 
 
-def is_flag(value: object) -> bool:
+def is_flag(value: object) -> TypeGuard[bool]:
     """Whether ``value`` is True or False (numpy's too)."""
     return isinstance(value, (bool, np.bool_))
 
