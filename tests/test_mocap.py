@@ -16,7 +16,9 @@ import pytest
 
 import silenv
 from silenv.core.data import data_root
-from silenv.input.mocap import MotionTrajectory, bvh_trajectory, forward_kinematics, read_bvh
+from silenv.input.bvh import forward_kinematics, read_bvh
+from silenv.input.mocap import bvh_trajectory
+from silenv.input.trajectory import MotionTrajectory
 
 DATA = data_root() or Path(__file__).resolve().parents[2] / "shared" / "data"
 MOCAP = DATA / "mocap"

@@ -4,16 +4,10 @@ import pytest
 
 from silenv.core.data import data_root
 from silenv.core.exceptions import CalibrationError, InputError, OptionError, OutputError
-from silenv.input.real import (
-    Letterbox,
-    MaskFolderSequence,
-    VideoSequence,
-    letterbox_camera,
-    letterbox_geometry,
-    letterbox_mask,
-    save_masks,
-    segment_frames,
-)
+from silenv.input.letterbox import Letterbox, letterbox_camera, letterbox_geometry, letterbox_mask
+from silenv.input.masks import MaskFolderSequence, save_masks
+from silenv.input.segmentation import segment_frames
+from silenv.input.video import VideoSequence
 from silenv.model.cameras import Camera, CameraRig
 
 W, H = 80, 60

@@ -77,7 +77,7 @@ from scipy.spatial.transform import Rotation, Slerp
 from silenv.core.checks import is_number, is_whole
 from silenv.core.exceptions import InputError, OptionError, SceneError
 from silenv.core.limits import FPS_RANGE, SPEED_RANGE
-from silenv.input.mocap import MotionTrajectory
+from silenv.input.trajectory import MotionTrajectory
 from silenv.model.scene import Scene
 
 __all__ = ["LeapRecording", "read_leap", "leap_trajectory", "FINGERS"]

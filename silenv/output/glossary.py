@@ -113,7 +113,7 @@ CONFIG_FIELDS: tuple[Entry, ...] = (
                                  "DOF"),
     Entry("segmentation", "", "options of the video segmentation (video:FILE), e.g. {\"method\": \"knn\", "
                               "\"warmup\": 10}: method (mog2 or knn), history, threshold, open_px, close_px, "
-                              "min_area, warmup, learning_rate (silenv.input.real.segment_frames)"),
+                              "min_area, warmup, learning_rate (silenv.input.segmentation.segment_frames)"),
     Entry("seed", "", "seed of the noise, the start offset and stochastic optimisers"),
 )
 
