@@ -87,7 +87,7 @@ CONFIG_FIELDS: tuple[Entry, ...] = (
                        "{\"boundary\": 1, \"salt_pepper\": 0.01}"),
     Entry("world_shape", "", "shape parameters (scale, segment names) of the world that makes the targets"),
     Entry("model_shape", "", "shape parameters of the model being fitted"),
-    Entry("optimizer", "", "optimiser name (see `optimizers.available()`), nevergrad:NAME for any nevergrad "
+    Entry("optimizer", "", "optimiser name (see `silenv.optimizers.available()`), nevergrad:NAME for any nevergrad "
                            "optimiser, or sb3:FOLDER for a policy trained by `silenv train`"),
     Entry("preset", "", "optimiser preset, e.g. paper or fast for hierarchical-greedy (null: the optimiser's "
                         "defaults)"),
