@@ -237,3 +237,14 @@ def test_the_help_shows_the_defaults_the_code_uses_and_the_choices():
     assert "hierarchical-greedy: fast, paper" in track and "hand: abduction, flexion" in track
     assert track.count("(default:") >= len(TRACK_FLAGS)
     assert "(default: fast,mujoco,raycast)" in _help("bench")
+
+
+def test_summary_json_is_strict_json_with_null_for_a_missing_figure(tmp_path):
+    run = silenv.build(frames=2, resolution="40x30")
+    written = write_report(run.track(), run.model, tmp_path, video=False, plot=False)
+
+    def refuse(constant):
+        raise ValueError(f"not strict JSON: {constant}")
+
+    summary = json.loads(written["summary"].read_text(), parse_constant=refuse)
+    assert summary["recovered_losses"] == 0 and summary["mean_frames_to_reacquire"] is None

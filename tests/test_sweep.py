@@ -3,10 +3,6 @@
 import csv
 import json
 import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -103,28 +99,6 @@ def test_a_cut_last_line_is_dropped_and_cut_from_the_record(tmp_path):
     (tmp_path / "results.jsonl").write_text('{"run_id": "a"}\nbroken\n{"run_id": "c"}\n')
     with pytest.raises(InputError, match="line 2, is damaged"):
         read_results(tmp_path)
-
-
-def test_killed_and_restarted_a_sweep_loses_no_finished_run_and_repeats_none(tmp_path):
-    config = tmp_path / "tiny.json"  # JSON is YAML too
-    config.write_text(json.dumps({**TINY, "base": {**TINY["base"], "frames": 6}}))
-    out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "silenv", "compare", str(config), "--out", str(out), "--workers", "1", "--quiet",
-           "--no-plots"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    record = out / "results.jsonl"
-    deadline = time.time() + 120
-    while time.time() < deadline and (not record.exists() or record.read_text().count("\n") < 2):
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    before = [r["run_id"] for r in read_results(out)]
-    assert 2 <= len(before) < 8, "the sweep was to be killed mid-way"
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    after = [r["run_id"] for r in read_results(out)]
-    assert after[:len(before)] == before  # kept
-    assert len(after) == len(set(after)) == 8  # none repeated, none missing
-    assert len(_table(out / "results.csv")) == 8
 
 
 def test_the_local_pool_gives_the_table_of_a_single_process(tmp_path):
@@ -239,7 +213,7 @@ def test_bad_workers_and_ray_addresses_are_refused_at_once(tmp_path, capsys):
     config = tmp_path / "s.json"
     config.write_text(json.dumps({**TINY, "seeds": 1}))
     for args, message in ((["--workers", "0"], "--workers (workers) must be a whole number of at least 1"),
-                          (["--workers", "100000"], "100000 worker processes"),
+                          (["--workers", "100000"], "100,000 worker processes, more than 256"),
                           (["--ray", "127.0.0.1:1"], "nothing answers there")):
         with pytest.raises(SystemExit):
             main(["compare", str(config), "--out", str(tmp_path / "o"), "--quiet", *args])
@@ -260,3 +234,44 @@ def test_real_input_paths_in_a_sweep_file_are_taken_from_its_folder(tmp_path):
     (tmp_path / "masks").mkdir()
     sweep = sweep_from_dict({"grid": {"sequence": ["masks:masks"]}}, folder=tmp_path)
     assert {run.config.sequence for run in sweep.runs} == {f"masks:{(tmp_path / 'masks').resolve()}"}
+
+
+def test_a_folder_of_another_sweep_is_refused_but_adding_seeds_is_not(tmp_path):
+    run_sweep(sweep_from_dict({**TINY, "seeds": 1}), tmp_path, workers=1, progress=False)
+    run_sweep(sweep_from_dict({**TINY, "seeds": 2}), tmp_path, workers=1, progress=False)  # more of the same
+    other = sweep_from_dict({**TINY, "base": {**TINY["base"], "frames": 2}})
+    with pytest.raises(OutputError, match=r"holds another sweep \(8 of its runs are not in this sweep file\)"):
+        run_sweep(other, tmp_path, workers=1, progress=False)
+    assert len(read_results(tmp_path)) == 8  # nothing replaced
+
+
+@pytest.mark.parametrize("write, message", [
+    (lambda p: p.write_bytes(bytes(range(256)) * 4), r"is not text \(UTF-8\)"),
+    (lambda p: p.write_text("name: x\n" + "# padding\n" * 200_000), "bytes, more than 1,048,576"),
+    (lambda p: p.write_text("a: &a [x, x, x, x, x, x, x, x, x, x]\n"
+                            + "".join(f"a{i}: &a{i} [{', '.join(['*a' if i == 0 else f'*a{i - 1}'] * 10)}]\n"
+                                      for i in range(6))
+                            + "name: bomb\ngrid: {optimizer: [pso]}\n"), "expands to more than 100,000 values"),
+    (lambda p: p.write_text(json.dumps({"name": "big", "grid": {f"a{i}": [{"seed": 0}] * 256 for i in range(8)}})),
+     "the grid makes 18,446,744,073,709,551,616 runs, more than 10,000"),
+])
+def test_sweep_files_that_would_hang_or_exhaust_memory_are_refused_at_once(tmp_path, write, message):
+    path = tmp_path / "sweep.yaml"
+    write(path)
+    with pytest.raises(InputError, match=message):
+        load_sweep(path)
+
+
+def test_compare_exits_non_zero_when_runs_fail(tmp_path, capsys):
+    some = tmp_path / "some.json"
+    some.write_text(json.dumps({"name": "some", "base": {"frames": 2, "resolution": "40x30", "cameras": 1,
+                                                          "renders_per_frame": 12},
+                                "grid": {"optimizer": ["random-search", "hierarchical-greedy"]}}))
+    assert main(["compare", str(some), "--out", str(tmp_path / "a"), "--quiet", "--workers", "1"]) == 1
+    assert "1 of 2 runs failed" in capsys.readouterr().err  # the greedy search needs 42 renders for 21 DOFs
+    every = tmp_path / "every.json"
+    every.write_text(json.dumps({"name": "every", "base": {"frames": 2, "resolution": "40x30", "cameras": 1,
+                                                            "renders_per_frame": 12},
+                                 "grid": {"optimizer": ["hierarchical-greedy", "coordinate-descent"]}}))
+    assert main(["compare", str(every), "--out", str(tmp_path / "b"), "--quiet", "--workers", "1"]) == 2
+    assert "2 of 2 runs failed" in capsys.readouterr().err

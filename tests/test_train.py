@@ -297,7 +297,27 @@ def test_overwrite_keeps_the_old_policy_until_the_new_one_is_written(ppo_run, tm
     with pytest.raises(KeyboardInterrupt):
         train(out, "ppo", steps=64, env_kwargs=ENV, progress=False, eval_episodes=0, algo_kwargs=PPO, overwrite=True)
     assert (out / "model.zip").read_bytes() == old and (out / "policy.json").exists()
+    assert not (out / "monitor").exists() and not (out / "tb").exists()  # the stopped training kept nothing
     load_policy(out)
+
+
+def test_a_training_stopped_midway_keeps_nothing_of_itself(tmp_path, monkeypatch):
+    from stable_baselines3 import PPO as SB3PPO
+
+    def interrupted(self, *args, **kwargs):
+        raise KeyboardInterrupt  # Ctrl-C while it learns
+
+    monkeypatch.setattr(SB3PPO, "learn", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train(tmp_path / "new", "ppo", steps=64, env_kwargs=ENV, progress=False, eval_episodes=0, algo_kwargs=PPO)
+    assert not (tmp_path / "new").exists()  # the folder it made, gone again with its monitor files
+    assert torch.get_num_threads() == TORCH_THREADS
+
+
+def test_too_many_envs_are_refused_before_any_starts(tmp_path):
+    with pytest.raises(OptionError, match=r"--envs \(n_envs\) asks for 1,000 worker processes, more than 256"):
+        train(tmp_path / "x", "ppo", steps=64, env_kwargs=ENV, n_envs=1000, progress=False)
+    assert not (tmp_path / "x").exists()
 
 
 def test_bad_curriculum_levels_and_an_empty_out_are_refused_before_any_work(tmp_path, monkeypatch):

@@ -35,7 +35,7 @@ from silenv.experiments.sweep_report import plot_sweep
 from silenv.model.pose_space import PoseSpace
 from silenv.model.scene import available_scenes
 from silenv.output import glossary
-from silenv.output.files import check_output_file, prepare_run_folder, write_text_atomic
+from silenv.output.files import check_output_file, prepare_run_folder, to_json, write_text_atomic
 from silenv.output.report import write_report
 from silenv.output.visualize import parts_image, save_png, silhouette_strip
 from silenv.rendering import available_backends
@@ -101,7 +101,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     print(format_report(records))
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
-        write_text_atomic(out, json.dumps([r.to_dict() for r in records], indent=2) + "\n")
+        write_text_atomic(out, to_json([r.to_dict() for r in records]) + "\n")
         print(f"wrote {out}")
     if markdown is not None:
         markdown.parent.mkdir(parents=True, exist_ok=True)
@@ -127,12 +127,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     print(f"wrote {table}")
     rows = results_table(sweep, read_results(out))
     failed = [r for r in rows if r["status"] == "failed"]
-    if failed:
-        print(f"silenv compare: {len(failed)} of {len(rows)} runs failed (status and message in results.csv; "
-              f"--retry-failed runs them again); the first: {failed[0]['message']}", file=sys.stderr)
     if not args.no_plots and len(failed) < len(rows):
         written = plot_sweep(table, title=sweep.name)
         print(f"wrote {written['markdown']}; open {written['html']} in a browser")
+    if failed:  # the sweep did not do all it was asked: a failing exit, so that scripts notice
+        print(f"silenv compare: {len(failed)} of {len(rows)} runs failed (status and message in results.csv; "
+              f"--retry-failed runs them again); the first: {failed[0]['message']}", file=sys.stderr)
+        return 2 if len(failed) == len(rows) else 1
     return 0
 
 

@@ -8,6 +8,8 @@
 - Wall clock: ``realtime_hz`` from 0.1 to 1000 frames per second (:data:`REALTIME_HZ_RANGE`).
 - Sequences: ``fps`` from 0.01 to 10,000 frames per second (:data:`FPS_RANGE`) and ``speed`` from
   0.001 to 1000 (:data:`SPEED_RANGE`); beyond them a motion's times overflow or stand still.
+- Worker processes (sweeps' ``--workers``, training's ``--envs``): at most :data:`MAX_WORKERS`, and no more
+  than the memory holds at :data:`WORKER_BYTES` each.
 - Resolution: at most :data:`MAX_PIXELS` pixels per camera image; above :data:`LARGE_PIXELS` a
   :class:`CostWarning` says what the resolution costs.
 """
@@ -19,8 +21,9 @@ import warnings
 
 from silenv.core.exceptions import OptionError
 
-__all__ = ["memory_limit", "check_memory", "MAX_RENDERS_PER_FRAME", "REALTIME_HZ_RANGE", "FPS_RANGE", "SPEED_RANGE",
-           "MAX_PIXELS", "MAX_INIT_RENDERS", "LARGE_PIXELS", "CostWarning", "check_resolution"]
+__all__ = ["memory_limit", "check_memory", "check_workers", "WORKER_BYTES", "MAX_WORKERS", "MAX_RENDERS_PER_FRAME",
+           "REALTIME_HZ_RANGE", "FPS_RANGE", "SPEED_RANGE", "MAX_PIXELS", "MAX_INIT_RENDERS", "LARGE_PIXELS",
+           "CostWarning", "check_resolution"]
 
 MAX_RENDERS_PER_FRAME = 1_000_000
 MAX_INIT_RENDERS = 1_000_000  # renders of one automatic initialisation
@@ -54,6 +57,19 @@ def check_memory(what: str, nbytes: float, fix: str) -> None:
     if nbytes > limit:
         raise OptionError(f"{what} would take {nbytes / 2**30:,.1f} GiB, above silenv's limit of "
                           f"{limit / 2**30:,.1f} GiB (SILENV_MEMORY_LIMIT_GB); {fix}")
+
+
+WORKER_BYTES = 400 * 2**20  # a worker process's memory: Python, numba, silenv, one run (torch adds more)
+MAX_WORKERS = 256  # processes side by side: more is a typo, whatever the memory
+
+
+def check_workers(count: int, what: str, fix: str) -> int:
+    """Refuse to start ``count`` worker processes above :data:`MAX_WORKERS` or beyond memory (each
+    :data:`WORKER_BYTES`), before any starts; ``what`` names the setting and ``fix`` says what to change."""
+    if count > MAX_WORKERS:
+        raise OptionError(f"{what} asks for {count:,} worker processes, more than {MAX_WORKERS}; {fix}")
+    check_memory(f"{count:,} worker processes ({what})", count * WORKER_BYTES, fix)
+    return count
 
 
 def check_resolution(width: int, height: int) -> None:

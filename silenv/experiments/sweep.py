@@ -33,41 +33,41 @@ or ``"local"`` to start one here), giving the same table.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import csv
 import fcntl
+import functools
 import hashlib
 import itertools
 import json
-import multiprocessing
+import math
 import os
 import re
 import socket
+import threading
 import time
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping
-from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import cv2
-import numpy as np
 import yaml
 from tqdm.auto import tqdm
 
 import silenv.optimizers as optimizers
+from silenv.core import limits
 from silenv.core.checks import is_whole
 from silenv.core.data import data_root
 from silenv.core.exceptions import InputError, OptionError, OutputError, SilenvError, SilenvWarning, WorkerError
-from silenv.core.limits import check_memory
 from silenv.core.threads import THREADS_ENV, available_cores, share_cores
+from silenv.core.workers import WorkerPool
 from silenv.input.real import real_input
 from silenv.input.sequences import recording
 from silenv.learning.policy_tracking import PREFIX as POLICY_PREFIX
 from silenv.learning.policy_tracking import is_policy, policy_folder
-from silenv.output.files import atomic_path, write_text_atomic
+from silenv.output.files import atomic_path, to_json, write_text_atomic
 from silenv.output.report import write_report
 from silenv.tracking.build import build
 from silenv.tracking.config import RunConfig
@@ -86,7 +86,8 @@ TABLE_METRICS = (
 )
 _SWEEP_KEYS = {"name", "base", "grid", "seeds"}
 MAX_RUNS = 10_000  # a larger grid is almost surely a mistake (a sweep of 10,000 runs takes hours here)
-_WORKER_BYTES = 400 * 2**20  # a worker process's memory: Python, numba, torch-free silenv, one run
+MAX_FILE_BYTES = 1 << 20  # a sweep file is a few lines of settings
+MAX_VALUES = 100_000  # values a sweep file may expand to, its YAML aliases followed
 _VAR = re.compile(r"\$(\w+|\{\w+\})")
 
 
@@ -188,12 +189,45 @@ def load_sweep(path: str | Path) -> Sweep:
 
     path = Path(path)
     try:
-        data = yaml.load(path.read_text(), Loader=Loader)  # noqa: S506  a SafeLoader
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise InputError(f"the sweep file {path} has {size:,} bytes, more than {MAX_FILE_BYTES:,}: a sweep file is "
+                             "a few lines of settings; is it the right file?")
+        text = path.read_bytes().decode("utf-8")
     except OSError as exc:
         raise InputError(f"cannot read the sweep file {path}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"the sweep file {path} is not text (UTF-8): give a YAML or JSON file of settings") from None
+    try:
+        root = yaml.compose(text, Loader=Loader)
+        if root is not None and _expanded_size(root) > MAX_VALUES:
+            raise InputError(f"the sweep file {path} expands to more than {MAX_VALUES:,} values (YAML aliases "
+                             "repeated within each other?); a sweep file is a few lines of settings")
+        data = yaml.load(text, Loader=Loader)  # noqa: S506  a SafeLoader
     except yaml.YAMLError as exc:
         raise InputError(f"{path} is not valid YAML: {exc}") from None
     return sweep_from_dict(data, path.parent, str(path))
+
+
+def _expanded_size(root: yaml.Node) -> int:
+    """How many values a composed YAML document holds once its aliases are expanded (counted per node, once)."""
+    sizes: dict[int, int] = {}
+
+    def size(node: yaml.Node) -> int:
+        known = sizes.get(id(node))
+        if known is not None:
+            return known
+        sizes[id(node)] = 1  # a node reached again while it is counted: a recursive alias
+        if isinstance(node, yaml.MappingNode):
+            total = 1 + sum(size(k) + size(v) for k, v in node.value)
+        elif isinstance(node, yaml.SequenceNode):
+            total = 1 + sum(size(v) for v in node.value)
+        else:
+            total = 1
+        sizes[id(node)] = min(total, MAX_VALUES + 1)
+        return sizes[id(node)]
+
+    return size(root)
 
 
 def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -> Sweep:
@@ -222,7 +256,7 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
             raise InputError(f"{where}: axis {axis!r} is not a run setting, so each of its values must be a group of "
                              f"settings such as {{scene: hand, sequence: flexion}}; the settings are: "
                              f"{', '.join(sorted(fields))}")
-    count = len(seed_list) * int(np.prod([len(v) for v in grid.values()]))
+    count = len(seed_list) * math.prod(len(v) for v in grid.values())  # Python integers: never wraps
     if count > MAX_RUNS:
         raise InputError(f"{where}: the grid makes {count:,} runs, more than {MAX_RUNS:,}; sweep fewer values at once")
     axes = [*grid, "seed"]
@@ -303,18 +337,19 @@ def run_one(spec: dict[str, Any], folder: str) -> dict[str, Any]:
     row.update(status="done", message="", seconds=time.perf_counter() - t0,
                metrics={k: summary.get(k) for k in TABLE_METRICS if k in summary},
                moving_dofs=summary.get("moving_dofs", []))
-    return row
+    return json.loads(to_json(row, indent=None))  # as results.jsonl holds it (a missing figure is null)
 
 
 def _worker_init(threads: int) -> None:
     """A pool worker: its share of the cores for renderers (``SILENV_THREADS``), PyTorch (a policy's network)
-    and OpenCV, read before any of them starts its threads; a warning (values clipped to bounds) shown once
-    per worker, not once per run."""
+    and OpenCV, read before any of them starts its threads; progress bars that hold no semaphore of the
+    process group (tqdm's default lock is one, which a worker ended mid-run would leave behind); a warning
+    (values clipped to bounds) shown once per worker, not once per run."""
     os.environ[THREADS_ENV] = str(threads)
     for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):  # torch, numpy's BLAS
         os.environ[name] = str(threads)
-
     cv2.setNumThreads(threads)
+    tqdm.set_lock(threading.RLock())
     warnings.simplefilter("once", SilenvWarning)
 
 
@@ -342,7 +377,7 @@ def read_results(folder: str | Path) -> list[dict[str, Any]]:
 
 def _append(path: Path, row: dict[str, Any]) -> None:
     with path.open("a") as fh:
-        fh.write(json.dumps(row) + "\n")
+        fh.write(to_json(row, indent=None) + "\n")
         fh.flush()
         os.fsync(fh.fileno())
 
@@ -378,45 +413,80 @@ def _write_table(sweep: Sweep, rows: list[dict[str, Any]], folder: Path) -> Path
 
 
 # --- executors ----------------------------------------------------------------------------------------
-def _local(tasks: list[dict[str, Any]], folder: str, workers: int) -> Iterator[dict[str, Any]]:
-    if workers == 1:
-        for task in tasks:
-            yield run_one(task, folder)
-        return
-    threads = share_cores(workers)
-    ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no EGL or OpenMP state inherited
-    pool = cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=(threads,))
-    futures = [pool.submit(run_one, task, folder) for task in tasks]
-    try:
-        for future in cf.as_completed(futures):
-            try:
-                yield future.result()
-            except BrokenProcessPool:
-                raise WorkerError("a worker process died (killed, or out of memory: try fewer --workers); the "
-                                  "finished runs are kept, run the sweep again to go on") from None
-    finally:  # stopped (Ctrl-C, SIGTERM, an error): no queued run starts, the running ones are dropped
-        pool.shutdown(wait=False, cancel_futures=True)
+class _Executor:
+    """Where the runs of a sweep run: :meth:`rows` yields each finished run's row as it finishes; :meth:`stop`
+    ends the runs still going (they are not recorded, and run again on resume) and returns the rows that
+    finished meanwhile."""
+
+    def rows(self) -> Iterator[dict[str, Any]]:
+        raise NotImplementedError
+
+    def stop(self) -> list[dict[str, Any]]:
+        return []
 
 
-def _on_ray(tasks: list[dict[str, Any]], folder: str, address: str) -> Iterator[dict[str, Any]]:
-    try:
-        import ray
-    except ImportError:
-        raise OptionError("--ray needs Ray: pip install 'silenv[distributed]'") from None
-    if not ray.is_initialized():
-        if address not in ("local", "auto"):
-            _check_reachable(address)
+class _InProcess(_Executor):
+    def __init__(self, tasks: list[dict[str, Any]], folder: str):
+        self.tasks, self.folder = tasks, folder
+
+    def rows(self) -> Iterator[dict[str, Any]]:
+        for task in self.tasks:
+            yield run_one(task, self.folder)
+
+
+class _Local(_Executor):
+    """A pool of spawned workers (:class:`~silenv.core.workers.WorkerPool`), each with its share of the cores."""
+
+    def __init__(self, tasks: list[dict[str, Any]], folder: str, workers: int):
+        self.tasks = tasks
+        self.pool = WorkerPool(functools.partial(run_one, folder=folder), workers, _worker_init,
+                               (share_cores(workers),))
+
+    def rows(self) -> Iterator[dict[str, Any]]:
+        for _, row in self.pool.map_unordered(self.tasks):
+            if isinstance(row, WorkerError):
+                raise row
+            yield row
+
+    def stop(self) -> list[dict[str, Any]]:
+        return [row for _, row in self.pool.stop() if not isinstance(row, WorkerError)]
+
+
+class _OnRay(_Executor):
+    def __init__(self, tasks: list[dict[str, Any]], folder: str, address: str):
         try:
-            ray.init(address=None if address == "local" else address, include_dashboard=False, log_to_driver=False,
-                     runtime_env={"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})
-        except ConnectionError as exc:
-            raise OptionError(f"--ray {address}: no Ray cluster to connect to ({exc}); start one (ray start --head) "
-                              "or use --ray local") from None
-    remote = ray.remote(num_cpus=1)(run_one)
-    pending = [remote.remote(task, folder) for task in tasks]
-    while pending:
-        done, pending = ray.wait(pending, num_returns=1)
-        yield ray.get(done[0])
+            import ray
+        except ImportError:
+            raise OptionError("--ray needs Ray: pip install 'silenv[distributed]'") from None
+        self.ray, self.started = ray, False
+        if not ray.is_initialized():
+            if address not in ("local", "auto"):
+                _check_reachable(address)
+            try:
+                ray.init(address=None if address == "local" else address, include_dashboard=False,
+                         log_to_driver=False,
+                         runtime_env={"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})
+            except ConnectionError as exc:
+                raise OptionError(f"--ray {address}: no Ray cluster to connect to ({exc}); start one (ray start "
+                                  "--head) or use --ray local") from None
+            self.started = True
+        remote = ray.remote(num_cpus=1)(run_one)
+        self.pending = [remote.remote(task, folder) for task in tasks]
+
+    def rows(self) -> Iterator[dict[str, Any]]:
+        while self.pending:
+            done, self.pending = self.ray.wait(self.pending, num_returns=1)
+            yield self.ray.get(done[0])
+
+    def stop(self) -> list[dict[str, Any]]:
+        done, self.pending = self.ray.wait(self.pending, num_returns=len(self.pending), timeout=0)
+        finished = [self.ray.get(ref) for ref in done]
+        for ref in self.pending:  # the runs in flight are cancelled, and none queued starts
+            self.ray.cancel(ref, force=True)
+        self.pending = []
+        if self.started:
+            self.ray.shutdown()
+        return finished
 
 
 def _check_reachable(address: str) -> None:
@@ -437,8 +507,7 @@ def check_workers(workers: int | None) -> int:
         return available_cores()
     if not is_whole(workers) or workers < 1:
         raise OptionError(f"--workers (workers) must be a whole number of at least 1, got {workers!r}")
-    check_memory(f"{workers} worker processes", workers * _WORKER_BYTES, "use fewer --workers")
-    return workers
+    return limits.check_workers(workers, "--workers (workers)", "use fewer --workers")
 
 
 @contextmanager
@@ -481,6 +550,17 @@ def run_sweep(sweep: Sweep, folder: str | Path, workers: int | None = None, ray:
 
 def _run_sweep(sweep: Sweep, folder: Path, workers: int, ray: str | None, progress: bool,
                after_each: Callable[[dict[str, Any]], None] | None, retry_failed: bool) -> Path:
+    previous = folder / "sweep.json"
+    if previous.exists():
+        try:
+            known = {r["run_id"] for r in json.loads(previous.read_text())["runs"]}
+        except (OSError, ValueError, KeyError, TypeError):
+            known = set()
+        others = known - {s.run_id for s in sweep.runs}
+        if others:
+            raise OutputError(f"--out {folder} holds another sweep ({len(others)} of its runs are not in this sweep "
+                              "file): give another --out, or delete the folder to start again; adding seeds or "
+                              "values to the same sweep is fine")
     write_text_atomic(folder / "sweep.json", json.dumps(
         {"name": sweep.name, "axes": sweep.axes,
          "runs": [{"run_id": s.run_id, "labels": s.labels, "config": s.config.to_dict()} for s in sweep.runs]},
@@ -497,18 +577,33 @@ def _run_sweep(sweep: Sweep, folder: Path, workers: int, ray: str | None, progre
     record = folder / "results.jsonl"
     bar = tqdm(total=len(sweep.runs), initial=len(sweep.runs) - len(tasks), desc=f"sweep {sweep.name}",
                unit="run", disable=not progress)
-    finished = _on_ray(tasks, str(folder), ray) if ray else _local(tasks, str(folder), workers)
+    executor: _Executor
+    if ray:
+        executor = _OnRay(tasks, str(folder), ray)
+    elif workers == 1 or len(tasks) <= 1:
+        executor = _InProcess(tasks, str(folder))
+    else:
+        executor = _Local(tasks, str(folder), workers)
+
+    def record_row(row: dict[str, Any]) -> None:
+        _append(record, row)
+        rows.append(row)
+        bar.update(1)
+        bar.set_postfix_str(f"last: {row['status']}")
+        if after_each is not None:
+            after_each(row)
+
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("once", SilenvWarning)  # the same clipping in every run of a recording: once
-            for row in finished:
-                _append(record, row)
-                rows.append(row)
-                bar.update(1)
-                bar.set_postfix_str(f"last: {row['status']}")
-                if after_each is not None:
-                    after_each(row)
+            for row in executor.rows():
+                record_row(row)
+    except BaseException:  # Ctrl-C, SIGTERM, an error: runs in flight are ended, those finished kept
+        for row in executor.stop():
+            record_row(row)
+        raise
     finally:
+        executor.stop()
         bar.close()
         _write_table(sweep, rows, folder)
     return folder / "results.csv"

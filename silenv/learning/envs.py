@@ -17,6 +17,7 @@ import numpy as np
 
 from silenv.core.checks import mapping
 from silenv.core.exceptions import OptionError
+from silenv.core.workers import become_worker
 from silenv.learning.algorithms import Algorithm
 from silenv.learning.wrappers import make_training_env
 
@@ -50,9 +51,13 @@ def training_env_kwargs(name: str, algo: Algorithm, env_kwargs: Mapping[str, Any
     return {**bound.arguments, **settings}
 
 
-def make_env(env_kwargs: Mapping[str, Any], seed: int, monitor_file: str | None = None) -> gym.Env:
-    """One training env; module-level so that SubprocVecEnv workers (spawned) can unpickle it and build there."""
-
+def make_env(env_kwargs: Mapping[str, Any], seed: int, monitor_file: str | None = None,
+             worker: bool = False) -> gym.Env:
+    """One training env; module-level so that SubprocVecEnv workers (spawned) can unpickle it and build there.
+    In a ``worker`` the process first becomes one (:func:`silenv.core.workers.become_worker`: it leaves a
+    terminal's Ctrl-C to the trainer, and ends with it)."""
+    if worker:
+        become_worker()
     env = make_training_env(**{**env_kwargs, "seed": seed})
     if monitor_file is None:
         return env
@@ -71,7 +76,8 @@ def vec_env(env_kwargs: Mapping[str, Any], seed: int, n_envs: int, monitor_dir: 
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     factories: list[Callable[[], gym.Env]] = [
-        functools.partial(make_env, dict(env_kwargs), seed + k, str(monitor_dir / str(k))) for k in range(n_envs)]
+        functools.partial(make_env, dict(env_kwargs), seed + k, str(monitor_dir / str(k)), n_envs > 1)
+        for k in range(n_envs)]
     vec = DummyVecEnv(factories) if n_envs == 1 else SubprocVecEnv(factories, start_method="spawn")
     vec.seed(seed)  # the first reset of worker k: seed + k
     return vec

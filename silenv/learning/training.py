@@ -25,8 +25,6 @@ rollouts (``n_steps`` x envs), so they may train for more steps than asked: ``po
 from __future__ import annotations
 
 import importlib.util
-import json
-import math
 import os
 import shutil
 import time
@@ -41,13 +39,13 @@ from tqdm.auto import tqdm
 
 from silenv.core.checks import mapping, whole
 from silenv.core.exceptions import OptionError, OutputError
-from silenv.core.limits import check_memory
+from silenv.core.limits import check_memory, check_workers
 from silenv.core.threads import share_cores
 from silenv.learning.algorithms import REPLAY_BUFFER, Algorithm, algorithm, versions
 from silenv.learning.envs import make_env, tracking_env, training_env_kwargs, vec_env
 from silenv.learning.evaluation import evaluate_model
 from silenv.learning.features import SilhouetteExtractor
-from silenv.output.files import atomic_path, prepare_run_folder, write_text_atomic
+from silenv.output.files import atomic_path, prepare_run_folder, to_json, write_text_atomic
 
 if TYPE_CHECKING:  # torch and SB3 load on first use: the command line builds its parser without them
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -109,24 +107,8 @@ def _prepare_folder(out: str | Path, overwrite: bool) -> Path:
 
 
 def _dumps(value: Any) -> str:
-    """JSON for people: classes in algo_kwargs (activation_fn=nn.Tanh) by their import name, NaN as null."""
-    def default(obj: Any) -> Any:
-        if isinstance(obj, type):
-            return f"{obj.__module__}.{obj.__qualname__}"
-        if isinstance(obj, np.generic | np.ndarray):
-            return obj.tolist()
-        return repr(obj)
-
-    def clean(obj: Any) -> Any:
-        if isinstance(obj, float) and not math.isfinite(obj):
-            return None
-        if isinstance(obj, dict):
-            return {k: clean(v) for k, v in obj.items()}
-        if isinstance(obj, list | tuple):
-            return [clean(v) for v in obj]
-        return obj
-
-    return json.dumps(clean(value), indent=2, default=default) + "\n"
+    """policy.json and evaluation.json: strict JSON (NaN as null, classes in algo_kwargs by import name)."""
+    return to_json(value) + "\n"
 
 
 # --- the learning curve -----------------------------------------------------------------------------------
@@ -199,6 +181,8 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
     spec, cls = algorithm(algo)
     steps = whole(steps, "steps", 1)
     n_envs = whole(n_envs, "n_envs", 1)
+    if n_envs > 1:
+        check_workers(n_envs, "--envs (n_envs)", "train with fewer --envs")
     seed = whole(seed, "seed", 0)
     if seed + n_envs > 2**32 - 1:
         raise OptionError(f"seed must be below 2**32 - n_envs (SB3's and numpy's limit), got {seed}")
@@ -223,29 +207,37 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
     if issubclass(cls, OffPolicyAlgorithm):
         options.setdefault("buffer_size", steps)
     _check_options(cls, spec, probe, seed, options, algo_kwargs)  # closes the probe
+    # the cores shared out: each env worker's renderer and the learner's PyTorch get their share, so that
+    # envs x threads never exceeds the cores (stepping and learning alternate, each on its share)
+    threads = share_cores(n_envs, kwargs.get("threads"), "envs (--envs)")
+    new_folder = not Path(out).exists()
     folder = _prepare_folder(out, overwrite)  # only now: a refused setting leaves no folder behind
     tb = importlib.util.find_spec("tensorboard") is not None
     monitor_dir = folder / "monitor"
     monitor_dir.mkdir()
-    # the cores shared out: each env worker's renderer and the learner's PyTorch get their share, so that
-    # envs x threads never exceeds the cores (stepping and learning alternate, each on its share)
-    threads = share_cores(n_envs, kwargs.get("threads"), "envs (--envs)")
-    vec = vec_env({**kwargs, "threads": threads}, seed, n_envs, monitor_dir)
-    renderer_threads = [int(r.threads) for r in vec.get_attr("renderer")]  # as each worker built it
     import torch
 
     torch_threads = torch.get_num_threads()
-    torch.set_num_threads(threads)
     try:  # the options were checked by _check_options
-        model = cls(spec.policy, vec, seed=seed, verbose=0, tensorboard_log=str(folder / "tb") if tb else None,
-                    **options)
-        callback = _progress_bar(steps, f"{algo} {kwargs['scene']}") if progress else None
-        start = time.perf_counter()
-        model.learn(total_timesteps=steps, callback=callback, tb_log_name=algo)
-        seconds = time.perf_counter() - start
-    finally:
-        torch.set_num_threads(torch_threads)
-        vec.close()  # the monitor files are complete from here
+        vec = vec_env({**kwargs, "threads": threads}, seed, n_envs, monitor_dir)
+        try:
+            renderer_threads = [int(r.threads) for r in vec.get_attr("renderer")]  # as each worker built it
+            torch.set_num_threads(threads)
+            model = cls(spec.policy, vec, seed=seed, verbose=0, tensorboard_log=str(folder / "tb") if tb else None,
+                        **options)
+            callback = _progress_bar(steps, f"{algo} {kwargs['scene']}") if progress else None
+            start = time.perf_counter()
+            model.learn(total_timesteps=steps, callback=callback, tb_log_name=algo)
+            seconds = time.perf_counter() - start
+        finally:
+            torch.set_num_threads(torch_threads)
+            vec.close()  # the monitor files are complete from here; the workers have ended
+    except BaseException:  # stopped (Ctrl-C, SIGTERM) or failed: a training that did not end keeps nothing
+        for name in _TRAIN_FOLDERS:
+            shutil.rmtree(folder / name, ignore_errors=True)
+        if new_folder and not any(folder.iterdir()):
+            folder.rmdir()
+        raise
 
     files = {"model": folder / "model.zip", "policy": folder / "policy.json", "monitor": monitor_dir,
              "learning_curve_csv": folder / "learning_curve.csv", "learning_curve_png": folder / "learning_curve.png"}

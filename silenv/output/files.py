@@ -11,14 +11,19 @@
 
 from __future__ import annotations
 
+import json
+import math
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from silenv.core.exceptions import OutputError
 
-__all__ = ["check_output_file", "prepare_run_folder", "atomic_path", "write_text_atomic", "RUN_FILES"]
+__all__ = ["check_output_file", "prepare_run_folder", "atomic_path", "write_text_atomic", "RUN_FILES", "to_json"]
 
 # what silenv writes into a run folder (--overwrite removes exactly these before a new run)
 RUN_FILES = ("metrics.csv", "summary.json", "angles.png", "error.png", "video.mp4", "report.html")
@@ -103,3 +108,27 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
             raise
         raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
     return path
+
+
+def _plain(value: Any) -> Any:
+    """``value`` with numpy scalars and arrays as Python numbers and lists, NaN and infinity as None, classes
+    by their import name, and anything else JSON cannot hold by its repr."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, np.generic | np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if value is None or isinstance(value, bool | int | str):
+        return value
+    if isinstance(value, type):
+        return f"{value.__module__}.{value.__qualname__}"
+    return repr(value)
+
+
+def to_json(value: Any, indent: int | None = 2) -> str:
+    """Strict JSON (RFC 8259, which has no NaN) of ``value``, as :func:`_plain` makes it: a missing figure
+    (NaN: nothing to average) is ``null``, which every JSON parser reads."""
+    return json.dumps(_plain(value), indent=indent, allow_nan=False)

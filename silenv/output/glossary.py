@@ -131,7 +131,7 @@ SUMMARY_KEYS: tuple[Entry, ...] = (
           "at least one frame"),
     Entry("recovered_losses", "losses", "losses followed by a frame at or above `loss_iou` before the sequence ends",
           "at least one frame"),
-    Entry("mean_frames_to_reacquire", "frames", "mean length of the recovered losses (NaN: none recovered)",
+    Entry("mean_frames_to_reacquire", "frames", "mean length of the recovered losses (null: none recovered)",
           "at least one frame"),
     Entry("mean_iou_<camera>", "0-1", "mean IoU of one camera over the frames", "at least one frame"),
     Entry("mean_pixel_error", "pixels", "mean of `pixel_error` (XOR count) over the frames", "at least one frame"),
@@ -140,7 +140,7 @@ SUMMARY_KEYS: tuple[Entry, ...] = (
     Entry("max_dof_error_deg", "deg", "largest error of a rotational DOF in any frame", _GT),
     Entry("moving_dofs", "", "the DOFs whose true value moves in the sequence (spans more than 0.5 deg or 1 mm)",
           _GT),
-    Entry("mean_moving_dof_error_deg", "deg", "mean absolute error over the rotational DOFs that move (NaN: none "
+    Entry("mean_moving_dof_error_deg", "deg", "mean absolute error over the rotational DOFs that move (null: none "
                                               "moves)", _GT),
     Entry("frames_under_<n>deg", "0-1", "share of frames whose mean error over the moving rotational DOFs is "
                                         "under n = 5 and 10 deg", _GT),

@@ -14,7 +14,6 @@
 from __future__ import annotations
 
 import csv
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -23,7 +22,7 @@ import matplotlib
 import numpy as np
 from tqdm.auto import tqdm
 
-from silenv.output.files import atomic_path, write_text_atomic
+from silenv.output.files import atomic_path, to_json, write_text_atomic
 from silenv.output.report_html import RunFigures, report_page
 from silenv.output.video import h264_writer
 from silenv.output.visualize import ComparisonView
@@ -251,13 +250,5 @@ def write_report(result: TrackingResult, renderer: Renderer, out: str | Path, vi
     summary = result.summary()
     written["report"] = write_text_atomic(out / "report.html", report_page(result, summary, written, figures))
     written["summary"] = write_text_atomic(out / "summary.json",
-                                           json.dumps(summary, indent=2, default=_json_default) + "\n")
+                                           to_json(summary) + "\n")
     return written
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"cannot write {type(value).__name__} to JSON")
