@@ -70,6 +70,9 @@ def make(name: str | Optimizer, preset: str | None = None, **options: Any) -> Op
         if preset or options:
             raise OptionError("options go with an optimiser name, not with an optimiser instance")
         return name
+    if not isinstance(name, str):
+        raise OptionError(f"an optimiser is a name ({', '.join(available())}, or nevergrad:<Name>) or an Optimizer, "
+                          f"got {name!r}")
     return _lookup(name)(preset=preset, **options)
 
 

@@ -1,6 +1,5 @@
 import itertools
 import sys
-import time
 
 import gymnasium as gym
 import imageio_ffmpeg
@@ -179,11 +178,12 @@ def test_sequence_objects_and_their_renderer():
 
 
 def test_realtime_clock_advances_on_wall_time():
-    env = make(realtime_hz=1000.0, frames=5)
+    now = [0.0]  # a wall clock of the test's own: the machine's speed cannot race it
+    env = make(realtime_hz=1000.0, frames=5, clock=lambda: now[0], sleep=lambda s: now.__setitem__(0, now[0] + s))
     obs, info = env.reset(seed=0)
-    time.sleep(0.003)
+    now[0] += 0.0025  # two and a half frames of 1 ms pass
     obs, r, term, trunc, info = env.step(np.full(21, 1e-3))
-    assert info["frame"] >= 1 and info["renders_left"] is None
+    assert info["frame"] == 2 and info["renders_left"] is None
 
 
 def test_vector_envs_build_their_renderers_in_the_workers():

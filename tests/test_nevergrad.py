@@ -1,7 +1,6 @@
 import json
 import sys
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -21,12 +20,12 @@ PROBLEM = Problem(-np.ones(5), np.ones(5), np.full(5, 0.05))
 TARGET = np.array([0.3, -0.4, 0.25, -0.1, 0.45])
 
 
-def wait_for_threads(count, seconds=3.0):
-    """Thread count once it has dropped to ``count`` (nevergrad's recast threads end shortly after a stop)."""
-    end = time.monotonic() + seconds
-    while threading.active_count() > count and time.monotonic() < end:
-        time.sleep(0.02)
-    return threading.active_count()
+def wait_for_threads(before):
+    """The threads still alive once every thread started since ``before`` (a set of threads) has ended or been
+    waited for (nevergrad's recast threads end shortly after a stop: joined, not timed)."""
+    for thread in set(threading.enumerate()) - before:
+        thread.join(timeout=120)  # only a thread that never ends takes this long
+    return {t for t in threading.enumerate() if t.is_alive()} - before
 
 
 def test_made_by_name_and_described():
@@ -144,14 +143,14 @@ def test_without_a_budget_it_asks_on_unless_the_algorithm_needs_one():
 
 
 def test_no_nevergrad_thread_outlives_its_optimizer():
-    before = threading.active_count()
+    before = set(threading.enumerate())
     f = quadratic(TARGET)
     opt = optimizers.make("nevergrad:BFGS", batch=1)  # runs scipy in a thread of its own
     for seed in range(3):
         run(opt, PROBLEM, f, np.zeros(5), 30, seed=seed)  # `run` closes it after each frame
     # NGOpt's surrogate fit runs Powell in a thread; when that fit fails (numpy >= 2.4) the thread must end too
     run(optimizers.make("nevergrad:NGOpt"), PROBLEM, f, np.zeros(5), 60)
-    assert wait_for_threads(before) <= before
+    assert wait_for_threads(before) == set()
 
 
 def test_tracks_a_sequence_end_to_end():

@@ -92,6 +92,14 @@ def test_jpeg_and_grey_images_are_thresholded_at_mid_grey(tmp_path):
         assert np.count_nonzero(mask ^ expected) < 0.02 * np.count_nonzero(expected)
 
 
+@pytest.mark.parametrize("high", [1, 255, 65535], ids=["0/1", "0/255", "0/65535"])
+def test_16_bit_masks_are_read_as_the_object_whatever_their_range(tmp_path, high):
+    truth = disc(80, 60, 40.0, 30.0, 15) > 127
+    cv2.imwrite(str(tmp_path / "0.png"), np.where(truth, high, 0).astype(np.uint16))
+    assert cv2.imread(str(tmp_path / "0.png"), cv2.IMREAD_UNCHANGED).dtype == np.uint16
+    np.testing.assert_array_equal(MaskFolderSequence(tmp_path, 80, 60).target(0)[0], truth)
+
+
 def test_an_empty_mask_is_a_valid_frame(tmp_path):
     write(tmp_path, "0.png", np.zeros((120, 160), np.uint8))
     assert not MaskFolderSequence(tmp_path, W, H).target(0).any()

@@ -2,10 +2,10 @@
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +18,7 @@ import silenv
 from silenv.cli import main
 from silenv.core.exceptions import InputError, OptionError, SilenvError
 from silenv.core.limits import CostWarning
+from silenv.learning.env import SilhouetteTrackingEnv
 from silenv.model.cameras import Camera, CameraRig
 from silenv.tracking.build import build
 from silenv.tracking.config import RunConfig
@@ -38,7 +39,11 @@ def _fails(argv, capsys, fragment):
 def test_outputs_that_cannot_be_written_are_refused_before_any_work(tmp_path, capsys, monkeypatch):
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
-    started = time.perf_counter()
+
+    def tracked(*args, **kwargs):
+        raise AssertionError("a refused output must be refused before any tracking")
+
+    monkeypatch.setattr("silenv.tracking.tracker.BaseTracker.run", tracked)
     _fails(["track", *QUICK, "--out", str(a_file)], capsys, "is a file, not a folder")
     _fails(["track", *QUICK, "--out", str(a_file / "run")], capsys, f"is under {a_file}, which is a file")
     _fails(["render", "--out", str(a_file / "x.png")], capsys, "which is a file, not a folder")
@@ -49,7 +54,6 @@ def test_outputs_that_cannot_be_written_are_refused_before_any_work(tmp_path, ca
     real_access = os.access
     monkeypatch.setattr(os, "access", lambda p, mode: False if Path(p) == locked else real_access(p, mode))
     _fails(["track", *QUICK, "--out", str(locked / "run")], capsys, f"cannot write in {locked} (no permission)")
-    assert time.perf_counter() - started < 10  # refused at once, not after tracking
     assert not any(tmp_path.glob("**/metrics.csv"))
 
 
@@ -82,14 +86,18 @@ def test_files_appear_whole_or_not_at_all(tmp_path):
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["ctrl-c", "sigterm"])
 def test_an_interrupted_run_keeps_the_frames_done(tmp_path, sig, code):
     out = tmp_path / "run"
+    # 200 frames on the wall clock at 25 Hz: 8 s of tracking whatever the machine's speed; the signal comes once
+    # the progress bar has shown a few frames done (read from its output: an event, not a guess of time)
     child = subprocess.Popen([sys.executable, "-m", "silenv", "track", "--frames", "200", "--realtime-hz", "25",
-                              "--quiet", "--no-video", "--out", str(out)], stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 90
-    while not out.exists() and child.poll() is None and time.time() < deadline:
-        time.sleep(0.1)  # the folder is made before the work starts
-    time.sleep(4.0)  # start-up, then some of the 8 s of frames
+                              "--no-video", "--out", str(out)], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL)
+    seen = bytearray()
+    assert child.stderr is not None
+    while not re.search(rb" ([5-9]|\d\d+)/200 ", bytes(seen)):
+        chunk = os.read(child.stderr.fileno(), 4096)
+        assert chunk, f"the run ended before it was interrupted: {seen.decode(errors='replace')[-500:]}"
+        seen += chunk
     child.send_signal(sig)
-    err = child.communicate(timeout=90)[1]
+    err = seen.decode(errors="replace") + child.communicate(timeout=120)[1].decode(errors="replace")
     assert child.returncode == code, err
     assert "Traceback" not in err and "interrupted after" in err
     summary = json.loads((out / "summary.json").read_text())
@@ -212,10 +220,19 @@ def test_measures_are_defined_on_empty_and_full_images():
     (["render", "--pose", '"abc"', "--out", "x.png"], "a pose is 21 numbers"),
     (["render", "--pose", '{"index_flex1": "a"}', "--out", "x.png"], "the offset of 'index_flex1' must be a number"),
     (["track", "--motion-prior", "2"], "--motion-prior (run setting 'motion_prior') must be null or a damping"),
-    (["track", "--world-shape", '{"scale": "big"}'], "shape parameter 'scale' must be a positive scale"),
+    (["track", "--world-shape", '{"scale": "big"}'], "shape parameter 'scale' must be a scale from 0.1 to 10, got "
+                                                     "'big'"),
+    (["track", "--model-shape", '{"scale": 1e9}'], "shape parameter 'scale' must be a scale from 0.1 to 10, got "
+                                                   "1000000000.0"),
     (["track", "--fps", "2.2e-308"], "--fps (run setting 'fps') must be a number from 0.01 to 10000"),  # fuzz found
     (["track", "--speed", "1e300"], "--speed (run setting 'speed') must be a number from 0.001 to 1000"),
     (["track", "--backend", "gl"], "argument --backend: invalid choice: 'gl' (choose from 'auto', 'fast'"),
+    (["track", "--options", '{"seed": 3}'], "names ['seed'], which are run settings of their own"),
+    (["track", "--cameras", "\u00b3"], "unknown camera(s) ['\u00b3']"),  # a superscript digit is a name, not a count
+    (["track", "--resolution", "4x3"], "resolution 4x3 is too small: at least 8 pixels a side"),
+    (["track", "--noise", "extreme"], "unknown noise level 'extreme'"),
+    (["render", "--out", "picture"], "give a file name ending in .png or .jpg"),
+    (["render", "--seed", "-1", "--out", "x.png"], "argument --seed: must be a whole number of at least 0, got -1"),
 ])
 def test_bad_input_names_the_argument(argv, fragment, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
@@ -291,3 +308,63 @@ def test_fuzz_the_track_command_never_shows_a_traceback(tmp_path_factory, capsys
         assert err.strip().splitlines()[-1].startswith("silenv track: error: "), err
     else:
         assert json.loads((out / "r" / "summary.json").read_text())["frames"] >= 1
+
+
+def test_the_last_bad_inputs_are_refused_saying_what_and_how(tmp_path, capsys):
+    binary = tmp_path / "config.json"
+    binary.write_bytes(bytes(range(256)))
+    _fails(["track", "--config", str(binary), *QUICK, "--out", str(tmp_path / "r")], capsys, "is not text (UTF-8)")
+    newer = tmp_path / "summary.json"
+    newer.write_text(json.dumps({"silenv_version": "9.0", "config": {**RunConfig().to_dict(), "warp": 1}}))
+    _fails(["track", "--config", str(newer), *QUICK, "--out", str(tmp_path / "r")], capsys,
+           f"{newer} was written by silenv 9.0, which has run setting(s) ['warp'] that silenv")
+    scene = silenv.load_scene("hand")
+    for cameras in (2.5, None, object()):
+        with pytest.raises(silenv.SceneError, match="cameras must be 1, 2, 3, camera names"):
+            silenv.load_scene("hand", cameras=cameras)
+    with pytest.raises(silenv.OptionError, match="an optimiser is a name .* got None"):
+        optimizers.make(None)
+    with pytest.raises(silenv.OptionError, match=r"n \(poses to draw\) must be a whole number of at least 0, got -1"):
+        scene.pose_space.sample(np.random.default_rng(0), n=-1)
+    with pytest.raises(silenv.OptionError, match=r"resolution must be \(width, height\) in whole pixels"):
+        silenv.make_renderer(scene, resolution=(40.7, 30.2))
+    renderer = silenv.make_renderer(scene, resolution=(40, 30))
+    with pytest.raises(silenv.PoseError, match="got complex numbers"):
+        renderer.render(scene.pose_space.default + 1j)
+    for bad, fragment in (({"cameras": 0}, "'cameras' must be at least 1"), ({"noise": "extreme"}, "noise level"),
+                               ({"optimizer": "nope"}, "unknown optimiser 'nope'"),
+                               ({"scene": "nope"}, "unknown scene 'nope'"),
+                               ({"optimizer": "foo:bar"}, "a tracker plug-in's KIND:ARGUMENT (sb3:)")):
+        with pytest.raises(silenv.OptionError, match=re.escape(fragment)):
+            RunConfig(**bad)  # refused when the description is made, not at build
+
+
+def test_a_calibration_whose_matrix_data_does_not_fill_it_is_named(tmp_path):
+    path = tmp_path / "calibration.yaml"
+    CameraRig([Camera.look_at("front", (0, -1, 0.3), (0, 0, 0.3), 80, 60, fovy_deg=45)]).save(path)
+    text = path.read_text()
+    broken = re.sub(r"(camera_matrix: !!opencv-matrix\s+rows: )3", r"\g<1>4", text, count=1)
+    assert broken != text
+    path.write_text(broken)
+    with pytest.raises(silenv.CalibrationError, match="a matrix of the calibration cannot be read"):
+        CameraRig.load(path)
+
+
+def test_a_pose_the_cameras_cannot_see_is_warned_about_when_rendered(tmp_path, capsys):
+    away = tmp_path / "away.yaml"  # a camera that looks away from the hand: the hand is behind it
+    CameraRig([Camera.look_at("away", (0.0, -1.0, 0.3), (0.0, -2.0, 0.3), 80, 60, fovy_deg=45)]).save(away)
+    assert main(["render", "--cameras", str(away), "--out", str(tmp_path / "behind.png")]) == 0
+    assert "camera(s) ['away'] see nothing of the object in this pose" in capsys.readouterr().err
+
+
+def test_a_failed_reset_leaves_no_episode_to_step_in():
+    env = SilhouetteTrackingEnv(frames=3, resolution="40x30")
+    env.reset(seed=0)
+    with pytest.raises(silenv.PoseError):
+        env.reset(options={"initial_pose": np.full(21, np.nan)})
+    with pytest.raises(silenv.UsageError, match="the last reset\\(\\) failed"):
+        env.step(np.zeros(21))
+    env.reset(seed=0)
+    env.step(np.zeros(21))
+    with pytest.raises(silenv.PoseError, match="complex"):
+        env.step(np.zeros(21) + 1j)

@@ -52,8 +52,10 @@ def test_shape_parameter_errors():
     scene = silenv.load_scene("body", cameras=1)
     with pytest.raises(SceneError, match="unknown shape parameter"):
         scene.set_shape(tail=2.0)
-    with pytest.raises(ValueError, match="positive finite"):
+    with pytest.raises(ValueError, match="must be a scale from 0.1 to 10"):
         scene.set_shape(left_arm=0.0)
+    with pytest.raises(ValueError, match=r"a scale from 0.1 to 10 \(1 is the model as it is\), got 1000000000.0"):
+        scene.set_shape(scale=1e9)
 
 
 def test_fingers_separate_at_160x120(hand3):

@@ -275,3 +275,22 @@ def test_compare_exits_non_zero_when_runs_fail(tmp_path, capsys):
                                  "grid": {"optimizer": ["hierarchical-greedy", "coordinate-descent"]}}))
     assert main(["compare", str(every), "--out", str(tmp_path / "b"), "--quiet", "--workers", "1"]) == 2
     assert "2 of 2 runs failed" in capsys.readouterr().err
+
+
+def test_plot_refuses_an_edited_table_and_an_unwritable_folder_saying_why(tmp_path, capsys):
+    table = run_sweep(sweep_from_dict({**TINY, "seeds": 1}), tmp_path / "s", workers=1, progress=False)
+    rows = _table(table)
+    rows[1]["mean_iou"] = "high"
+    with (tmp_path / "edited.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    with pytest.raises(SystemExit) as exc:
+        main(["plot", str(tmp_path / "edited.csv")])
+    assert exc.value.code == 2
+    assert "column 'mean_iou' holds text where a number belongs (row 3: 'high')" in capsys.readouterr().err
+    in_the_way = tmp_path / "a_file"  # a folder under a file cannot be made, even by root
+    in_the_way.write_text("x")
+    with pytest.raises(SystemExit) as exc:
+        main(["plot", str(table), "--out", str(in_the_way / "plots")])
+    assert exc.value.code == 2 and "cannot write the plots and report into" in capsys.readouterr().err

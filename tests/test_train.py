@@ -160,7 +160,7 @@ def test_bad_input_is_refused_before_training(ppo_run, tmp_path):
         ({"algo": "sac", "env_kwargs": {**ENV, "discrete": True}}, OptionError, "sac needs continuous actions"),
         ({"algo": "dqn", "env_kwargs": {**ENV, "discrete": False}}, OptionError, "dqn needs discrete actions"),
         ({"env_kwargs": {**ENV, "seed": 4}}, OptionError, "give the seed to train"),
-        ({"env_kwargs": {**ENV, "cameras": 0}}, SilenvError, "asked for 0 cameras"),
+        ({"env_kwargs": {**ENV, "cameras": 0}}, SilenvError, "run setting 'cameras' must be at least 1"),
         ({"env_kwargs": {**ENV, "image": "edges"}}, OptionError, "image must be one of"),
         ({"algo_kwargs": {"policy": "CnnPolicy"}}, OptionError, "'policy' is set by silenv train"),
     ]

@@ -11,17 +11,28 @@ import silenv.optimizers as optimizers
 from silenv.core.exceptions import SilenvError
 from silenv.rendering import parse_resolution
 
-__all__ = ["json_object", "whole_numbers", "magnification", "noise_arg", "frames_arg", "switch", "optimizer_arg",
-           "cameras_arg", "names_from", "resolution_list", "Help"]
+__all__ = ["seed_arg", "json_object", "whole_numbers", "magnification", "noise_arg", "frames_arg", "switch",
+           "optimizer_arg", "cameras_arg", "names_from", "resolution_list", "Help"]
 
 
 def cameras_arg(text: str) -> int | str | list[str]:
     """A camera count, a calibration file or camera name, or comma-separated camera names."""
-    if text.isdigit():
+    if text.isascii() and text.isdigit():  # not '³', which isdigit() also takes: that is a camera's name
         return int(text)
     if "," in text:
         return [t.strip() for t in text.split(",") if t.strip()]
     return text
+
+
+def seed_arg(text: str) -> int:
+    """A seed: a whole number of at least 0 (numpy's generators take no negative seed)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number of at least 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a whole number of at least 0, got {value}")
+    return value
 
 
 def json_object(text: str) -> dict:

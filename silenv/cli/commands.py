@@ -23,11 +23,12 @@ from silenv.cli.args import (
     magnification,
     names_from,
     resolution_list,
+    seed_arg,
     whole_numbers,
 )
 from silenv.cli.flags import TRACK_FIELDS, add_run_flags, naming_flags, track_config
 from silenv.cli.train import add_train_parser
-from silenv.core.exceptions import InputError, OptionError, OutputError, SilenvError, UsageError
+from silenv.core.exceptions import InputError, OptionError, OutputError, SilenvError, SilenvWarning, UsageError
 from silenv.core.version import __version__
 from silenv.experiments.bench import format_markdown, format_report, run_benchmark
 from silenv.experiments.sweep import check_workers, load_sweep, read_results, results_table, run_sweep
@@ -62,6 +63,9 @@ def _parse_pose(text: str, space: PoseSpace, seed: int) -> np.ndarray:
 
 def _cmd_render(args: argparse.Namespace) -> int:
 
+    if Path(args.out).suffix.lower() not in (".png", ".jpg", ".jpeg"):
+        raise OutputError(f"--out {args.out}: the picture is written as PNG or JPEG; give a file name ending in .png "
+                          "or .jpg")
     check_output_file(args.out, "--out")
     scene = load_scene(args.scene, cameras=args.cameras)
     renderer = make_renderer(scene, args.backend, args.resolution)
@@ -70,6 +74,11 @@ def _cmd_render(args: argparse.Namespace) -> int:
         image = parts_image(renderer.render_parts(pose), scale=args.scale)
     else:
         image = silhouette_strip(renderer.render(pose), scale=args.scale)
+    unseen = [name for name, sil in zip(renderer.rig.names, renderer.render(pose), strict=True) if not sil.any()]
+    if unseen:
+        warnings.warn(f"camera(s) {unseen} see nothing of the object in this pose (behind the camera or off the "
+                      "image): their pictures are empty; check the pose, the cameras and the scene's placement",
+                      SilenvWarning, stacklevel=1)
     save_png(args.out, image)
     print(f"wrote {args.out}: {scene.name}, cameras {renderer.rig.names}, {renderer.width}x{renderer.height}, "
           f"backend {args.backend}")
@@ -198,7 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_flags(p, ["--scene", "--cameras", "--backend", "--resolution"], defaults=True)
     p.add_argument("--pose", default="default",
                    help="'default', 'random', a JSON list of DOF values, or a JSON object of offsets {name: deg|m}")
-    p.add_argument("--seed", type=int, default=0, help="seed of --pose random")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed of --pose random")
     p.add_argument("--parts", action="store_true", help="colour each body part instead of plain silhouettes")
     p.add_argument("--scale", type=magnification, default=2, help="pixel magnification of the picture, 1 to 16")
     p.add_argument("--out", required=True, help="PNG file to write")

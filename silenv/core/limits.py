@@ -10,7 +10,9 @@
   0.001 to 1000 (:data:`SPEED_RANGE`); beyond them a motion's times overflow or stand still.
 - Worker processes (sweeps' ``--workers``, training's ``--envs``): at most :data:`MAX_WORKERS`, and no more
   than the memory holds at :data:`WORKER_BYTES` each.
-- Resolution: at most :data:`MAX_PIXELS` pixels per camera image; above :data:`LARGE_PIXELS` a
+- Shape parameters: each scale within :data:`SHAPE_RANGE` (0.1 to 10).
+- Resolution: at least :data:`MIN_SIDE` pixels a side and at most :data:`MAX_PIXELS` pixels per camera
+  image; above :data:`LARGE_PIXELS` a
   :class:`CostWarning` says what the resolution costs.
 """
 
@@ -23,7 +25,7 @@ from silenv.core.exceptions import OptionError
 
 __all__ = ["memory_limit", "check_memory", "check_workers", "WORKER_BYTES", "MAX_WORKERS", "MAX_RENDERS_PER_FRAME",
            "REALTIME_HZ_RANGE", "FPS_RANGE", "SPEED_RANGE", "MAX_PIXELS", "MAX_INIT_RENDERS", "LARGE_PIXELS",
-           "CostWarning", "check_resolution"]
+           "CostWarning", "check_resolution", "MIN_SIDE", "SHAPE_RANGE"]
 
 MAX_RENDERS_PER_FRAME = 1_000_000
 MAX_INIT_RENDERS = 1_000_000  # renders of one automatic initialisation
@@ -31,6 +33,8 @@ REALTIME_HZ_RANGE = (0.1, 1000.0)  # frames per second of a wall-clock stream
 FPS_RANGE = (0.01, 10_000.0)  # frame rate of a sequence
 SPEED_RANGE = (0.001, 1000.0)  # motion speed factor
 MAX_PIXELS = 4096 * 4096
+MIN_SIDE = 8  # pixels: a smaller image holds too little of the object to track (the features need 8x8)
+SHAPE_RANGE = (0.1, 10.0)  # a shape parameter's scale: beyond it the model is no longer the object
 LARGE_PIXELS = 640 * 480
 _DEFAULT_MEMORY_GB = 8.0
 
@@ -73,7 +77,11 @@ def check_workers(count: int, what: str, fix: str) -> int:
 
 
 def check_resolution(width: int, height: int) -> None:
-    """Refuse images above :data:`MAX_PIXELS`; warn above :data:`LARGE_PIXELS` with what they cost."""
+    """Refuse images above :data:`MAX_PIXELS` or under :data:`MIN_SIDE` pixels a side; warn above
+    :data:`LARGE_PIXELS` with what they cost."""
+    if min(width, height) < MIN_SIDE:
+        raise OptionError(f"resolution {width}x{height} is too small: at least {MIN_SIDE} pixels a side, and tracking "
+                          "needs far more of the object to see (the paper used 80x60)")
     pixels = width * height
     if pixels > MAX_PIXELS:
         raise OptionError(f"resolution {width}x{height} has {pixels:,} pixels per camera image, above silenv's limit "

@@ -21,8 +21,8 @@ import matplotlib
 import numpy as np
 import pandas as pd
 
-from silenv.core.exceptions import InputError
-from silenv.experiments.sweep import short_label
+from silenv.core.exceptions import InputError, OutputError
+from silenv.experiments.sweep import TABLE_METRICS, short_label
 from silenv.output.files import atomic_path, write_text_atomic
 from silenv.output.report_html import png_uri
 
@@ -62,6 +62,14 @@ def load_table(table: str | Path) -> pd.DataFrame:
     if not needed <= set(frame.columns):
         raise InputError(f"{path} is not a sweep table of silenv compare: it lacks the column(s) "
                          f"{sorted(needed - set(frame.columns))}")
+    for column in [c for c in (*TABLE_METRICS, "seconds") if c in frame.columns]:
+        numbers = pd.to_numeric(frame[column], errors="coerce")
+        text = frame[column].notna() & numbers.isna()
+        if text.any():
+            row = int(text.to_numpy().nonzero()[0][0])
+            raise InputError(f"{path}: column {column!r} holds text where a number belongs (row {row + 2}: "
+                             f"{frame[column].iloc[row]!r}); was the table edited? Write it again with silenv compare")
+        frame[column] = numbers
     failed = int((frame["status"] != "done").sum())
     frame = frame[frame["status"] == "done"].copy()
     frame.attrs["failed"] = failed
@@ -214,7 +222,14 @@ def plot_sweep(table: str | Path, out: str | Path | None = None, title: str | No
         raise InputError(f"{table} holds no finished run to plot ({frame.attrs['failed']} failed: their messages "
                          "are in its message column)")
     folder = Path(out) if out else frame.attrs["folder"]
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / ".silenv-write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise OutputError(f"cannot write the plots and report into {folder}: {exc.strerror or exc}; give another "
+                          "--out") from None
     if title is None:
         sweep_json = frame.attrs["folder"] / "sweep.json"
         title = json.loads(sweep_json.read_text()).get("name", "sweep") if sweep_json.exists() else "sweep"

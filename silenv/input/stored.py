@@ -6,7 +6,8 @@ Calibration. A camera folder (``DIR`` itself in the one-camera layout) may hold 
 aspect ratio). When every camera has one, the sequence's ``rig`` holds them letterboxed to the tracking
 resolution and named after their folders; when none has, ``rig`` is None and the caller supplies the cameras.
 
-Images are read as 8-bit grey (16-bit images as their high byte, 0/1 masks as 0/255, colour images as their
+Images are read as 8-bit grey (16-bit images as their high byte unless their values fit in 8 bits, as
+16-bit masks of 0/1 or 0/255 do; 0/1 masks as 0/255, colour images as their
 grey level, an RGBA image of one colour from its alpha channel)."""
 
 from __future__ import annotations
@@ -69,8 +70,8 @@ def read_grey(path: Path) -> np.ndarray:
     if image is None:
         raise InputError(f"image {path} is empty or corrupt (OpenCV cannot decode it as PNG or JPEG); replace it "
                          "or remove it from the folder")
-    if image.dtype == np.uint16:
-        image = (image // 256).astype(np.uint8) if image.max() > 1 else image.astype(np.uint8)
+    if image.dtype == np.uint16:  # 16-bit masks: of 0/1 or 0/255 as they are, of 0..65535 by the high byte
+        image = (image // 256).astype(np.uint8) if image.max() > 255 else image.astype(np.uint8)
     if image.ndim == 3:
         colour = image[..., :3]
         if image.shape[2] == 4 and colour.min() == colour.max():  # one colour: the mask is in the alpha channel

@@ -147,6 +147,7 @@ class SilhouetteTrackingEnv(gym.Env):
             raise InputError(f"the sequence's targets have shape {self.sequence.target(0).shape} but the model "
                              f"renders {renderer.image_shape} (cameras, H, W); give a renderer with the sequence's "
                              "cameras and resolution")
+        self._ready = False  # an episode to step in: made by a successful reset()
         self.renderer = renderer
         self._model_shape = renderer.scene.shape.values  # what an initialisation fits from, every episode
         self.scene = self.renderer.scene
@@ -183,22 +184,26 @@ class SilhouetteTrackingEnv(gym.Env):
 
     # --- gymnasium API ------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        self._ready = False  # until this reset has made a whole new episode: a failed one is not stepped on
         super().reset(seed=seed)
         options = options or {}
         unknown = sorted(set(options) - {*_EPISODE_OPTIONS, *_SETTING_OPTIONS}, key=str)
         if unknown:
             raise OptionError(f"unknown reset option(s) {unknown}; the options are: "
                               f"{', '.join((*_EPISODE_OPTIONS, *_SETTING_OPTIONS))}")
-        self._change_settings({k: options[k] for k in _SETTING_OPTIONS if k in options})
         noise_seed = options.get("noise_seed")
         if noise_seed is not None and (not is_whole(noise_seed)):
             raise OptionError(f"reset option noise_seed must be a whole number, got {noise_seed!r}")
+        given_start = self.scene.pose_space.validate(options["initial_pose"])[0][0] if "initial_pose" in options \
+            else None
+        self._change_settings({k: options[k] for k in _SETTING_OPTIONS if k in options})
         self.sequence.reseed(int(self.np_random.integers(2**31 - 1)) if noise_seed is None else int(noise_seed))
-        if "initial_pose" in options:
-            start = self.scene.pose_space.validate(options["initial_pose"])[0][0]
+        if given_start is not None:
+            start = given_start
         else:  # the run's own rule (an initialisation runs before the first frame, outside its budget)
             start = start_pose(self.config, self.renderer, self.sequence, self.np_random, self._model_shape)[0]
         self.session.start(start)
+        self._ready = True
         self._steps_in_frame = 0
         self._step_error = None
         if self.render_mode == "human":
@@ -208,9 +213,13 @@ class SilhouetteTrackingEnv(gym.Env):
     def step(self, action):
         if self.session.frame < 0:
             raise UsageError("call reset() before step()")
+        if not self._ready:
+            raise UsageError("the last reset() failed, so there is no episode to step in; call reset() again")
         if self.session.done:
             raise UsageError("the episode is over (truncated); call reset()")
         space = self.scene.pose_space
+        if np.iscomplexobj(action):
+            raise PoseError(f"an action is {space.n_dof} real DOF increments, got complex numbers")
         try:
             action = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError):

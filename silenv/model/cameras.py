@@ -285,6 +285,10 @@ class CameraRig(Sequence[Camera]):
                 cams = [_camera_from_node(seq.at(i), path, f"camera{i}") for i in range(seq.size())]
             else:
                 cams = [_camera_from_node(fs.root(), path, path.stem)]
+        except cv2.error as exc:  # a matrix whose data does not fill its rows x cols, a field of the wrong type
+            reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else "OpenCV cannot read it"
+            raise CalibrationError(f"{path}: a matrix of the calibration cannot be read ({reason}); check that each "
+                                   "matrix's data holds rows x cols numbers") from None
         finally:
             fs.release()
         return cls(cams)

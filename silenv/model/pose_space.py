@@ -33,7 +33,7 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from silenv.core.checks import is_finite_number
+from silenv.core.checks import is_finite_number, number, whole
 from silenv.core.exceptions import PoseError, SceneError
 from silenv.model.kinematics import first_invalid, poses_to_qpos
 
@@ -294,6 +294,9 @@ class PoseSpace:
     # --- validation and mapping --------------------------------------------------------------------------
     def validate(self, poses: np.ndarray, check_bounds: bool = True) -> tuple[np.ndarray, bool]:
         """Return ``(poses as (B, n_dof) float64, True if a single pose was given)`` or raise PoseError."""
+        if np.iscomplexobj(poses):
+            raise PoseError(f"a pose is {self.n_dof} real numbers (DOF values in radians and metres), got complex "
+                            "numbers")
         try:
             arr = np.asarray(poses, dtype=np.float64)
         except (TypeError, ValueError):
@@ -332,6 +335,9 @@ class PoseSpace:
 
     def sample(self, rng: np.random.Generator, n: int | None = None, spread: float = 0.3) -> np.ndarray:
         """Random poses around the default: each DOF uniform within ``+-spread`` of its span, clipped."""
+        if n is not None:
+            n = whole(n, "n (poses to draw)", 0)
+        spread = number(spread, "spread (a share of each DOF's span)", least=0.0, most=1.0)
         shape = (self.n_dof,) if n is None else (n, self.n_dof)
         return self.clip(self.default + rng.uniform(-spread, spread, shape) * self.span)
 

@@ -28,7 +28,7 @@ from silenv.model.kinematics import Kinematics
 from silenv.model.pose_space import PoseSpace
 from silenv.model.shape import ShapeParameters
 
-__all__ = ["Scene", "load_scene", "available_scenes", "scripted_motions", "SceneError"]
+__all__ = ["Scene", "load_scene", "check_scene_name", "available_scenes", "scripted_motions", "SceneError"]
 
 _CALIBRATION_SUFFIXES = {".yaml", ".yml", ".xml", ".json", ".gz"}
 _SILHOUETTE_GROUPS = (0, 1, 2)
@@ -118,8 +118,10 @@ class Scene:
         """Resolve the ``cameras=`` argument of :func:`load_scene` to a rig."""
         if isinstance(cameras, CameraRig):
             return cameras
-        if isinstance(cameras, (bool, np.bool_)):
-            raise SceneError(f"cameras must be 1, 2, 3, names, a CameraRig or a calibration file; got {cameras!r}")
+        if isinstance(cameras, (bool, np.bool_)) or cameras is None or isinstance(cameras, (float, np.floating)) \
+                or not isinstance(cameras, (int, np.integer, str, Path, list, tuple)):
+            raise SceneError(f"cameras must be 1, 2, 3, camera names, a CameraRig or a calibration file; got "
+                             f"{cameras!r}")
         if isinstance(cameras, (int, np.integer)):
             return self._rig.select(int(cameras))
         if isinstance(cameras, (str, Path)):
@@ -255,6 +257,16 @@ def _load_description(path: Path) -> dict[str, Any]:
         raise SceneError(f"scene description {path} is not valid JSON: {exc}") from exc
 
 
+def check_scene_name(scene: str | Path) -> None:
+    """Refuse (SceneError) what names no scene: neither a built-in scene nor a file (a description, an MJCF)."""
+    text = str(scene)
+    path = Path(text)
+    if text not in available_scenes() and not (path.is_file() or path.suffix.lower() == ".xml"):
+        raise SceneError(
+            f"unknown scene {text!r}: use one of {available_scenes()}, a scene description .json or an MJCF .xml path"
+        )
+
+
 def load_scene(scene: str | Path = "hand",
                cameras: int | str | Path | Sequence[str] | CameraRig = 1) -> Scene:
     """Load a scene by built-in name, scene-description JSON or MJCF path, with its cameras selected.
@@ -270,14 +282,11 @@ def load_scene(scene: str | Path = "hand",
         loaded = Scene(_load_mjcf(mjcf), desc.get("name", path.stem), desc, mjcf)
     elif path.suffix.lower() == ".xml" or path.is_file():
         loaded = Scene(_load_mjcf(path), path.stem, None, path)
-    elif text in available_scenes():
+    else:
+        check_scene_name(text)
         desc_path = _scenes_dir() / f"{text}.json"
         desc = _load_description(desc_path)
         mjcf = desc_path.parent / _mjcf_of(desc, desc_path)
         loaded = Scene(_load_mjcf(mjcf), text, desc, mjcf)
-    else:
-        raise SceneError(
-            f"unknown scene {text!r}: use one of {available_scenes()}, a scene description .json or an MJCF .xml path"
-        )
     loaded.cameras = loaded.select_cameras(cameras)
     return loaded

@@ -35,8 +35,9 @@ from collections.abc import Mapping, Sequence
 import mujoco
 import numpy as np
 
-from silenv.core.checks import is_number
+from silenv.core.checks import is_finite_number
 from silenv.core.exceptions import SceneError
+from silenv.core.limits import SHAPE_RANGE
 
 __all__ = ["ShapeParameters"]
 
@@ -122,10 +123,11 @@ class ShapeParameters:
         unknown = sorted(set(values) - set(self.names))
         if unknown:
             raise SceneError(f"unknown shape parameter(s) {unknown}; this scene has {self.names}")
+        low, high = SHAPE_RANGE
         for name, v in values.items():
-            if not is_number(v) \
-                    or not np.isfinite(v) or v <= 0:
-                raise SceneError(f"shape parameter {name!r} must be a positive finite scale, got {v}")
+            if not is_finite_number(v) or not low <= v <= high:
+                raise SceneError(f"shape parameter {name!r} must be a scale from {low:g} to {high:g} (1 is the "
+                                 f"model as it is), got {v!r}")
         new = {**self._values, **{k: float(v) for k, v in values.items()}}
         if new == self._values:  # nothing changes: the geometry (and what is derived from it) stays valid
             return

@@ -9,6 +9,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from silenv.core.checks import is_whole
 from silenv.core.exceptions import InputError, OptionError
 from silenv.core.limits import check_resolution
 from silenv.model.cameras import CameraRig
@@ -30,9 +31,12 @@ def parse_resolution(resolution: tuple[int, int] | str) -> tuple[int, int]:
             raise OptionError(f"resolution {resolution!r} is not of the form WIDTHxHEIGHT, e.g. 80x60") from None
     else:
         try:
-            w, h = (int(v) for v in resolution)
-        except (TypeError, ValueError):
-            raise OptionError(f"resolution must be (width, height), got {resolution!r}") from None
+            values = tuple(resolution)
+        except TypeError:
+            values = ()
+        if len(values) != 2 or not all(is_whole(v) for v in values):
+            raise OptionError(f"resolution must be (width, height) in whole pixels, got {resolution!r}")
+        w, h = (int(v) for v in values)
     if w <= 0 or h <= 0:
         raise OptionError(f"resolution must be positive, got {w}x{h}")
     return w, h

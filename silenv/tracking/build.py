@@ -15,9 +15,8 @@ from __future__ import annotations
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from importlib.metadata import entry_points
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 
@@ -32,22 +31,10 @@ from silenv.tracking.config import RunConfig, as_config
 from silenv.tracking.initialise import Initialisation, initialise
 from silenv.tracking.loop import FrameHook
 from silenv.tracking.session import check_first_frame, initial_pose
-from silenv.tracking.tracker import BaseTracker, Tracker, TrackerPlugin, TrackingResult
+from silenv.tracking.tracker import BaseTracker, Tracker, TrackingResult, tracker_plugin
 
-__all__ = ["Run", "build", "build_world", "build_model", "start_pose", "renderer_options", "input_rig",
-           "tracker_plugin", "TRACKER_PLUGINS"]
+__all__ = ["Run", "build", "build_world", "build_model", "start_pose", "renderer_options", "input_rig"]
 
-TRACKER_PLUGINS = "silenv.trackers"  # entry point group: KIND = "module:TrackerClass"
-
-
-def tracker_plugin(optimizer: str) -> TrackerPlugin | None:
-    """The tracker class a ``KIND:ARGUMENT`` optimiser name plugs in (entry point ``KIND`` of
-    :data:`TRACKER_PLUGINS`), or None for a search optimiser."""
-    kind, named, _ = optimizer.partition(":")
-    if not named:
-        return None
-    found = [ep for ep in entry_points(group=TRACKER_PLUGINS) if ep.name == kind]
-    return cast("TrackerPlugin", found[0].load()) if found else None
 
 
 def renderer_options(config: RunConfig, scene: Scene) -> dict[str, Any]:

@@ -18,17 +18,29 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from silenv.core.checks import is_flag, is_number, is_whole
-from silenv.core.exceptions import InputError, OptionError
-from silenv.core.limits import FPS_RANGE, MAX_INIT_RENDERS, MAX_RENDERS_PER_FRAME, REALTIME_HZ_RANGE, SPEED_RANGE
+import silenv.optimizers as optimizers
+from silenv.core.checks import is_finite_number, is_flag, is_number, is_whole
+from silenv.core.exceptions import InputError, OptionError, SceneError
+from silenv.core.limits import (
+    FPS_RANGE,
+    MAX_INIT_RENDERS,
+    MAX_RENDERS_PER_FRAME,
+    REALTIME_HZ_RANGE,
+    SHAPE_RANGE,
+    SPEED_RANGE,
+)
 from silenv.core.threads import check_threads
+from silenv.core.version import __version__
+from silenv.input.noise import make_noise
 from silenv.input.real import real_input
 from silenv.input.sequences import DEFAULT_FPS, recording
+from silenv.model.scene import check_scene_name
 from silenv.rendering import Renderer, available_backends, parse_resolution
 from silenv.tracking.frame_differences import FrameDifferences
 from silenv.tracking.loop import ConstantVelocity, FrameHook
 from silenv.tracking.measures import available_errors
 from silenv.tracking.recovery import LossRecovery
+from silenv.tracking.tracker import tracker_plugin_kinds
 
 __all__ = ["RunConfig", "INIT_MODES", "as_config"]
 
@@ -87,9 +99,9 @@ class RunConfig:
             object.__setattr__(self, name, dict(getattr(self, name)))
         for name in ("world_shape", "model_shape"):
             for key, value in getattr(self, name).items():
-                if not is_number(value) or not 0 < value < float("inf"):
-                    raise OptionError(f"run setting {name!r}: shape parameter {key!r} must be a positive scale, got "
-                                      f"{value!r}")
+                if not is_finite_number(value) or not SHAPE_RANGE[0] <= value <= SHAPE_RANGE[1]:
+                    raise OptionError(f"run setting {name!r}: shape parameter {key!r} must be a scale from "
+                                      f"{SHAPE_RANGE[0]:g} to {SHAPE_RANGE[1]:g}, got {value!r}")
         for name in ("scene", "cameras"):  # a file given by a relative path: stored absolute, to repeat from anywhere
             value = getattr(self, name)
             if isinstance(value, str) and ("/" in value or value.endswith((".json", ".xml", ".yaml", ".yml"))) \
@@ -164,6 +176,43 @@ class RunConfig:
             fail("preset", "a preset name or null")
         if self.noise is not None and not isinstance(self.noise, (str, Mapping)):
             fail("noise", "a level name (none, low, medium, high), a JSON object of settings, or null")
+        self._check_names()
+
+    # settings of the run the optimiser's options must not repeat: they would reach the tracker twice
+    _RUN_OWN = ("seed", "preset", "hooks", "renders_per_frame", "error", "realtime_hz", "clock", "sleep")
+
+    def _check_names(self) -> None:
+        """What only a registry, the scenes or the noise levels know, checked now rather than at build."""
+        def fail(name: str, wanted: str) -> None:
+            raise OptionError(f"run setting {name!r} must be {wanted}, got {getattr(self, name)!r}")
+
+        for f in dataclasses.fields(self):
+            choices = f.metadata.get("choices")
+            if choices is not None and getattr(self, f.name) not in choices():
+                fail(f.name, f"one of {', '.join(choices())}")
+        if is_whole(self.cameras) and self.cameras < 1:
+            fail("cameras", "at least 1 (a count of the scene's cameras), camera names or a calibration file")
+        try:
+            check_scene_name(self.scene)
+        except SceneError as exc:
+            raise OptionError(f"run setting 'scene': {exc}") from None
+        try:
+            make_noise(self.noise)
+        except OptionError as exc:
+            raise OptionError(f"run setting 'noise': {exc}") from None
+        reused = sorted(set(self.optimizer_options) & set(self._RUN_OWN))
+        if reused:
+            raise OptionError(f"run setting 'optimizer_options' names {reused}, which are run settings of their own: "
+                              "give them as such (seed=, preset=; --seed, --preset), not as optimiser options")
+        kind, named, _ = self.optimizer.partition(":")
+        if named and kind != "nevergrad" and kind not in tracker_plugin_kinds():
+            fail("optimizer", f"an optimiser ({', '.join(optimizers.available())}), nevergrad:NAME or a tracker "
+                              f"plug-in's KIND:ARGUMENT ({', '.join(f'{k}:' for k in tracker_plugin_kinds())})")
+        if not named:
+            try:
+                optimizers.make(self.optimizer, self.preset, **self.optimizer_options)
+            except OptionError as exc:
+                raise OptionError(f"run setting 'optimizer': {exc}") from None
 
     # --- as data -----------------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -192,13 +241,22 @@ class RunConfig:
         """Read a config from JSON: a run folder's ``summary.json`` (its ``"config"``) or a bare config."""
         path = Path(path)
         try:
-            data = json.loads(path.read_text())
+            data = json.loads(path.read_bytes().decode("utf-8"))
         except OSError as exc:
             raise InputError(f"cannot read the run configuration {path}: {exc.strerror or exc}") from None
+        except UnicodeDecodeError:
+            raise InputError(f"{path} is not text (UTF-8): give a run's summary.json or a JSON run configuration") \
+                from None
         except json.JSONDecodeError as exc:
             raise InputError(f"{path} is not valid JSON: {exc}") from None
         if isinstance(data, Mapping) and isinstance(data.get("config"), Mapping):
+            written_by = data.get("silenv_version")
             data = data["config"]
+            unknown = sorted(str(k) for k in set(data) - set(cls.fields()))
+            if unknown:
+                by = f" silenv {written_by}" if written_by else " another silenv"
+                raise InputError(f"{path} was written by{by}, which has run setting(s) {unknown} that silenv "
+                                 f"{__version__} does not know: repeat the run with that version, or remove them")
         elif isinstance(data, Mapping) and "mean_iou" in data:
             raise InputError(f"{path} is a run summary without the run's settings (\"config\"): it was written before "
                              "silenv stored them, so the run cannot be repeated from it")

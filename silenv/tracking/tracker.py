@@ -16,7 +16,8 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Protocol
+from importlib.metadata import entry_points
+from typing import Any, ClassVar, Protocol, cast
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -33,7 +34,8 @@ from silenv.tracking.measures import ErrorMeasure
 from silenv.tracking.metrics import summarize
 from silenv.tracking.session import FrameRecord, TrackingSession, initial_pose
 
-__all__ = ["BaseTracker", "Tracker", "TrackingResult", "TrackerPlugin"]
+__all__ = ["BaseTracker", "Tracker", "TrackingResult", "TrackerPlugin", "tracker_plugin", "TRACKER_PLUGINS",
+           "tracker_plugin_kinds"]
 
 
 @dataclass
@@ -175,7 +177,7 @@ class BaseTracker(ABC):
 
 
 class TrackerPlugin(Protocol):
-    """What a tracker plug-in (an entry point of :data:`silenv.tracking.build.TRACKER_PLUGINS`) provides: how its
+    """What a tracker plug-in (an entry point of :data:`TRACKER_PLUGINS`) provides: how its
     trackers are named in messages, and how one is made for a run (a BaseTracker subclass is one)."""
 
     what: str
@@ -233,3 +235,21 @@ class Tracker(BaseTracker):
                 session.advance()  # tells the search's hooks and the run about the frames it closed
         finally:
             search.close()
+
+
+TRACKER_PLUGINS = "silenv.trackers"  # entry point group: KIND = "module:TrackerClass"
+
+
+def tracker_plugin_kinds() -> list[str]:
+    """The ``KIND`` of every tracker plug-in installed (``sb3``: a trained policy), without loading any."""
+    return sorted(ep.name for ep in entry_points(group=TRACKER_PLUGINS))
+
+
+def tracker_plugin(optimizer: str) -> TrackerPlugin | None:
+    """The tracker class a ``KIND:ARGUMENT`` optimiser name plugs in (entry point ``KIND`` of
+    :data:`TRACKER_PLUGINS`), or None for a search optimiser."""
+    kind, named, _ = optimizer.partition(":")
+    if not named:
+        return None
+    found = [ep for ep in entry_points(group=TRACKER_PLUGINS) if ep.name == kind]
+    return cast("TrackerPlugin", found[0].load()) if found else None
