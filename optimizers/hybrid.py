@@ -1,0 +1,252 @@
+"""A staged search: predictions, then a list of stages (smoothed-gradient descent, partitioned random search,
+pair moves, batched greedy polish), each with its share of the frame's budget.
+
+``stages`` is a list of ``[kind, share, options]``: ``kind`` one of
+
+- ``"descent"``: :func:`~.local.smoothed_descent` over every DOF (options ``scale``, ``samples``, ``line``,
+  ``min_scale``, ``restart``);
+- ``"blocks"``: partitioned random search (:func:`block_rounds`): the DOF groups (``groups``, else the levels)
+  one at a time, root first, ``batch`` candidates each, ``spread`` steps shrinking by ``shrink`` over
+  ``rounds`` rounds, elitist; ``global_share`` of each batch moves every DOF by ``global_spread`` steps;
+- ``"pairs"``: coupled moves of a root DOF with a DOF of the next level (both signs), at ``scales``;
+- ``"polish"``: :func:`~.local.pattern_search`;
+
+``share`` is the share of the frame's budget the stage may spend (what a stage leaves unspent goes to the
+next). Before the stages the pose carried in and its constant-velocity prediction (``velocity`` times the
+last frame's motion) are evaluated, and with ``hypotheses`` > 1 the best distinct poses of the last frame
+(multi-hypothesis tracking: ``hypotheses`` kept, at least ``distinct`` steps apart in rms) are re-evaluated
+and the stages start from the best of them. The search is stateless within the object except for that
+memory of the last frames, which ``setup`` forgets.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .base import OptionError, Problem, Search, SequentialOptimizer, check_positive, check_whole
+from .local import CmaState, MotionMemory, cma_search, dof_groups, pattern_search, smoothed_descent
+from .registry import register
+
+__all__ = ["StagedSearch", "block_rounds", "pair_moves"]
+
+_STAGE_KINDS = ("descent", "blocks", "pairs", "polish", "cma")
+_STAGE_OPTIONS: dict[str, dict[str, Any]] = {
+    "descent": {"scale": 2.0, "samples": 32, "line": [0.5, 1.0, 2.0, 4.0], "min_scale": 0.25, "restart": True},
+    "blocks": {"batch": 64, "rounds": 3, "spread": 4.0, "shrink": 0.5, "global_share": 0.25, "global_spread": 1.0,
+               "layers": 1, "elite": 8, "layer_shrink": 0.6, "broad": 0.0, "broad_spread": 12.0},
+    "pairs": {"scales": [4.0, 2.0, 1.0]},
+    "polish": {"scale": 1.0, "min_scale": 0.25},
+    "cma": {"popsize": 32, "sigma": 1.5, "forget": 0.2, "min_sigma": 0.05},
+}
+DEFAULT_STAGES = [["blocks", 0.35, {}], ["pairs", 0.1, {}], ["descent", 0.45, {}], ["polish", 0.1, {}]]
+
+
+def _distinct_best(X: np.ndarray, f: np.ndarray, k: int, scale: np.ndarray, distance: float) -> np.ndarray:
+    """Rows of the ``k`` best candidates, each at least ``distance`` (rms, in units of ``scale``) from those chosen
+    before it (best first); filled up with the next best when too few are distinct."""
+    order = np.argsort(f, kind="stable")
+    chosen: list[int] = []
+    for i in order:
+        if all(np.sqrt((((X[i] - X[j]) / scale) ** 2).mean()) >= distance for j in chosen):
+            chosen.append(int(i))
+            if len(chosen) == k:
+                return np.array(chosen)
+    rest = [int(i) for i in order if int(i) not in chosen]
+    return np.array(chosen + rest[: k - len(chosen)])
+
+
+def block_rounds(problem: Problem, groups: list[np.ndarray], best: Any, budget: int, rng: np.random.Generator,
+                 batch: int = 64, rounds: int = 3, spread: float = 4.0, shrink: float = 0.5,
+                 global_share: float = 0.25, global_spread: float = 1.0, layers: int = 1, elite: int = 8,
+                 layer_shrink: float = 0.6, broad: float = 0.0, broad_spread: float = 12.0) -> Search:
+    """Partitioned random search around ``best()`` (the best pose so far, read at each group's first batch).
+
+    Each visit of a group runs ``layers`` batches: the first around the best pose (a share ``broad`` of it
+    drawn far wider, ``broad_spread`` steps, for a mode the local draws cannot reach), each later one around
+    the ``elite`` best distinct candidates of the visit so far (a beam: a second mode of the group survives
+    a layer), its spread shrunk by ``layer_shrink``.
+    """
+    n_global = int(round(batch * global_share))
+    used, rnd = 0, 0
+    while used + batch <= budget:
+        for group in groups:
+            if used + batch > budget:
+                return
+            parents = best()[None]
+            pool_x: np.ndarray | None = None
+            pool_f: np.ndarray | None = None
+            sd_group = spread
+            for layer in range(max(1, layers)):
+                if used + batch > budget:
+                    return
+                sd = np.zeros(problem.n_dof)
+                sd[group] = sd_group * problem.steps[group]
+                noise = rng.normal(0.0, 1.0, (batch, problem.n_dof)) * sd
+                if layer == 0:
+                    n_broad = int(round(batch * broad)) if rnd == 0 else 0
+                    if n_broad:
+                        noise[batch - n_broad:, group] *= broad_spread / sd_group
+                    if n_global:
+                        noise[:n_global] += rng.normal(0.0, 1.0, (n_global, problem.n_dof)) * (global_spread * problem.steps)
+                X = problem.clip(parents[np.arange(batch) % len(parents)] + noise)
+                f = np.asarray((yield X), dtype=np.float64)
+                used += batch
+                pool_x = X if pool_x is None else np.concatenate([pool_x, X])
+                pool_f = f if pool_f is None else np.concatenate([pool_f, f])
+                keep = _distinct_best(pool_x[:, group], pool_f, elite, problem.steps[group], sd_group)
+                pool_x, pool_f = pool_x[keep], pool_f[keep]
+                parents = pool_x
+                sd_group *= layer_shrink
+        rnd += 1
+        if rnd < rounds:
+            spread *= shrink
+
+
+def pair_moves(problem: Problem, x: np.ndarray, scale: float) -> np.ndarray:
+    """Coupled moves of a root DOF and a DOF of the next level, all four sign combinations: ``x + s (+-e_i +-e_j)``
+    in steps: a parent turning while its child turns back, a valley no one-DOF move crosses."""
+    roots = problem.levels[0]
+    children = problem.levels[1] if len(problem.levels) > 1 else roots
+    i, j = (a.ravel() for a in np.meshgrid(roots, children, indexing="ij"))
+    m = i.size
+    batch = np.repeat(x[None], 4 * m, axis=0)
+    r = np.arange(m)
+    for q, (si, sj) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
+        batch[q * m + r, i] += si * scale * problem.steps[i]
+        batch[q * m + r, j] += sj * scale * problem.steps[j]
+    return problem.clip(batch)
+
+
+@register("staged-search")
+class StagedSearch(SequentialOptimizer):
+    """Predictions, then stages of smoothed descent, partitioned random search, pair moves and greedy polish."""
+
+    defaults = {"stages": DEFAULT_STAGES, "groups": None, "velocity": 0.8, "hypotheses": 1, "distinct": 2.0}
+    presets: dict[str, dict[str, Any]] = {}
+
+    def __init__(self, preset: str | None = None, **options):
+        super().__init__(preset, **options)
+        o = self.options
+        check_whole(self.name, o, ["hypotheses"])
+        check_positive(self.name, o, ["distinct"])
+        if isinstance(o["velocity"], bool) or not isinstance(o["velocity"], (int, float)) or not 0 <= o["velocity"] <= 1.5:
+            raise OptionError(f"{self.name}: option 'velocity' must be a number in [0, 1.5], got {o['velocity']!r}")
+        if o["groups"] is not None and not isinstance(o["groups"], (list, tuple)):
+            raise OptionError(f"{self.name}: groups is a list of lists of DOF names, got {o['groups']!r}")
+        self._stages = self._check_stages(o["stages"])
+        self._motion = MotionMemory()
+        self._asked = 0
+        self._memory: list[tuple[np.ndarray, float]] = []  # (pose, error) of the frame, for the hypotheses
+        self._hypotheses: np.ndarray | None = None
+
+    def _check_stages(self, stages: Any) -> list[tuple[str, float, dict[str, Any]]]:
+        if not isinstance(stages, (list, tuple)) or not stages:
+            raise OptionError(f"{self.name}: stages is a non-empty list of [kind, share, options], got {stages!r}")
+        out = []
+        for stage in stages:
+            if not isinstance(stage, (list, tuple)) or len(stage) not in (2, 3) or stage[0] not in _STAGE_KINDS:
+                raise OptionError(f"{self.name}: a stage is [kind, share, options] with kind one of {_STAGE_KINDS}, "
+                                  f"got {stage!r}")
+            kind, share = stage[0], stage[1]
+            extra = dict(stage[2]) if len(stage) == 3 else {}
+            if isinstance(share, bool) or not isinstance(share, (int, float)) or not 0 < share <= 1:
+                raise OptionError(f"{self.name}: a stage's share of the budget is in (0, 1], got {share!r}")
+            unknown = sorted(set(extra) - set(_STAGE_OPTIONS[kind]))
+            if unknown:
+                raise OptionError(f"{self.name}: unknown option(s) {unknown} of stage {kind!r}; options: "
+                                  f"{sorted(_STAGE_OPTIONS[kind])}")
+            out.append((kind, float(share), {**_STAGE_OPTIONS[kind], **extra}))
+        return out
+
+    def min_budget(self, problem: Problem) -> int:
+        return 2 * problem.n_dof
+
+    def budget_reason(self, problem: Problem) -> str:
+        return f"one step up and one down for each of the {problem.n_dof} DOFs"
+
+    def setup(self, problem: Problem, budget: int | None = None) -> None:
+        super().setup(problem, budget)
+        self._groups = dof_groups(problem, self.options["groups"], self.name)
+        self._motion.reset()
+        self._hypotheses = None
+        self._memory = []
+        self._cma: dict[int, CmaState] = {}
+
+    def _tell(self, X: np.ndarray, f: np.ndarray) -> None:
+        self._asked += len(X)
+        if int(self.options["hypotheses"]) > 1:
+            self._remember(X, f)
+        super()._tell(X, f)
+
+    # --- hypotheses carried between frames ----------------------------------------------------------------
+    def _remember(self, X: np.ndarray, f: np.ndarray) -> None:
+        """Keep the best distinct poses of the frame (greedy: best first, each ``distinct`` rms steps from those
+        kept)."""
+        k = int(self.options["hypotheses"])
+        take = np.argsort(f)[: 4 * k]
+        pool = self._memory + [(X[i], float(f[i])) for i in take]
+        pool.sort(key=lambda e: e[1])
+        kept: list[tuple[np.ndarray, float]] = []
+        steps, distinct = self.problem.steps, float(self.options["distinct"])
+        for pose, err in pool:
+            if all(np.sqrt((((pose - q) / steps) ** 2).mean()) >= distinct for q, _ in kept):
+                kept.append((pose, err))
+                if len(kept) == k:
+                    break
+        self._memory = kept
+
+    # --- the search ---------------------------------------------------------------------------------------
+    def _search(self, x0: np.ndarray, f0: float) -> Search:
+        o, p, rng = self.options, self.problem, self.rng
+        self._motion.push(x0)
+        carried = [pose for pose, _ in self._memory[1:]] if int(o["hypotheses"]) > 1 else []
+        self._memory = []
+        budget = self.budget if self.budget is not None else 5000
+        start = self._asked
+        first: list[np.ndarray] = []
+        v = self._motion.velocity()
+        if v is not None and o["velocity"] > 0 and np.any(v):
+            first.append(x0 + o["velocity"] * v)
+        first += carried
+        if first:
+            yield p.clip(np.array(first))
+        planned = 0.0
+        for kind, share, so in self._stages:
+            planned += share
+            left = int(budget * min(planned, 1.0)) - (self._asked - start)
+            if left <= 0 or self.best_x is None:
+                continue
+            x, fx = self.best_x.copy(), self.best_f
+            if kind == "descent":
+                yield from smoothed_descent(p, x, fx, left, rng, int(so["samples"]), float(so["scale"]),
+                                            float(so["min_scale"]), 0.5, tuple(so["line"]), restart=bool(so["restart"]))
+            elif kind == "blocks":
+                yield from block_rounds(p, self._groups, lambda: self.best_x, left, rng, int(so["batch"]),
+                                        int(so["rounds"]), float(so["spread"]), float(so["shrink"]),
+                                        float(so["global_share"]), float(so["global_spread"]), int(so["layers"]),
+                                        int(so["elite"]), float(so["layer_shrink"]), float(so["broad"]),
+                                        float(so["broad_spread"]))
+            elif kind == "pairs":
+                for scale in so["scales"]:
+                    batch = pair_moves(p, self.best_x, float(scale))
+                    if (self._asked - start) + len(batch) > int(budget * min(planned, 1.0)):
+                        break
+                    yield batch
+            elif kind == "cma":
+                key = int(so["popsize"])
+                state = self._cma.get(key)
+                if state is None:
+                    state = self._cma[key] = CmaState(p.n_dof, key, float(so["sigma"]))
+                else:
+                    state.forget(float(so["forget"]))
+                yield from cma_search(p, x, left, rng, state, float(so["min_sigma"]))
+            else:
+                yield from pattern_search(p, x, fx, left, float(so["scale"]), float(so["min_scale"]))
+
+
+def stages_option(stages: Sequence[Sequence[Any]]) -> list[list[Any]]:
+    """``stages`` as plain lists (for a run's settings)."""
+    return [list(s) for s in stages]
