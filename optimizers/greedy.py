@@ -10,7 +10,11 @@ returns and the frame's remaining budget is left (under the real-time clock the 
 Options beyond the paper, all off in the ``paper`` preset (the default):
 ``probe="first"`` moves on the first improving direction without trying the other; ``refine`` halves
 the steps after a sweep that found nothing, down to ``min_step`` of the original; ``momentum`` first
-tries the pose extrapolated from the last two frame starts.
+tries the pose extrapolated from the last two frame starts; ``restarts`` spends the budget a converged
+search would leave: it restarts the descent from the best pose so far perturbed by Gaussian noise of
+``restart_spread`` steps on a random ``restart_fraction`` of the DOFs (at least one), with steps
+``restart_scale`` times the usual (coarser), refined as before, until the frame's budget is spent (the
+``budget`` preset: refinement, momentum and restarts, probing both ways).
 """
 
 from __future__ import annotations
@@ -31,13 +35,18 @@ class HierarchicalGreedy(SequentialOptimizer):
     """Greedy descent DOF by DOF, level by level from the root, restarting from the root (paper 2.4)."""
 
     defaults = {"step_scale": 1.0, "probe": "both", "reiterate_levels": True, "restart": True, "refine": False,
-                "min_step": 0.125, "momentum": False}
-    presets = {"paper": {}, "fast": {"refine": True, "momentum": True, "probe": "first"}}
+                "min_step": 0.125, "momentum": False, "restarts": False, "restart_spread": 2.0,
+                "restart_fraction": 0.3, "restart_scale": 2.0}
+    presets = {"paper": {}, "fast": {"refine": True, "momentum": True, "probe": "first"},
+               "budget": {"refine": True, "momentum": True, "restarts": True}}
 
     def __init__(self, preset: str | None = None, **options):
         super().__init__(preset, **options)
-        check_positive(self.name, self.options, ["step_scale", "min_step"])
-        check_flags(self.name, self.options, ["reiterate_levels", "restart", "refine", "momentum"])
+        check_positive(self.name, self.options, ["step_scale", "min_step", "restart_spread", "restart_scale"])
+        check_flags(self.name, self.options, ["reiterate_levels", "restart", "refine", "momentum", "restarts"])
+        if not 0 < self.options["restart_fraction"] <= 1:
+            raise OptionError(f"{self.name}: restart_fraction is a share of the DOFs in (0, 1], got "
+                              f"{self.options['restart_fraction']!r}")
         if self.options["probe"] not in ("both", "first"):
             raise OptionError(f"{self.name}: probe must be 'both' or 'first', got {self.options['probe']!r}")
         self._previous_start: np.ndarray | None = None
@@ -51,6 +60,11 @@ class HierarchicalGreedy(SequentialOptimizer):
     def setup(self, problem: Problem, budget: int | None = None) -> None:
         super().setup(problem, budget)
         self._previous_start = None
+        self._asked = 0
+
+    def _tell(self, X: np.ndarray, f: np.ndarray) -> None:
+        self._asked += len(X)  # candidates asked in this frame (restarts spend what the budget leaves)
+        super()._tell(X, f)
 
     def _levels(self) -> tuple[np.ndarray, ...]:
         return self.problem.levels
@@ -58,6 +72,7 @@ class HierarchicalGreedy(SequentialOptimizer):
     def _search(self, x: np.ndarray, fx: float) -> Search:
         o, p = self.options, self.problem
         fx = float(fx)
+        self._asked = 0
         previous, self._previous_start = self._previous_start, x.copy()
         if o["momentum"] and previous is not None:
             y = p.clip(2 * x - previous)
@@ -66,6 +81,20 @@ class HierarchicalGreedy(SequentialOptimizer):
                 if fy < fx:
                     x, fx = y, fy
         base_steps = p.steps * o["step_scale"]
+        yield from self._converge(x, fx, base_steps)
+        if not (o["restarts"] and self.budget is not None):
+            return
+        n = p.n_dof
+        while self.budget - self._asked > 2 * n and self.best_x is not None:
+            moved = self.rng.random(n) < o["restart_fraction"]
+            moved[self.rng.integers(n)] = True
+            y = p.clip(self.best_x + moved * self.rng.normal(0.0, o["restart_spread"], n) * p.steps)
+            fy = float((yield y))
+            yield from self._converge(y, fy, base_steps * o["restart_scale"])
+
+    def _converge(self, x: np.ndarray, fx: float, base_steps: np.ndarray) -> Search:
+        """The paper's sweeps (with ``refine``, step halving) from ``x`` until a sweep lowers nothing."""
+        o = self.options
         steps = base_steps.copy()
         while True:
             sweep_improved = False

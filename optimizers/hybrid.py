@@ -48,14 +48,18 @@ def _distinct_best(X: np.ndarray, f: np.ndarray, k: int, scale: np.ndarray, dist
     """Rows of the ``k`` best candidates, each at least ``distance`` (rms, in units of ``scale``) from those chosen
     before it (best first); filled up with the next best when too few are distinct."""
     order = np.argsort(f, kind="stable")
+    Z = X[order] / scale
+    d2 = ((Z[:, None, :] - Z[None, :, :]) ** 2).mean(axis=2)  # (m, m) squared rms distances, best first
     chosen: list[int] = []
-    for i in order:
-        if all(np.sqrt((((X[i] - X[j]) / scale) ** 2).mean()) >= distance for j in chosen):
-            chosen.append(int(i))
+    limit = distance * distance
+    for i in range(len(order)):
+        if not chosen or d2[i, chosen].min() >= limit:
+            chosen.append(i)
             if len(chosen) == k:
-                return np.array(chosen)
-    rest = [int(i) for i in order if int(i) not in chosen]
-    return np.array(chosen + rest[: k - len(chosen)])
+                break
+    if len(chosen) < k:
+        chosen += [i for i in range(len(order)) if i not in chosen][: k - len(chosen)]
+    return order[np.array(chosen)]
 
 
 def block_rounds(problem: Problem, groups: list[np.ndarray], best: Any, budget: int, rng: np.random.Generator,
@@ -124,7 +128,8 @@ def pair_moves(problem: Problem, x: np.ndarray, scale: float) -> np.ndarray:
 class StagedSearch(SequentialOptimizer):
     """Predictions, then stages of smoothed descent, partitioned random search, pair moves and greedy polish."""
 
-    defaults = {"stages": DEFAULT_STAGES, "groups": None, "velocity": 0.8, "hypotheses": 1, "distinct": 2.0}
+    defaults = {"stages": DEFAULT_STAGES, "groups": None, "velocity": 0.8, "hypotheses": 1, "distinct": 2.0,
+                "anchor": 0.0, "anchor_prediction": False, "own_track": False}
     presets: dict[str, dict[str, Any]] = {}
 
     def __init__(self, preset: str | None = None, **options):
@@ -132,6 +137,8 @@ class StagedSearch(SequentialOptimizer):
         o = self.options
         check_whole(self.name, o, ["hypotheses"])
         check_positive(self.name, o, ["distinct"])
+        if isinstance(o["anchor"], bool) or not isinstance(o["anchor"], (int, float)) or not 0 <= o["anchor"] < np.inf:
+            raise OptionError(f"{self.name}: option 'anchor' must be a number of at least 0, got {o['anchor']!r}")
         if isinstance(o["velocity"], bool) or not isinstance(o["velocity"], (int, float)) or not 0 <= o["velocity"] <= 1.5:
             raise OptionError(f"{self.name}: option 'velocity' must be a number in [0, 1.5], got {o['velocity']!r}")
         if o["groups"] is not None and not isinstance(o["groups"], (list, tuple)):
@@ -174,12 +181,27 @@ class StagedSearch(SequentialOptimizer):
         self._hypotheses = None
         self._memory = []
         self._cma: dict[int, CmaState] = {}
+        self._previous_lead: np.ndarray | None = None
 
     def _tell(self, X: np.ndarray, f: np.ndarray) -> None:
         self._asked += len(X)
         if int(self.options["hypotheses"]) > 1:
             self._remember(X, f)
-        super()._tell(X, f)
+        g = self._anchored(X, f)
+        i = int(g.argmin())
+        if g[i] < self._lead_f:
+            self._lead_x, self._lead_f = X[i].copy(), float(g[i])
+        self._previous_lead = self._lead_x
+        super()._tell(X, g)
+
+    def _anchored(self, X: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """The errors the stages rank by: ``f + anchor * sum |x - x0| / steps`` (pixels per step moved from the
+        frame's start pose), so that among poses the silhouettes cannot tell apart (a straight arm's twist, a
+        hidden phalanx) the search stays where the last frame left it instead of wandering."""
+        w = float(self.options["anchor"])
+        if not w:
+            return f
+        return f + w * (np.abs(X - self._anchor) / self.problem.steps).sum(axis=1)
 
     # --- hypotheses carried between frames ----------------------------------------------------------------
     def _remember(self, X: np.ndarray, f: np.ndarray) -> None:
@@ -201,7 +223,11 @@ class StagedSearch(SequentialOptimizer):
     # --- the search ---------------------------------------------------------------------------------------
     def _search(self, x0: np.ndarray, f0: float) -> Search:
         o, p, rng = self.options, self.problem, self.rng
-        self._motion.push(x0)
+        own = self._previous_lead if (o["own_track"] and self._previous_lead is not None) else None
+        self._motion.push(x0 if own is None else own)
+        self._anchor = (x0 if own is None else own).copy()
+        self._lead_x, self._lead_f = x0.copy(), float(f0) + (self._anchored(x0[None], np.array([0.0]))[0]
+                                                              if own is not None else 0.0)
         carried = [pose for pose, _ in self._memory[1:]] if int(o["hypotheses"]) > 1 else []
         self._memory = []
         budget = self.budget if self.budget is not None else 5000
@@ -211,27 +237,31 @@ class StagedSearch(SequentialOptimizer):
         if v is not None and o["velocity"] > 0 and np.any(v):
             first.append(x0 + o["velocity"] * v)
         first += carried
+        if own is not None:
+            first.insert(0, own)
         if first:
             yield p.clip(np.array(first))
+            if o["anchor_prediction"]:  # the anchor follows the better of the start pose and the predictions
+                self._anchor = self._lead_x.copy()
         planned = 0.0
         for kind, share, so in self._stages:
             planned += share
             left = int(budget * min(planned, 1.0)) - (self._asked - start)
-            if left <= 0 or self.best_x is None:
+            if left <= 0:
                 continue
-            x, fx = self.best_x.copy(), self.best_f
+            x, fx = self._lead_x.copy(), self._lead_f
             if kind == "descent":
                 yield from smoothed_descent(p, x, fx, left, rng, int(so["samples"]), float(so["scale"]),
                                             float(so["min_scale"]), 0.5, tuple(so["line"]), restart=bool(so["restart"]))
             elif kind == "blocks":
-                yield from block_rounds(p, self._groups, lambda: self.best_x, left, rng, int(so["batch"]),
+                yield from block_rounds(p, self._groups, lambda: self._lead_x, left, rng, int(so["batch"]),
                                         int(so["rounds"]), float(so["spread"]), float(so["shrink"]),
                                         float(so["global_share"]), float(so["global_spread"]), int(so["layers"]),
                                         int(so["elite"]), float(so["layer_shrink"]), float(so["broad"]),
                                         float(so["broad_spread"]))
             elif kind == "pairs":
                 for scale in so["scales"]:
-                    batch = pair_moves(p, self.best_x, float(scale))
+                    batch = pair_moves(p, self._lead_x, float(scale))
                     if (self._asked - start) + len(batch) > int(budget * min(planned, 1.0)):
                         break
                     yield batch

@@ -208,8 +208,9 @@ class CmaState:
 
     def __init__(self, n: int, popsize: int, sigma: float, decompose_every: int = 8):
         self.n, self.popsize, self.sigma0 = n, popsize, sigma
-        # LAPACK's eigh on a 28x28 matrix is 0.1 ms idle but several ms when OpenBLAS's threads find a core taken
-        # by another process (measured on the 2-core machine under load): decompose every few generations
+        # numpy's eigh on a 28x28 matrix takes 0.08 ms idle but 11-16 ms when OpenBLAS's threads find a core
+        # taken by another process (measured on the 2-core machine beside a busy process); its Cholesky takes
+        # 0.01-0.05 ms either way. So the covariance is factored by Cholesky, every few generations.
         self.decompose_every, self._updates = int(decompose_every), 0
         mu = popsize // 2
         w = np.log(mu + 0.5) - np.log(np.arange(1, mu + 1))
@@ -232,8 +233,12 @@ class CmaState:
 
     def _decompose(self) -> None:
         self.C = (self.C + self.C.T) / 2
-        d2, self.B = np.linalg.eigh(self.C)
-        self.D = np.sqrt(np.maximum(d2, 1e-12))
+        try:
+            self.L = np.linalg.cholesky(self.C)
+        except np.linalg.LinAlgError:  # lost positive definiteness to rounding: start the shape again
+            self.C = np.eye(self.n) * max(float(np.trace(self.C)) / self.n, 1e-6)
+            self.L = np.linalg.cholesky(self.C)
+        self.L_inv = np.linalg.inv(self.L)
 
     def forget(self, share: float) -> None:
         """Blend the covariance toward its mean scale by ``share`` (keeps it able to learn new valleys)."""
@@ -243,14 +248,14 @@ class CmaState:
 
     def sample(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         z = rng.normal(0.0, 1.0, (self.popsize, self.n))
-        y = (z * self.D) @ self.B.T
-        return z, y
+        return z, z @ self.L.T
 
     def update(self, y_sorted: np.ndarray, generation: int) -> np.ndarray:
         """Update from the steps ``y`` of the best ``mu`` samples, best first; returns the mean's step ``sigma yw``."""
         yw = self.weights @ y_sorted[: self.mu]
-        inv_sqrt = (self.B / self.D) @ self.B.T
-        self.ps = (1 - self.cs) * self.ps + np.sqrt(self.cs * (2 - self.cs) * self.mueff) * (inv_sqrt @ yw)
+        # L^-1 whitens as C^-1/2 does (another square root of C^-1: the path's length, which sets sigma, is the same
+        # in distribution)
+        self.ps = (1 - self.cs) * self.ps + np.sqrt(self.cs * (2 - self.cs) * self.mueff) * (self.L_inv @ yw)
         norm = np.linalg.norm(self.ps)
         hs = norm / np.sqrt(1 - (1 - self.cs) ** (2 * (generation + 1))) < (1.4 + 2 / (self.n + 1)) * self.chi
         self.pc = (1 - self.cc) * self.pc + hs * np.sqrt(self.cc * (2 - self.cc) * self.mueff) * yw
