@@ -33,7 +33,7 @@ class AnnealedParticleFilter(SequentialOptimizer):
     """Annealed particle filter; ``partition=True`` for the partitioned variant. ``layers=None``: as many as the
     budget pays for (``particles`` each, after the ``polish`` share)."""
 
-    defaults = {"particles": 200, "layers": None, "survival": 0.5, "spread": 3.0, "shrink": 0.8, "adaptive": 0.0,
+    defaults = {"particles": 200, "layers": None, "survival": 0.5, "spread": 1.0, "shrink": 0.8, "adaptive": 0.0,
                 "min_spread": 0.25, "partition": False, "groups": None, "rounds": 1, "velocity": 0.8,
                 "velocity_share": 0.5, "carry": True, "polish": 0.1}
     presets = {"deutscher": {"particles": 200, "layers": 10, "polish": 0.0, "velocity": 0.0, "adaptive": 0.5},

@@ -6,7 +6,8 @@ pair moves, batched greedy polish), each with its share of the frame's budget.
 - ``"descent"``: :func:`~.local.smoothed_descent` over every DOF (options ``scale``, ``samples``, ``line``,
   ``min_scale``, ``restart``);
 - ``"blocks"``: partitioned random search (:func:`block_rounds`): the DOF groups (``groups``, else the levels)
-  one at a time, root first, ``batch`` candidates each, ``spread`` steps shrinking by ``shrink`` over
+  one at a time, root first, ``batch`` candidates each (None: what visits every group once in the stage's
+  share, 16 to 64), ``spread`` steps shrinking by ``shrink`` over
   ``rounds`` rounds, elitist; ``global_share`` of each batch moves every DOF by ``global_spread`` steps;
 - ``"pairs"``: coupled moves of a root DOF with a DOF of the next level (both signs), at ``scales``;
 - ``"polish"``: :func:`~.local.pattern_search`;
@@ -14,13 +15,17 @@ pair moves, batched greedy polish), each with its share of the frame's budget.
 ``share`` is the share of the frame's budget the stage may spend (what a stage leaves unspent goes to the
 next). Before the stages the pose carried in and its constant-velocity prediction (``velocity`` times the
 last frame's motion) are evaluated, and with ``hypotheses`` > 1 the best distinct poses of the last frame
-(multi-hypothesis tracking: ``hypotheses`` kept, at least ``distinct`` steps apart in rms) are re-evaluated
-and the stages start from the best of them. The search is stateless within the object except for that
+(multi-hypothesis tracking: ``hypotheses`` kept, at least ``distinct`` steps apart in rms) are re-evaluated,
+the stages start from the best of them, and each other one is refined by CMA-ES with its part of a
+``hypothesis_share`` of the budget. ``anchor`` ranks poses inside the search by their error plus ``anchor``
+pixels per DOF step moved from the frame's start pose (a tie-break that stops DOFs the silhouettes cannot
+see from wandering; the pose recorded for the frame is still the one of least error). The search is stateless within the object except for that
 memory of the last frames, which ``setup`` forgets.
 """
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from typing import Any
 
@@ -35,13 +40,15 @@ __all__ = ["StagedSearch", "block_rounds", "pair_moves"]
 _STAGE_KINDS = ("descent", "blocks", "pairs", "polish", "cma")
 _STAGE_OPTIONS: dict[str, dict[str, Any]] = {
     "descent": {"scale": 2.0, "samples": 32, "line": [0.5, 1.0, 2.0, 4.0], "min_scale": 0.25, "restart": True},
-    "blocks": {"batch": 64, "rounds": 3, "spread": 4.0, "shrink": 0.5, "global_share": 0.25, "global_spread": 1.0,
-               "layers": 1, "elite": 8, "layer_shrink": 0.6, "broad": 0.0, "broad_spread": 12.0},
+    "blocks": {"batch": None, "rounds": 3, "spread": 4.0, "shrink": 0.5, "global_share": 0.25, "global_spread": 1.0,
+               "layers": 1, "elite": 8, "layer_shrink": 0.6, "broad": 0.0, "broad_spread": 12.0, "skip_root": False},
     "pairs": {"scales": [4.0, 2.0, 1.0]},
     "polish": {"scale": 1.0, "min_scale": 0.25},
     "cma": {"popsize": 32, "sigma": 1.5, "forget": 0.2, "min_sigma": 0.05},
 }
-DEFAULT_STAGES = [["blocks", 0.35, {}], ["pairs", 0.1, {}], ["descent", 0.45, {}], ["polish", 0.1, {}]]
+# measured best on real motion (issue 18): a partitioned beam search of each limb, then CMA-ES over every DOF
+DEFAULT_STAGES = [["blocks", 0.3, {"layers": 3, "rounds": 1, "broad": 0.5}], ["cma", 0.6, {"sigma": 1.0, "forget": 0.0}],
+                  ["polish", 0.1, {}]]
 
 
 def _distinct_best(X: np.ndarray, f: np.ndarray, k: int, scale: np.ndarray, distance: float) -> np.ndarray:
@@ -129,7 +136,7 @@ class StagedSearch(SequentialOptimizer):
     """Predictions, then stages of smoothed descent, partitioned random search, pair moves and greedy polish."""
 
     defaults = {"stages": DEFAULT_STAGES, "groups": None, "velocity": 0.8, "hypotheses": 1, "distinct": 2.0,
-                "anchor": 0.0, "anchor_prediction": False, "own_track": False}
+                "anchor": 0.1, "anchor_prediction": False, "own_track": False, "hypothesis_share": 0.25}
     presets: dict[str, dict[str, Any]] = {}
 
     def __init__(self, preset: str | None = None, **options):
@@ -243,10 +250,14 @@ class StagedSearch(SequentialOptimizer):
             yield p.clip(np.array(first))
             if o["anchor_prediction"]:  # the anchor follows the better of the start pose and the predictions
                 self._anchor = self._lead_x.copy()
+        alternatives = [pose for pose in carried]
+        main_budget = budget
+        if alternatives:
+            main_budget = int(budget * (1.0 - float(o["hypothesis_share"])))
         planned = 0.0
         for kind, share, so in self._stages:
             planned += share
-            left = int(budget * min(planned, 1.0)) - (self._asked - start)
+            left = int(main_budget * min(planned, 1.0)) - (self._asked - start)
             if left <= 0:
                 continue
             x, fx = self._lead_x.copy(), self._lead_f
@@ -254,7 +265,10 @@ class StagedSearch(SequentialOptimizer):
                 yield from smoothed_descent(p, x, fx, left, rng, int(so["samples"]), float(so["scale"]),
                                             float(so["min_scale"]), 0.5, tuple(so["line"]), restart=bool(so["restart"]))
             elif kind == "blocks":
-                yield from block_rounds(p, self._groups, lambda: self._lead_x, left, rng, int(so["batch"]),
+                # a batch size that visits every group once within the stage's share (16 to 64), unless given
+                groups = self._groups[1:] if so["skip_root"] and len(self._groups) > 1 else self._groups
+                batch = so["batch"] or int(np.clip(left // (len(groups) * max(1, int(so["layers"]))), 16, 64))
+                yield from block_rounds(p, groups, lambda: self._lead_x, left, rng, int(batch),
                                         int(so["rounds"]), float(so["spread"]), float(so["shrink"]),
                                         float(so["global_share"]), float(so["global_spread"]), int(so["layers"]),
                                         int(so["elite"]), float(so["layer_shrink"]), float(so["broad"]),
@@ -262,7 +276,7 @@ class StagedSearch(SequentialOptimizer):
             elif kind == "pairs":
                 for scale in so["scales"]:
                     batch = pair_moves(p, self._lead_x, float(scale))
-                    if (self._asked - start) + len(batch) > int(budget * min(planned, 1.0)):
+                    if (self._asked - start) + len(batch) > int(main_budget * min(planned, 1.0)):
                         break
                     yield batch
             elif kind == "cma":
@@ -275,6 +289,17 @@ class StagedSearch(SequentialOptimizer):
                 yield from cma_search(p, x, left, rng, state, float(so["min_sigma"]))
             else:
                 yield from pattern_search(p, x, fx, left, float(so["scale"]), float(so["min_scale"]))
+        # multi-hypothesis tracking: each pose carried from the last frame (distinct from the main track) is
+        # refined with a share of the budget by CMA-ES with the main search's covariance, so a mode that an
+        # ambiguous frame made second-best is still followed and can take over when it becomes the best
+        for k, pose in enumerate(alternatives):
+            left = int(main_budget + (budget - main_budget) * (k + 1) / len(alternatives)) - (self._asked - start)
+            if left <= 0:
+                continue
+            main = next(iter(self._cma.values()), None)
+            state = copy.deepcopy(main) if main is not None else CmaState(p.n_dof, 32, 1.0)
+            state.reset_paths()
+            yield from cma_search(p, p.clip(pose), left, rng, state)
 
 
 def stages_option(stages: Sequence[Sequence[Any]]) -> list[list[Any]]:

@@ -69,7 +69,7 @@ def test_without_nevergrad_the_name_says_how_to_install_it(monkeypatch):
         optimizers.make("nevergrad:NGOpt")
     with pytest.raises(OptionError, match="pip install"):
         optimizers.available(include_nevergrad=True)
-    assert optimizers.available()[0] == "cma-es"  # silenv's own are not affected
+    assert optimizers.available()[0] == "annealed-pf"  # silenv's own are not affected
 
 
 @pytest.mark.parametrize("name", ["NGOpt", "TwoPointsDE"])

@@ -33,9 +33,9 @@ PROBLEM = Problem(-np.ones(4), np.ones(4), np.full(4, 0.1), levels=[[0, 1], [2, 
 
 
 def test_registry_lists_every_family():
-    assert optimizers.available() == ["cma-es", "coordinate-descent", "hierarchical-greedy", "nelder-mead", "pso",
-                                      "random-search"]
-    with pytest.raises(OptionError, match="unknown optimiser 'sgd'; available: cma-es, coordinate-descent"):
+    assert optimizers.available() == ["annealed-pf", "cma-es", "coordinate-descent", "hierarchical-greedy",
+                                      "nelder-mead", "pso", "random-search", "staged-search"]
+    with pytest.raises(OptionError, match="unknown optimiser 'sgd'; available: annealed-pf, cma-es, coordinate-descent"):
         optimizers.make("sgd")
     with pytest.raises(OptionError, match=r"unknown option\(s\) \['stepsize'\]"):
         optimizers.make("hierarchical-greedy", stepsize=2)
@@ -44,9 +44,11 @@ def test_registry_lists_every_family():
     paper = optimizers.make("hierarchical-greedy", preset="paper")
     assert paper.options == optimizers.make("hierarchical-greedy").options
     greedy = optimizers.describe("hierarchical-greedy")
-    assert greedy["presets"] == {"paper": {}, "fast": {"refine": True, "momentum": True, "probe": "first"}}
+    assert greedy["presets"] == {"paper": {}, "fast": {"refine": True, "momentum": True, "probe": "first"},
+                                 "budget": {"refine": True, "momentum": True, "restarts": True}}
     assert greedy["options"]["probe"] == "both" and greedy["name"] == "hierarchical-greedy"
-    assert optimizers.describe("pso")["options"] == {"particles": 16, "spread": 3.0, "c1": 2.8, "c2": 1.3}
+    assert optimizers.describe("pso")["options"] == {"particles": 16, "spread": 3.0, "c1": 2.8, "c2": 1.3,
+                                                     "randomize": 0.0, "randomize_every": 3, "hierarchical": False}
 
 
 def test_problem_validates_levels_and_bounds():
