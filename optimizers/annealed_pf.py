@@ -30,10 +30,10 @@ __all__ = ["AnnealedParticleFilter"]
 
 @register("annealed-pf")
 class AnnealedParticleFilter(SequentialOptimizer):
-    """Annealed particle filter; ``partition=True`` for the partitioned variant. ``layers=None``: as many as the
-    budget pays for (``particles`` each, after the ``polish`` share)."""
+    """Annealed particle filter; ``partition=True`` for the partitioned variant. ``particles=None``: a tenth of the
+    budget (10 to 200); ``layers=None``: as many as the budget pays for (after the ``polish`` share)."""
 
-    defaults = {"particles": 200, "layers": None, "survival": 0.5, "spread": 1.0, "shrink": 0.8, "adaptive": 0.0,
+    defaults = {"particles": None, "layers": None, "survival": 0.5, "spread": 1.0, "shrink": 0.8, "adaptive": 0.0,
                 "min_spread": 0.25, "partition": False, "groups": None, "rounds": 1, "velocity": 0.8,
                 "velocity_share": 0.5, "carry": True, "polish": 0.1}
     presets = {"deutscher": {"particles": 200, "layers": 10, "polish": 0.0, "velocity": 0.0, "adaptive": 0.5},
@@ -42,7 +42,9 @@ class AnnealedParticleFilter(SequentialOptimizer):
     def __init__(self, preset: str | None = None, **options):
         super().__init__(preset, **options)
         o = self.options
-        check_whole(self.name, o, ["particles", "rounds"])
+        check_whole(self.name, o, ["rounds"])
+        if o["particles"] is not None:
+            check_whole(self.name, o, ["particles"], least=2)
         if o["layers"] is not None:
             check_whole(self.name, o, ["layers"])
         check_positive(self.name, o, ["spread", "shrink", "min_spread"])
@@ -60,11 +62,17 @@ class AnnealedParticleFilter(SequentialOptimizer):
         self._particles: np.ndarray | None = None
         self._motion = MotionMemory()
 
+    def _n(self, budget: int | None = None) -> int:
+        """Particles: the option, or (None) a tenth of the budget (ten layers), 10 to 200."""
+        if self.options["particles"] is not None:
+            return int(self.options["particles"])
+        return 200 if budget is None else int(np.clip(budget // 10, 10, 200))
+
     def min_budget(self, problem: Problem) -> int:
-        return int(self.options["particles"])
+        return self._n(None) if self.options["particles"] is not None else 10
 
     def budget_reason(self, problem: Problem) -> str:
-        return f"one layer of {self.options['particles']} particles"
+        return f"one layer of {self.min_budget(problem)} particles"
 
     def setup(self, problem: Problem, budget: int | None = None) -> None:
         super().setup(problem, budget)
@@ -75,7 +83,7 @@ class AnnealedParticleFilter(SequentialOptimizer):
     # --- the plan of a frame ------------------------------------------------------------------------------
     def _plan(self) -> tuple[int, int]:
         """(layers, polish renders) for this frame."""
-        o, n = self.options, int(self.options["particles"])
+        o, n = self.options, self._n(self.budget)
         budget = self.budget
         if budget is None:
             return int(o["layers"] or 10), 0
@@ -107,7 +115,7 @@ class AnnealedParticleFilter(SequentialOptimizer):
     # --- the search ---------------------------------------------------------------------------------------
     def _search(self, x0: np.ndarray, f0: float) -> Search:
         o, p, rng = self.options, self.problem, self.rng
-        n = int(o["particles"])
+        n = self._n(self.budget)
         self._motion.push(x0)
         layers, polish = self._plan()
         carried = self._particles if (o["carry"] and self._particles is not None) else None

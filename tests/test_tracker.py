@@ -110,7 +110,7 @@ def test_track_command_writes_the_report(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--optimizer", "adam"], "invalid choice: 'adam' (choose from 'cma-es', 'coordinate-descent'"),
+    (["--optimizer", "adam"], "invalid choice: 'adam' (choose from 'annealed-pf', 'cma-es', 'coordinate-descent'"),
     (["--sequence", "wave"], "unknown sequence 'wave'"),
     (["--budget", "10"], "needs a budget of at least 42"),
 ])
