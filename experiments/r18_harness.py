@@ -84,7 +84,9 @@ def run(scenario: str, method: str, budget: int, seed: int = 0, options: dict | 
         built = silenv.build(config, hooks=[TruthHook(built.sequence, oracle_lag)])
     result = built.track()
     s = result.summary()
-    out = {"scenario": scenario, "method": method, "preset": preset, "options": {k: v for k, v in options.items() if k != "groups"}, "budget": budget, "groups_limbs": isinstance((options or {}).get("groups"), list),
+    out = {"scenario": scenario, "method": method, "preset": preset,
+           "options": {k: v for k, v in options.items() if k != "groups"}, "budget": budget,
+           "groups_limbs": isinstance((options or {}).get("groups"), list),
            "seed": seed, **{k: s.get(k) for k in KEYS}, "threads": s.get("threads"), **extra}
     if oracle_lag is not None:
         out["oracle_lag"] = oracle_lag

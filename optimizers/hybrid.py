@@ -19,7 +19,8 @@ last frame's motion) are evaluated, and with ``hypotheses`` > 1 the best distinc
 the stages start from the best of them, and each other one is refined by CMA-ES with its part of a
 ``hypothesis_share`` of the budget. ``anchor`` ranks poses inside the search by their error plus ``anchor``
 pixels per DOF step moved from the frame's start pose (a tie-break that stops DOFs the silhouettes cannot
-see from wandering; the pose recorded for the frame is still the one of least error). The search is stateless within the object except for that
+see from wandering; the pose recorded for the frame is still the one of least error). The search is stateless
+within the object except for that
 memory of the last frames, which ``setup`` forgets.
 """
 
@@ -47,8 +48,10 @@ _STAGE_OPTIONS: dict[str, dict[str, Any]] = {
     "cma": {"popsize": 32, "sigma": 1.5, "forget": 0.2, "min_sigma": 0.05},
 }
 # measured best on real motion (issue 18): a partitioned beam search of each limb, then CMA-ES over every DOF
-DEFAULT_STAGES = [["blocks", 0.3, {"layers": 3, "rounds": 1, "broad": 0.5}], ["cma", 0.6, {"sigma": 1.0, "forget": 0.0}],
-                  ["polish", 0.1, {}]]
+# (64 candidates a batch: at 4000 renders on the body the share covers six of its seven chains, the last, the
+# right leg, left to CMA-ES; sized to visit all seven, 57 a batch, it measured 44 mm against 20 on CMU 13_26)
+DEFAULT_STAGES = [["blocks", 0.3, {"layers": 3, "rounds": 1, "broad": 0.5, "batch": 64}],
+                  ["cma", 0.6, {"sigma": 1.0, "forget": 0.0}], ["polish", 0.1, {}]]
 
 
 def _distinct_best(X: np.ndarray, f: np.ndarray, k: int, scale: np.ndarray, distance: float) -> np.ndarray:
@@ -101,7 +104,8 @@ def block_rounds(problem: Problem, groups: list[np.ndarray], best: Any, budget: 
                     if n_broad:
                         noise[batch - n_broad:, group] *= broad_spread / sd_group
                     if n_global:
-                        noise[:n_global] += rng.normal(0.0, 1.0, (n_global, problem.n_dof)) * (global_spread * problem.steps)
+                        jitter = rng.normal(0.0, 1.0, (n_global, problem.n_dof))
+                        noise[:n_global] += jitter * (global_spread * problem.steps)
                 X = problem.clip(parents[np.arange(batch) % len(parents)] + noise)
                 f = np.asarray((yield X), dtype=np.float64)
                 used += batch
@@ -146,7 +150,8 @@ class StagedSearch(SequentialOptimizer):
         check_positive(self.name, o, ["distinct"])
         if isinstance(o["anchor"], bool) or not isinstance(o["anchor"], (int, float)) or not 0 <= o["anchor"] < np.inf:
             raise OptionError(f"{self.name}: option 'anchor' must be a number of at least 0, got {o['anchor']!r}")
-        if isinstance(o["velocity"], bool) or not isinstance(o["velocity"], (int, float)) or not 0 <= o["velocity"] <= 1.5:
+        v = o["velocity"]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 1.5:
             raise OptionError(f"{self.name}: option 'velocity' must be a number in [0, 1.5], got {o['velocity']!r}")
         if o["groups"] is not None and not isinstance(o["groups"], (list, tuple)):
             raise OptionError(f"{self.name}: groups is a list of lists of DOF names, got {o['groups']!r}")

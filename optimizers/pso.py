@@ -53,7 +53,6 @@ class ParticleSwarm(Optimizer):
         return f"one generation of {self.options['particles']} particles"
 
     def _start(self, x0: np.ndarray, f0: float) -> None:
-        p = self.problem
         self._gbest, self._gf = x0.copy(), f0
         self._generation = 0
         self._phases = self._plan_phases()

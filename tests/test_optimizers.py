@@ -35,7 +35,8 @@ PROBLEM = Problem(-np.ones(4), np.ones(4), np.full(4, 0.1), levels=[[0, 1], [2, 
 def test_registry_lists_every_family():
     assert optimizers.available() == ["annealed-pf", "cma-es", "coordinate-descent", "hierarchical-greedy",
                                       "nelder-mead", "pso", "random-search", "staged-search"]
-    with pytest.raises(OptionError, match="unknown optimiser 'sgd'; available: annealed-pf, cma-es, coordinate-descent"):
+    with pytest.raises(OptionError,
+                       match="unknown optimiser 'sgd'; available: annealed-pf, cma-es, coordinate-descent"):
         optimizers.make("sgd")
     with pytest.raises(OptionError, match=r"unknown option\(s\) \['stepsize'\]"):
         optimizers.make("hierarchical-greedy", stepsize=2)

@@ -57,7 +57,8 @@ def test_each_method_finds_a_known_pose_within_its_budget(hand2, name, preset, o
     obj = Objective(hand2, "xor", None)
     obj.set_target(seq.target(0))
     start_error = obj.evaluate(start)
-    result = silenv.Tracker(hand2, name, renders_per_frame=budget, preset=preset, seed=3, **options).run(seq, start=start)
+    tracker = silenv.Tracker(hand2, name, renders_per_frame=budget, preset=preset, seed=3, **options)
+    result = tracker.run(seq, start=start)
     assert all(r.renders <= budget for r in result.records)
     assert result.records[-1].error < 0.4 * start_error, (result.records[-1].error, start_error)
     assert result.records[-1].iou > 0.9
@@ -116,7 +117,7 @@ def test_annealed_pf_carries_its_particles_between_frames_and_forgets_them_on_se
     opt = optimizers.make("annealed-pf", particles=10, layers=3, polish=0.0)
     opt.setup(problem, 30)
     rng = np.random.default_rng(0)
-    for frame in range(2):
+    for _ in range(2):
         opt.start(np.zeros(3), float(f(np.zeros(3))[0]), rng)
         while (X := opt.ask()) is not None:
             opt.tell(X, f(X))
