@@ -32,20 +32,24 @@ _TELL_ATOL, _TELL_RTOL = 1e-9, 1e-5
 GENERATIONS_PER_FRAME = 25
 
 
-def population_for(budget: int | None, least: int) -> int:
-    """A population for a per-frame ``budget``: ``budget // GENERATIONS_PER_FRAME``, at least ``least``."""
-    return least if budget is None else max(least, int(budget) // GENERATIONS_PER_FRAME)
+def population_for(renders_per_frame: int | None, least: int) -> int:
+    """A population for ``renders_per_frame``: that ``// GENERATIONS_PER_FRAME``, at least ``least``."""
+    return least if renders_per_frame is None else max(least, int(renders_per_frame) // GENERATIONS_PER_FRAME)
 
 
 @dataclass(frozen=True)
 class Problem:
-    """Bounds ``lower``/``upper``, default ``steps`` and hierarchy ``levels`` (DOF index arrays, root first)."""
+    """Bounds ``lower``/``upper``, default ``steps``, hierarchy ``levels`` (DOF index arrays, root first) and
+    ``chains``: groups of DOFs that move together down the parameter tree (DOF index arrays, root first; the
+    unbranched chains of a kinematic tree), which partitioned searches visit one at a time. Either of
+    ``levels``, ``chains`` left empty is every DOF in one group, resp. the levels."""
 
     lower: np.ndarray
     upper: np.ndarray
     steps: np.ndarray
     levels: tuple[np.ndarray, ...] = field(default=())
     names: tuple[str, ...] = field(default=())
+    chains: tuple[np.ndarray, ...] = field(default=())
 
     def __post_init__(self) -> None:
         lower, upper, steps = (np.asarray(v, dtype=np.float64).copy() for v in (self.lower, self.upper, self.steps))
@@ -54,13 +58,15 @@ class Problem:
         if np.any(lower >= upper) or np.any(steps <= 0):
             raise OptionError("bounds must have lower < upper and steps must be positive")
         levels = tuple(np.asarray(lv, dtype=np.int64) for lv in self.levels) or (np.arange(lower.size),)
-        covered = np.sort(np.concatenate(levels))
-        if not np.array_equal(covered, np.arange(lower.size)):
-            raise OptionError("levels must cover every DOF index exactly once")
+        chains = tuple(np.asarray(c, dtype=np.int64) for c in self.chains) or levels
+        for what, groups in (("levels", levels), ("chains", chains)):
+            if not np.array_equal(np.sort(np.concatenate(groups)), np.arange(lower.size)):
+                raise OptionError(f"{what} must cover every DOF index exactly once")
         object.__setattr__(self, "lower", lower)
         object.__setattr__(self, "upper", upper)
         object.__setattr__(self, "steps", steps)
         object.__setattr__(self, "levels", levels)
+        object.__setattr__(self, "chains", chains)
 
     @property
     def n_dof(self) -> int:
@@ -92,7 +98,7 @@ class Optimizer(ABC):
         self.options: dict[str, Any] = {**self.defaults, **(self.presets.get(preset, {}) if preset else {}), **options}
         self.preset = preset
         self._problem: Problem | None = None
-        self.budget: int | None = None
+        self.renders_per_frame: int | None = None
         self.best_x: np.ndarray | None = None
         self.best_f = np.inf
         self._pending: np.ndarray | None = None
@@ -107,29 +113,29 @@ class Optimizer(ABC):
         return next((n for n in names if self.options == {**self.defaults, **self.presets[n]}), None)
 
     # --- lifecycle ----------------------------------------------------------------------------------------
-    def setup(self, problem: Problem, budget: int | None = None) -> None:
+    def setup(self, problem: Problem, renders_per_frame: int | None = None) -> None:
         """Bind to a problem and a per-frame render budget (None: unlimited); refuses budgets too small."""
-        need = self.min_budget(problem)
-        if budget is not None and budget < need:
+        need = self.min_renders_per_frame(problem)
+        if renders_per_frame is not None and renders_per_frame < need:
             raise OptionError(
                 f"{self.name} needs a budget of at least {need} renders per frame for this problem of "
-                f"{problem.n_dof} DOFs ({self.budget_reason(problem)}); got {budget}. Raise the budget or pick "
-                "another optimiser."
+                f"{problem.n_dof} DOFs ({self.min_renders_reason(problem)}); got {renders_per_frame}. Raise the "
+                "budget or pick another optimiser."
             )
-        self._problem, self.budget = problem, budget
+        self._problem, self.renders_per_frame = problem, renders_per_frame
 
     @property
     def problem(self) -> Problem:
         """The problem given to :meth:`setup`."""
         if self._problem is None:
-            raise UsageError(f"{self.name}: call setup(problem, budget) first")
+            raise UsageError(f"{self.name}: call setup(problem, renders_per_frame) first")
         return self._problem
 
-    def min_budget(self, problem: Problem) -> int:
+    def min_renders_per_frame(self, problem: Problem) -> int:
         """The fewest renders per frame this optimiser can do anything useful with."""
         return 1
 
-    def budget_reason(self, problem: Problem) -> str:
+    def min_renders_reason(self, problem: Problem) -> str:
         return "one evaluation"
 
     def start(self, x0: np.ndarray, f0: float, rng: np.random.Generator) -> None:

@@ -33,15 +33,15 @@ class CmaEs(Optimizer):
         if self.options["popsize"] is not None:
             check_whole(self.name, self.options, ["popsize"], least=2)
 
-    def _popsize(self, n: int, budget: int | None = None) -> int:
+    def _popsize(self, n: int, renders_per_frame: int | None = None) -> int:
         if self.options["popsize"]:
             return int(self.options["popsize"])
-        return population_for(budget, 4 + int(3 * np.log(n)))
+        return population_for(renders_per_frame, 4 + int(3 * np.log(n)))
 
-    def min_budget(self, problem: Problem) -> int:
+    def min_renders_per_frame(self, problem: Problem) -> int:
         return self._popsize(problem.n_dof)
 
-    def budget_reason(self, problem: Problem) -> str:
+    def min_renders_reason(self, problem: Problem) -> str:
         return f"one generation of {self._popsize(problem.n_dof)} candidates"
 
     def _start(self, x0: np.ndarray, f0: float) -> None:
@@ -50,7 +50,7 @@ class CmaEs(Optimizer):
         opts = {
             "seed": int(self.rng.integers(1, 2**31 - 1)),
             "verbose": -9,
-            "popsize": self._popsize(p.n_dof, self.budget),
+            "popsize": self._popsize(p.n_dof, self.renders_per_frame),
         }
         self._es = cma.CMAEvolutionStrategy(np.zeros(p.n_dof), float(self.options["sigma"]), opts)
 

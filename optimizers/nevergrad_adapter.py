@@ -118,33 +118,33 @@ class NevergradOptimizer(Optimizer):
                                   f"not {self.options['batch']}")
             raise OptionError(f"{self.name} cannot run here: {error}")
 
-    def _fails(self, num_workers: int, budget: int | None) -> str | None:
+    def _fails(self, num_workers: int, renders_per_frame: int | None) -> str | None:
         """Why nevergrad cannot make and ask this optimiser on a small problem, or None when it can."""
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # inefficient settings are fine for a trial
                 array = ng.p.Array(shape=(2,))
                 array.random_state = np.random.RandomState(0)  # unseeded, nevergrad would draw on np.random's
-                self._make(array, budget, num_workers).ask()
+                self._make(array, renders_per_frame, num_workers).ask()
         except Exception as exc:  # nevergrad's algorithms fail in their own ways
             return f"{type(exc).__name__}: {exc}".rstrip(": ")
         return None
 
-    def _make(self, parametrization: Any, budget: int | None, num_workers: int) -> Any:
-        return ng.optimizers.registry[self.ng_name](parametrization=parametrization, budget=budget,
+    def _make(self, parametrization: Any, renders_per_frame: int | None, num_workers: int) -> Any:
+        return ng.optimizers.registry[self.ng_name](parametrization=parametrization, budget=renders_per_frame,
                                                     num_workers=num_workers)
 
-    def setup(self, problem: Problem, budget: int | None = None) -> None:
+    def setup(self, problem: Problem, renders_per_frame: int | None = None) -> None:
         """As :meth:`Optimizer.setup`; with no budget (a wall-clock rate), refuses algorithms that need one."""
-        super().setup(problem, budget)
-        if budget is None and (error := self._fails(self._workers, None)) is not None:
+        super().setup(problem, renders_per_frame)
+        if renders_per_frame is None and (error := self._fails(self._workers, None)) is not None:
             raise OptionError(f"{self.name} needs a render budget per frame, so it cannot run under a wall-clock "
                               f"rate ({error})")
 
     @property
     def _workers(self) -> int:
         batch = int(self.options["batch"])
-        return batch if self.budget is None else min(batch, self.budget)
+        return batch if self.renders_per_frame is None else min(batch, self.renders_per_frame)
 
     def _start(self, x0: np.ndarray, f0: float) -> None:
         p = self.problem
@@ -152,11 +152,13 @@ class NevergradOptimizer(Optimizer):
         array = ng.p.Array(init=x0).set_mutation(sigma=self.options["sigma"] * p.steps)
         array.set_bounds(p.lower, p.upper, full_range_sampling=False)
         array.random_state = np.random.RandomState(int(self.rng.integers(2**32)))
-        self._ng = self._make(array, self.budget, self._workers)  # the last frame's goes, a recast one's thread too
+        # the last frame's goes, a recast one's thread too
+        self._ng = self._make(array, self.renders_per_frame, self._workers)
         self._asked = []
 
     def _ask(self) -> np.ndarray | None:
-        left = self._workers if self.budget is None else min(self._workers, self.budget - self._ng.num_ask)
+        cap = self.renders_per_frame
+        left = self._workers if cap is None else min(self._workers, cap - self._ng.num_ask)
         if left <= 0:
             return None
         self._asked = [self._ng.ask() for _ in range(left)]

@@ -29,7 +29,7 @@ class RandomSearch(Optimizer):
         pass
 
     def _ask(self) -> np.ndarray:
-        k, n = int(self.options["batch"] or population_for(self.budget, 8)), self.problem.n_dof
+        k, n = int(self.options["batch"] or population_for(self.renders_per_frame, 8)), self.problem.n_dof
         mask = self.rng.random((k, n)) < self.options["fraction"]
         mask[np.arange(k), self.rng.integers(0, n, k)] = True
         noise = self.rng.normal(0.0, self.options["sigma"], (k, n)) * self.problem.steps

@@ -33,9 +33,10 @@ PROBLEM = Problem(-np.ones(4), np.ones(4), np.full(4, 0.1), levels=[[0, 1], [2, 
 
 
 def test_registry_lists_every_family():
-    assert optimizers.available() == ["cma-es", "coordinate-descent", "hierarchical-greedy", "nelder-mead", "pso",
-                                      "random-search"]
-    with pytest.raises(OptionError, match="unknown optimiser 'sgd'; available: cma-es, coordinate-descent"):
+    assert optimizers.available() == ["annealed-pf", "cma-es", "coordinate-descent", "hierarchical-greedy",
+                                      "nelder-mead", "pso", "random-search", "staged-search"]
+    with pytest.raises(OptionError,
+                       match="unknown optimiser 'sgd'; available: annealed-pf, cma-es, coordinate-descent"):
         optimizers.make("sgd")
     with pytest.raises(OptionError, match=r"unknown option\(s\) \['stepsize'\]"):
         optimizers.make("hierarchical-greedy", stepsize=2)
@@ -44,9 +45,11 @@ def test_registry_lists_every_family():
     paper = optimizers.make("hierarchical-greedy", preset="paper")
     assert paper.options == optimizers.make("hierarchical-greedy").options
     greedy = optimizers.describe("hierarchical-greedy")
-    assert greedy["presets"] == {"paper": {}, "fast": {"refine": True, "momentum": True, "probe": "first"}}
+    assert greedy["presets"] == {"paper": {}, "fast": {"refine": True, "momentum": True, "probe": "first"},
+                                 "spend": {"refine": True, "momentum": True, "restarts": True}}
     assert greedy["options"]["probe"] == "both" and greedy["name"] == "hierarchical-greedy"
-    assert optimizers.describe("pso")["options"] == {"particles": 16, "spread": 3.0, "c1": 2.8, "c2": 1.3}
+    assert optimizers.describe("pso")["options"] == {"particles": 16, "spread": 3.0, "c1": 2.8, "c2": 1.3,
+                                                     "randomize": 0.0, "randomize_every": 3, "hierarchical": False}
 
 
 def test_problem_validates_levels_and_bounds():
@@ -54,6 +57,10 @@ def test_problem_validates_levels_and_bounds():
         Problem(np.zeros(3), np.ones(3), np.ones(3), levels=[[0], [1]])
     with pytest.raises(ValueError, match="lower < upper"):
         Problem(np.ones(2), np.ones(2), np.ones(2))
+    with pytest.raises(ValueError, match="chains must cover every DOF"):
+        Problem(np.zeros(3), np.ones(3), np.ones(3), chains=[[0, 1], [1, 2]])
+    plain = Problem(np.zeros(3), np.ones(3), np.ones(3), levels=[[0], [1, 2]])
+    assert [c.tolist() for c in plain.chains] == [[0], [1, 2]]  # no chains given: the levels
 
 
 def test_greedy_reaches_a_grid_minimum_exactly_then_stops():

@@ -92,6 +92,30 @@ def test_bad_poses_get_clear_errors(hand3, bad, message):
         hand3.pose_space.to_qpos(bad)
 
 
+def test_chains_are_the_unbranched_runs_of_the_tree(hand3, body3):
+    """The groups partitioned searches visit: the root, then each finger; the root, trunk, head, each limb."""
+    chains = lambda space: [[space.names[i] for i in c] for c in space.chains]  # noqa: E731
+    assert chains(hand3.pose_space) == [ROOT, *[[f"{f}_abd", f"{f}_flex1", f"{f}_flex2"] for f in FINGERS]]
+    limb = lambda s, a, b: [f"{s}_{a}_flex", f"{s}_{a}_abd", f"{s}_{a}_rot", f"{s}_{b}"]  # noqa: E731
+    assert chains(body3.pose_space) == [ROOT, ["trunk_flex", "trunk_lat", "trunk_rot"],
+                                        ["head_flex", "head_lat", "head_rot"],
+                                        *[limb(s, "shoulder", "elbow") for s in ("left", "right")],
+                                        *[limb(s, "hip", "knee") for s in ("left", "right")]]
+
+
+def test_a_chain_runs_through_bodies_without_dofs_and_stops_at_a_branch():
+    xml = """<mujoco><worldbody><body name="r"><freejoint/><geom size=".1"/>
+    <body name="a" pos="0 0 .3"><joint name="a"/><geom size=".05"/><body name="rigid" pos="0 0 .2"><geom size=".05"/>
+    <body name="b" pos="0 0 .2"><joint name="b"/><geom size=".05"/>
+    <body name="c1" pos="0 .1 .2"><joint name="c1"/><geom size=".05"/></body>
+    <body name="c2" pos="0 -.1 .2"><joint name="c2"/><geom size=".05"/></body></body></body></body>
+    </body></worldbody></mujoco>"""
+    space = PoseSpace(mujoco.MjModel.from_xml_string(xml))
+    names = [[space.names[i] for i in c] for c in space.chains]
+    root = space.names[:6]  # the root's only child with DOFs continues its chain, past the rigid body
+    assert names == [[*root, "a", "b"], ["c1"], ["c2"]]
+
+
 def test_third_party_humanoid_gives_a_usable_pose_space():
     path = os.path.join(os.path.dirname(gymnasium.__file__), "envs", "mujoco", "assets", "humanoid.xml")
     scene = silenv.load_scene(path, cameras=2)

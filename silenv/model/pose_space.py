@@ -12,7 +12,9 @@ MuJoCo's own rule ``q_a - q_a0 = c0 + c1 (q_b - q_b0) + ... + c4 (q_b - q_b0)^4`
 where couplings such as the hand's "third phalanx = 2/3 of the second" are applied.
 
 Hierarchy levels come from the kinematic tree: a DOF's level is the number of DOF-carrying bodies above
-its own body. Bounds and steps are derived from the joints and from the object's own extent ``E``: the
+its own body. So do the chains: the tree's maximal unbranched runs of DOF-carrying bodies (the hand's
+root and each finger; the body's root, trunk, head, each arm and each leg), which partitioned searches
+take as groups. Bounds and steps are derived from the joints and from the object's own extent ``E``: the
 diagonal of the box around the bounding spheres of the geoms on moving bodies at ``qpos0``, so that
 floors, walls and tables (geoms on the world or welded to it) do not count, as they do in MuJoCo's
 ``stat.extent``. Translations of free joints and unlimited slides get ``qpos0 +- E`` and steps of
@@ -142,6 +144,7 @@ class PoseSpace:
             self.steps[first + 3 : first + 6] = 2 * _TRANSLATION_STEP
         self.default = np.clip(self.from_qpos(self._qpos0), self.lower, self.upper)
         self.level = self._derive_levels(model)
+        self.chain = self._derive_chains(model)
         if overrides:
             self._apply_overrides(overrides)
         self._check_consistent()
@@ -201,6 +204,31 @@ class PoseSpace:
         # renumber 0..L-1 without gaps
         _, dense = np.unique(levels, return_inverse=True)
         return dense.astype(np.int64)
+
+    def _derive_chains(self, model: mujoco.MjModel) -> np.ndarray:
+        """Per DOF, the number of its chain: a chain starts at the root or below a DOF-carrying body with more
+        than one DOF-carrying child (nearest such descendant on each branch), and follows single children down.
+        Numbered in DOF order of each chain's first DOF."""
+        body_of_dof = [int(model.jnt_bodyid[j]) for j in self.joint_of_dof]
+        carrying = set(body_of_dof)
+
+        def carrying_parent(body: int) -> int:
+            parent = int(model.body_parentid[body])
+            while parent > 0 and parent not in carrying:
+                parent = int(model.body_parentid[parent])
+            return parent
+
+        children: dict[int, int] = {}
+        for body in carrying:
+            parent = carrying_parent(body)
+            children[parent] = children.get(parent, 0) + 1
+        head: dict[int, int] = {}
+        for body in sorted(carrying):  # MuJoCo numbers a parent before its children
+            parent = carrying_parent(body)
+            head[body] = head[parent] if parent in carrying and children[parent] == 1 else body
+        _, first, dense = np.unique([head[b] for b in body_of_dof], return_index=True, return_inverse=True)
+        order = np.argsort(np.argsort(first))  # chain numbers in order of their first DOF
+        return order[dense].astype(np.int64)
 
     def match(self, pattern: str) -> np.ndarray:
         """Indices of the DOFs whose names match a shell-style pattern (``*``, ``?``, ``[...]``)."""
@@ -277,6 +305,11 @@ class PoseSpace:
     def levels(self) -> list[np.ndarray]:
         """DOF indices per hierarchy level, root first."""
         return [np.flatnonzero(self.level == d) for d in range(int(self.level.max()) + 1)]
+
+    @property
+    def chains(self) -> list[np.ndarray]:
+        """DOF indices per kinematic chain (see the module docstring), in DOF order."""
+        return [np.flatnonzero(self.chain == c) for c in range(int(self.chain.max()) + 1)]
 
     @property
     def span(self) -> np.ndarray:

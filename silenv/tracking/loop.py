@@ -37,8 +37,9 @@ __all__ = ["FrameSearch", "FrameHook", "ConstantVelocity", "problem_from_pose_sp
 
 
 def problem_from_pose_space(space: PoseSpace) -> Problem:
-    """The optimiser's view of a pose space: bounds, steps and levels, no meaning attached."""
-    return Problem(space.lower, space.upper, space.steps, tuple(space.levels), tuple(space.names))
+    """The optimiser's view of a pose space: bounds, steps, levels and chains, no meaning attached."""
+    return Problem(space.lower, space.upper, space.steps, tuple(space.levels), tuple(space.names),
+                   tuple(space.chains))
 
 
 class FrameHook:
