@@ -14,8 +14,8 @@ from silenv.optimizers import (  # noqa: F401  (register them)
     pso,
     random_search,
 )
-from silenv.optimizers.base import Optimizer, OptionError, Problem, SequentialOptimizer
+from silenv.optimizers.base import ByChain, Optimizer, OptionError, Problem, SequentialOptimizer
 from silenv.optimizers.registry import available, describe, make, register
 
-__all__ = ["Optimizer", "OptionError", "Problem", "SequentialOptimizer", "available", "describe", "make",
+__all__ = ["ByChain", "Optimizer", "OptionError", "Problem", "SequentialOptimizer", "available", "describe", "make",
            "register"]

@@ -6,6 +6,11 @@ and its error, then alternates ``ask()`` (a batch of candidates, rows inside the
 the optimiser has nothing left worth trying this frame) and ``tell(X, f)``. When the frame's budget runs
 out mid-batch the driver tells only the evaluated leading rows; the optimiser keeps its best but its
 search state is not updated, since the next ``start`` begins a new frame anyway.
+
+An optimiser whose pending ask has :attr:`Optimizer.wants_chain_errors` would also like each candidate's
+error split by the problem's chains: a driver that can (the tracker's, with the fast renderer and a
+pixel-count error) passes ``tell(X, f, chain_errors)``, ``(k, n_chains + 1)``, whose last column is what falls
+to no chain; any other driver passes none and the optimiser does without.
 """
 
 from __future__ import annotations
@@ -20,7 +25,8 @@ import numpy as np
 from silenv.core.checks import is_finite_number, is_flag, is_whole
 from silenv.core.exceptions import OptionError, UsageError
 
-__all__ = ["Problem", "Optimizer", "SequentialOptimizer", "OptionError", "GENERATIONS_PER_FRAME", "population_for"]
+__all__ = ["Problem", "Optimizer", "SequentialOptimizer", "ByChain", "OptionError", "GENERATIONS_PER_FRAME",
+           "population_for"]
 
 
 # how far a told candidate may be from the asked one, as np.allclose: a driver may have rounded it
@@ -41,8 +47,10 @@ def population_for(renders_per_frame: int | None, least: int) -> int:
 class Problem:
     """Bounds ``lower``/``upper``, default ``steps``, hierarchy ``levels`` (DOF index arrays, root first) and
     ``chains``: groups of DOFs that move together down the parameter tree (DOF index arrays, root first; the
-    unbranched chains of a kinematic tree), which partitioned searches visit one at a time. Either of
-    ``levels``, ``chains`` left empty is every DOF in one group, resp. the levels."""
+    unbranched chains of a kinematic tree), which partitioned searches visit one at a time, with
+    ``chain_parents``: each chain's parent chain (an earlier one), -1 for none. Either of ``levels``, ``chains``
+    left empty is every DOF in one group, resp. the levels; ``chain_parents`` left empty makes each chain the
+    child of the one before it."""
 
     lower: np.ndarray
     upper: np.ndarray
@@ -50,6 +58,7 @@ class Problem:
     levels: tuple[np.ndarray, ...] = field(default=())
     names: tuple[str, ...] = field(default=())
     chains: tuple[np.ndarray, ...] = field(default=())
+    chain_parents: tuple[int, ...] = field(default=())
 
     def __post_init__(self) -> None:
         lower, upper, steps = (np.asarray(v, dtype=np.float64).copy() for v in (self.lower, self.upper, self.steps))
@@ -66,11 +75,21 @@ class Problem:
         object.__setattr__(self, "upper", upper)
         object.__setattr__(self, "steps", steps)
         object.__setattr__(self, "levels", levels)
+        parents = tuple(int(v) for v in self.chain_parents) or tuple(range(-1, len(chains) - 1))
+        if len(parents) != len(chains) or any(not -1 <= q < c for c, q in enumerate(parents)):
+            raise OptionError(f"chain_parents must give each of the {len(chains)} chains an earlier chain or -1, got "
+                              f"{list(self.chain_parents)}")
         object.__setattr__(self, "chains", chains)
+        object.__setattr__(self, "chain_parents", parents)
 
     @property
     def n_dof(self) -> int:
         return self.lower.size
+
+    @property
+    def leaf_chains(self) -> list[int]:
+        """The chains that are no chain's parent (a kinematic tree's fingers or limbs), in order."""
+        return [c for c in range(len(self.chains)) if c not in self.chain_parents]
 
     def clip(self, x: np.ndarray) -> np.ndarray:
         """``x`` moved inside the bounds (a new array; ``np.minimum``/``np.maximum``, several times cheaper
@@ -102,6 +121,7 @@ class Optimizer(ABC):
         self.best_x: np.ndarray | None = None
         self.best_f = np.inf
         self._pending: np.ndarray | None = None
+        self._chain_errors: np.ndarray | None = None
 
     @property
     def preset_name(self) -> str | None:
@@ -167,8 +187,14 @@ class Optimizer(ABC):
         """The candidates of the last ask that have not been told yet."""
         return self._pending
 
-    def tell(self, X: np.ndarray, f: np.ndarray) -> None:
-        """Errors ``f`` of the asked candidates ``X`` (all of them, or a leading part when the frame ended)."""
+    @property
+    def wants_chain_errors(self) -> bool:
+        """Whether the pending ask would like its errors split by chain (see the module docstring)."""
+        return False
+
+    def tell(self, X: np.ndarray, f: np.ndarray, chain_errors: np.ndarray | None = None) -> None:
+        """Errors ``f`` of the asked candidates ``X`` (all of them, or a leading part when the frame ended), and
+        optionally each one's error by chain ``(k, n_chains + 1)``."""
         if self._pending is None:
             raise UsageError(f"{self.name}: tell() without a pending ask()")
         f = np.asarray(f, dtype=np.float64).reshape(-1)
@@ -186,6 +212,13 @@ class Optimizer(ABC):
         if f.shape != (k,):
             raise UsageError(f"{self.name}: tell() must get the asked candidates (or a leading part of them) and one "
                              "error each")
+        if chain_errors is not None:
+            chain_errors = np.asarray(chain_errors)
+            if chain_errors.shape != (k, len(self.problem.chains) + 1):
+                raise UsageError(f"{self.name}: tell()'s chain_errors must have one row per candidate and one column "
+                                 f"per chain and one more, ({k}, {len(self.problem.chains) + 1}); got "
+                                 f"{chain_errors.shape}")
+        self._chain_errors = chain_errors
         if k:
             i = int(f.argmin())
             if f[i] < self.best_f:
@@ -214,7 +247,15 @@ class Optimizer(ABC):
         return f"{type(self).__name__}({preset}{', '.join(f'{k}={v!r}' for k, v in shown.items())})"
 
 
-Search = Generator[np.ndarray, float | np.ndarray, None]
+@dataclass(frozen=True)
+class ByChain:
+    """A batch ``X (k, n_dof)`` that a :class:`SequentialOptimizer`'s search yields to receive ``(f, E)``: the
+    errors ``(k,)`` and the errors by chain ``E (k, n_chains + 1)``, or None where the driver gives none."""
+
+    X: np.ndarray
+
+
+Search = Generator[np.ndarray | ByChain, Any, None]
 
 
 class SequentialOptimizer(Optimizer):
@@ -222,13 +263,23 @@ class SequentialOptimizer(Optimizer):
 
     This keeps a sequential search (such as the paper's greedy descent) readable as plain loops while
     still speaking ask/tell. Yielding one candidate ``(n_dof,)`` returns its error as a float; yielding a
-    batch ``(k, n_dof)`` returns their errors ``(k,)``. The generator returning means "nothing left to
-    try this frame".
+    batch ``(k, n_dof)`` returns their errors ``(k,)``; yielding ``ByChain(X)`` returns ``(f, E)`` (see
+    :class:`ByChain`). The generator returning means "nothing left to try this frame".
     """
+
+    _by_chain = False
 
     def _start(self, x0: np.ndarray, f0: float) -> None:
         self._search_gen = self._search(x0, f0)
-        self._candidate = next(self._search_gen, None)
+        self._take(next(self._search_gen, None))
+
+    def _take(self, yielded: np.ndarray | ByChain | None) -> None:
+        self._by_chain = isinstance(yielded, ByChain)
+        self._candidate = yielded.X if isinstance(yielded, ByChain) else yielded
+
+    @property
+    def wants_chain_errors(self) -> bool:
+        return self._pending is not None and self._by_chain
 
     def _ask(self) -> np.ndarray | None:
         return self._candidate
@@ -237,10 +288,14 @@ class SequentialOptimizer(Optimizer):
         asked = self._candidate
         if asked is None:
             raise UsageError(f"{self.name}: tell() after the search ended")
+        if self._by_chain:
+            answer: Any = (f, self._chain_errors)
+        else:
+            answer = f if asked.ndim == 2 else float(f[0])
         try:
-            self._candidate = self._search_gen.send(f if asked.ndim == 2 else float(f[0]))
+            self._take(self._search_gen.send(answer))
         except StopIteration:
-            self._candidate = None
+            self._take(None)
 
     @abstractmethod
     def _search(self, x: np.ndarray, fx: float) -> Search:

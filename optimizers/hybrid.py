@@ -9,6 +9,14 @@ pair moves, batched greedy polish), each with its share of the frame's budget.
   one at a time, root first, ``batch`` candidates each (None: what visits every group once in the stage's
   share, 16 to 64), ``spread`` steps shrinking by ``shrink`` over
   ``rounds`` rounds, elitist; ``global_share`` of each batch moves every DOF by ``global_spread`` steps;
+  ``layers``, ``elite``, ``layer_shrink``, ``broad``, ``broad_spread`` make it a beam search (see
+  :func:`block_rounds`); ``skip_root`` leaves out the first group, ``skip_leaves`` the groups inside the
+  leaf chains (for a ``"limbs"`` stage to search);
+- ``"limbs"``: partitioned search of the leaf chains at once (:func:`limb_rounds`): ``batch`` candidates each
+  moving every leaf chain (the fingers; head, arms and legs), each chain's move taken from the candidate whose
+  own pixels score best (errors by chain, :class:`~silenv.optimizers.base.ByChain`), the moves combined into
+  one pose; ``spread`` steps, shrunk by ``shrink`` every ``len(leaves)`` rounds. Where the driver gives no
+  errors by chain it is a random search of the leaf chains together;
 - ``"pairs"``: coupled moves of a root DOF with a DOF of the next level (both signs), at ``scales``;
 - ``"polish"``: :func:`~.local.pattern_search`;
 
@@ -31,19 +39,29 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from silenv.optimizers.base import OptionError, Problem, Search, SequentialOptimizer, check_positive, check_whole
+from silenv.optimizers.base import (
+    ByChain,
+    OptionError,
+    Problem,
+    Search,
+    SequentialOptimizer,
+    check_positive,
+    check_whole,
+)
 from silenv.optimizers.local import CmaState, MotionMemory, cma_search, dof_groups, pattern_search, smoothed_descent
 from silenv.optimizers.registry import register
 
 from silenv.core.checks import is_finite_number
 
-__all__ = ["StagedSearch", "block_rounds", "pair_moves"]
+__all__ = ["StagedSearch", "block_rounds", "limb_rounds", "pair_moves"]
 
-_STAGE_KINDS = ("descent", "blocks", "pairs", "polish", "cma")
+_STAGE_KINDS = ("descent", "blocks", "limbs", "pairs", "polish", "cma")
 _STAGE_OPTIONS: dict[str, dict[str, Any]] = {
     "descent": {"scale": 2.0, "samples": 32, "line": [0.5, 1.0, 2.0, 4.0], "min_scale": 0.25, "restart": True},
     "blocks": {"batch": None, "rounds": 3, "spread": 4.0, "shrink": 0.5, "global_share": 0.25, "global_spread": 1.0,
-               "layers": 1, "elite": 8, "layer_shrink": 0.6, "broad": 0.0, "broad_spread": 12.0, "skip_root": False},
+               "layers": 1, "elite": 8, "layer_shrink": 0.6, "broad": 0.0, "broad_spread": 12.0, "skip_root": False,
+               "skip_leaves": False},
+    "limbs": {"batch": 32, "spread": 2.0, "shrink": 0.5},
     "pairs": {"scales": [4.0, 2.0, 1.0]},
     "polish": {"scale": 1.0, "min_scale": 0.25},
     "cma": {"popsize": 32, "sigma": 1.5, "forget": 0.2, "min_sigma": 0.05},
@@ -121,6 +139,45 @@ def block_rounds(problem: Problem, groups: list[np.ndarray], best: Any, renders:
             spread *= shrink
 
 
+def limb_rounds(problem: Problem, best: Any, renders: int, rng: np.random.Generator, batch: int = 32,
+                spread: float = 2.0, shrink: float = 0.5, cost: Any = None) -> Search:
+    """Search the leaf chains of ``problem`` at once around ``best()``, each scored by its own pixels.
+
+    Each round draws ``batch - 1`` candidates that move every leaf chain by Gaussian steps (``spread`` DOF steps,
+    shrunk by ``shrink`` every ``len(leaves)`` rounds, the schedule per render of visiting the leaves one by one)
+    and keeps ``best()`` itself as row 0, yielded as :class:`ByChain`; each leaf chain then takes its DOFs from
+    the candidate of least error in that chain's column (plus ``cost(X, dofs)``, a per-candidate penalty, if
+    given), and the combined pose is yielded once more. A chain's column counts the model pixels outside the
+    target that it covers (unless an earlier chain does) and the uncovered target pixels nearest to it, so
+    where the limbs do not overlap in the images each chain's choice is that of a search of it alone. Without
+    errors by chain (a driver that gives none) the best candidate is all that is kept.
+    """
+    leaves = problem.leaf_chains
+    dofs = np.concatenate([problem.chains[c] for c in leaves])
+    sd = np.zeros(problem.n_dof)
+    used, rnd = 0, 0
+    while used + batch + 1 <= renders:
+        x = best()
+        sd[dofs] = spread * problem.steps[dofs]
+        X = np.repeat(x[None], batch, axis=0)
+        X[1:] += rng.normal(0.0, 1.0, (batch - 1, problem.n_dof)) * sd
+        X = problem.clip(X)
+        f, E = yield ByChain(X)
+        used += batch
+        if E is not None:
+            combined = x.copy()
+            for c in leaves:
+                own = problem.chains[c]
+                score = E[:, c] + (cost(X, own) if cost is not None else 0.0)
+                combined[own] = X[int(np.argmin(score)), own]
+            if not (X == combined).all(axis=1).any():
+                yield combined[None]
+                used += 1
+        rnd += 1
+        if rnd % len(leaves) == 0:
+            spread *= shrink
+
+
 def pair_moves(problem: Problem, x: np.ndarray, scale: float) -> np.ndarray:
     """Coupled moves of a root DOF and a DOF of the next level, all four sign combinations: ``x + s (+-e_i +-e_j)``
     in steps: a parent turning while its child turns back, a valley no one-DOF move crosses."""
@@ -179,7 +236,11 @@ class StagedSearch(SequentialOptimizer):
             if unknown:
                 raise OptionError(f"{self.name}: unknown option(s) {unknown} of stage {kind!r}; options: "
                                   f"{sorted(_STAGE_OPTIONS[kind])}")
-            out.append((kind, float(share), {**_STAGE_OPTIONS[kind], **extra}))
+            merged = {**_STAGE_OPTIONS[kind], **extra}
+            if kind == "limbs":
+                check_whole(f"{self.name} stage 'limbs'", merged, ["batch"], least=2)
+                check_positive(f"{self.name} stage 'limbs'", merged, ["spread", "shrink"])
+            out.append((kind, float(share), merged))
         return out
 
     def min_renders_per_frame(self, problem: Problem) -> int:
@@ -216,6 +277,13 @@ class StagedSearch(SequentialOptimizer):
         if not w:
             return f
         return f + w * (np.abs(X - self._anchor) / self.problem.steps).sum(axis=1)
+
+    def _chain_cost(self, X: np.ndarray, dofs: np.ndarray) -> np.ndarray | float:
+        """The anchor's share of one chain's DOFs, for ranking that chain's moves (see :meth:`_anchored`)."""
+        w = float(self.options["anchor"])
+        if not w:
+            return 0.0
+        return w * (np.abs(X[:, dofs] - self._anchor[dofs]) / self.problem.steps[dofs]).sum(axis=1)
 
     # --- hypotheses carried between frames ----------------------------------------------------------------
     def _remember(self, X: np.ndarray, f: np.ndarray) -> None:
@@ -274,12 +342,19 @@ class StagedSearch(SequentialOptimizer):
             elif kind == "blocks":
                 # a batch size that visits every group once within the stage's share (16 to 64), unless given
                 groups = self._groups[1:] if so["skip_root"] and len(self._groups) > 1 else self._groups
+                if so["skip_leaves"]:  # the groups inside the leaf chains are left to a "limbs" stage
+                    leaf = np.zeros(p.n_dof, dtype=bool)
+                    leaf[np.concatenate([p.chains[c] for c in p.leaf_chains])] = True
+                    groups = [g for g in groups if not leaf[g].all()] or groups
                 batch = so["batch"] or int(np.clip(left // (len(groups) * max(1, int(so["layers"]))), 16, 64))
                 yield from block_rounds(p, groups, lambda: self._lead_x, left, rng, int(batch),
                                         int(so["rounds"]), float(so["spread"]), float(so["shrink"]),
                                         float(so["global_share"]), float(so["global_spread"]), int(so["layers"]),
                                         int(so["elite"]), float(so["layer_shrink"]), float(so["broad"]),
                                         float(so["broad_spread"]))
+            elif kind == "limbs":
+                yield from limb_rounds(p, lambda: self._lead_x, left, rng, int(so["batch"]), float(so["spread"]),
+                                       float(so["shrink"]), self._chain_cost)
             elif kind == "pairs":
                 for scale in so["scales"]:
                     batch = pair_moves(p, self._lead_x, float(scale))

@@ -144,7 +144,7 @@ class PoseSpace:
             self.steps[first + 3 : first + 6] = 2 * _TRANSLATION_STEP
         self.default = np.clip(self.from_qpos(self._qpos0), self.lower, self.upper)
         self.level = self._derive_levels(model)
-        self.chain = self._derive_chains(model)
+        self.chain, self.body_chain, self.chain_parent = self._derive_chains(model)
         if overrides:
             self._apply_overrides(overrides)
         self._check_consistent()
@@ -205,10 +205,12 @@ class PoseSpace:
         _, dense = np.unique(levels, return_inverse=True)
         return dense.astype(np.int64)
 
-    def _derive_chains(self, model: mujoco.MjModel) -> np.ndarray:
+    def _derive_chains(self, model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per DOF, the number of its chain: a chain starts at the root or below a DOF-carrying body with more
         than one DOF-carrying child (nearest such descendant on each branch), and follows single children down.
-        Numbered in DOF order of each chain's first DOF."""
+        Numbered in DOF order of each chain's first DOF. Also per body of the model the chain that moves it
+        (its nearest DOF-carrying ancestor-or-self's; -1 for none), and per chain its parent chain (-1 for a
+        chain with none above it)."""
         body_of_dof = [int(model.jnt_bodyid[j]) for j in self.joint_of_dof]
         carrying = set(body_of_dof)
 
@@ -226,9 +228,19 @@ class PoseSpace:
         for body in sorted(carrying):  # MuJoCo numbers a parent before its children
             parent = carrying_parent(body)
             head[body] = head[parent] if parent in carrying and children[parent] == 1 else body
-        _, first, dense = np.unique([head[b] for b in body_of_dof], return_index=True, return_inverse=True)
+        heads, first, dense = np.unique([head[b] for b in body_of_dof], return_index=True, return_inverse=True)
         order = np.argsort(np.argsort(first))  # chain numbers in order of their first DOF
-        return order[dense].astype(np.int64)
+        chain_of_head = {int(h): int(order[i]) for i, h in enumerate(heads)}
+        body_chain = np.full(model.nbody, -1, dtype=np.int64)
+        for body in range(1, model.nbody):
+            mover = body if body in carrying else carrying_parent(body)
+            if mover in carrying:
+                body_chain[body] = chain_of_head[head[mover]]
+        chain_parent = np.full(len(heads), -1, dtype=np.int64)
+        for h, c in chain_of_head.items():
+            above = carrying_parent(h)
+            chain_parent[c] = body_chain[above] if above in carrying else -1
+        return order[dense].astype(np.int64), body_chain, chain_parent
 
     def match(self, pattern: str) -> np.ndarray:
         """Indices of the DOFs whose names match a shell-style pattern (``*``, ``?``, ``[...]``)."""
@@ -310,6 +322,11 @@ class PoseSpace:
     def chains(self) -> list[np.ndarray]:
         """DOF indices per kinematic chain (see the module docstring), in DOF order."""
         return [np.flatnonzero(self.chain == c) for c in range(int(self.chain.max()) + 1)]
+
+    @property
+    def leaf_chains(self) -> list[int]:
+        """The chains no other chain hangs from (the fingers; the head, arms and legs), in chain order."""
+        return [c for c in range(len(self.chain_parent)) if c not in set(self.chain_parent.tolist())]
 
     @property
     def span(self) -> np.ndarray:

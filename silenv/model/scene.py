@@ -82,6 +82,8 @@ class Scene:
         if not bodies:
             raise SceneError(f"scene {self.name!r} has no moving visible geoms, so it has no silhouette")
         self.part_names = [m.body(b).name or f"body{b}" for b in bodies]
+        # per part, the kinematic chain that moves it (PoseSpace.chains; -1 for none)
+        self.part_chain = self.pose_space.body_chain[bodies].copy()
         part_of_body = np.full(m.nbody, -1, dtype=np.int16)
         part_of_body[bodies] = np.arange(len(bodies))
         self.geom_part = np.where(self.silhouette_geoms, part_of_body[m.geom_bodyid], -1).astype(np.int16)

@@ -14,9 +14,10 @@ with lens distortion the image is cut into tiles whose normalised-coordinate bou
 and only tiles overlapping the geom are visited. Pixel tests run in single precision (geometry is set up
 in double precision, relative to each geom's centre).
 
-Three modes per (pose, camera) unit: ``COUNT`` (model pixels, model-and-target pixels and a weighted sum
-over model pixels, no image written), ``MASK`` (the same plus the boolean image) and ``PARTS`` (the
-nearest geom's part id per pixel).
+Four modes per (pose, camera) unit: ``COUNT`` (model pixels, model-and-target pixels and a weighted sum
+over model pixels, no image written), ``MASK`` (the same plus the boolean image), ``PARTS`` (the
+nearest geom's part id per pixel) and ``GROUPS`` (the counts of ``COUNT`` plus the differing pixels
+attributed to groups of parts, from one silhouette per group, no image written; see :func:`_group_counts`).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import numpy as np
 from numba import njit, uintp
 
 SPHERE, CAPSULE, ELLIPSOID, CYLINDER, BOX, MESH = 0, 1, 2, 3, 4, 5
-COUNT, MASK, PARTS = 0, 1, 2
+COUNT, MASK, PARTS, GROUPS = 0, 1, 2, 3
 TILE = 8
 _LANES = 8  # single-precision lanes of a 256-bit vector register
 
@@ -338,14 +339,121 @@ def _clip_and_raster(pc, mode, part, c, cam_lin, tiles, height, width, rects, xn
         _triangle(tri[0], mode, part, c, cam_lin, tiles, height, width, rects, xn, yn, mask, depth, parts)
 
 
+# --- differing pixels by group of parts -------------------------------------------------------------------
+_FAR = 1 << 30
+
+
+@njit(cache=True)
+def _group_counts(b, c, planes, box, target, target_box, weights, target_area, counts, weighted, groups):
+    """One unit's counts (as ``COUNT`` writes them) and its differing pixels by group into ``groups[b * C + c]``
+    ``(G + 1,)``, from ``planes (G + 1, H, W)``: each group's own silhouette (the last plane: parts of no group).
+
+    A model pixel outside the target counts for the lowest-numbered group that covers it (groups are numbered
+    root first, so a limb in front of the trunk leaves the trunk's pixels to the trunk: moving the limb would
+    not change them). A target pixel that no part covers counts for the group of the nearest model pixel by the
+    3-4 chamfer distance (within 8% of the Euclidean one; ties to the pixel met first in the raster passes),
+    and every target pixel of a camera that sees no part counts in the last entry. The entries sum to the
+    unit's XOR count exactly. Only the box around the model's and the target's pixels is visited: the nearest
+    model pixel of a target pixel, and a shortest chamfer path to it, lie inside it."""
+    last = planes.shape[0] - 1
+    row = b * counts.shape[1] + c
+    for g in range(last + 1):
+        groups[row, g] = 0
+    v0, v1 = min(box[0], target_box[c, 0]), max(box[1], target_box[c, 1])
+    u0, u1 = min(box[2], target_box[c, 2]), max(box[3], target_box[c, 3])
+    if v1 < v0 or u1 < u0:  # neither model nor target pixels
+        counts[b, c, 0], counts[b, c, 1], weighted[b, c] = 0, 0, 0.0
+        return
+    rows, cols = v1 - v0 + 1, u1 - u0 + 1
+    # each group's pixels outside the target that no lower-numbered group covers (branch-free loops)
+    covered = np.zeros((rows, cols), dtype=np.uint8)
+    for g in range(last + 1):
+        outside = 0
+        for v in range(rows):
+            vv = uintp(v0 + v)
+            for u in range(cols):
+                uu = uintp(u0 + u)
+                mine = planes[g, vv, uu] & (covered[v, u] ^ 1)
+                outside += mine & (target[c, vv, uu] ^ 1)
+                covered[v, u] |= planes[g, vv, uu]
+        groups[row, g] = outside
+    area, inter = 0, 0
+    wsum = 0.0
+    use_w = weights.shape[0] > 0
+    for v in range(rows):
+        vv = uintp(v0 + v)
+        for u in range(cols):
+            area += covered[v, u]
+            inter += covered[v, u] & target[c, vv, uintp(u0 + u)]
+        if use_w:
+            for u in range(cols):
+                wsum += covered[v, u] * weights[c, vv, uintp(u0 + u)]
+    counts[b, c, 0], counts[b, c, 1], weighted[b, c] = area, inter, wsum
+    missed = target_area[c] - inter  # target pixels no part covers
+    if missed == 0:
+        return
+    if area == 0:
+        groups[row, last] += missed
+        return
+    label = np.empty((rows, cols), dtype=np.int32)
+    dist = np.empty((rows, cols), dtype=np.int32)
+    for v in range(rows):
+        for u in range(cols):
+            dist[v, u] = 0 if covered[v, u] else _FAR
+            label[v, u] = last
+    for g in range(last - 1, -1, -1):  # the lowest-numbered covering group
+        for v in range(rows):
+            vv = uintp(v0 + v)
+            for u in range(cols):
+                label[v, u] = g if planes[g, vv, uintp(u0 + u)] else label[v, u]
+    for v in range(rows):  # forward pass: from above and the left
+        for u in range(cols):
+            d = dist[v, u]
+            if d == 0:
+                continue
+            if v > 0:
+                if u > 0 and dist[v - 1, u - 1] + 4 < d:
+                    d, label[v, u] = dist[v - 1, u - 1] + 4, label[v - 1, u - 1]
+                if dist[v - 1, u] + 3 < d:
+                    d, label[v, u] = dist[v - 1, u] + 3, label[v - 1, u]
+                if u + 1 < cols and dist[v - 1, u + 1] + 4 < d:
+                    d, label[v, u] = dist[v - 1, u + 1] + 4, label[v - 1, u + 1]
+            if u > 0 and dist[v, u - 1] + 3 < d:
+                d, label[v, u] = dist[v, u - 1] + 3, label[v, u - 1]
+            dist[v, u] = d
+    for v in range(rows - 1, -1, -1):  # backward pass: from below and the right
+        for u in range(cols - 1, -1, -1):
+            d = dist[v, u]
+            if d == 0:
+                continue
+            if v + 1 < rows:
+                if u + 1 < cols and dist[v + 1, u + 1] + 4 < d:
+                    d, label[v, u] = dist[v + 1, u + 1] + 4, label[v + 1, u + 1]
+                if dist[v + 1, u] + 3 < d:
+                    d, label[v, u] = dist[v + 1, u] + 3, label[v + 1, u]
+                if u > 0 and dist[v + 1, u - 1] + 4 < d:
+                    d, label[v, u] = dist[v + 1, u - 1] + 4, label[v + 1, u - 1]
+            if u + 1 < cols and dist[v, u + 1] + 3 < d:
+                d, label[v, u] = dist[v, u + 1] + 3, label[v, u + 1]
+            dist[v, u] = d
+            if target[c, v0 + v, u0 + u]:
+                groups[row, label[v, u]] += 1
+
+
 # --- one (pose, camera) unit ------------------------------------------------------------------------------
 @njit(cache=True)
 def _unit(b, c, gpos, gmat, gtype, gpar, gpart, gmesh, mesh_vert, mesh_face, cam_r, cam_t, cam_lin, xn, yn, tiles,
-          mode, target, weights, counts, weighted, images, out_parts):
+          mode, target, weights, counts, weighted, images, out_parts, geom_group, target_box, target_area, groups):
     """Rasterise every geom of pose ``b`` into camera ``c`` and write that unit's outputs (no array views in
     the loops: numba's atomic reference counts on views cost more than the pixel tests)."""
     height, width = xn.shape[1], xn.shape[2]
     mask = np.zeros((height, width), dtype=np.uint8)
+    grouped = mode == GROUPS
+    if grouped:  # one silhouette per group, drawn as masks are
+        planes = np.zeros((groups.shape[1], height, width), dtype=np.uint8)
+        mode = COUNT
+    else:
+        planes = np.zeros((1, 1, 1), dtype=np.uint8)
     if mode == PARTS:
         depth = np.full((height, width), _BIG, dtype=np.float32)
         parts = np.full((height, width), -1, dtype=np.int16)
@@ -392,6 +500,7 @@ def _unit(b, c, gpos, gmat, gtype, gpar, gpart, gmesh, mesh_vert, mesh_face, cam
             lo_v, hi_v = min(lo_v, rects[k, 0]), max(hi_v, rects[k, 1])
             lo_u, hi_u = min(lo_u, rects[k, 2]), max(hi_u, rects[k, 3])
         typ = gtype[g]
+        dest = planes[geom_group[g]] if grouped else mask
         if typ == MESH:
             vadr, nv, fadr, nf = gmesh[g, 0], gmesh[g, 1], gmesh[g, 2], gmesh[g, 3]
             vc = np.empty((nv, 3))
@@ -404,7 +513,7 @@ def _unit(b, c, gpos, gmat, gtype, gpar, gpart, gmesh, mesh_vert, mesh_face, cam
                 for k in range(3):
                     for r in range(3):
                         pcs[k, r] = vc[mesh_face[f, k], r]
-                _clip_and_raster(pcs, mode, gpart[g], c, cam_lin, tiles, height, width, rects, xn, yn, mask, depth,
+                _clip_and_raster(pcs, mode, gpart[g], c, cam_lin, tiles, height, width, rects, xn, yn, dest, depth,
                                  parts, tri)
             continue
         # directions q^T (x, y, 1) in the geom frame; spheres and ellipsoids are tested in coordinates
@@ -426,7 +535,11 @@ def _unit(b, c, gpos, gmat, gtype, gpar, gpart, gmesh, mesh_vert, mesh_face, cam
             for i in range(3):
                 ob[i] = -(q[0, i] * pc[0] + q[1, i] * pc[1] + q[2, i] * pc[2]) * inv[i]
         _primitive(typ, np.float32(s0), np.float32(s1), np.float32(s2), mloc, np.float32(xc), np.float32(yc),
-                   np.float32(tc), ob, front, mode, gpart[g], rects, n_rects, c, xn, yn, mask, depth, parts)
+                   np.float32(tc), ob, front, mode, gpart[g], rects, n_rects, c, xn, yn, dest, depth, parts)
+    if grouped:
+        _group_counts(b, c, planes, (lo_v, hi_v, lo_u, hi_u), target, target_box, weights, target_area, counts,
+                      weighted, groups)
+        return
     if mode == PARTS:
         out_parts[b, c] = parts
         return
@@ -455,7 +568,8 @@ def _unit(b, c, gpos, gmat, gtype, gpar, gpart, gmesh, mesh_vert, mesh_face, cam
 
 @njit(cache=True, nogil=True)
 def render_units(first, last, gpos, gmat, gtype, gpar, gpart, gmesh, mesh_vert, mesh_face, cam_r, cam_t, cam_lin, xn,
-                 yn, tiles, mode, target, weights, counts, weighted, images, parts):
+                 yn, tiles, mode, target, weights, counts, weighted, images, parts, geom_group, target_box, target_area,
+                 groups):
     """The (pose, camera) units ``first`` to ``last - 1`` of a batch (unit ``k`` is pose ``k // C``, camera
     ``k % C``), without the GIL, so that several Python threads can each draw a share of one batch.
 
@@ -466,9 +580,13 @@ def render_units(first, last, gpos, gmat, gtype, gpar, gpart, gmesh, mesh_vert, 
     distortion), per-pixel normalised coordinates ``xn``, ``yn`` ``(C, H, W)`` and tile bounds ``tiles``.
     Outputs by ``mode``, each unit writing only its own entries: ``counts (B, C, 2)`` (model pixels,
     model-and-target pixels) and ``weighted (B, C)`` (sum of ``weights`` over model pixels; ``weights``
-    may be empty), ``images (B, C, H, W)`` for MASK, ``parts (B, C, H, W)`` for PARTS.
+    may be empty), ``images (B, C, H, W)`` for MASK, ``parts (B, C, H, W)`` for PARTS, and for GROUPS
+    the counts plus ``groups (B * C, G + 1)`` (see :func:`_group_counts`) from ``geom_group (G_geoms,)`` (each
+    geom's group, ``G`` for none), the target's pixel box ``target_box (C, 4)`` (first and last row, first and
+    last column; empty when first > last) and its pixels per camera ``target_area (C,)``.
     """
     n_cam = cam_r.shape[0]
     for k in range(first, last):
         _unit(k // n_cam, k % n_cam, gpos, gmat, gtype, gpar, gpart, gmesh, mesh_vert, mesh_face, cam_r, cam_t,
-              cam_lin, xn, yn, tiles, mode, target, weights, counts, weighted, images, parts)
+              cam_lin, xn, yn, tiles, mode, target, weights, counts, weighted, images, parts, geom_group, target_box,
+              target_area, groups)

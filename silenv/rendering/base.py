@@ -10,7 +10,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from silenv.core.checks import is_whole
-from silenv.core.exceptions import InputError, OptionError
+from silenv.core.exceptions import InputError, OptionError, UsageError
 from silenv.core.limits import check_resolution
 from silenv.model.cameras import CameraRig
 from silenv.model.kinematics import GeomFrames
@@ -54,6 +54,7 @@ class Renderer(ABC):
     """
 
     name: ClassVar[str]
+    counts_groups: ClassVar[bool] = False  # whether count_groups_valid() works (the backend counts by group)
 
     def __init__(self, scene: Scene, resolution: tuple[int, int] | str = (80, 60)):
         self.scene = scene
@@ -116,6 +117,36 @@ class Renderer(ABC):
                     np.zeros((0, *self.image_shape), dtype=bool) if images else None)
         return self._count(self.scene.kinematics.frames(self.scene.pose_space.qpos_of_valid(poses)), target, images)
 
+    def count_groups_valid(self, poses: np.ndarray, target: Target, part_group: np.ndarray,
+                           n_groups: int) -> tuple[PixelCounts, np.ndarray]:
+        """:meth:`count_valid`, plus each pose's differing pixels by group of parts ``(B, n_groups + 1)``.
+
+        ``part_group`` gives each part of ``scene.part_names`` its group, ``0 .. n_groups - 1``, or -1 for
+        none; groups are best numbered root first. A model pixel outside the target counts for the
+        lowest-numbered group covering it (so a limb in front of the trunk leaves the trunk's pixels to the
+        trunk); a target pixel that no part covers counts for the group of the nearest model pixel (3-4
+        chamfer distance); the last column holds what falls to no group, and a camera's target pixels when
+        that camera sees no part. The columns sum to the XOR count of each pose. This is how a partitioned search
+        scores each limb of a candidate by its own pixels: a limb's entry changes only with that limb's
+        pixels and the target pixels nearest to it. Backends with ``counts_groups`` (the fast one) do it;
+        others raise UsageError.
+        """
+        part_group = np.asarray(part_group)
+        if part_group.shape != (len(self.scene.part_names),) or not np.issubdtype(part_group.dtype, np.integer):
+            raise InputError(f"part_group must hold one whole number per part, shape ({len(self.scene.part_names)},), "
+                             f"got {part_group.dtype} {part_group.shape}")
+        if not is_whole(n_groups) or n_groups < 1 or part_group.max(initial=-1) >= n_groups or part_group.min() < -1:
+            raise InputError(f"part_group's groups run from 0 to n_groups - 1 (or -1 for none); got n_groups "
+                             f"{n_groups!r} and groups {sorted(set(part_group.tolist()))}")
+        if not isinstance(target, Target) or target.mask.shape != self.image_shape:
+            raise InputError(f"count_groups_valid() needs a prepared Target of shape {self.image_shape}")
+        if not len(poses):
+            empty = np.zeros((0, self.n_cameras), dtype=np.int64)
+            return (PixelCounts(empty, empty, target.area, None if target.weights is None else empty.astype(float)),
+                    np.zeros((0, int(n_groups) + 1), dtype=np.int64))
+        frames = self.scene.kinematics.frames(self.scene.pose_space.qpos_of_valid(poses))
+        return self._count_groups(frames, target, part_group.astype(np.int64), int(n_groups))
+
     def warm_up(self) -> float:
         """Do the one-time work of a first render now (compiling kernels, making contexts): counts against a
         target in one call and in a batch large enough to be shared out, so that no later call pays for it.
@@ -143,6 +174,11 @@ class Renderer(ABC):
         sils = np.empty((len(frames), *self.image_shape), dtype=bool)
         self._render_masks(frames, sils)
         return count_pixels(sils, target), (sils if images else None)
+
+    def _count_groups(self, frames: GeomFrames, target: Target, part_group: np.ndarray,
+                      n_groups: int) -> tuple[PixelCounts, np.ndarray]:
+        raise UsageError(f"the {self.name} backend does not count pixels by group of parts; use the fast backend "
+                         "(see Renderer.counts_groups)")
 
     def close(self) -> None:
         """Release heavy resources now (they are recreated if the renderer is used again)."""

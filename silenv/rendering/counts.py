@@ -78,6 +78,16 @@ class Target:
         return int(self.area.sum())
 
     @cached_property
+    def box(self) -> np.ndarray:
+        """Per camera the rows and columns its target pixels span, ``(C, 4)`` int64: first row, last row, first
+        column, last column (first > last where a camera's target is empty)."""
+        out = np.empty((self.mask.shape[0], 4), dtype=np.int64)
+        for c, image in enumerate(self.mask):
+            rows, cols = np.flatnonzero(image.any(axis=1)), np.flatnonzero(image.any(axis=0))
+            out[c] = (rows[0], rows[-1], cols[0], cols[-1]) if rows.size else (image.shape[0], -1, image.shape[1], -1)
+        return out
+
+    @cached_property
     def mask_bytes(self) -> np.ndarray:
         """:attr:`mask` viewed as ``uint8`` 0/1, as compiled kernels read it."""
         return self.mask.view(np.uint8)

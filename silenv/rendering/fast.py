@@ -88,6 +88,8 @@ def unsupported_reason(scene: Scene) -> str | None:
 class FastRenderer(Renderer):
     """Compiled analytic rasteriser; see the module docstring."""
 
+    counts_groups = True
+
     def __init__(self, scene: Scene, resolution: tuple[int, int] | str = (80, 60), threads: int | None = None,
                  parallel_units: int = PARALLEL_UNITS):
         super().__init__(scene, resolution)
@@ -109,6 +111,9 @@ class FastRenderer(Renderer):
         self._no_images = np.empty((1, 1, 1, 1), dtype=np.uint8)
         self._image_shape = self.image_shape
         self._no_parts = np.empty((1, 1, 1, 1), dtype=np.int16)
+        self._no_part_group = np.empty(0, dtype=np.int64)
+        self._no_groups = np.empty((1, 1), dtype=np.int64)
+        self._no_box = np.empty((1, 4), dtype=np.int64)
 
     # --- packing ------------------------------------------------------------------------------------------
     def _pack_cameras(self) -> None:
@@ -150,7 +155,8 @@ class FastRenderer(Renderer):
         self._version = self.scene.shape.version
 
     # --- the kernel -----------------------------------------------------------------------------------
-    def _run(self, frames: GeomFrames, mode: int, target: Target | None) -> tuple[np.ndarray, ...]:
+    def _run(self, frames: GeomFrames, mode: int, target: Target | None,
+             part_group: np.ndarray | None = None, n_groups: int = 0) -> tuple[np.ndarray, ...]:
         if self._version != self.scene.shape.version:
             self._pack_geoms()
         n, (c, h, w) = len(frames), self._image_shape
@@ -165,6 +171,12 @@ class FastRenderer(Renderer):
         else:
             tmask = target.mask_bytes
             weights = self._no_weights if target.weights is None else target.weights
+        if mode == _raster.GROUPS:
+            assert target is not None and part_group is not None
+            geom_group = np.where(part_group < 0, n_groups, part_group)[self._gpart]
+            grouping = (geom_group, target.box, target.area, np.empty((n * c, n_groups + 1), dtype=np.int64))
+        else:
+            grouping = (self._no_part_group, self._no_box, self._no_part_group, self._no_groups)
         units = n * c
         if self.threads > 1 and units >= self.parallel_units:
             # each thread poses its own chunk of the batch, then draws it; chunks of whole poses, a quarter of a
@@ -184,15 +196,15 @@ class FastRenderer(Renderer):
                 if pose:
                     kinematics.compute_into(qpos[first:last], gpos[first:last], gmat[first:last])
                 _raster.render_units(first * c, last * c, gpos, gmat, *fixed, mode, tmask, weights, counts, weighted,
-                                     images, parts)
+                                     images, parts, *grouping)
 
             _POOL.run(work, n, self.threads, pose_chunk)
             if pose:
                 frames.assign(gpos, gmat)
         else:
             _raster.render_units(0, units, frames.pos, frames.mat, *self._fixed, mode, tmask, weights, counts, weighted,
-                                 images, parts)
-        return counts, weighted, images, parts
+                                 images, parts, *grouping)
+        return counts, weighted, images, parts, grouping[3]
 
     def _render_parts(self, frames: GeomFrames, out: np.ndarray) -> None:
         out[:] = self._run(frames, _raster.PARTS, None)[3]
@@ -201,9 +213,15 @@ class FastRenderer(Renderer):
         out[:] = self._run(frames, _raster.MASK, None)[2].view(bool)
 
     def _count(self, frames: GeomFrames, target: Target, images: bool) -> tuple[PixelCounts, np.ndarray | None]:
-        counts, weighted, imgs, _ = self._run(frames, _raster.MASK if images else _raster.COUNT, target)
+        counts, weighted, imgs, _, _ = self._run(frames, _raster.MASK if images else _raster.COUNT, target)
         result = PixelCounts.of_pairs(counts, target, weighted if target.weights is not None else None)
         return result, (imgs.view(bool) if images else None)
+
+    def _count_groups(self, frames: GeomFrames, target: Target, part_group: np.ndarray,
+                      n_groups: int) -> tuple[PixelCounts, np.ndarray]:
+        counts, weighted, _, _, groups = self._run(frames, _raster.GROUPS, target, part_group, n_groups)
+        result = PixelCounts.of_pairs(counts, target, weighted if target.weights is not None else None)
+        return result, groups.reshape(len(frames), self.n_cameras, n_groups + 1).sum(axis=1)
 
     def __repr__(self) -> str:
         return f"{super().__repr__()[:-1]}, {self.threads} threads)"

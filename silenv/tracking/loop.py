@@ -39,7 +39,7 @@ __all__ = ["FrameSearch", "FrameHook", "ConstantVelocity", "problem_from_pose_sp
 def problem_from_pose_space(space: PoseSpace) -> Problem:
     """The optimiser's view of a pose space: bounds, steps, levels and chains, no meaning attached."""
     return Problem(space.lower, space.upper, space.steps, tuple(space.levels), tuple(space.names),
-                   tuple(space.chains))
+                   tuple(space.chains), tuple(space.chain_parent.tolist()))
 
 
 class FrameHook:
@@ -192,16 +192,22 @@ class FrameSearch:
         held[:, self._frozen] = self._pose[self._frozen]
         return held
 
-    def tell(self, poses: np.ndarray, errors: np.ndarray) -> None:
+    @property
+    def wants_chain_errors(self) -> bool:
+        """Whether the poses of the last :meth:`ask` would best be told with their errors by chain."""
+        return self._proposals is None and self.optimizer.wants_chain_errors
+
+    def tell(self, poses: np.ndarray, errors: np.ndarray, chain_errors: np.ndarray | None = None) -> None:
         """Errors of the asked poses: all of them, or a leading part when the frame's budget ran out, after
-        which :meth:`ask` returns None until the next frame."""
+        which :meth:`ask` returns None until the next frame; ``chain_errors`` as the optimiser's ``tell`` takes
+        them (only for the optimiser's own asks)."""
         errors = np.asarray(errors, dtype=np.float64).reshape(-1)
         if self._proposals is None:
             asked = self.optimizer.pending
             if self._frozen is not None and self._asked is not None:
                 # the optimiser hears about its own asks
                 poses = self._asked if errors.size == len(self._asked) else self._asked[: errors.size]
-            self.optimizer.tell(poses, errors)
+            self.optimizer.tell(poses, errors, chain_errors)
             self._over = asked is not None and errors.size < asked.shape[0]
             return
         if errors.size:
@@ -223,17 +229,22 @@ class FrameSearch:
     def run_frame(self, session: TrackingSession) -> None:
         """Search the session's current frame until it is over or the search has nothing left to try.
 
-        The Tracker's door: each ask is evaluated as one batch, as far as the frame's renders pay for it.
+        The Tracker's door: each ask is evaluated as one batch, as far as the frame's renders pay for it, with
+        its errors by chain where the optimiser asks for them and the session can count them.
         """
         session.grant(self.begin_frame(session.frame, session.pose, session.error, session.objective.target))
         while not session.frame_over:
             poses = self.ask()
             if poses is None:
                 return  # converged: nothing new to try in this frame
-            errors = session.evaluate_affordable(poses)
+            by_chain = None
+            if self.wants_chain_errors:
+                errors, by_chain = session.evaluate_affordable_by_chain(poses)
+            else:
+                errors = session.evaluate_affordable(poses)
             if errors.size == 0:
                 return
-            self.tell(poses if errors.size == len(poses) else poses[: errors.size], errors)
+            self.tell(poses if errors.size == len(poses) else poses[: errors.size], errors, by_chain)
 
     def close(self) -> None:
         self.optimizer.close()

@@ -203,6 +203,35 @@ class Objective:
             arr, keys, new = arr[:n], keys[:n], [i for i in new if i < n]
         return self._finish(arr, keys, new, False)
 
+    def evaluate_affordable_by_chain(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """:meth:`evaluate_affordable`, and each evaluated pose's differing pixels (target XOR model) by
+        kinematic chain, ``(n, n_chains + 1)`` (the pose space's chains; the last column is what falls to no
+        chain): a model pixel outside the target counts for the lowest-numbered chain that covers it, a target
+        pixel that no part covers for the chain nearest to it (see :meth:`Renderer.count_groups_valid`).
+
+        Budget and cache as :meth:`evaluate_affordable` (the poses seen before in this frame cost no render but
+        are drawn again for their split). None in place of the split where the renderer cannot count by group
+        or the error measure needs the images; the errors are then those of :meth:`evaluate_affordable`.
+        """
+        if not (self.renderer.counts_groups and self.measure.uses_counts):
+            return self.evaluate_affordable(poses), None
+        arr, _, keys, new = self._prepare_batch(poses)
+        n = self._affordable(new, len(keys))
+        arr, keys, new = arr[:n], keys[:n], [i for i in new if i < n]
+        scene = self.renderer.scene
+        prepared = self._prepared
+        counts, by_chain = self.renderer.count_groups_valid(arr, prepared, scene.part_chain,
+                                                            len(scene.pose_space.chains))
+        errors = np.asarray(self.measure.from_counts(counts, prepared), dtype=np.float64)
+        if new:
+            self._trim_unbudgeted(keys, len(new))
+            rows = np.asarray(new)
+            self._store(arr[rows], [keys[i] for i in new], errors[rows], counts.area[rows], counts.inter[rows])
+            self.renders_used += len(new)
+            self.total_renders += len(new)
+        self.evaluations += n
+        return errors, by_chain
+
     def _prepare_batch(self, poses: np.ndarray) -> tuple[np.ndarray, bool, list[bytes], list[int]]:
         if self._target is None:
             raise UsageError("no target: call set_target() before evaluate()")
@@ -214,11 +243,14 @@ class Objective:
         keys = _keys(arr)
         return arr, single, keys, self._new_rows(keys)
 
-    def _finish(self, arr: np.ndarray, keys: list[bytes], new: list[int], keep: bool) -> np.ndarray:
-        if self.renders_per_frame is None and len(self._cache) + len(new) > _UNBUDGETED_CACHE:
+    def _trim_unbudgeted(self, keys: list[bytes], new: int) -> None:
+        if self.renders_per_frame is None and len(self._cache) + new > _UNBUDGETED_CACHE:
             # no budget bounds the cache: forget all but the best pose and this batch's revisits
             kept = {*keys, self._best_key}
             self._cache = {k: v for k, v in self._cache.items() if k in kept}
+
+    def _finish(self, arr: np.ndarray, keys: list[bytes], new: list[int], keep: bool) -> np.ndarray:
+        self._trim_unbudgeted(keys, len(new))
         errors = None
         if new:
             if len(new) == len(keys):
@@ -246,17 +278,22 @@ class Objective:
         else:  # a measure that needs the silhouettes themselves
             assert images is not None
             errors = np.asarray(measure.score(images, prepared), dtype=np.float64)
-        poses.flags.writeable = False  # its rows are kept (the cache, best_pose): nobody may change them
         errors = np.asarray(errors, dtype=np.float64)
-        batch = _Batch(poses, errors, counts.area, counts.inter)
-        self._cache.update(zip(keys, zip(itertools.repeat(batch), range(len(keys))), strict=True))
+        self._store(poses, keys, errors, counts.area, counts.inter)
         if images is not None and keep:
             for i, k in enumerate(keys):
                 self._keep_image(k, images[i])
+        return errors
+
+    def _store(self, poses: np.ndarray, keys: list[bytes], errors: np.ndarray, area: np.ndarray,
+               inter: np.ndarray) -> None:
+        """Remember rendered poses (``poses`` becomes read-only: its rows are kept) and the best of them."""
+        poses.flags.writeable = False  # the cache and best_pose hold its rows: nobody may change them
+        batch = _Batch(poses, errors, area, inter)
+        self._cache.update(zip(keys, zip(itertools.repeat(batch), range(len(keys))), strict=True))
         i = int(errors.argmin())
         if errors[i] < self.best_error:
             self.best_error, self.best_pose, self._best_key = float(errors[i]), poses[i], keys[i]
-        return errors
 
     def _keep_image(self, key: bytes, image: np.ndarray) -> None:
         self._images[key] = image

@@ -182,6 +182,12 @@ class TrackingSession:
         self._check_running()
         return self.objective.evaluate_affordable(poses)
 
+    def evaluate_affordable_by_chain(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """:meth:`evaluate_affordable`, and the evaluated poses' differing pixels by kinematic chain (see
+        :meth:`Objective.evaluate_affordable_by_chain`)."""
+        self._check_running()
+        return self.objective.evaluate_affordable_by_chain(poses)
+
     def _check_running(self) -> None:
         if self.done:
             raise UsageError("the sequence is over; start() the session again")
