@@ -71,3 +71,23 @@ def test_a_users_optimizers_and_scenes_in_the_working_folder_do_not_shadow_silen
                           timeout=300)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["2", "silenv.optimizers"]
+
+
+def test_the_wheel_ships_the_licence_the_type_hints_scenes_and_extras(tmp_path):
+    """What a user installing from PyPI gets: the MIT licence file, py.typed (type checkers read silenv's hints),
+    the scenes, both installed subpackages, classifiers and the extras including ``all``."""
+    import zipfile
+
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation", "-w",
+                    str(tmp_path), str(ROOT)], check=True, capture_output=True, timeout=300)
+    (wheel,) = tmp_path.glob("silenv-*.whl")
+    with zipfile.ZipFile(wheel) as archive:
+        names = set(archive.namelist())
+        metadata = next(archive.read(n).decode() for n in names if n.endswith(".dist-info/METADATA"))
+    assert "silenv/py.typed" in names
+    assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names)
+    assert {"silenv/scenes/hand.xml", "silenv/optimizers/hybrid.py", "silenv/rendering/_raster.py"} <= names
+    assert not any(n.startswith(("optimizers/", "scenes/", "tests/")) for n in names)
+    assert "License-Expression: MIT" in metadata and "Classifier: Typing :: Typed" in metadata
+    extras = {line.split(":", 1)[1].strip() for line in metadata.splitlines() if line.startswith("Provides-Extra:")}
+    assert {"all", "rl", "viewer", "distributed", "nevergrad", "rerun"} <= extras
