@@ -34,9 +34,11 @@ def test_calibrated_mask_folders_of_two_cameras_track(tmp_path):
             assert cv2.imwrite(str(folder / f"{f}.png"), target[c].astype(np.uint8) * 255)
         CameraRig([camera]).save(folder / "calibration.yaml")
     out = tmp_path / "run"
-    assert main(["track", "--masks", str(tmp_path / "masks"), "--frames", "all", "--quiet", "--out", str(out)]) == 0
+    # no --frames: the command line tracks real input to its end (6 frames; RunConfig's default is 60)
+    assert main(["track", "--masks", str(tmp_path / "masks"), "--quiet", "--out", str(out)]) == 0
     summary = _summary(out)
     assert summary["cameras"] == world.rig.names and summary["frames"] == 6
+    assert summary["config"]["frames"] is None
     assert summary["mean_iou"] > 0.95  # the default start (no truth) is the abduction's first pose
     assert "mean_dof_error_deg" not in summary  # no ground truth in real input
     assert summary["config"]["sequence"].startswith("masks:/")  # stored absolute, to repeat from anywhere

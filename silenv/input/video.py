@@ -67,9 +67,10 @@ class VideoSequence(StoredTargets):
     is known (``frames``, or what the file reports). Targets are read-only arrays.
     """
 
-    empty_view_hint = ("the segmentation found no object: background subtraction learns the background from the "
-                       "first 'warmup' frames, which must show the scene without the object (start the video "
-                       "earlier, lower the warmup, or check 'min_area' in the segmentation options)")
+    empty_view_hint = ("the segmentation found no object: if the object comes into view later, start there "
+                       "(a later start, --start SECONDS); background subtraction learns the background from the "
+                       "first 'warmup' frames, so if the object is there from the video's first frame, lower the "
+                       "warmup or check 'min_area' in the segmentation options")
 
     def __init__(self, source: str | Path | int, width: int, height: int, frames: int | None = None,
                  start: int = 0, step: int = 1, fps: float | None = None, calibration: str | Path | None = None,
