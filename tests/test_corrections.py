@@ -1,0 +1,77 @@
+"""The data stream of labelled pairs for learning corrections (issue 21): shapes, labels equal to the
+perturbation, silhouettes equal to renders of the poses, seeding, the motions it draws from, bad settings."""
+
+import numpy as np
+import pytest
+
+import silenv
+from silenv.core.data import data_root
+from silenv.core.exceptions import OptionError
+from silenv.input.sequences import random_trajectory, scripted_trajectory
+from silenv.learning.corrections import TRAINING_SEEDS, CorrectionStream
+
+RES = (80, 60)
+
+
+@pytest.fixture(scope="module")
+def hand2():
+    return silenv.make_renderer(silenv.load_scene("hand", cameras=2), resolution=RES)
+
+
+def test_a_batch_holds_pairs_whose_labels_are_the_perturbation(hand2):
+    space = hand2.scene.pose_space
+    batch = CorrectionStream(hand2, batch=16, spread=3.0, seed=4).next_batch()
+    assert len(batch) == 16
+    assert batch.target.shape == batch.model.shape == (16, 2, 60, 80) and batch.target.dtype == bool
+    assert batch.correction.shape == (16, 21) and batch.correction.dtype == np.float32
+    np.testing.assert_allclose(batch.model_pose + batch.correction * space.steps, batch.true_pose, atol=1e-6)
+    np.testing.assert_array_equal(batch.target, hand2.render(batch.true_pose))
+    np.testing.assert_array_equal(batch.model, hand2.render(batch.model_pose))
+    assert np.all(space.clip(batch.model_pose) == batch.model_pose)  # perturbed poses stay inside the bounds
+    assert 1.5 < np.abs(batch.correction).mean() < 3.0  # Gaussian of 3 steps (clipped at the bounds)
+
+
+def test_the_same_seed_gives_the_same_batches_and_another_seed_others(hand2):
+    first, again = CorrectionStream(hand2, batch=8, seed=1), CorrectionStream(hand2, batch=8, seed=1)
+    a = [first.next_batch().correction for _ in range(3)]
+    b = [again.next_batch().correction for _ in range(3)]
+    c = CorrectionStream(hand2, batch=8, seed=2).next_batch().correction
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(a[0], c)
+
+
+def test_random_motions_are_new_training_motions_and_scripted_ones_their_frames(hand2):
+    scene = hand2.scene
+    stream = CorrectionStream(hand2, batch=10, seed=0, motion_frames=20)
+    stream.next_batch()
+    trained = stream._motion
+    for seed in range(10):  # the motions an evaluation on seeds 0-9 tracks (all start at the default pose)
+        assert not np.allclose(trained[1:], random_trajectory(scene, 20, seed=seed)[1:])
+    stream.next_batch()
+    third = stream.next_batch().true_pose  # 20 poses drawn: the third batch comes from a new motion
+    motion = stream._motion
+    assert all(np.any(np.all(np.isclose(motion, p), axis=1)) for p in third)
+    scripted = CorrectionStream(hand2, motion="flexion", batch=12, seed=0).next_batch().true_pose
+    frames = scripted_trajectory(scene, "flexion")
+    assert all(np.any(np.all(np.isclose(frames, p), axis=1)) for p in scripted)
+    assert TRAINING_SEEDS >= 1_000_000
+
+
+def test_a_recording_is_a_motion_too():
+    root = data_root()
+    if root is None or not (root / "hand" / "leap_grab.json").is_file():
+        pytest.skip("the shared data (hand/leap_grab.json) is not on this machine")
+    renderer = silenv.make_renderer(silenv.load_scene("hand", cameras=1), resolution=(40, 30))
+    batch = CorrectionStream(renderer, motion=f"leap:{root / 'hand' / 'leap_grab.json'}", batch=4).next_batch()
+    assert batch.target.shape == (4, 1, 30, 40)
+
+
+@pytest.mark.parametrize("change, message", [({"batch": 0}, "batch must be a whole number of at least 1"),
+                                             ({"spread": -1.0}, "spread is the perturbation in DOF steps"),
+                                             ({"motion": "jumping"}, "motion must be 'random'"),
+                                             ({"seed": -3}, "seed must be a whole number of at least 0"),
+                                             ({"motion_frames": 1}, "motion_frames must be a whole number")])
+def test_bad_settings_are_refused(hand2, change, message):
+    with pytest.raises(OptionError, match=message):
+        CorrectionStream(hand2, **change)
