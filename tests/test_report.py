@@ -189,11 +189,13 @@ def test_a_run_where_nothing_moves_draws_no_dof_plot(tmp_path):
 def test_the_report_page_is_self_contained_and_links_the_run_files(flexion_run):
     _, _, written, out = flexion_run
     page = written["report"].read_text()
+    assert re.findall(r"<script\b[^>]*\bsrc=", page) == []  # every script inline (plotly.js among them)
+    page = re.sub(r"<script\b[^>]*>.*?</script>", "", page, flags=re.S)  # the markup, without plotly.js's text
     assert not re.search(r"(src|href)=\"(https?:)?//", page)  # nothing fetched from a network
     sources = re.findall(r'<img src="([^"]+)"', page)
-    assert len(sources) == 3 and all(s.startswith("data:image/png;base64,") for s in sources)
+    assert len(sources) == 1 and all(s.startswith("data:image/png;base64,") for s in sources)  # the worst frame
     links = set(re.findall(r'href="([^"#]+)"', page)) | set(re.findall(r'<video[^>]* src="([^"]+)"', page))
-    assert {"metrics.csv", "summary.json", "video.mp4"} <= links
+    assert {"metrics.csv", "summary.json", "video.mp4", "error.png", "angles.png"} <= links
     assert [link for link in links if not (out / link).is_file()] == []
     summary = json.loads(written["summary"].read_text())
     assert f"{summary['mean_iou']:.3f}" in page and "hierarchical-greedy (paper preset)" in page

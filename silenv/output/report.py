@@ -8,7 +8,8 @@
   the report instead of drawn as flat lines;
 - ``video.mp4``: H.264, per frame and camera the input, the model and their overlay, labelled
   (:class:`~silenv.output.visualize.ComparisonView`);
-- ``report.html``: one self-contained page of all the above (:mod:`silenv.output.report_html`).
+- ``report.html``: one self-contained page of all the above, its charts interactive and tied to the video
+  (:mod:`silenv.output.report_html`).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from silenv.output.files import atomic_path, to_json, write_text_atomic
-from silenv.output.report_html import RunFigures, report_page
+from silenv.output.report_html import NO_VIDEO_FLAG, RunFigures, report_page
 from silenv.output.video import h264_writer
 from silenv.output.visualize import ComparisonView
 from silenv.rendering import Renderer
@@ -222,13 +223,14 @@ def _worst_frame(result: TrackingResult, renderer: Renderer) -> tuple[int | None
 
 
 def write_report(result: TrackingResult, renderer: Renderer, out: str | Path, video: bool = True,
-                 plot: bool = True, progress: bool = False) -> dict[str, Path]:
+                 plot: bool = True, progress: bool = False, no_video_reason: str = NO_VIDEO_FLAG) -> dict[str, Path]:
     """Write the run's files into ``out`` (created); returns what was written, by kind.
 
     Each file is written under a temporary name and renamed into place, and ``summary.json`` comes last:
     a folder without it holds an incomplete run. Check ``out`` before the work with
-    :func:`silenv.output.files.prepare_run_folder`. ``plot=False`` leaves out the plots, ``video=False`` the
-    video; the page is written in any case and says what is missing.
+    :func:`silenv.output.files.prepare_run_folder`. ``plot=False`` leaves out the plots (the PNGs and the
+    page's charts, and with them the page's copy of plotly.js), ``video=False`` the video; the page is
+    written in any case and says what is missing (for the video: ``no_video_reason``).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -246,9 +248,10 @@ def write_report(result: TrackingResult, renderer: Renderer, out: str | Path, vi
                 plot_angles(result, temp, moving)
     if video and result.records:
         written["video"] = write_video(result, renderer, out / "video.mp4", progress)
-    figures = RunFigures(moving, still, *_worst_frame(result, renderer))
+    figures = RunFigures(moving, still, *_worst_frame(result, renderer), plots=plot)
     summary = result.summary()
-    written["report"] = write_text_atomic(out / "report.html", report_page(result, summary, written, figures))
+    written["report"] = write_text_atomic(out / "report.html",
+                                          report_page(result, summary, written, figures, no_video_reason))
     written["summary"] = write_text_atomic(out / "summary.json",
                                            to_json(summary) + "\n")
     return written

@@ -1,16 +1,19 @@
 """``report.html``: one page that shows a run to a person, in any browser, with no network.
 
-Everything but the video is inside the file: the styles, the plots and the worst frame as embedded
-PNG (``data:`` URIs). The video and the data files are linked by their names in the run folder, so the
-page is read where the run was written (or the folder copied whole). No scripts: the browser's own
-video controls play the video.
+Everything but the video is inside the file: the styles, plotly.js and the chart data
+(:mod:`silenv.output.interactive`), and the worst frame as an embedded PNG (``data:`` URI). The charts
+(pixel error, IoU overall and per camera, joint error, each moving DOF's true and tracked value) zoom
+and hover; a frame slider, a click on a chart or a worst-frame link seeks the video, and the video's
+frame shows as a cursor on every chart. The video and the data files are linked by their names in the
+run folder, so the page is read where the run was written (or the folder copied whole). Runs written
+without plots (sweeps) carry no plotly.js, which keeps their pages small.
 """
 
 from __future__ import annotations
 
 import base64
 import datetime
-import json
+import re
 from dataclasses import dataclass
 from html import escape
 from pathlib import Path
@@ -21,20 +24,37 @@ import cv2
 import numpy as np
 
 from silenv.output import glossary
+from silenv.output.interactive import (
+    PAGE_STYLE,
+    Dof,
+    RunSeries,
+    chart_divs,
+    dof_charts,
+    frame_bar,
+    html_value,
+    page_scripts,
+    time_charts,
+    worst_frames,
+)
 from silenv.output.visualize import LEGEND
 from silenv.tracking.tracker import TrackingResult
 
-__all__ = ["report_page", "png_uri", "RunFigures"]
+__all__ = ["report_page", "png_uri", "RunFigures", "NO_VIDEO_FLAG"]
+
+# why a run has no video, when nobody said otherwise: ``silenv track --no-video``
+NO_VIDEO_FLAG = "it was turned off (--no-video); run again without it to get one"
 
 
 @dataclass
 class RunFigures:
-    """What the report page shows besides the files: which DOFs move, and a picture of the worst frame."""
+    """What the report page shows besides the files: which DOFs move, a picture of the worst frame, and
+    whether the page draws charts (``plots``: off for runs written without plots)."""
 
     moving: list[int]
     still: list[int]
     worst_frame: int | None
     worst_picture: np.ndarray | None
+    plots: bool = True
 
 # headline figures, in the order shown: summary key, label, format
 _HEADLINE = (
@@ -54,28 +74,6 @@ _HEADLINE = (
     ("frames_with_empty_target", "frames with an empty camera", "{}"),
 )
 
-_STYLE = """
-body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 0; color: #1d2330;
-       background: #f4f5f7; line-height: 1.45; }
-main { max-width: 1060px; margin: 0 auto; padding: 1.2em 1.5em 3em; }
-h1 { font-size: 1.5em; margin: 0.2em 0; } h2 { font-size: 1.15em; margin: 1.6em 0 0.5em; }
-.sub { color: #535b6b; margin: 0 0 1em; }
-.banner { padding: 0.6em 0.9em; border-radius: 6px; margin: 0.8em 0; }
-.ok { background: #e3f3e6; } .warn { background: #fdecc8; }
-.cards { display: grid; grid-template-columns: repeat(auto-fill, minmax(150px, 1fr)); gap: 0.6em; }
-.card { background: #fff; border-radius: 6px; padding: 0.55em 0.8em; box-shadow: 0 1px 2px #0002; }
-.card .v { font-size: 1.25em; font-weight: 600; } .card .k { font-size: 0.8em; color: #535b6b; }
-figure { background: #fff; margin: 0 0 1em; padding: 0.7em; border-radius: 6px; box-shadow: 0 1px 2px #0002; }
-figure img, figure video { max-width: 100%; height: auto; display: block; margin: 0 auto; }
-figcaption { font-size: 0.85em; color: #535b6b; margin-top: 0.4em; }
-table { border-collapse: collapse; background: #fff; font-size: 0.85em; width: 100%; }
-td, th { border-bottom: 1px solid #e2e4e8; padding: 0.3em 0.6em; text-align: left; vertical-align: top; }
-th { background: #eceef2; } code { font-size: 0.95em; }
-.swatch { display: inline-block; width: 0.9em; height: 0.9em; border: 1px solid #888; vertical-align: -0.1em; }
-details { margin: 0.5em 0; } summary { cursor: pointer; font-weight: 600; }
-footer { color: #535b6b; font-size: 0.8em; margin-top: 2em; }
-"""
-
 _PAGE = Template("""<!DOCTYPE html>
 <html lang="en">
 <head>
@@ -91,12 +89,12 @@ _PAGE = Template("""<!DOCTYPE html>
 $status
 <h2>Summary</h2>
 <div class="cards">$cards</div>
+<h2 id="player">Frame by frame</h2>
+$player
 <h2>Error over time</h2>
 $errors
 <h2>True and tracked DOFs</h2>
 $angles
-<h2>Video</h2>
-$video
 <h2>The worst frame</h2>
 $worst
 <h2>Error per DOF</h2>
@@ -110,6 +108,7 @@ $glossary
 <footer>Written by silenv $version on $date. Repeat this run: <code>silenv track --config summary.json --out
 OTHER_FOLDER</code> (in this folder).</footer>
 </main>
+$scripts
 </body>
 </html>
 """)
@@ -132,18 +131,23 @@ def _figure(src: str, alt: str, caption: str) -> str:
 
 
 def _missing(what: str, why: str) -> str:
-    return f'<p class="banner warn">No {escape(what)}: {escape(why)}</p>'
+    """A banner saying what is missing and why; `backquoted` text in ``why`` shows as code."""
+    why = re.sub(r"`([^`]+)`", r"<code>\1</code>", escape(why))
+    return f'<p class="banner warn">No {escape(what)}: {why}</p>'
 
 
-def _value(value: Any) -> str:
-    if isinstance(value, (dict, list)):
-        return f"<code>{escape(json.dumps(value))}</code>"
-    return escape("null" if value is None else str(value))
+def _headline(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """:data:`_HEADLINE`, with each camera's mean IoU after the overall one."""
+    cameras = [(f"mean_iou_{c}", f"mean IoU, camera {c}", "{:.3f}") for c in summary.get("cameras") or []]
+    out: list[tuple[str, str, str]] = []
+    for entry in _HEADLINE:
+        out += [entry, *cameras] if entry[0] == "mean_iou" else [entry]
+    return out
 
 
 def _cards(summary: dict[str, Any]) -> str:
     cards = []
-    for key, label, fmt in _HEADLINE:
+    for key, label, fmt in _headline(summary):
         if key not in summary:
             continue
         value = summary[key]
@@ -178,17 +182,18 @@ def _status(summary: dict[str, Any]) -> str:
     return f'<p class="banner ok">Complete: {summary["frames"]} frames tracked.</p>'
 
 
-def _angles(result: TrackingResult, written: dict[str, Path], figures: RunFigures) -> str:
+def _angles(result: TrackingResult, figures: RunFigures, charts: str) -> str:
+    """The DOF charts (``charts``, empty when there are none) or why there are none, then the still DOFs."""
     names = result.scene.pose_space.names
     space = result.scene.pose_space
-    if "angles" in written:
+    if charts:
         truth = "grey: true value, red: tracked" if result.truths is not None else "tracked value (no ground truth)"
-        block = _figure(png_uri(written["angles"].read_bytes()), "true and tracked DOF values",
-                        f"{len(figures.moving)} DOFs that move ({truth}); see <code>angles.png</code>.")
+        block = (f"<p>{len(figures.moving)} DOFs that move ({truth}); a static copy: "
+                 f'<a href="angles.png">angles.png</a>.</p>{charts}')
     elif not figures.moving:
         block = _missing("DOF plot", "no DOF moves in this run")
     else:
-        block = _missing("DOF plot", "plots were turned off")
+        block = _missing("DOF plot", "plots were turned off" if result.records else "no frame was tracked")
     if figures.still and result.records:
         first = result.poses[0]
         values = [f"<code>{escape(names[i])}</code> "
@@ -199,18 +204,37 @@ def _angles(result: TrackingResult, written: dict[str, Path], figures: RunFigure
     return block
 
 
-def _video(written: dict[str, Path]) -> str:
+def _video(written: dict[str, Path], fps: float, no_video_reason: str) -> str:
     if "video" not in written:
-        return _missing("video", "it was turned off (--no-video); run again without it to get one")
-
+        return _missing("video", no_video_reason)
     legend = " ".join(f'<span class="swatch" style="background: rgb{colour}"></span> {escape(label)}'
                       for label, colour in LEGEND)
     name = escape(written["video"].name)
-    return (f'<figure><video id="video" controls muted loop playsinline preload="auto" src="{name}">'
-            f'Your browser cannot play this video: <a href="{name}">download it</a>.</video>'
+    return (f'<figure><video id="video" data-fps="{fps:.10g}" controls muted loop playsinline preload="auto" '
+            f'src="{name}">Your browser cannot play this video: <a href="{name}">download it</a>.</video>'
             f"<figcaption>Per camera: the input silhouette, the model's, and their overlay ({legend}); "
-            f"frame number, pixels that differ and IoU on top. H.264, <a href=\"{name}\">{name}</a>."
-            "</figcaption></figure>")
+            f"frame number, pixels that differ and IoU on top. H.264, <a href=\"{name}\">{name}</a>. "
+            "The slider above, a click on a chart or a worst-frame link seeks it; its frame is the black "
+            "line on every chart.</figcaption></figure>")
+
+
+def _worst_list(series: RunSeries, fps: float) -> str:
+    """The frames of lowest IoU, each a link that seeks the video (and the charts' cursor) to it."""
+    items = []
+    for i in worst_frames(series):
+        cameras = ", ".join(f"{escape(c)} {series.columns[f'iou_{c}'][i]:.3f}" for c in series.cameras)
+        joints = f", joints {series.columns['joint_error_mm'][i]:.1f} mm" if series.has_truth else ""
+        items.append(f'<li><a href="#player" data-index="{i}">frame {series.frames[i]}</a> ({i / fps:.2f} s): '
+                     f"IoU {series.columns['iou'][i]:.3f}{f' ({cameras})' if cameras else ''}, "
+                     f"{series.columns['pixel_error'][i]:.0f} px differ{joints}</li>")
+    return ('<p>The worst frames, lowest IoU first (the first is pictured under "The worst frame"):</p>'
+            f'<ol class="worst" id="worst-frames">{"".join(items)}</ol>')
+
+
+def _player(written: dict[str, Path], series: RunSeries | None, fps: float, no_video_reason: str) -> str:
+    if series is None or not series.frames:
+        return _missing("video", "no frame was tracked")
+    return frame_bar(len(series.frames)) + _video(written, fps, no_video_reason) + _worst_list(series, fps)
 
 
 def _per_dof(result: TrackingResult) -> str:
@@ -231,11 +255,11 @@ def _per_dof(result: TrackingResult) -> str:
 
 def _settings(summary: dict[str, Any]) -> str:
     config = summary.get("config") or {}
-    rows = "".join(f"<tr><td><code>{escape(k)}</code></td><td>{_value(v)}</td><td>"
+    rows = "".join(f"<tr><td><code>{escape(k)}</code></td><td>{html_value(v)}</td><td>"
                    f"{escape(e.meaning) if (e := glossary.describe('summary.json', 'config.' + k)) else ''}</td></tr>"
                    for k, v in config.items())
     ran = ("backend", "preset", "optimizer_options", "cameras", "resolution", "hooks", "seed")
-    ran_rows = "".join(f"<tr><td><code>{k}</code></td><td>{_value(summary.get(k))}</td></tr>"
+    ran_rows = "".join(f"<tr><td><code>{k}</code></td><td>{html_value(summary.get(k))}</td></tr>"
                        for k in ran if k in summary)
     given = (f"<table><tr><th>setting</th><th>value</th><th>meaning</th></tr>{rows}</table>" if config
              else "<p>This run was not made from a RunConfig.</p>")
@@ -264,13 +288,25 @@ def _glossary() -> str:
 
 
 def report_page(result: TrackingResult, summary: dict[str, Any], written: dict[str, Path],
-                figures: RunFigures) -> str:
-    """The page's HTML for a run whose files ``written`` (by kind) are already in the run folder."""
+                figures: RunFigures, no_video_reason: str = NO_VIDEO_FLAG) -> str:
+    """The page's HTML for a run whose files ``written`` (by kind) are already in the run folder, its
+    ``metrics.csv`` among them (the charts are drawn from it). ``no_video_reason`` is shown when
+    ``written`` holds no video."""
     title = f"silenv run: {summary.get('scene')} / {summary.get('sequence')}, {summary.get('optimizer')}"
-    if "errors" in written:
-        errors = _figure(png_uri(written["errors"].read_bytes()), "error and IoU over time",
-                         "Pixels that differ between input and model (XOR, summed over cameras), the IoU (a frame "
-                         "below the dashed line counts as lost) and, with ground truth, the mean 3D joint error.")
+    series = RunSeries.from_files(written["metrics"], summary) if result.records else None
+    fps = float(result.sequence.fps)
+    if series is not None and figures.plots:
+        names = result.scene.pose_space.names
+        units = ["deg" if r else "mm" for r in result.scene.pose_space.is_rotation]
+        over_time = time_charts([("run", series)])
+        per_dof = dof_charts([("run", series)], [Dof(names[i], units[i]) for i in figures.moving])
+    else:
+        over_time, per_dof = [], []
+    if over_time:
+        static = ", ".join(f'<a href="{n}">{n}</a>' for n in ("error.png",) if "errors" in written)
+        errors = (chart_divs(over_time) + "<p>Drag to zoom, double-click to zoom out, click to see that frame. "
+                  f"{f'A static copy: {static}.' if static else ''}</p>"
+                  "<noscript><p>The charts need JavaScript; error.png and angles.png are static copies.</p></noscript>")
     else:
         errors = _missing("error plot", "plots were turned off" if result.records else "no frame was tracked")
     if figures.worst_picture is not None:
@@ -280,9 +316,11 @@ def report_page(result: TrackingResult, summary: dict[str, Any], written: dict[s
     else:
         worst = _missing("frame", "no frame was tracked")
     return _PAGE.substitute(
-        title=escape(title), style=_STYLE, subtitle=_subtitle(summary), status=_status(summary),
-        cards=_cards(summary), errors=errors, angles=_angles(result, written, figures), video=_video(written),
+        title=escape(title), style=PAGE_STYLE, subtitle=_subtitle(summary), status=_status(summary),
+        cards=_cards(summary), player=_player(written, series, fps, no_video_reason), errors=errors,
+        angles=_angles(result, figures, chart_divs(per_dof, small=True) if per_dof else ""),
         worst=worst, per_dof=_per_dof(result), settings=_settings(summary), files=_files(written),
         glossary=_glossary(), version=escape(str(summary.get("silenv_version"))),
         date=datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        scripts=page_scripts(series.frames if series else [], fps, [*over_time, *per_dof]),
     )
