@@ -74,7 +74,7 @@ def figure_10(folder: Path) -> pd.DataFrame:
     sweep = json.loads((folder / "sweep.json").read_text())["runs"]
     columns: dict[str, pd.Series] = {}
     for spec in sweep:
-        frames = pd.read_csv(folder / "runs" / spec["run_id"] / "metrics.csv").set_index("frame")
+        frames = pd.read_csv(folder / "runs" / spec.get("run_dir", spec["run_id"]) / "metrics.csv").set_index("frame")
         row = frames.loc[FIGURE_10_FRAME]
         columns.setdefault("true", pd.Series({d: row[f"true_deg_{d}"] for d in FIGURE_10_DOFS}))
         cams = spec["config"]["cameras"]

@@ -3,15 +3,20 @@
 import csv
 import json
 import os
+import re
+import shutil
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from silenv.cli import main
 from silenv.core.exceptions import InputError, OptionError, OutputError
-from silenv.experiments.sweep import load_sweep, read_results, run_sweep, sweep_from_dict
+from silenv.experiments.sweep import load_sweep, read_results, run_folder, run_sweep, sweep_from_dict
+from silenv.experiments.sweep_report import plot_sweep
+from silenv.tracking.config import RunConfig
 
-TINY = {
+TINY: dict[str, Any] = {
     "name": "tiny",
     "base": {"frames": 3, "resolution": "40x30", "cameras": 1},
     "grid": {"optimizer": ["hierarchical-greedy", "random-search"],
@@ -87,7 +92,7 @@ def test_a_sweep_writes_one_row_per_run_and_records_runs_that_cannot_work(tmp_pa
     done = [r for r in rows if r["status"] == "done"]
     assert all(0 < float(r["mean_iou"]) <= 1 and float(r["mean_renders_used"]) <= float(r["config.renders_per_frame"])
                for r in done)
-    assert all((tmp_path / "runs" / r["run_id"] / "metrics.csv").exists() for r in done)
+    assert all((tmp_path / "runs" / r["run_dir"] / "metrics.csv").exists() for r in done)
     again = run_sweep(sweep_from_dict(data), tmp_path, workers=1, progress=False)  # nothing left to do
     assert _table(again) == rows
 
@@ -130,7 +135,7 @@ def test_plots_and_report_come_from_the_table(tmp_path, capsys):
     assert (plots / "accuracy_vs_renders_per_frame.png").stat().st_size > 10_000
     assert {p.name for p in plots.glob("angles_*.png")} == {"angles_0.png", "angles_1.png"}
     report = (plots / "report.md").read_text()
-    assert "| hand / flexion | random-search renders_per_frame=40 |" in report
+    assert "| hand / flexion | random-search | 40 | " in report  # the method and the budget in columns of their own
     assert "![accuracy_vs_renders_per_frame](accuracy_vs_renders_per_frame.png)" in report
     assert "data:image/png;base64," in (plots / "report.html").read_text()
     with pytest.raises(SystemExit):
@@ -294,3 +299,143 @@ def test_plot_refuses_an_edited_table_and_an_unwritable_folder_saying_why(tmp_pa
     with pytest.raises(SystemExit) as exc:
         main(["plot", str(table), "--out", str(in_the_way / "plots")])
     assert exc.value.code == 2 and "cannot write the plots and report into" in capsys.readouterr().err
+
+
+# --- run folders, links and older sweep folders --------------------------------------------------------
+_FOLDER = re.compile(r"[a-z0-9._-]{1,80}")
+
+
+@pytest.fixture(scope="module")
+def two_seeds(tmp_path_factory) -> Path:
+    """TINY run once (two seeds per method and motion), for the tests below to read or copy, never to change."""
+    out = tmp_path_factory.mktemp("two_seeds")
+    run_sweep(sweep_from_dict(TINY), out, workers=1, progress=False)
+    return out
+
+
+def _hrefs(page: str) -> list[str]:
+    return re.findall(r'<a href="([^"]+)">seed \d+</a>', page)
+
+
+def test_run_folders_are_named_by_method_budget_scene_sequence_seed_and_a_short_hash(two_seeds):
+    rows = _table(two_seeds / "results.csv")
+    names = [r["run_dir"] for r in rows]
+    assert all(_FOLDER.fullmatch(n) for n in names) and len(set(names)) == len(rows) == 8
+    for r in rows:
+        assert r["run_dir"] == (f"{r['axis.optimizer']}-150-{r['config.scene']}-{r['config.sequence']}-"
+                                f"seed{r['config.seed']}-{r['run_id'][:8]}")
+    assert sorted(os.listdir(two_seeds / "runs")) == sorted(names)  # no folder left under the run's hash
+    assert all((two_seeds / "runs" / n / "summary.json").exists() for n in names)
+    recorded = json.loads((two_seeds / "sweep.json").read_text())["runs"]
+    assert [r["run_dir"] for r in recorded] == names
+
+
+def test_a_run_folder_name_is_a_bounded_slug_of_its_settings():
+    hand = str(Path(__file__).parents[1] / "scenes" / "hand.xml")
+    config = RunConfig(scene=hand, optimizer="pso", preset="forth", renders_per_frame=1600,
+                       sequence="bvh:/nowhere/CMU 13_26 Walk, Fast!.bvh", seed=3)
+    assert run_folder(config, "0123456789abcdef") == "pso-forth-1600-hand-bvh-cmu-13_26-walk-fast-seed3-01234567"
+    long = RunConfig(optimizer="nevergrad:" + "TwoPoints" * 20, sequence="bvh:/x/" + "Walk" * 50 + ".bvh", seed=12)
+    name = run_folder(long, "fedcba9876543210")
+    assert _FOLDER.fullmatch(name) and name.startswith("nevergrad-twopointstwopo-150-hand-bvh-walkwalk")
+    assert name.endswith("-seed12-fedcba98")
+    longest = RunConfig(optimizer="nevergrad:" + "TwoPoints" * 20, preset="Wide" * 10, scene=hand, seed=123456,
+                        sequence="bvh:/x/" + "Walk" * 50 + ".bvh", renders_per_frame=10_000)
+    # 80 characters: the sequence is cut off to keep the seed and the hash whole
+    assert run_folder(longest, "fedcba9876543210") == \
+        "nevergrad-twopointstwopo-widewidewidewidewidewide-10000-hand-seed123456-fedcba98"
+
+
+def test_runs_whose_names_and_short_hashes_clash_take_their_whole_run_id(monkeypatch):
+    import silenv.experiments.sweep
+
+    monkeypatch.setattr(silenv.experiments.sweep, "_SHORT_HASH", 0)  # every name the same but for its frames
+    sweep = sweep_from_dict({"grid": {"frames": [2, 3]}})
+    assert [r.run_dir for r in sweep.runs] == [f"hierarchical-greedy-150-hand-flexion-seed0-{r.run_id}"
+                                               for r in sweep.runs]
+
+
+def test_the_report_links_each_seed_of_each_row_to_its_run_page(two_seeds, tmp_path):
+    written = plot_sweep(two_seeds / "results.csv", tmp_path / "plots")
+    assert written.notes == []
+    page = written["html"].read_text()
+    rows = page.split("</table>")[0].split("<tr>")[2:]  # the sweep table's rows, after its header
+    assert len(rows) == 4
+    for row in rows:
+        hrefs = _hrefs(row)
+        assert [Path(h).parent.name.split("-seed")[1][0] for h in hrefs] == ["0", "1"]
+        assert all((tmp_path / "plots" / h).resolve().is_file() and not Path(h).is_absolute() for h in hrefs)
+        method = re.search(r"<td>[^<]+</td><td>([^<]+)</td>", row)
+        assert method and all(Path(h).parent.name.startswith(f"{method.group(1)}-150-") for h in hrefs)
+
+
+def test_resuming_runs_only_what_is_missing_and_replaces_a_run_folder_left_by_a_kill(two_seeds, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(two_seeds, out)
+    rows = read_results(out)
+    kept = [r for r in rows if r["config"]["seed"] == 0]
+    missing = [r for r in rows if r["config"]["seed"] == 1]
+    (out / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in kept))  # as after seeds: 1
+    for r in missing:
+        shutil.rmtree(out / "runs" / r["run_dir"])
+    lost = out / "runs" / missing[0]["run_dir"]
+    lost.mkdir()
+    (lost / "stale.txt").write_text("a run killed after its files were written, before it was recorded")
+    ran: list[dict] = []
+    table = run_sweep(sweep_from_dict(TINY), out, workers=1, progress=False, after_each=ran.append)
+    assert sorted(r["run_id"] for r in ran) == sorted(r["run_id"] for r in missing)
+    assert _without_timing(_table(table)) == _without_timing(_table(two_seeds / "results.csv"))
+    assert (lost / "summary.json").exists() and not (lost / "stale.txt").exists()
+    assert sorted(os.listdir(out / "runs")) == sorted(r["run_dir"] for r in rows)
+
+
+def _as_before_readable_folders(folder: Path) -> None:
+    """A sweep folder as silenv wrote it before runs had readable folder names: runs/<run_id>, no run_dir."""
+    rows = read_results(folder)
+    for r in rows:
+        (folder / "runs" / r.pop("run_dir")).rename(folder / "runs" / r["run_id"])
+    (folder / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    sweep = json.loads((folder / "sweep.json").read_text())
+    for run in sweep["runs"]:
+        del run["run_dir"]
+    (folder / "sweep.json").write_text(json.dumps(sweep))
+    table = _table(folder / "results.csv")
+    with (folder / "results.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=[c for c in table[0] if c != "run_dir"], extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(table)
+
+
+def test_an_older_sweep_folder_still_plots_links_its_runs_and_resumes(two_seeds, tmp_path):
+    old = tmp_path / "old"
+    shutil.copytree(two_seeds, old)
+    _as_before_readable_folders(old)
+    written = plot_sweep(old / "results.csv")
+    assert written.notes == [] and {"angles_0", "angles_1"} <= set(written)
+    hrefs = _hrefs(written["html"].read_text())
+    assert len(hrefs) == 8 and all((old / h).is_file() for h in hrefs)
+    assert {Path(h).parent.name for h in hrefs} == {r["run_id"] for r in read_results(old)}
+    ran: list[dict] = []
+    table = _table(run_sweep(sweep_from_dict({**TINY, "seeds": 3}), old, workers=1, progress=False,
+                             after_each=ran.append))
+    assert len(ran) == 4 and {r["config"]["seed"] for r in ran} == {2}  # the older runs are not repeated
+    for r in table:
+        if r["config.seed"] == "2":
+            assert r["run_dir"].endswith(f"-seed2-{r['run_id'][:8]}")
+        else:  # recorded before: where its files are
+            assert r["run_dir"] == r["run_id"]
+        assert (old / "runs" / r["run_dir"] / "summary.json").exists()
+
+
+def test_plot_of_a_table_copied_alone_says_what_it_could_not_draw(two_seeds, tmp_path, capsys):
+    (tmp_path / "alone").mkdir()
+    shutil.copy(two_seeds / "results.csv", tmp_path / "alone" / "results.csv")
+    assert main(["plot", str(tmp_path / "alone" / "results.csv")]) == 0
+    err = capsys.readouterr().err
+    report = (tmp_path / "alone" / "report.md").read_text()
+    assert report.startswith("# hand / flexion, body / arm-raise: hierarchical-greedy, random-search\n")
+    for said in ("title: sweep.json was not found next to this table",
+                 "angle plots of hand / flexion, body / arm-raise: they need the runs' metrics.csv under runs/",
+                 "run pages: no report.html under runs/ next to this table"):
+        assert f"silenv plot: not shown: {said}" in err and said in report
+    assert not list((tmp_path / "alone").glob("angles_*.png"))

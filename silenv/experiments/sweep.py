@@ -19,8 +19,10 @@ the other axes, so optimisers are compared on equal terms.
 
 The sweep folder holds ``results.jsonl`` (one finished run per line, appended and flushed to disk as each
 run ends: the record a sweep resumes from), ``results.csv`` (the table: one row per run of the current
-grid, every axis label, setting and headline metric), ``runs/<run_id>/`` (each run's ``metrics.csv``,
-``summary.json`` and ``report.html``) and ``sweep.json`` (the expanded grid). Run again into the same
+grid, every axis label, setting and headline metric), ``runs/<run_dir>/`` (each run's ``metrics.csv``,
+``summary.json`` and ``report.html``; the folder is named by :func:`run_folder`) and ``sweep.json`` (the
+expanded grid). A run's identity is its ``run_id``, a hash of its settings; a sweep folder written before
+runs had readable folder names keeps its runs under ``runs/<run_id>/``. Run again into the same
 folder, a sweep runs only what is missing: a run killed mid-way is lost and run again, a finished one
 is never repeated. A run that fails (an optimiser refusing its budget, an error in a library) is recorded
 with ``status`` ``failed`` and its message, and the sweep goes on; ``retry_failed`` (``--retry-failed``)
@@ -42,13 +44,14 @@ import json
 import math
 import os
 import re
+import shutil
 import socket
 import threading
 import time
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -73,7 +76,7 @@ from silenv.tracking.build import build
 from silenv.tracking.config import RunConfig
 
 __all__ = ["Sweep", "RunSpec", "load_sweep", "run_sweep", "read_results", "results_table", "run_one",
-           "TABLE_METRICS"]
+           "run_folder", "TABLE_METRICS"]
 
 # the headline metrics of a run kept in the table, in this order (see silenv.output.glossary.SUMMARY_KEYS)
 TABLE_METRICS = (
@@ -89,15 +92,21 @@ MAX_RUNS = 10_000  # a larger grid is almost surely a mistake (a sweep of 10,000
 MAX_FILE_BYTES = 1 << 20  # a sweep file is a few lines of settings
 MAX_VALUES = 100_000  # values a sweep file may expand to, its YAML aliases followed
 _VAR = re.compile(r"\$(\w+|\{\w+\})")
+MAX_FOLDER_CHARS = 80  # a run folder's name, short hash included
+_PART_CHARS = 24  # each setting in a run folder's name, so that a long file name does not crowd out the seed
+_SHORT_HASH = 8  # hex digits of the run's id in its folder's name
+_NOT_IN_SLUG = re.compile(r"[^a-z0-9._-]+")
 
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One run of a sweep: its id (a hash of its settings), the label of each axis, and its settings."""
+    """One run of a sweep: its id (a hash of its settings), the label of each axis, its settings, and the name
+    of its folder under ``runs/`` (:func:`run_folder`)."""
 
     run_id: str
     labels: dict[str, str]
     config: RunConfig
+    run_dir: str
 
 
 @dataclass(frozen=True)
@@ -170,6 +179,39 @@ def _label(value: Any) -> str:
 def run_id(config: RunConfig) -> str:
     """A run's identity: a hash of every setting, so a resumed sweep recognises the runs it has done."""
     return hashlib.sha1(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _slug(text: str, limit: int) -> str:
+    """``text`` lowercased, each run of characters other than ``a-z0-9._-`` made one ``-``, at most ``limit``
+    characters, without ``-``, ``.`` or ``_`` at either end (a name that cannot start with a dot)."""
+    return _NOT_IN_SLUG.sub("-", text.lower())[:limit].strip("-._")
+
+
+def run_folder(config: RunConfig, rid: str) -> str:
+    """The name of a run's folder under ``runs/``: ``<method>-<budget>-<scene>-<sequence>-seed<N>-<hash>``.
+
+    The method is the optimiser and its preset, the budget the renders per frame, the scene a file's name
+    without its folder and extension, a recording by its file's name; each of these is slugified (lowercase
+    ``a-z0-9._-``) and cut to 24 characters, and together cut to what leaves ``seed<N>-<hash>`` whole within
+    80 characters. The first 8 hex digits of the run's id (``rid``) tell apart runs that differ only in
+    settings the name leaves out (cameras, noise, ...).
+    """
+    scene = Path(config.scene).stem if config.scene.endswith(".xml") else config.scene
+    parts = [short_label(config.optimizer), config.preset or "", str(config.renders_per_frame), scene,
+             short_label(config.sequence)]
+    head = "-".join(filter(None, (_slug(p, _PART_CHARS) for p in parts)))
+    tail = f"seed{config.seed}-{rid[:_SHORT_HASH]}"
+    return f"{_slug(head, MAX_FOLDER_CHARS - len(tail) - 1)}-{tail}"
+
+
+def _unique_folders(runs: list[RunSpec]) -> list[RunSpec]:
+    """``runs`` with folders that no two share: where two names clash (the same name and short hash, about
+    one pair in four billion), those runs take the whole run id as their hash (8 characters more)."""
+    count: dict[str, int] = {}
+    for spec in runs:
+        count[spec.run_dir] = count.get(spec.run_dir, 0) + 1
+    return [spec if count[spec.run_dir] == 1 else
+            replace(spec, run_dir=f"{spec.run_dir.rpartition('-')[0]}-{spec.run_id}") for spec in runs]
 
 
 def load_sweep(path: str | Path) -> Sweep:
@@ -279,7 +321,8 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
         if rid in seen:
             raise InputError(f"{where}: two values of the grid give the same run {labels}; remove the repetition")
         seen.add(rid)
-        runs.append(RunSpec(rid, labels, config))
+        runs.append(RunSpec(rid, labels, config, run_folder(config, rid)))
+    runs = _unique_folders(runs)
     _check_runs(runs, where)
     return Sweep(str(data.get("name") or where), axes, runs)
 
@@ -316,12 +359,14 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
 
 # --- one run ------------------------------------------------------------------------------------------
 def run_one(spec: dict[str, Any], folder: str) -> dict[str, Any]:
-    """Run one sweep run (``spec``: run_id, labels, config as data) and write its files under ``folder``.
+    """Run one sweep run (``spec``: run_id, run_dir, labels, config as data) and write its files into
+    ``folder/runs/<run_dir>``.
 
     Returns its row for ``results.jsonl``. Made for worker processes: it builds its own renderers.
     """
 
-    row: dict[str, Any] = {"run_id": spec["run_id"], "labels": spec["labels"], "config": spec["config"]}
+    row: dict[str, Any] = {"run_id": spec["run_id"], "run_dir": spec["run_dir"], "labels": spec["labels"],
+                           "config": spec["config"]}
     t0 = time.perf_counter()
     try:
         run = build(RunConfig.from_dict(spec["config"]))
@@ -332,12 +377,26 @@ def run_one(spec: dict[str, Any], folder: str) -> dict[str, Any]:
         return row
     if result.interrupted:  # Ctrl-C or SIGTERM: the run is not finished and is not recorded
         raise KeyboardInterrupt
-    write_report(result, run.model, Path(folder) / "runs" / spec["run_id"], video=False, plot=False)
+    write_report(result, run.model, Path(folder) / "runs" / spec["run_id"], video=False, plot=False,
+                 no_video_reason="sweep runs write no video, to save time; to get one, repeat this run with "
+                                 "`silenv track --config summary.json --out DIR` in this folder")
+    _move_into_place(Path(folder) / "runs", spec["run_id"], spec["run_dir"])
     summary = result.summary()
     row.update(status="done", message="", seconds=time.perf_counter() - t0,
                metrics={k: summary.get(k) for k in TABLE_METRICS if k in summary},
                moving_dofs=summary.get("moving_dofs", []))
     return json.loads(to_json(row, indent=None))  # as results.jsonl holds it (a missing figure is null)
+
+
+def _move_into_place(runs: Path, written: str, name: str) -> None:
+    """The run's folder ``runs/written``, renamed ``runs/name``; a folder already there (a run ended before
+    it was recorded, run again) is replaced."""
+    if written == name:
+        return
+    target = runs / name
+    if target.exists():
+        shutil.rmtree(target)
+    os.replace(runs / written, target)
 
 
 def _worker_init(threads: int) -> None:
@@ -383,14 +442,17 @@ def _append(path: Path, row: dict[str, Any]) -> None:
 
 
 def results_table(sweep: Sweep, rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One flat row per run of ``sweep`` that is recorded, in grid order: status, axis labels, metrics, settings."""
+    """One flat row per run of ``sweep`` that is recorded, in grid order: its id and folder under ``runs/``,
+    status, axis labels, metrics, settings."""
     by_id = {r["run_id"]: r for r in rows}
     table = []
     for spec in sweep.runs:
         row = by_id.get(spec.run_id)
         if row is None:
             continue
-        flat: dict[str, Any] = {"run_id": spec.run_id, "status": row["status"], "message": row.get("message", "")}
+        # a run recorded before runs had readable folder names is in runs/<run_id>
+        flat: dict[str, Any] = {"run_id": spec.run_id, "run_dir": row.get("run_dir", spec.run_id),
+                                "status": row["status"], "message": row.get("message", "")}
         flat.update({f"axis.{a}": spec.labels[a] for a in sweep.axes})
         flat.update({k: row.get("metrics", {}).get(k, "") for k in TABLE_METRICS})
         flat["seconds"] = row.get("seconds", "")
@@ -563,11 +625,12 @@ def _run_sweep(sweep: Sweep, folder: Path, workers: int, ray: str | None, progre
                               "values to the same sweep is fine")
     write_text_atomic(folder / "sweep.json", json.dumps(
         {"name": sweep.name, "axes": sweep.axes,
-         "runs": [{"run_id": s.run_id, "labels": s.labels, "config": s.config.to_dict()} for s in sweep.runs]},
+         "runs": [{"run_id": s.run_id, "run_dir": s.run_dir, "labels": s.labels, "config": s.config.to_dict()}
+                  for s in sweep.runs]},
         indent=1))
     rows = read_results(folder)
     done = {r["run_id"] for r in rows if r.get("status") == "done" or not retry_failed}
-    tasks = [{"run_id": s.run_id, "labels": s.labels, "config": s.config.to_dict()}
+    tasks = [{"run_id": s.run_id, "run_dir": s.run_dir, "labels": s.labels, "config": s.config.to_dict()}
              for s in sweep.runs if s.run_id not in done]
     workers = min(workers, max(1, len(tasks)))
     if not ray:  # runs that set their renderer's threads must fit beside each other
