@@ -136,3 +136,14 @@ def test_the_paper_preset_finds_the_poses_it_found_before_the_fast_engine(scene_
     np.testing.assert_array_equal(result.renders, ref[f"{scene_name}_renders"])
     np.testing.assert_array_equal(result.errors, ref[f"{scene_name}_errors"])
     assert 150 in result.renders  # the budget-cut path is exercised
+
+
+def test_listeners_hear_every_frame_as_it_closes():
+    """A live view or a log (Run.track(listeners=...), BaseTracker.run): each frame's record, in order, the same
+    records the result holds."""
+    from silenv.tracking.build import build
+
+    heard = []
+    run = build(frames=5, renders_per_frame=60)
+    result = run.track(listeners=[heard.append, lambda record: heard.append(record.frame)])
+    assert heard[::2] == result.records and heard[1::2] == [0, 1, 2, 3, 4]

@@ -1,5 +1,5 @@
-"""The ``silenv`` command line: ``track``, ``compare``, ``plot``, ``train``, ``render``, ``bench``,
-``outputs``; ``silenv <command> --help`` for each."""
+"""The ``silenv`` command line: ``track``, ``compare``, ``plot``, ``report``, ``train``, ``render``,
+``bench``, ``outputs``; ``silenv <command> --help`` for each."""
 
 from __future__ import annotations
 
@@ -36,8 +36,10 @@ from silenv.experiments.sweep_report import plot_sweep
 from silenv.model.pose_space import PoseSpace
 from silenv.model.scene import available_scenes
 from silenv.output import glossary
+from silenv.output.compare_runs import compare_runs
 from silenv.output.files import check_output_file, prepare_run_folder, to_json, write_text_atomic
 from silenv.output.report import write_report
+from silenv.output.rerun_view import RerunView
 from silenv.output.visualize import parts_image, save_png, silhouette_strip
 from silenv.rendering import available_backends
 from silenv.rendering.fast import needs_compilation
@@ -153,6 +155,14 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
     written = plot_sweep(args.table, args.out)
     print("wrote " + ", ".join(str(p) for p in written.values()))
+    for note in written.notes:  # what the report could not show: as the report says it
+        print(f"silenv plot: not shown: {note}", file=sys.stderr)
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    page = compare_runs(args.runs, args.out)
+    print(f"wrote {page}; open it in a browser")
     return 0
 
 
@@ -163,6 +173,9 @@ class _Terminated(KeyboardInterrupt):
 def _cmd_track(args: argparse.Namespace) -> int:
 
     config = track_config(args)
+    view = None  # the 3D view, made first: it says now what it lacks (rerun-sdk, a display, a writable file)
+    if args.viewer == "rerun" or args.save_rrd is not None:
+        view = RerunView(spawn=args.viewer == "rerun", save=args.save_rrd)
     try:
         run = build(config)
     except OptionError as exc:
@@ -174,7 +187,14 @@ def _cmd_track(args: argparse.Namespace) -> int:
               file=sys.stderr)
     start = run.start_pose()  # before the folder: a refused first frame or a Ctrl-C here leaves it alone
     out = prepare_run_folder(args.out, overwrite=args.overwrite)  # before tracking: nothing is lost at the end
-    result = run.track(progress=not args.quiet, start=start)  # Ctrl-C or SIGTERM ends it with the frames done
+    if view is not None:
+        view.start(run.model, run.sequence)
+    # Ctrl-C or SIGTERM ends it with the frames done
+    result = run.track(progress=not args.quiet, start=start, listeners=[view.log_frame] if view is not None else ())
+    if view is not None:
+        view.close()
+        if view.save is not None:
+            print(f"wrote {view.save}; open it with: rerun {view.save}")
     written = write_report(result, run.model, out, video=not args.no_video, progress=not args.quiet)
     if result.interrupted:
         print(f"interrupted after {len(result.records)} of {run.sequence.n_frames} frames; wrote "
@@ -200,7 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="silenv", description=__doc__)
     parser.add_argument("--version", action="version", version=f"silenv {__version__}")
     sub = parser.add_subparsers(dest="command", required=True,
-                                metavar="{track,compare,plot,train,render,bench,outputs}")
+                                metavar="{track,compare,plot,report,train,render,bench,outputs}")
     add_parser = functools.partial(sub.add_parser, formatter_class=Help)
 
     p = add_parser("render", help="write a picture of a pose's silhouettes, all cameras side by side")
@@ -261,6 +281,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="track real input: a colour video (or a camera index) segmented by background subtraction "
                         "(--segmentation); the same as --sequence video:FILE")
     p.add_argument("--no-video", action="store_true", help="skip the video")
+    p.add_argument("--viewer", choices=["rerun"],
+                   help="follow the run live in a viewer window: rerun's 3D view of the tracked and true geoms, the "
+                        "cameras and their input, model and overlay images, the error and IoU (pip install "
+                        "'silenv[rerun]'; needs a display, else use --save-rrd)")
+    p.add_argument("--save-rrd", metavar="FILE",
+                   help="save that 3D view as a rerun recording, to open later with: rerun FILE (pip install "
+                        "'silenv[rerun]')")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", default="runs/track",
                    help="output folder; refused if it already holds a run, unless --overwrite")
@@ -287,6 +314,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("table", help="a results.csv written by silenv compare (or its folder)")
     p.add_argument("--out", help="folder for the plots and report (default: the table's folder)")
     p.set_defaults(func=_cmd_plot)
+
+    p = add_parser("report", help="one page overlaying several runs of the same sequence: charts, per-DOF errors, "
+                                  "videos side by side, the settings that differ",
+                   description="Overlay runs of the same sequence (folders written by silenv track, or a sweep's "
+                               "runs/ folders) on one page, DIR/report.html: error, IoU and DOF charts with one "
+                               "trace per run, the mean error per DOF with the best run marked, the videos side by "
+                               "side under one frame slider (copied into DIR, so it opens offline), and the "
+                               "settings that differ.")
+    p.add_argument("runs", nargs="+", metavar="RUN", help="run folders to compare (at least 2)")
+    p.add_argument("--out", metavar="DIR", required=True, help="folder for report.html and the videos' copies")
+    p.set_defaults(func=_cmd_report, backend=None)  # renders nothing: no notice of the fast engine's compilation
 
 
     add_train_parser(sub)

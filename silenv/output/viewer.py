@@ -17,9 +17,15 @@ import numpy as np
 
 from silenv.core.exceptions import RendererError
 
-__all__ = ["Viewer", "check_viewer"]
+__all__ = ["Viewer", "check_viewer", "has_display"]
 
 _HEADLESS_DRIVERS = ("dummy", "offscreen")
+
+
+def has_display() -> bool:
+    """Whether a window can open here: always outside Linux; on Linux, when DISPLAY or WAYLAND_DISPLAY is set
+    (whether that display accepts windows is only known when one is opened)."""
+    return not sys.platform.startswith("linux") or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 def check_viewer() -> None:
@@ -31,8 +37,7 @@ def check_viewer() -> None:
         raise RendererError("render_mode='human' shows a window through pygame, which is not installed: "
                             "pip install 'silenv[viewer]' (or pygame); or use render_mode='rgb_array'") from None
     driver = os.environ.get("SDL_VIDEODRIVER", "")
-    if sys.platform.startswith("linux") and driver not in _HEADLESS_DRIVERS \
-            and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    if driver not in _HEADLESS_DRIVERS and not has_display():
         raise RendererError("render_mode='human' needs a display, and this machine has none (DISPLAY and "
                             "WAYLAND_DISPLAY are not set); use render_mode='rgb_array' (with gymnasium's "
                             "RecordVideo to save a video), or run under a desktop or xvfb-run")

@@ -13,7 +13,7 @@ builds that tracker instead of a search: it takes the run's model, budget, error
 from __future__ import annotations
 
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,7 +30,7 @@ from silenv.rendering.counts import binary_silhouettes, iou
 from silenv.tracking.config import RunConfig, as_config
 from silenv.tracking.initialise import Initialisation, initialise
 from silenv.tracking.loop import FrameHook
-from silenv.tracking.session import check_first_frame, initial_pose
+from silenv.tracking.session import FrameRecord, check_first_frame, initial_pose
 from silenv.tracking.tracker import BaseTracker, Tracker, TrackingResult, tracker_plugin
 
 __all__ = ["Run", "build", "build_world", "build_model", "start_pose", "renderer_options", "input_rig"]
@@ -179,16 +179,17 @@ class Run:
         the initialisation when it ran (which leaves the fitted shape on the model's scene)."""
         return start_pose(self.config, self.model, self.sequence, np.random.default_rng(self.config.seed))
 
-    def track(self, progress: bool = False,
-              start: tuple[np.ndarray, Initialisation | None] | None = None) -> TrackingResult:
+    def track(self, progress: bool = False, start: tuple[np.ndarray, Initialisation | None] | None = None,
+              listeners: Sequence[Callable[[FrameRecord], None]] = ()) -> TrackingResult:
         """Initialise as the config says (or take ``start``, what :meth:`start_pose` gave), then track the
-        sequence; the result's settings hold the config, so ``summary.json`` can repeat it.
+        sequence, calling ``listeners`` with each frame's record as it closes (see :meth:`BaseTracker.run`);
+        the result's settings hold the config, so ``summary.json`` can repeat it.
 
         Ctrl-C during the initialisation raises KeyboardInterrupt (nothing is tracked yet); during tracking
         it ends the run with the frames done (``result.interrupted``).
         """
         pose, fit = self.start_pose() if start is None else start
-        result = self.tracker.run(self.sequence, start=pose, progress=progress)
+        result = self.tracker.run(self.sequence, start=pose, progress=progress, listeners=listeners)
         result.settings["config"] = self.config.to_dict()
         if fit is not None:
             result.settings.update(fit.summary())

@@ -139,9 +139,11 @@ class BaseTracker(ABC):
         return {"optimizer_options": {}, "preset": None, "hooks": []}
 
     def run(self, sequence: TargetSequence, start: np.ndarray | None = None, init_noise: float = 0.0,
-            progress: bool = False) -> TrackingResult:
+            progress: bool = False, listeners: Sequence[Callable[[FrameRecord], None]] = ()) -> TrackingResult:
         """Track every frame of ``sequence`` from ``start`` (default: :func:`~silenv.tracking.session.initial_pose`).
 
+        ``listeners`` are called with each frame's record as the frame closes (a live view, a log), inside the
+        run's clock: their time counts in ``frames_per_second`` (and, in real-time mode, in each frame's slot).
         A ``KeyboardInterrupt`` (Ctrl-C) stops the run cleanly: the result holds the frames done so far and
         ``interrupted`` is True.
         """
@@ -155,6 +157,8 @@ class BaseTracker(ABC):
             records.append(record)
             bar.update(1)
             bar.set_postfix(iou=f"{record.iou:.3f}")
+            for listener in listeners:
+                listener(record)
 
         self.renderer.warm_up()  # compilation, contexts, threads: before the clock, not in the first frame's time
         t0 = time.perf_counter()
