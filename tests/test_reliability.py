@@ -334,7 +334,7 @@ def test_the_last_bad_inputs_are_refused_saying_what_and_how(tmp_path, capsys):
     for bad, fragment in (({"cameras": 0}, "'cameras' must be at least 1"), ({"noise": "extreme"}, "noise level"),
                                ({"optimizer": "nope"}, "unknown optimiser 'nope'"),
                                ({"scene": "nope"}, "unknown scene 'nope'"),
-                               ({"optimizer": "foo:bar"}, "a tracker plug-in's KIND:ARGUMENT (sb3:)")):
+                               ({"optimizer": "foo:bar"}, "a tracker plug-in's KIND:ARGUMENT (learned:, sb3:)")):
         with pytest.raises(silenv.OptionError, match=re.escape(fragment)):
             RunConfig(**bad)  # refused when the description is made, not at build
 

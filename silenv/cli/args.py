@@ -94,13 +94,13 @@ def switch(text: str) -> bool:
 
 
 def optimizer_arg(text: str) -> str:
-    """An optimiser: one of silenv's (a fixed set), a nevergrad one (``nevergrad:NAME``) or a trained policy
-    (``sb3:FOLDER``)."""
-    if text in optimizers.available() or text.startswith(("nevergrad:", "sb3:")):
+    """An optimiser: one of silenv's (a fixed set), a nevergrad one (``nevergrad:NAME``), a trained policy
+    (``sb3:FOLDER``) or a learned proposal network (``learned:FOLDER``)."""
+    if text in optimizers.available() or text.startswith(("nevergrad:", "sb3:", "learned:")):
         return text
     choices = ", ".join(repr(n) for n in optimizers.available())
-    raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {choices}, or nevergrad:NAME, or "
-                                     "sb3:FOLDER)")
+    raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {choices}, or nevergrad:NAME, "
+                                     "sb3:FOLDER or learned:FOLDER)")
 
 
 def names_from(what: str, known: Callable[[], list[str]]) -> Callable[[str], list[str]]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from silenv.cli.args import json_object
+from silenv.cli.args import cameras_arg, json_object
 from silenv.core.exceptions import OptionError
 from silenv.learning.algorithms import ALGORITHMS
 from silenv.learning.training import train
@@ -24,15 +24,48 @@ class _Help(argparse.ArgumentDefaultsHelpFormatter):
 
 
 _FLAG_SETTINGS = {"scene": "--scene", "image": "--image", "downsample": "--downsample", "seed": "--seed"}
+_DEFAULT_STEPS = {"rl": 20000, "proposal": 2000}  # env steps for the RL algorithms; batches for proposal
+_PROPOSAL_OPTIONS = ("batch", "spread", "learning_rate", "iterations", "motion", "dofs", "eval_pairs", "threads",
+                     "backend")
+
+
+def _cmd_proposal(args: argparse.Namespace) -> int:
+    """``silenv train --algo proposal``: train the proposal network, save it, print its held-out evaluation."""
+    from silenv.learning.proposal import train_proposal  # torch loads here
+
+    if args.env:
+        raise OptionError("--env sets the RL env; --algo proposal takes --cameras, --resolution and --options")
+    unknown = sorted(set(args.options) - set(_PROPOSAL_OPTIONS))
+    if unknown:
+        raise OptionError(f"--options {unknown} not taken by --algo proposal; it takes {', '.join(_PROPOSAL_OPTIONS)}")
+    steps = _DEFAULT_STEPS["proposal"] if args.steps is None else args.steps
+    result = train_proposal(args.out, args.scene, 2 if args.cameras is None else args.cameras,
+                            args.resolution or "80x60", steps, seed=args.seed,
+                            progress=not args.quiet, overwrite=args.overwrite, **args.options)
+    s, ev = result.settings, result.evaluation
+    print(f"trained the proposal network for {s['training']['steps']} steps of {s['training']['batch']} pairs in "
+          f"{s['training_seconds']:.1f} s, {s['pairs_per_second']:.0f} pairs/s ({s['training']['threads']} threads)")
+    print("wrote " + ", ".join(str(p) for p in result.files.values()))
+    print(f"held-out evaluation, {ev['pairs']} pairs of held-back random motions, mean absolute correction error "
+          f"(DOF steps): before {ev['before']:.3f}, after 1 iteration {ev['after_1']:.3f}, after "
+          f"{ev['iterations']} {ev['after_k']:.3f}")
+    return 0
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
     """``silenv train``: train, save, evaluate, and print where it wrote and the evaluation."""
+    if args.algo == "proposal":
+        return _cmd_proposal(args)
     for key, flag in _FLAG_SETTINGS.items():
         if key in args.env:
             raise OptionError(f"--env: give {key!r} with {flag}, not in --env")
-    env_kwargs = {"scene": args.scene, "image": args.image, "downsample": args.downsample, **args.env}
-    result = train(args.out, args.algo, args.steps, env_kwargs, seed=args.seed, n_envs=args.envs,
+    flags = {k: v for k in ("cameras", "resolution") if (v := getattr(args, k)) is not None}
+    if set(flags) & set(args.env):
+        raise OptionError(f"give {sorted(set(flags) & set(args.env))} with --cameras/--resolution or in --env, "
+                          "not both")
+    env_kwargs = {"scene": args.scene, "image": args.image, "downsample": args.downsample, **args.env, **flags}
+    steps = _DEFAULT_STEPS["rl"] if args.steps is None else args.steps
+    result = train(args.out, args.algo, steps, env_kwargs, seed=args.seed, n_envs=args.envs,
                    progress=not args.quiet, eval_episodes=args.eval_episodes, algo_kwargs=args.options,
                    overwrite=args.overwrite)
     s = result.settings
@@ -58,10 +91,15 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
                     "small silhouettes, silenv.learning.features) and write model.zip, policy.json, the learning "
                     "curve (CSV, PNG, TensorBoard when installed) and evaluation.json: the policy and a 'wait' "
                     "baseline on held-back sequences. recurrentppo and tqc need sb3-contrib.")
-    p.add_argument("--algo", choices=list(ALGORITHMS), default="ppo", help="the algorithm")
+    p.add_argument("--algo", choices=[*ALGORITHMS, "proposal"], default="ppo",
+                   help="the algorithm; proposal: the proposal network (silenv.learning.proposal)")
     p.add_argument("--scene", choices=available_scenes(), default="hand", help="the scene")
-    p.add_argument("--steps", type=int, default=20000,
-                   help="env steps to train (on-policy algorithms round up to whole rollouts)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="env steps to train (on-policy algorithms round up to whole rollouts; default 20000); for "
+                        "proposal, batches (default 2000)")
+    p.add_argument("--cameras", type=cameras_arg, default=None,
+                   help="the cameras (default: the env's, 1; proposal: 2)")
+    p.add_argument("--resolution", default=None, help="WIDTHxHEIGHT (default: the env's; proposal: 80x60)")
     p.add_argument("--out", required=True, help="folder to write; refused if it holds a training, unless --overwrite")
     p.add_argument("--envs", type=int, default=1, help="envs stepped in parallel (more than 1: one process each)")
     p.add_argument("--seed", type=int, default=0, help="seed of the agent and of env worker 0 (worker k: seed + k)")
@@ -72,7 +110,8 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="more env settings as JSON: run settings (cameras, resolution, sequence, frames, "
                         "renders_per_frame, noise, ...), discrete, curriculum, max_steps, max_episode_steps")
     p.add_argument("--options", type=json_object, default={},
-                   help="the algorithm's options as JSON, e.g. '{\"n_steps\": 256, \"learning_rate\": 0.0001}'")
+                   help="the algorithm's options as JSON, e.g. '{\"n_steps\": 256, \"learning_rate\": 0.0001}'; "
+                        "proposal: " + ", ".join(_PROPOSAL_OPTIONS))
     p.add_argument("--eval-episodes", type=int, default=3, help="held-back episodes to evaluate on (0: none)")
     p.add_argument("--overwrite", action="store_true", help="replace the training already in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

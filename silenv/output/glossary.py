@@ -88,7 +88,8 @@ CONFIG_FIELDS: tuple[Entry, ...] = (
     Entry("world_shape", "", "shape parameters (scale, segment names) of the world that makes the targets"),
     Entry("model_shape", "", "shape parameters of the model being fitted"),
     Entry("optimizer", "", "optimiser name (see `silenv.optimizers.available()`), nevergrad:NAME for any nevergrad "
-                           "optimiser, or sb3:FOLDER for a policy trained by `silenv train`"),
+                           "optimiser, sb3:FOLDER for a policy trained by `silenv train`, or "
+                           "learned:FOLDER[@SEARCH] for a proposal network trained by `silenv train --algo proposal`"),
     Entry("preset", "", "optimiser preset, e.g. paper or fast for hierarchical-greedy (null: the optimiser's "
                         "defaults)"),
     Entry("optimizer_options", "", "optimiser options, e.g. {\"refine\": true}", flag="--options"),

@@ -1,0 +1,352 @@
+"""The proposal network of issue 21: a CNN that predicts the correction bringing a model pose to the target's.
+
+:class:`ProposalNet` reads the target silhouettes and the model's silhouettes at its current pose (stacked as
+``2 * n_cameras`` channels) and that pose normalised to [-1, 1] by its bounds, and outputs the correction in
+DOF steps (``(true - model) / steps``, the label of :class:`~silenv.learning.corrections.CorrectionStream`).
+At inference it is iterated as in iterative error feedback (Carreira et al. 2016): render the model at the
+estimate, predict, apply, repeat (:meth:`ProposalModel.refine`). The network never sees how far it is from
+the truth other than through the silhouettes: a DOF the cameras cannot see is not corrected.
+
+:func:`train_proposal` trains it on the stream (Adam, Huber loss, seeded) and writes a folder:
+
+- ``proposal.pt``: the weights (a PyTorch ``state_dict``), written first;
+- ``proposal.json``: scene, cameras, resolution, DOF names, the architecture, the training settings, the
+  loss of every step and the held-out evaluation; written last, so a folder without it holds no network;
+- ``learning_curve.csv`` and ``learning_curve.png``: the loss per step and its moving mean.
+
+Nothing is written before the training ends: one stopped (Ctrl-C) or failed leaves a folder it made empty, and a
+network it was to overwrite as it was.
+
+The held-out evaluation perturbs poses of ``random`` motions with the evaluation seeds 0, 1, ... (the stream
+trains on seeds from :data:`~silenv.learning.corrections.TRAINING_SEEDS` up) and reports the mean absolute
+correction error in steps before any prediction, after one iteration and after ``iterations``.
+:func:`load_proposal` refuses a folder trained on another scene, cameras, resolution or DOFs than the run's.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm.auto import tqdm
+
+from silenv.core.checks import is_finite_number, whole
+from silenv.core.exceptions import InputError, OptionError, OutputError
+from silenv.core.threads import available_cores
+from silenv.core.version import __version__
+from silenv.input.sequences import DEFAULT_FPS, random_trajectory
+from silenv.learning.corrections import CorrectionBatch, CorrectionStream
+from silenv.model.scene import load_scene
+from silenv.output.files import atomic_path, to_json, write_text_atomic
+from silenv.rendering import Renderer, backend_takes, make_renderer, resolve_backend
+
+__all__ = ["ProposalNet", "ProposalModel", "ProposalResult", "PROPOSAL_FILES", "train_proposal", "load_proposal",
+           "held_out_pairs", "batch_on_dofs", "evaluate_proposal", "free_cores"]
+
+PROPOSAL_FILES = ("proposal.pt", "proposal.json", "learning_curve.csv", "learning_curve.png")
+_CURVE_WINDOW = 50  # steps in the learning curve's moving mean
+_EVAL_FRAMES = 200  # frames of each held-back random motion the evaluation draws poses from
+
+
+class ProposalNet(nn.Module):
+    """Silhouette pair ``(B, 2C, H, W)`` and normalised pose ``(B, n_dof)`` -> correction ``(B, n_dof)`` in steps.
+
+    3x3 convolutions of stride 2 (four halve 80x60 to 5x4) and an adaptive average pool to ``grid`` keep the
+    positions of the silhouettes' parts, which a global pool would lose; any resolution gives the same
+    number of features, but weights trained at one resolution do not carry to another.
+    """
+
+    def __init__(self, n_cameras: int, n_dof: int, channels: Sequence[int] = (16, 32, 64, 64),
+                 grid: Sequence[int] = (4, 5), hidden: int = 256):
+        super().__init__()
+        layers: list[nn.Module] = []
+        c_in = 2 * n_cameras
+        for c_out in channels:
+            layers += [nn.Conv2d(c_in, c_out, 3, stride=2, padding=1), nn.ReLU()]
+            c_in = c_out
+        layers += [nn.AdaptiveAvgPool2d(tuple(grid)), nn.Flatten()]
+        self.cnn = nn.Sequential(*layers)
+        self.head = nn.Sequential(nn.Linear(c_in * grid[0] * grid[1] + n_dof, hidden), nn.ReLU(),
+                                  nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, n_dof))
+
+    def forward(self, images: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
+        return self.head(torch.cat([self.cnn(images), pose], dim=1))
+
+
+def _describe(renderer: Renderer) -> dict[str, Any]:
+    """What a network is tied to: the scene, its cameras, the resolution and the DOFs."""
+    return {"scene": renderer.scene.name, "cameras": list(renderer.rig.names),
+            "resolution": f"{renderer.width}x{renderer.height}", "dof_names": list(renderer.scene.pose_space.names)}
+
+
+class ProposalModel:
+    """A :class:`ProposalNet` with the pose space it was trained on: predicts corrections from silhouettes."""
+
+    def __init__(self, net: ProposalNet, renderer: Renderer, settings: dict[str, Any]):
+        self.net, self.renderer, self.settings = net.eval(), renderer, settings
+        space = renderer.scene.pose_space
+        self._lower, self._span = space.lower, np.maximum(space.upper - space.lower, 1e-12)
+
+    @property
+    def iterations(self) -> int:
+        """Iterations of error feedback the network was trained and evaluated with."""
+        return int(self.settings["training"]["iterations"])
+
+    def _inputs(self, target: np.ndarray, model: np.ndarray, pose: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        images = np.concatenate([target, model], axis=1).astype(np.float32)
+        normalised = (2.0 * (pose - self._lower) / self._span - 1.0).astype(np.float32)
+        return torch.from_numpy(images), torch.from_numpy(normalised)
+
+    def predict(self, target: np.ndarray, model: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        """Corrections ``(B, n_dof)`` in steps for silhouettes ``(B, C, H, W)`` (bool) at model poses ``(B, n_dof)``."""
+        with torch.no_grad():
+            return self.net(*self._inputs(target, model, pose)).numpy().astype(np.float64)
+
+    def apply(self, pose: np.ndarray, correction: np.ndarray) -> np.ndarray:
+        """``pose`` moved by ``correction`` steps, clipped into the bounds."""
+        space = self.renderer.scene.pose_space
+        return space.clip(pose + correction * space.steps)
+
+    def refine(self, target: np.ndarray, pose: np.ndarray, iterations: int) -> list[np.ndarray]:
+        """Iterative error feedback on a batch: the estimates ``(B, n_dof)`` after each of ``iterations`` rounds
+        (each renders the model at the current estimate with the model's own renderer, outside any budget)."""
+        estimates, estimate = [], np.asarray(pose, dtype=np.float64)
+        for _ in range(iterations):
+            estimate = self.apply(estimate, self.predict(target, self.renderer.render(estimate), estimate))
+            estimates.append(estimate)
+        return estimates
+
+    def save(self, folder: str | Path) -> None:
+        """Write ``proposal.pt`` then ``proposal.json`` into ``folder`` (which must exist)."""
+        folder = Path(folder)
+        with atomic_path(folder / "proposal.pt") as temp:
+            torch.save(self.net.state_dict(), temp)
+        write_text_atomic(folder / "proposal.json", to_json(self.settings) + "\n")
+
+
+def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel:
+    """The network saved in ``folder`` by :func:`train_proposal`, for a run seen like ``renderer``.
+
+    InputError for a folder that holds no network; OptionError for one trained on another scene, other
+    cameras, resolution or DOFs, naming both.
+    """
+    folder = Path(folder)
+    path = folder / "proposal.json"
+    if not path.is_file():
+        raise InputError(f"{folder} holds no proposal network (no proposal.json); train one with silenv train "
+                         f"--algo proposal --out {folder}")
+    try:
+        settings = json.loads(path.read_text())
+        arch = settings["architecture"]
+        trained = {k: settings[k] for k in ("scene", "cameras", "resolution", "dof_names")}
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise InputError(f"cannot read {path} as a proposal network's description: {exc!r}") from None
+    given = _describe(renderer)
+    for key, what in (("scene", "scene"), ("cameras", "cameras"), ("resolution", "resolution"),
+                      ("dof_names", "DOFs")):
+        if trained[key] != given[key]:
+            raise OptionError(f"the proposal network in {folder} was trained on {what} {trained[key]}; this run has "
+                              f"{given[key]}: track with the {what} it was trained on, or train another")
+    net = ProposalNet(len(trained["cameras"]), len(trained["dof_names"]), arch["channels"], arch["grid"],
+                      arch["hidden"])
+    try:
+        net.load_state_dict(torch.load(folder / "proposal.pt", map_location="cpu", weights_only=True))
+    except (OSError, RuntimeError, EOFError) as exc:
+        raise InputError(f"cannot load {folder / 'proposal.pt'} ({type(exc).__name__}: {exc}); train again with "
+                         "--overwrite") from None
+    return ProposalModel(net, renderer, settings)
+
+
+# --- data -----------------------------------------------------------------------------------------------
+def batch_on_dofs(stream: CorrectionStream, dofs: Sequence[int]) -> CorrectionBatch:
+    """A stream batch with only ``dofs`` perturbed: the stream's true poses and targets, its perturbation kept on
+    those DOFs and undone on the others (the model is rendered again: a second renderer call)."""
+    batch = stream.next_batch()
+    model = batch.true_pose.copy()
+    model[:, dofs] = batch.model_pose[:, dofs]
+    steps = stream.renderer.scene.pose_space.steps
+    correction = ((batch.true_pose - model) / steps).astype(np.float32)
+    return CorrectionBatch(batch.target, stream.renderer.render(model), batch.true_pose, model, correction)
+
+
+def held_out_pairs(renderer: Renderer, n: int, spread: float, dofs: Sequence[int] | None = None,
+                   seeds: int = 4, fps: float = DEFAULT_FPS) -> CorrectionBatch:
+    """``n`` pairs from ``random`` motions of the evaluation seeds ``0 .. seeds - 1`` (never trained on),
+    perturbed by Gaussian noise of ``spread`` steps (on ``dofs`` only when given), drawn from seed 0."""
+    space = renderer.scene.pose_space
+    rng = np.random.default_rng(0)
+    pool = np.concatenate([random_trajectory(renderer.scene, _EVAL_FRAMES, fps, seed=s) for s in range(seeds)])
+    true = pool[rng.integers(0, len(pool), n)]
+    noise = rng.normal(0.0, spread, true.shape) * space.steps
+    if dofs is not None:
+        mask = np.zeros(space.n_dof, dtype=bool)
+        mask[list(dofs)] = True
+        noise[:, ~mask] = 0.0
+    model = space.clip(true + noise)
+    images = renderer.render(np.concatenate([true, model]))
+    return CorrectionBatch(images[:n], images[n:], true, model, ((true - model) / space.steps).astype(np.float32))
+
+
+def evaluate_proposal(proposal: ProposalModel, pairs: CorrectionBatch, iterations: int,
+                      dofs: Sequence[int] | None = None) -> dict[str, float]:
+    """Mean absolute correction error in steps (over ``dofs``, default every DOF) before any prediction
+    (``before``), after one iteration (``after_1``) and after ``iterations`` (``after_k``)."""
+    steps = proposal.renderer.scene.pose_space.steps
+    columns = slice(None) if dofs is None else list(dofs)
+
+    def error(pose: np.ndarray) -> float:
+        return float(np.abs((pairs.true_pose - pose) / steps)[:, columns].mean())
+
+    estimates = proposal.refine(pairs.target, pairs.model_pose, iterations)
+    return {"before": error(pairs.model_pose), "after_1": error(estimates[0]), "after_k": error(estimates[-1]),
+            "iterations": iterations, "pairs": len(pairs)}
+
+
+# --- training -------------------------------------------------------------------------------------------
+@dataclass
+class ProposalResult:
+    """What :func:`train_proposal` wrote and measured."""
+
+    out: Path
+    proposal: ProposalModel
+    files: dict[str, Path]
+    settings: dict[str, Any]  # the content of proposal.json
+
+    @property
+    def evaluation(self) -> dict[str, float]:
+        return dict(self.settings["evaluation"])
+
+
+def free_cores(most: int = 2) -> int:
+    """The cores this process may use that the last minute's load left free: from 1 to ``most``.
+
+    PyTorch's threads spin while they wait; beside busy processes two threads train several times slower than one.
+    """
+    return int(max(1, min(most, available_cores() - round(os.getloadavg()[0]))))
+
+
+def _prepare_folder(out: str | Path, overwrite: bool) -> Path:
+    if not str(out).strip():
+        raise OutputError("--out is empty; give a folder")
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"--out {path} is a file, not a folder; give a folder for the network")
+    present = sorted(p.name for p in path.iterdir() if p.name in PROPOSAL_FILES) if path.is_dir() else []
+    if present and not overwrite:
+        raise OutputError(f"--out {path} already holds a proposal network ({', '.join(present)}); give another "
+                          "folder, or --overwrite to replace it")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"--out {path}: cannot create this folder ({exc.strerror or exc})") from None
+    return path
+
+
+def _learning_curve(losses: list[float], csv_path: Path, png_path: Path, title: str) -> None:
+    from matplotlib.figure import Figure
+
+    loss = np.asarray(losses)
+    mean = np.convolve(loss, np.ones(_CURVE_WINDOW), "full")[: len(loss)] / np.minimum(
+        np.arange(1, len(loss) + 1), _CURVE_WINDOW)
+    with atomic_path(csv_path) as temp:
+        temp.write_text("step,loss,loss_mean\n" + "".join(f"{i + 1},{a:.6g},{b:.6g}\n"
+                                                          for i, (a, b) in enumerate(zip(loss, mean, strict=True))))
+    fig = Figure(figsize=(7, 4), layout="constrained")
+    ax = fig.subplots()
+    steps = np.arange(1, len(loss) + 1)
+    ax.plot(steps, loss, color="tab:blue", alpha=0.25, label="batch")
+    ax.plot(steps, mean, color="tab:blue", label=f"mean of the last {_CURVE_WINDOW}")
+    ax.set(xlabel="training step", ylabel="Huber loss (DOF steps)", yscale="log", title=title)
+    ax.legend(loc="best")
+    with atomic_path(png_path) as temp:
+        fig.savefig(temp, dpi=100)
+
+
+def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | list[str] = 2,
+                   resolution: str = "80x60", steps: int = 2000, batch: int = 64, spread: float = 2.0,
+                   learning_rate: float = 1e-3, iterations: int = 3, motion: str = "random",
+                   dofs: Sequence[str] | None = None, eval_pairs: int = 512, seed: int = 0,
+                   threads: int | None = None, backend: str = "auto", progress: bool = True,
+                   overwrite: bool = False) -> ProposalResult:
+    """Train a :class:`ProposalNet` for ``steps`` batches of the correction stream and write ``out``.
+
+    ``dofs`` (names) perturbs only those DOFs (a one-DOF correction, for tests and studies); the held-out
+    error is then over those DOFs. ``threads``: PyTorch's and the renderer's threads (default: the cores the
+    load leaves free, 1 or 2: :func:`free_cores`). The learning rate decays by cosine to a tenth over the steps.
+    """
+    steps, batch, iterations = whole(steps, "steps", 1), whole(batch, "batch", 1), whole(iterations, "iterations", 1)
+    eval_pairs, seed = whole(eval_pairs, "eval_pairs", 1), whole(seed, "seed", 0)
+    if not is_finite_number(learning_rate) or learning_rate <= 0:
+        raise OptionError(f"learning_rate must be a positive number, got {learning_rate!r}")
+    n_threads = free_cores() if threads is None else whole(threads, "threads", 1)
+    world = load_scene(scene, cameras=cameras)
+    takes_threads = backend_takes(resolve_backend(world, backend), "threads")
+    renderer = make_renderer(world, backend, resolution, **({"threads": n_threads} if takes_threads else {}))
+    space = renderer.scene.pose_space
+    picked: list[int] | None = None
+    if dofs is not None:
+        unknown = [d for d in dofs if d not in space.names]
+        if unknown or not dofs:
+            raise OptionError(f"dofs must name DOFs of scene {scene!r} ({', '.join(space.names)}); got {list(dofs)}")
+        picked = [list(space.names).index(d) for d in dofs]
+    stream = CorrectionStream(renderer, motion=motion, batch=batch, spread=spread, seed=seed)
+    folder = _prepare_folder(out, overwrite)
+    torch_threads = torch.get_num_threads()
+    torch.manual_seed(seed)
+    torch.set_num_threads(n_threads)
+    try:
+        channels, grid, hidden = [16, 32, 64, 64], [4, 5], 256
+        net = ProposalNet(len(renderer.rig), space.n_dof, channels, grid, hidden)
+        settings: dict[str, Any] = {
+            **_describe(renderer), "n_dof": space.n_dof,
+            "architecture": {"class": "ProposalNet", "channels": channels, "grid": grid, "hidden": hidden},
+            "training": {"steps": steps, "batch": batch, "spread": spread, "learning_rate": learning_rate,
+                         "iterations": iterations, "motion": motion, "dofs": None if dofs is None else list(dofs),
+                         "seed": seed, "threads": n_threads, "backend": renderer.name, "loss": "huber",
+                         "optimizer": "adam", "schedule": "cosine to 0.1"},
+            "silenv_version": __version__, "torch_version": torch.__version__,
+        }
+        proposal = ProposalModel(net, renderer, settings)
+        optimiser = torch.optim.Adam(net.parameters(), lr=learning_rate)
+        schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, steps, eta_min=learning_rate / 10)
+        loss_fn = nn.HuberLoss(delta=1.0)
+        losses: list[float] = []
+        data_seconds = 0.0
+        bar = tqdm(total=steps, desc=f"proposal {scene}", unit="step", disable=not progress)
+        start = time.perf_counter()
+        net.train()
+        for _ in range(steps):
+            t0 = time.perf_counter()
+            pairs = stream.next_batch() if picked is None else batch_on_dofs(stream, picked)
+            data_seconds += time.perf_counter() - t0
+            images, pose = proposal._inputs(pairs.target, pairs.model, pairs.model_pose)
+            loss = loss_fn(net(images, pose), torch.from_numpy(pairs.correction))
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            schedule.step()
+            losses.append(loss.item())
+            bar.update(1)
+            bar.set_postfix(loss=f"{np.mean(losses[-_CURVE_WINDOW:]):.4f}")
+        seconds = time.perf_counter() - start
+        bar.close()
+        net.eval()
+        evaluation = evaluate_proposal(proposal, held_out_pairs(renderer, eval_pairs, spread, picked), iterations,
+                                       picked)
+    finally:
+        torch.set_num_threads(torch_threads)
+    settings.update(training_seconds=seconds, pairs_per_second=steps * batch / seconds,
+                    data_seconds=data_seconds, evaluation=evaluation, losses=losses)
+    files = {name.replace(".", "_"): folder / name for name in PROPOSAL_FILES}
+    _learning_curve(losses, files["learning_curve_csv"], files["learning_curve_png"],
+                    f"proposal network, {scene}, {len(renderer.rig)} camera(s) at {renderer.width}x{renderer.height}")
+    proposal.save(folder)
+    return ProposalResult(folder, proposal, files, settings)

@@ -1,0 +1,129 @@
+"""A proposal network as an optimiser: ``--optimizer learned:FOLDER`` in ``silenv track``, sweeps and ``build``.
+
+:class:`ProposalTracker` tracks with the network :func:`silenv.learning.proposal.train_proposal` saved in
+``FOLDER``, through the same budget clock as the :class:`~silenv.tracking.tracker.Tracker` (a
+:class:`~silenv.tracking.session.TrackingSession`), so its frame records and figures compare with the
+searches'. Each frame:
+
+1. iterative error feedback from the pose carried in: the network reads the frame's target and the model's
+   silhouettes at the estimate, its correction is applied, and the new estimate is evaluated through the
+   session (one render each; the pose carried in costs none), for the network's trained ``iterations``;
+2. the best estimate becomes the search's start only if its error is below the carried pose's;
+3. a search (:class:`~silenv.tracking.loop.FrameSearch`) spends the rest of the frame's renders from there.
+
+The search is named after an ``@``: ``learned:FOLDER@hierarchical-greedy/paper`` (``OPTIMIZER`` or
+``OPTIMIZER/PRESET``; default ``hierarchical-greedy/spend``). Like ``sb3:``, the plug-in takes no preset,
+options or hooks of the run. It runs through the Tracker's door only: the Gymnasium env makes its searches
+with :func:`silenv.optimizers.make`, which knows no plug-ins (nor ``sb3:``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from silenv.core.exceptions import OptionError
+from silenv.input.sequences import TargetSequence
+from silenv.learning.proposal import load_proposal
+from silenv.rendering import Renderer
+from silenv.tracking.loop import FrameSearch
+from silenv.tracking.session import FrameRecord, TrackingSession
+from silenv.tracking.tracker import BaseTracker
+
+__all__ = ["ProposalTracker", "PREFIX", "DEFAULT_SEARCH", "parse_learned"]
+
+PREFIX = "learned:"
+DEFAULT_SEARCH = ("hierarchical-greedy", "spend")
+
+
+def parse_learned(optimizer: str) -> tuple[Path, str, str | None]:
+    """The folder, the refining search and its preset a ``learned:FOLDER[@OPTIMIZER[/PRESET]]`` setting names.
+
+    A folder that exists is taken whole, ``@`` and all; otherwise the text after the last ``@`` names the search.
+    """
+    text = optimizer[len(PREFIX):] if optimizer.startswith(PREFIX) else optimizer
+    folder, at, search = text.rpartition("@")
+    if not at or Path(text).is_dir():
+        folder, search = text, ""
+    if not folder.strip():
+        raise OptionError("optimizer 'learned:' names no network; give learned:FOLDER (a folder silenv train "
+                          "--algo proposal wrote)")
+    if not search:
+        return Path(folder), *DEFAULT_SEARCH
+    name, slash, preset = search.partition("/")
+    if not name or (slash and not preset):
+        raise OptionError(f"optimizer {optimizer!r}: after '@' give OPTIMIZER or OPTIMIZER/PRESET, e.g. "
+                          "@hierarchical-greedy/paper")
+    return Path(folder), name, preset or None
+
+
+class ProposalTracker(BaseTracker):
+    """Tracks sequences with a proposal network, then a search, within each frame's budget (see the module)."""
+
+    what = "a proposal network"
+
+    def __init__(self, renderer: Renderer, optimizer: str, renders_per_frame: int = 150, error: str = "xor",
+                 realtime_hz: float | None = None, seed: int = 0):
+        super().__init__(renderer, renders_per_frame, error, realtime_hz, seed)
+        self.optimizer = optimizer if optimizer.startswith(PREFIX) else PREFIX + optimizer
+        self.path, search, preset = parse_learned(optimizer)
+        self.proposal = load_proposal(self.path, renderer)
+        self.iterations = self.proposal.iterations
+        # refuses a search, preset or budget that cannot work, before any run
+        self.search = FrameSearch(search, renderer.scene.pose_space,
+                                  TrackingSession.budget(self.renders_per_frame, realtime_hz), seed, (), preset)
+
+    @property
+    def name(self) -> str:
+        return self.optimizer
+
+    def __repr__(self) -> str:
+        return f"ProposalTracker({self.name!r}, {self.iterations} iterations, then {self.search.optimizer!r})"
+
+    def _settings(self) -> dict[str, Any]:
+        search = self.search.optimizer
+        return {"optimizer_options": search.options, "preset": search.preset_name, "hooks": [],
+                "proposal_iterations": self.iterations, "refine_optimizer": search.name}
+
+    def propose(self, session: TrackingSession) -> None:
+        """Iterative error feedback from the carried pose; the best estimate becomes the session's pose if it
+        beats the carried one."""
+        objective = session.objective
+        target = objective.target[None]
+        carried_error = session.error
+        estimate, best, best_error = session.pose, session.pose, carried_error
+        for _ in range(self.iterations):
+            if session.frame_over:
+                return
+            model = objective.silhouettes(estimate)[None]  # evaluated in this frame: drawn again, no render counted
+            batch = estimate[None]
+            estimate = self.proposal.apply(batch, self.proposal.predict(target, model, batch))[0]
+            errors = session.evaluate_affordable(estimate[None])
+            if errors.size == 0:
+                break
+            if errors[0] < best_error:
+                best, best_error = estimate, float(errors[0])
+        if best_error < carried_error:
+            session.move(best)  # evaluated already: costs no render
+
+    def _track(self, sequence: TargetSequence, start: np.ndarray, closed: Callable[[FrameRecord], None]) -> None:
+        session = TrackingSession(sequence, self.renderer, self.renders_per_frame, self.error, self.realtime_hz)
+        search = self.search
+        search.reset()
+        session.add_listener(search.end_frame)
+        session.add_listener(closed)
+        torch_threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # one image pair per call: threads would only wait
+        try:
+            session.start(start)
+            while not session.done:
+                self.propose(session)
+                search.run_frame(session)
+                session.advance()
+        finally:
+            torch.set_num_threads(torch_threads)
+            search.close()

@@ -1,0 +1,151 @@
+"""The proposal network of issue 21: a tiny training run learns a one-DOF correction, save and reload give the same
+predictions, a folder of another scene, cameras or resolution is refused, and ``learned:FOLDER`` tracks through
+``silenv track`` within the budget, the same with the same seed."""
+
+import json
+
+import numpy as np
+import pytest
+
+import silenv
+from silenv.core.exceptions import InputError, OptionError
+from silenv.learning.proposal import held_out_pairs, load_proposal, train_proposal
+from silenv.learning.proposal_tracking import DEFAULT_SEARCH, ProposalTracker, parse_learned
+
+
+@pytest.fixture(scope="module")
+def one_dof(tmp_path_factory):
+    """A network trained on root_tx alone (hand, 1 camera, 40x30): about 10 s on one core."""
+    out = tmp_path_factory.mktemp("proposal") / "net"
+    return train_proposal(out, cameras=1, resolution="40x30", steps=150, batch=32, dofs=["root_tx"], eval_pairs=128,
+                          threads=1, progress=False)
+
+
+@pytest.fixture(scope="module")
+def hand1():
+    return silenv.make_renderer(silenv.load_scene("hand", cameras=1), resolution=(40, 30), threads=1)
+
+
+def test_a_tiny_training_learns_a_one_dof_correction(one_dof):
+    ev = one_dof.evaluation
+    assert ev["before"] > 1.0  # Gaussian of 2 steps on root_tx
+    assert ev["after_1"] < 0.5 * ev["before"] and ev["after_k"] < 0.5 * ev["before"]
+    files = {p.name for p in one_dof.out.iterdir()}
+    assert {"proposal.pt", "proposal.json", "learning_curve.csv", "learning_curve.png"} <= files
+    settings = json.loads((one_dof.out / "proposal.json").read_text())
+    assert settings["scene"] == "hand" and settings["cameras"] == ["front"] and settings["resolution"] == "40x30"
+    assert settings["training"]["dofs"] == ["root_tx"] and len(settings["losses"]) == 150
+    assert np.mean(settings["losses"][-20:]) < np.mean(settings["losses"][:20])
+
+
+def test_a_folder_holding_a_network_is_refused_unless_overwritten(one_dof):
+    with pytest.raises(silenv.OutputError, match="already holds a proposal network"):
+        train_proposal(one_dof.out, cameras=1, resolution="40x30", steps=1, progress=False)
+
+
+def test_save_and_reload_give_identical_predictions(one_dof, hand1):
+    pairs = held_out_pairs(hand1, 16, 2.0, seeds=1)
+    loaded = load_proposal(one_dof.out, hand1)
+    np.testing.assert_array_equal(loaded.predict(pairs.target, pairs.model, pairs.model_pose),
+                                  one_dof.proposal.predict(pairs.target, pairs.model, pairs.model_pose))
+    assert loaded.iterations == one_dof.proposal.iterations == 3
+
+
+def test_a_folder_of_other_cameras_resolution_or_scene_is_refused_naming_both(one_dof, tmp_path):
+    hand2 = silenv.make_renderer(silenv.load_scene("hand", cameras=2), resolution=(40, 30))
+    with pytest.raises(OptionError, match=r"trained on cameras \['front'\]; this run has \['front', '\w+'\]"):
+        load_proposal(one_dof.out, hand2)
+    with pytest.raises(OptionError, match="trained on resolution 40x30; this run has 80x60"):
+        load_proposal(one_dof.out, silenv.make_renderer(silenv.load_scene("hand", cameras=1), resolution=(80, 60)))
+    body = silenv.make_renderer(silenv.load_scene("body", cameras=1), resolution=(40, 30))
+    with pytest.raises(OptionError, match="trained on scene hand; this run has body"):
+        load_proposal(one_dof.out, body)
+    with pytest.raises(InputError, match="holds no proposal network"):
+        load_proposal(tmp_path, hand2)
+
+
+def test_the_refining_search_is_named_after_an_at_sign(tmp_path):
+    assert parse_learned("learned:runs/p") == (tmp_path.__class__("runs/p"), *DEFAULT_SEARCH)
+    assert parse_learned("learned:runs/p@hierarchical-greedy/paper")[1:] == ("hierarchical-greedy", "paper")
+    assert parse_learned("learned:runs/p@random-search")[1:] == ("random-search", None)
+    odd = tmp_path / "a@b"
+    odd.mkdir()
+    assert parse_learned(f"learned:{odd}")[0] == odd  # a folder that exists is taken whole
+    with pytest.raises(OptionError, match="names no network"):
+        parse_learned("learned:")
+    with pytest.raises(OptionError, match="OPTIMIZER or OPTIMIZER/PRESET"):
+        parse_learned("learned:runs/p@hierarchical-greedy/")
+
+
+def _track(folder, out, seed=0):
+    from silenv.cli import main
+
+    assert main(["track", "--optimizer", f"learned:{folder}", "--cameras", "1", "--resolution", "40x30",
+                 "--sequence", "random", "--frames", "6", "--budget", "50", "--init-noise", "2", "--seed", str(seed),
+                 "--no-video", "--quiet", "--out", str(out)]) == 0
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_learned_tracks_through_silenv_track_within_the_budget_and_repeats_with_a_seed(one_dof, tmp_path, capsys):
+    first, again = _track(one_dof.out, tmp_path / "a"), _track(one_dof.out, tmp_path / "b")
+    assert first["frames"] == 6 and first["optimizer"] == f"learned:{one_dof.out}"
+    assert first["refine_optimizer"] == "hierarchical-greedy" and first["preset"] == "spend"
+    assert first["proposal_iterations"] == 3
+    assert 0 < first["mean_renders_used"] <= 50 and 0 <= first["mean_iou"] <= 1
+    keys = ("mean_iou", "mean_joint_error_mm", "mean_renders_used", "mean_pixel_error")
+    assert {k: first[k] for k in keys} == {k: again[k] for k in keys}
+
+
+def test_every_frame_stays_within_its_renders_and_repeats_with_the_seed(one_dof, hand1):
+    from silenv.input.sequences import make_sequence
+
+    sequence = make_sequence("random", hand1, frames=5, seed=3)
+    tracker = ProposalTracker(hand1, f"learned:{one_dof.out}", renders_per_frame=45, seed=1)
+    result = tracker.run(sequence, init_noise=2.0)
+    assert len(result.records) == 5 and max(result.renders) <= 45 and min(result.renders) > 0
+    again = ProposalTracker(hand1, f"learned:{one_dof.out}", renders_per_frame=45, seed=1).run(sequence, init_noise=2.0)
+    np.testing.assert_array_equal(result.poses, again.poses)
+    with pytest.raises(OptionError, match="too small at 10"):  # the refining greedy search needs 2 x 21 renders
+        ProposalTracker(hand1, f"learned:{one_dof.out}", renders_per_frame=10)
+
+
+def test_the_proposal_costs_a_render_a_round_and_is_kept_only_when_better(one_dof, hand1):
+    from silenv.input.sequences import make_sequence
+    from silenv.tracking.session import TrackingSession
+
+    sequence = make_sequence("random", hand1, frames=2, seed=3)
+    space, truth = hand1.scene.pose_space, sequence.truth(0)
+    start = space.clip(truth + 2.0 * space.steps)
+    tracker = ProposalTracker(hand1, f"learned:{one_dof.out}", renders_per_frame=45)
+    # further off every round: the carried pose stays; the truth at once: taken, and the rounds after it revisit
+    # it at no cost
+    for correction, kept, renders in ((lambda pose: np.full_like(pose, 3.0), False, 1 + tracker.iterations),
+                                      (lambda pose: (truth - pose) / space.steps, True, 2)):
+        tracker.proposal.predict = lambda target, model, pose, c=correction: c(pose)
+        session = TrackingSession(sequence, hand1, 45)
+        carried_error = session.start(start)  # one render
+        tracker.propose(session)
+        assert session.objective.renders_used == renders
+        if kept:
+            np.testing.assert_allclose(session.pose, truth, atol=1e-9)
+            assert session.error < carried_error
+        else:
+            np.testing.assert_array_equal(session.pose, start)
+            assert session.error == carried_error
+
+
+def test_silenv_train_algo_proposal_writes_the_folder_and_prints_the_evaluation(tmp_path, capsys):
+    from silenv.cli import main
+
+    out = tmp_path / "net"
+    assert main(["train", "--algo", "proposal", "--scene", "hand", "--cameras", "1", "--resolution", "40x30",
+                 "--steps", "3", "--quiet", "--out", str(out), "--options",
+                 '{"batch": 8, "eval_pairs": 16, "threads": 1}']) == 0
+    printed = capsys.readouterr().out
+    assert "trained the proposal network for 3 steps of 8 pairs" in printed
+    assert "held-out evaluation, 16 pairs" in printed and "after 3" in printed
+    assert (out / "proposal.json").is_file() and (out / "proposal.pt").is_file()
+    with pytest.raises(SystemExit):
+        main(["train", "--algo", "proposal", "--steps", "1", "--out", str(tmp_path / "x"), "--options",
+              '{"n_steps": 4}'])
+    assert "--options ['n_steps'] not taken by --algo proposal" in capsys.readouterr().err
