@@ -78,7 +78,9 @@ def test_the_wheel_ships_the_licence_the_type_hints_scenes_and_extras(tmp_path):
     the scenes, both installed subpackages, classifiers and the extras including ``all``."""
     import zipfile
 
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation", "-w",
+    # built as pip builds it for a user: in an isolated environment with pyproject's setuptools (a fresh venv's own
+    # setuptools can be older than the licence-files metadata needs)
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w",
                     str(tmp_path), str(ROOT)], check=True, capture_output=True, timeout=300)
     (wheel,) = tmp_path.glob("silenv-*.whl")
     with zipfile.ZipFile(wheel) as archive:
