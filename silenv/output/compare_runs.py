@@ -13,7 +13,6 @@ cameras, noise, seed) may differ, and is what the page is for.
 
 from __future__ import annotations
 
-import datetime
 import json
 import os
 import shutil
@@ -26,16 +25,17 @@ from typing import Any
 from silenv.core.exceptions import InputError, OutputError
 from silenv.output.files import atomic_path, check_output_file, write_text_atomic
 from silenv.output.interactive import (
-    PAGE_STYLE,
     RUN_COLOURS,
     Dof,
     RunSeries,
     chart_divs,
     dof_charts,
     frame_bar,
+    html_page,
     html_value,
     page_scripts,
     time_charts,
+    written_at,
 )
 
 __all__ = ["compare_runs", "load_runs", "comparison_page"]
@@ -59,19 +59,7 @@ _HEADLINE: tuple[tuple[str, str, str, Callable[[float], float] | None], ...] = (
     ("frames_per_second", "frames per second", "{:.1f}", lambda v: v),
 )
 
-_PAGE = Template("""<!DOCTYPE html>
-<html lang="en">
-<head>
-<meta charset="utf-8">
-<meta name="viewport" content="width=device-width, initial-scale=1">
-<title>$title</title>
-<style>$style</style>
-</head>
-<body>
-<main>
-<h1>$title</h1>
-<p class="sub">$subtitle</p>
-<h2>The runs</h2>
+_BODY = Template("""<h2>The runs</h2>
 $runs
 <h2>Settings that differ</h2>
 $settings
@@ -83,14 +71,7 @@ $charts
 <h2>True and tracked DOFs</h2>
 $dof_charts
 <h2>Error per DOF</h2>
-$per_dof
-<footer>Written by <code>silenv report</code> on $date from $count run folders. Drag on a chart to zoom, double-click
-to zoom out, click to see that frame.</footer>
-</main>
-$scripts
-</body>
-</html>
-""")
+$per_dof""")
 
 
 def load_runs(folders: Sequence[str | Path]) -> list[RunSeries]:
@@ -294,18 +275,17 @@ def comparison_page(runs: Sequence[RunSeries], labels: Sequence[str], copies: Se
     over_time, per_dof = time_charts(labelled), dof_charts(labelled, moving)
     fps = next((c[1] for c in copies if c is not None), None) or _number((first.get("config") or {}).get("fps"))
     title = f"silenv comparison: {first.get('scene')} / {first.get('sequence')}, {len(runs)} runs"
-    return _PAGE.substitute(
-        title=escape(title), style=PAGE_STYLE, count=len(runs),
-        subtitle=escape(f"{len(runs[0].frames)} frames; one colour per run on every chart and table"),
+    body = _BODY.substitute(
         runs=_runs_table(runs, labels, out), settings=_settings(runs, labels),
         bar=frame_bar(len(runs[0].frames), play_button=any(c is not None for c in copies)),
         videos=_videos(runs, labels, copies), charts=chart_divs(over_time),
         dof_charts=("<p>Grey: the true value; one colour per run, as in the tables above.</p>"
                     + chart_divs(per_dof, small=True)) if per_dof else "<p>No DOF moves in these runs.</p>",
-        per_dof=_per_dof(runs, labels, moving),
-        date=datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        scripts=page_scripts(runs[0].frames, fps, [*over_time, *per_dof]),
-    )
+        per_dof=_per_dof(runs, labels, moving))
+    footer = (f"Written by <code>silenv report</code> on {written_at()} from {len(runs)} run folders. Drag on a "
+              "chart to zoom, double-click to zoom out, click to see that frame.")
+    return html_page(title, escape(f"{len(runs[0].frames)} frames; one colour per run on every chart and table"),
+                     body, footer, page_scripts(runs[0].frames, fps, [*over_time, *per_dof]))
 
 
 def compare_runs(folders: Sequence[str | Path], out: str | Path) -> Path:

@@ -16,12 +16,14 @@ the first video (the leader) drives the cursor; the others follow it.
 from __future__ import annotations
 
 import csv
+import datetime
 import functools
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from html import escape
 from pathlib import Path
+from string import Template
 from typing import Any
 
 import numpy as np
@@ -31,7 +33,7 @@ from silenv.output.files import to_json
 from silenv.tracking.metrics import LOSS_IOU, STILL_RANGE
 
 __all__ = ["RunSeries", "Dof", "time_charts", "dof_charts", "worst_frames", "chart_divs", "page_scripts",
-           "frame_bar", "html_value", "RUN_COLOURS", "PAGE_STYLE", "PLAYER_JS"]
+           "frame_bar", "html_value", "html_page", "written_at", "RUN_COLOURS", "PAGE_STYLE", "PLAYER_JS"]
 
 RUN_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf",
                "#bcbd22", "#7f7f7f")
@@ -365,6 +367,40 @@ def _plotly_js() -> str:
     if "</script" in js.lower():  # would end the inline <script> early
         raise RuntimeError("this plotly.js cannot be inlined: it contains '</script'")
     return js
+
+
+_DOCUMENT = Template("""<!DOCTYPE html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>$title</title>
+<style>$style</style>
+</head>
+<body>
+<main>
+<h1>$title</h1>
+<p class="sub">$subtitle</p>
+$body
+<footer>$footer</footer>
+</main>
+$scripts
+</body>
+</html>
+""")
+
+
+def html_page(title: str, subtitle: str, body: str, footer: str, scripts: str) -> str:
+    """The document both pages share: head with :data:`PAGE_STYLE`, the title and subtitle, ``body``, the
+    footer and the scripts (see :func:`page_scripts`) at the end. ``title`` is text (escaped here); the
+    others are HTML."""
+    return _DOCUMENT.substitute(title=escape(title), style=PAGE_STYLE, subtitle=subtitle, body=body,
+                                footer=footer, scripts=scripts)
+
+
+def written_at() -> str:
+    """The time a page is written, as its footer says it: UTC, to the minute."""
+    return datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
 
 
 def page_scripts(frames: list[int], fps: float | None, charts: Sequence[dict[str, Any]]) -> str:

@@ -12,7 +12,6 @@ without plots (sweeps) carry no plotly.js, which keeps their pages small.
 from __future__ import annotations
 
 import base64
-import datetime
 import re
 from dataclasses import dataclass
 from html import escape
@@ -25,16 +24,17 @@ import numpy as np
 
 from silenv.output import glossary
 from silenv.output.interactive import (
-    PAGE_STYLE,
     Dof,
     RunSeries,
     chart_divs,
     dof_charts,
     frame_bar,
+    html_page,
     html_value,
     page_scripts,
     time_charts,
     worst_frames,
+    written_at,
 )
 from silenv.output.visualize import LEGEND
 from silenv.tracking.tracker import TrackingResult
@@ -74,19 +74,7 @@ _HEADLINE = (
     ("frames_with_empty_target", "frames with an empty camera", "{}"),
 )
 
-_PAGE = Template("""<!DOCTYPE html>
-<html lang="en">
-<head>
-<meta charset="utf-8">
-<meta name="viewport" content="width=device-width, initial-scale=1">
-<title>$title</title>
-<style>$style</style>
-</head>
-<body>
-<main>
-<h1>$title</h1>
-<p class="sub">$subtitle</p>
-$status
+_BODY = Template("""$status
 <h2>Summary</h2>
 <div class="cards">$cards</div>
 <h2 id="player">Frame by frame</h2>
@@ -104,14 +92,7 @@ $settings
 <h2>Files</h2>
 $files
 <h2>Glossary</h2>
-$glossary
-<footer>Written by silenv $version on $date. Repeat this run: <code>silenv track --config summary.json --out
-OTHER_FOLDER</code> (in this folder).</footer>
-</main>
-$scripts
-</body>
-</html>
-""")
+$glossary""")
 
 
 def png_uri(data: bytes) -> str:
@@ -315,12 +296,12 @@ def report_page(result: TrackingResult, summary: dict[str, Any], written: dict[s
                         "camera.")
     else:
         worst = _missing("frame", "no frame was tracked")
-    return _PAGE.substitute(
-        title=escape(title), style=PAGE_STYLE, subtitle=_subtitle(summary), status=_status(summary),
-        cards=_cards(summary), player=_player(written, series, fps, no_video_reason), errors=errors,
-        angles=_angles(result, figures, chart_divs(per_dof, small=True) if per_dof else ""),
+    body = _BODY.substitute(
+        status=_status(summary), cards=_cards(summary), player=_player(written, series, fps, no_video_reason),
+        errors=errors, angles=_angles(result, figures, chart_divs(per_dof, small=True) if per_dof else ""),
         worst=worst, per_dof=_per_dof(result), settings=_settings(summary), files=_files(written),
-        glossary=_glossary(), version=escape(str(summary.get("silenv_version"))),
-        date=datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        scripts=page_scripts(series.frames if series else [], fps, [*over_time, *per_dof]),
-    )
+        glossary=_glossary())
+    footer = (f"Written by silenv {escape(str(summary.get('silenv_version')))} on {written_at()}. Repeat this run: "
+              "<code>silenv track --config summary.json --out OTHER_FOLDER</code> (in this folder).")
+    return html_page(title, _subtitle(summary), body, footer,
+                     page_scripts(series.frames if series else [], fps, [*over_time, *per_dof]))
