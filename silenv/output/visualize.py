@@ -34,22 +34,15 @@ def _upscale(img: np.ndarray, scale: int) -> np.ndarray:
     return cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
 
 
-def _hstack(images: list[np.ndarray]) -> np.ndarray:
-    h = images[0].shape[0]
-    gap = np.full((h, _GAP, 3), _GAP_COLOUR, dtype=np.uint8)
+def _stack(images: list[np.ndarray], axis: int) -> np.ndarray:
+    """``images`` side by side (``axis`` 1) or one above the other (``axis`` 0), with a gap between them."""
+    shape = list(images[0].shape)
+    shape[axis] = _GAP
+    gap = np.full(shape, _GAP_COLOUR, dtype=np.uint8)
     parts: list[np.ndarray] = []
     for img in images:
         parts.extend([img, gap])
-    return np.concatenate(parts[:-1], axis=1)
-
-
-def _vstack(images: list[np.ndarray]) -> np.ndarray:
-    w = images[0].shape[1]
-    gap = np.full((_GAP, w, 3), _GAP_COLOUR, dtype=np.uint8)
-    parts: list[np.ndarray] = []
-    for img in images:
-        parts.extend([img, gap])
-    return np.concatenate(parts[:-1], axis=0)
+    return np.concatenate(parts[:-1], axis=axis)
 
 
 def _mask_rgb(mask: np.ndarray) -> np.ndarray:
@@ -58,7 +51,7 @@ def _mask_rgb(mask: np.ndarray) -> np.ndarray:
 
 def silhouette_strip(silhouettes: np.ndarray, scale: int = 1) -> np.ndarray:
     """Cameras ``(C, H, W)`` side by side, white on black."""
-    return _hstack([_upscale(_mask_rgb(s), scale) for s in silhouettes])
+    return _stack([_upscale(_mask_rgb(s), scale) for s in silhouettes], 1)
 
 
 def parts_image(parts: np.ndarray, scale: int = 1) -> np.ndarray:
@@ -67,7 +60,7 @@ def parts_image(parts: np.ndarray, scale: int = 1) -> np.ndarray:
     hues = (np.arange(max(n, 1)) * 180 / max(n, 1) * 7) % 180
     hsv = np.stack([hues, np.full(n, 200), np.full(n, 255)], axis=1).astype(np.uint8)[None]
     palette = np.concatenate([np.zeros((1, 3), np.uint8), cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0]])
-    return _hstack([_upscale(palette[p.astype(np.int64) + 1], scale) for p in parts])
+    return _stack([_upscale(palette[p.astype(np.int64) + 1], scale) for p in parts], 1)
 
 
 def overlay(target: np.ndarray, model: np.ndarray) -> np.ndarray:
@@ -82,10 +75,10 @@ def overlay(target: np.ndarray, model: np.ndarray) -> np.ndarray:
 def comparison_panel(target: np.ndarray, model: np.ndarray, scale: int = 2) -> np.ndarray:
     """One row per camera: input, model, overlay; as the paper shows tracking results."""
     rows = [
-        _hstack([_upscale(_mask_rgb(t), scale), _upscale(_mask_rgb(m), scale), _upscale(overlay(t, m), scale)])
+        _stack([_upscale(_mask_rgb(t), scale), _upscale(_mask_rgb(m), scale), _upscale(overlay(t, m), scale)], 1)
         for t, m in zip(target, model, strict=True)
     ]
-    return _vstack(rows)
+    return _stack(rows, 0)
 
 
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
