@@ -172,13 +172,20 @@ def _plot_against(frame: pd.DataFrame, x: str, path: Path) -> None:
             ax.grid(alpha=0.3)
             if i == 0:
                 ax.set_title(case, fontsize=9)
-    seeds = frame.groupby(["case", "series", "xpos"]).size()
+    _finish_figure(fig, axes, X_SETTINGS[x], frame.groupby(["case", "series", "xpos"]).size(), "", 0.06, 0.93, path)
+
+
+def _finish_figure(fig: Any, axes: np.ndarray, against: str, seeds: pd.Series, note: str, bottom: float,
+                   top: float, path: Path) -> None:
+    """A figure's legend (one entry per line, below the panels), its title (what accuracy is against, the
+    seeds per point and ``note``), its layout between ``bottom`` (plus the legend's rows) and ``top``, and
+    the file."""
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), fontsize=7, frameon=False)
     count = f"{seeds.min()}" if seeds.min() == seeds.max() else f"{seeds.min()}-{seeds.max()}"
-    fig.suptitle(f"accuracy vs {X_SETTINGS[x]}\nmean over {count} seed(s); bars from the lowest to the highest seed",
+    fig.suptitle(f"accuracy vs {against}\nmean over {count} seed(s); bars from the lowest to the highest seed{note}",
                  fontsize=9)
-    fig.tight_layout(rect=(0, 0.06 + 0.02 * (len(labels) // 4), 1, 0.93))
+    fig.tight_layout(rect=(0, bottom + 0.02 * (len(labels) // 4), 1, top))
     with atomic_path(path) as temp:
         fig.savefig(temp, dpi=110)
     plt.close(fig)
@@ -411,17 +418,8 @@ def _plot_speed(frame: pd.DataFrame, path: Path) -> None:
         ax.tick_params(which="both", labelsize=7)
         ax.grid(alpha=0.3, which="both")
         ax.set_title(case, fontsize=9)
-    handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), fontsize=7, frameon=False)
-    seeds = points["seeds"]
-    count = f"{seeds.min()}" if seeds.min() == seeds.max() else f"{seeds.min()}-{seeds.max()}"
-    budgets = "; numbers: renders per frame" if budgets_vary else ""
-    fig.suptitle(f"accuracy vs speed\nmean over {count} seed(s); bars from the lowest to the highest seed{budgets}",
-                 fontsize=9)
-    fig.tight_layout(rect=(0, 0.08 + 0.02 * (len(labels) // 4), 1, 0.9))
-    with atomic_path(path) as temp:
-        fig.savefig(temp, dpi=110)
-    plt.close(fig)
+    _finish_figure(fig, axes, "speed", points["seeds"], "; numbers: renders per frame" if budgets_vary else "", 0.08,
+                   0.9, path)
 
 
 def pareto_table(frame: pd.DataFrame) -> pd.DataFrame:
