@@ -45,7 +45,7 @@ from silenv.core.version import __version__
 from silenv.input.sequences import DEFAULT_FPS, random_trajectory
 from silenv.learning.corrections import CorrectionBatch, CorrectionStream
 from silenv.model.scene import load_scene
-from silenv.output.files import atomic_path, to_json, write_text_atomic
+from silenv.output.files import atomic_path, prepare_run_folder, to_json, write_text_atomic
 from silenv.rendering import Renderer, backend_takes, make_renderer, resolve_backend
 
 __all__ = ["ProposalNet", "ProposalModel", "ProposalResult", "PROPOSAL_FILES", "train_proposal", "load_proposal",
@@ -234,20 +234,16 @@ def free_cores(most: int = 2) -> int:
 
 
 def _prepare_folder(out: str | Path, overwrite: bool) -> Path:
-    if not str(out).strip():
-        raise OutputError("--out is empty; give a folder")
+    """``out``, created; refused if it holds a proposal network, unless ``overwrite`` (its files are then replaced as
+    the new network is written). The rest (an empty name, a file, no permission, a tracking run in it) is
+    :func:`~silenv.output.files.prepare_run_folder`'s, as for the RL trainings."""
     path = Path(out)
-    if path.exists() and not path.is_dir():
-        raise OutputError(f"--out {path} is a file, not a folder; give a folder for the network")
-    present = sorted(p.name for p in path.iterdir() if p.name in PROPOSAL_FILES) if path.is_dir() else []
-    if present and not overwrite:
-        raise OutputError(f"--out {path} already holds a proposal network ({', '.join(present)}); give another "
-                          "folder, or --overwrite to replace it")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"--out {path}: cannot create this folder ({exc.strerror or exc})") from None
-    return path
+    if str(out).strip() and path.is_dir() and os.access(path, os.R_OK | os.X_OK):
+        present = sorted(p.name for p in path.iterdir() if p.name in PROPOSAL_FILES)
+        if present and not overwrite:
+            raise OutputError(f"--out {path} already holds a proposal network ({', '.join(present)}); give another "
+                              "folder, or --overwrite to replace it")
+    return prepare_run_folder(out, overwrite=overwrite)
 
 
 def _learning_curve(losses: list[float], csv_path: Path, png_path: Path, title: str) -> None:
