@@ -273,13 +273,11 @@ class StagedSearch(SequentialOptimizer):
         """The errors the stages rank by: ``f + anchor * sum |x - x0| / steps`` (pixels per step moved from the
         frame's start pose), so that among poses the silhouettes cannot tell apart (a straight arm's twist, a
         hidden phalanx) the search stays where the last frame left it instead of wandering."""
-        w = float(self.options["anchor"])
-        if not w:
-            return f
-        return f + w * (np.abs(X - self._anchor) / self.problem.steps).sum(axis=1)
+        return f + self._anchor_cost(X)
 
-    def _chain_cost(self, X: np.ndarray, dofs: np.ndarray) -> np.ndarray | float:
-        """The anchor's share of one chain's DOFs, for ranking that chain's moves (see :meth:`_anchored`)."""
+    def _anchor_cost(self, X: np.ndarray, dofs: np.ndarray | slice = slice(None)) -> np.ndarray | float:
+        """The anchor's term of :meth:`_anchored` over ``dofs`` (all by default; one chain's, for ranking that
+        chain's moves in a ``limbs`` stage)."""
         w = float(self.options["anchor"])
         if not w:
             return 0.0
@@ -354,7 +352,7 @@ class StagedSearch(SequentialOptimizer):
                                         float(so["broad_spread"]))
             elif kind == "limbs":
                 yield from limb_rounds(p, lambda: self._lead_x, left, rng, int(so["batch"]), float(so["spread"]),
-                                       float(so["shrink"]), self._chain_cost)
+                                       float(so["shrink"]), self._anchor_cost)
             elif kind == "pairs":
                 for scale in so["scales"]:
                     batch = pair_moves(p, self._lead_x, float(scale))
