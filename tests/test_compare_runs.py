@@ -148,3 +148,66 @@ def test_an_out_that_cannot_be_written_or_holds_a_run_is_refused(runs, tmp_path,
     assert "holds a run" in _refused(capsys, runs[0], runs[1], "--out", runs[1])
     assert (runs[1] / "report.html").read_text().startswith("<!DOCTYPE html>")
     assert "silenv run:" in (runs[1] / "report.html").read_text()  # its own page, untouched
+
+
+def test_runs_of_different_random_motions_are_refused_by_their_truth(tmp_path, capsys):
+    flags = ["--sequence", "random", "--budget", "60", "--frames", "4", "--no-video", "--resolution", "40x30"]
+    for seed in (0, 1):
+        assert main(["track", "--quiet", "--seed", str(seed), "--out", str(tmp_path / f"seed{seed}"), *flags]) == 0
+    message = _refused(capsys, tmp_path / "seed0", tmp_path / "seed1", "--out", tmp_path / "cmp")
+    assert "the runs track different motions: the true " in message and "seeds 0 and 1" in message
+
+
+@pytest.fixture(scope="module")
+def sweep_report(tmp_path_factory):
+    """A sweep of two methods on a scripted motion (its seeds alike) and a random one (its seeds differ)."""
+    folder = tmp_path_factory.mktemp("overlays") / "sweep"
+    sweep = {"name": "overlays", "base": {"frames": 3, "resolution": "40x30", "cameras": 1,
+                                          "renders_per_frame": 60},
+             "grid": {"optimizer": ["hierarchical-greedy", "random-search"], "sequence": ["flexion", "random"]},
+             "seeds": [0, 1]}
+    assert main(["compare", _sweep_file(tmp_path_factory, sweep), "--out", str(folder), "--workers", "1",
+                 "--quiet"]) == 0
+    return folder
+
+
+def _sweep_file(tmp_path_factory, sweep):
+    path = tmp_path_factory.mktemp("sweep-file") / "sweep.json"
+    path.write_text(json.dumps(sweep))
+    return str(path)
+
+
+def test_a_sweep_report_overlays_a_rows_seeds_where_they_track_one_motion(sweep_report):
+    md = (sweep_report / "report.md").read_text()
+    rows = [line for line in md.splitlines() if line.startswith("| hand /")]
+    assert len(rows) == 4
+    flexion = [r for r in rows if r.startswith("| hand / flexion")]
+    random_ = [r for r in rows if r.startswith("| hand / random")]
+    assert all(re.search(r"\[overlay\]\(overlays/row-\d\.html\)", r) for r in flexion)
+    assert not any("[overlay]" in r for r in random_)
+    assert "2 of the 4 rows are not overlaid: their seeds track different motions" in md
+    page = (sweep_report / re.search(r"\[overlay\]\((overlays/row-\d\.html)\)", flexion[0]).group(1)).read_text()
+    data = _data(page)
+    names = [t["name"] for t in next(c for c in data["charts"] if c["id"] == "chart-error")["traces"]]
+    assert len(names) == 2 and all("flexion" in n for n in names) and {"seed0", "seed1"} == {
+        re.search(r"seed\d", n).group(0) for n in names}
+    assert '<script src="plotly.min.js"></script>' in page and get_plotlyjs()[:2000] not in page
+    assert (sweep_report / "overlays" / "plotly.min.js").read_text() == get_plotlyjs()
+    assert "silenv compare (the sweep&#x27;s report)" in page
+
+
+def test_a_sweep_report_puts_the_methods_side_by_side_per_motion_and_seed(sweep_report):
+    md = (sweep_report / "report.md").read_text()
+    side = md[md.index("## Methods side by side"):]
+    listed = re.findall(r"^- (hand / \w+), (.+?): (.+)$", side, re.M)
+    assert [(m, s) for m, s, _ in listed] == [("hand / flexion", "all runs"), ("hand / random", "all runs")]
+    for motion, _, links in listed:
+        pages = re.findall(r"\[seed (\d)\]\((overlays/methods-\d\.html)\)", links)
+        assert [seed for seed, _ in pages] == ["0", "1"]
+        for seed, address in pages:
+            data = _data((sweep_report / address).read_text())
+            traces = next(c for c in data["charts"] if c["id"] == "chart-error")["traces"]
+            assert sorted(t["name"].split("-")[0] for t in traces) == ["hierarchical", "random"]
+            assert all(f"seed{seed}" in t["name"] and motion.split(" / ")[1] in t["name"] for t in traces)
+    html = (sweep_report / "report.html").read_text()
+    assert "<h2>Methods side by side</h2>" in html and 'href="overlays/methods-1.html"' in html

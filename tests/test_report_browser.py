@@ -151,3 +151,29 @@ def test_the_comparison_page_renders_and_one_slider_seeks_both_videos(browser, c
     assert "error" not in played and played["presentedFrames"] >= 1, played
     _no_console_errors(browser)
     _only_local_files(browser)
+
+
+@pytest.fixture(scope="module")
+def sweep_overlay(tmp_path_factory):
+    """A sweep's methods-side-by-side page, which loads plotly.js from beside it."""
+    folder = tmp_path_factory.mktemp("browser-sweep") / "sweep"
+    sweep = {"name": "pair", "base": {"frames": 4, "resolution": "40x30", "cameras": 1, "renders_per_frame": 60},
+             "grid": {"optimizer": ["hierarchical-greedy", "random-search"]}}
+    path = folder.parent / "sweep.json"
+    path.write_text(json.dumps(sweep))
+    assert main(["compare", str(path), "--out", str(folder), "--workers", "1", "--quiet"]) == 0
+    return folder / "overlays" / "methods-1.html"
+
+
+def test_a_sweep_overlay_draws_its_charts_with_the_shared_plotly_and_fetches_only_local_files(browser,
+                                                                                            sweep_overlay):
+    browser.get(file_url(sweep_overlay))
+    assert "silenv comparison: hand / flexion, 2 runs" in browser.title
+    drawn = _charts_drawn(browser)
+    assert drawn["traces"][0] == 2
+    moved = browser.execute_async_script(AFTER_SEEK, SLIDE_TO % 2)
+    assert moved["cursors"] == [2] * drawn["plots"] and moved["label"] == "frame 2"
+    _no_console_errors(browser)
+    _only_local_files(browser)
+    assert browser.execute_script('return document.querySelector("script[src]").src').endswith(
+        "/overlays/plotly.min.js")  # the charts were drawn by the shared copy: the page inlines none

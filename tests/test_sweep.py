@@ -314,7 +314,8 @@ def two_seeds(tmp_path_factory) -> Path:
 
 
 def _hrefs(page: str) -> list[str]:
-    return re.findall(r'<a href="([^"]+)">seed \d+</a>', page)
+    """The links to the runs' own pages (the overlays' links are under overlays/)."""
+    return re.findall(r'<a href="([^"]+/report\.html)">seed \d+</a>', page)
 
 
 def test_run_folders_are_named_by_method_budget_scene_sequence_seed_and_a_short_hash(two_seeds):

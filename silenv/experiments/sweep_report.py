@@ -15,8 +15,10 @@ setting, mean ± standard deviation over seeds to three significant figures, the
 marked, best first) and "best at each speed" tables (:func:`pareto_table`: per motion, the methods at a
 budget that no other is both faster and more accurate than); ``report.html`` is the same page with the
 figures inside (it opens offline), each row linking to its runs' own pages (``runs/<run_dir>/report.html``,
-by relative links). What the report cannot show (a figure whose data is not next to the table, the
-sweep's name without its ``sweep.json``) it says, and :attr:`ReportFiles.notes` lists.
+by relative links) and, where they track one motion, to an overlay of them; overlays of every method on
+one motion follow the table (:mod:`silenv.experiments.sweep_overlays`). What the report cannot show (a
+figure whose data is not next to the table, the sweep's name without its ``sweep.json``) it says, and
+:attr:`ReportFiles.notes` lists.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ import pandas as pd
 
 from silenv.core.exceptions import InputError, OutputError
 from silenv.experiments.sweep import TABLE_METRICS, short_label
+from silenv.experiments.sweep_overlays import write_overlays
 from silenv.output.files import atomic_path, write_text_atomic
 from silenv.output.report_html import png_uri
 
@@ -621,6 +624,11 @@ def plot_sweep(table: str | Path, out: str | Path | None = None, title: str | No
     summary = summary_table(frame)
     links, links_note = _run_links(summary, frame.attrs["folder"], folder)
     written.notes += [links_note] if links_note else []
+    others = [s for s in frame.attrs["varying"] if s not in (*_CASE, *_METHOD)]
+    overlays = write_overlays(frame, summary, [(s, _COLUMN_TITLES.get(s, s)) for s in others], folder, _setting_text)
+    written.notes += overlays.notes
+    for row, href in zip(links, overlays.rows, strict=True):
+        row += [("overlay", href)] if href else []
     seeds = summary["seeds"]
     count = f"{seeds.min()}" if seeds.min() == seeds.max() else f"{seeds.min()} to {seeds.max()}"
     failed = frame.attrs.get("failed", 0)
@@ -632,7 +640,8 @@ def plot_sweep(table: str | Path, out: str | Path | None = None, title: str | No
              + f"; {count} seed{'s' * bool(seeds.max() != 1)} per method and motion; each cell is the mean ± the "
              f"sample standard deviation over seeds, the mean to {SIGNIFICANT} significant figures; the best of each "
              f"column within a motion is in bold (lowest, highest for IoU){order}"
-             + ("; the runs column links each seed's own page." if any(h for row in links for _, h in row) else "."))
+             + ("; the runs column links each seed's own page" if any(h for row in links for _, h in row) else "")
+             + (" and the overlay of the row's seeds." if any(overlays.rows) else "."))
     figures = list(written.values())
     front = pareto_table(frame)
     pareto = _pareto_text(frame) if not front.empty else ""
@@ -648,6 +657,12 @@ def plot_sweep(table: str | Path, out: str | Path | None = None, title: str | No
         md += ["## Best at each speed", "", pareto, ""]
         for case, rows in fronts:
             md += [f"### {case}", "", markdown_table(rows), ""]
+    side = ("Each page overlays every method's run of one motion (charts, error per DOF, videos), at one value "
+            "of the other varied settings and one seed:")
+    if overlays.methods:
+        md += ["## Methods side by side", "", side, "",
+               *(f"- {case}, {label}: " + ", ".join(f"[{text}]({href})" if href else text for text, href in seeds)
+                 for case, label, seeds in overlays.methods), ""]
     md += [f"![{p.stem}]({p.name})\n" for p in figures]
     written["markdown"] = write_text_atomic(folder / "report.md", "\n".join(md))
     images = "".join(f'<figure><img src="{png_uri(p.read_bytes())}" alt="{escape(p.stem)}"></figure>'
@@ -656,6 +671,11 @@ def plot_sweep(table: str | Path, out: str | Path | None = None, title: str | No
              if written.notes else "")
     html_table = _html_table(summary, links)
     results = quote(Path(os.path.relpath(frame.attrs["path"], folder)).as_posix())
+    if overlays.methods:
+        html_table += f"<h2>Methods side by side</h2><p>{escape(side)}</p><ul>" + "".join(
+            f"<li>{escape(case)}, {escape(label)}: " + ", ".join(
+                f'<a href="{escape(href)}">{escape(text)}</a>' if href else escape(text) for text, href in seeds)
+            + "</li>" for case, label, seeds in overlays.methods) + "</ul>"
     if fronts:
         html_table += f"<h2>Best at each speed</h2><p>{escape(pareto)}</p>" + "".join(
             f"<h3>{escape(case)}</h3>" + rows.to_html(index=False, border=0, classes="table") for case, rows in fronts)

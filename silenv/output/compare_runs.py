@@ -21,6 +21,9 @@ from html import escape
 from pathlib import Path
 from string import Template
 from typing import Any
+from urllib.parse import quote
+
+import numpy as np
 
 from silenv.core.exceptions import InputError, OutputError
 from silenv.output.files import atomic_path, check_output_file, write_text_atomic
@@ -38,7 +41,7 @@ from silenv.output.interactive import (
     written_at,
 )
 
-__all__ = ["compare_runs", "load_runs", "comparison_page"]
+__all__ = ["compare_runs", "load_runs", "comparison_page", "overlay_page"]
 
 # the settings (in summary.json's config) that, with the scene and sequence, make two runs' targets the same
 _SEQUENCE_SETTINGS = ("fps", "speed", "start_s")
@@ -108,7 +111,35 @@ def load_runs(folders: Sequence[str | Path]) -> list[RunSeries]:
         raise InputError(f"the runs hold different frames: {first.folder} frames {first.frames[0]} to "
                          f"{first.frames[-1]}, {other.folder} frames {other.frames[0]} to {other.frames[-1]} (or "
                          "others between); compare runs of the same frames of one sequence")
+    _check_same_motion(runs)
     return runs
+
+
+DIFFERENT_MOTIONS = "the runs track different motions"  # how load_runs' refusal of such runs starts
+_SAME_TRUTH = {"deg": 1e-3, "mm": 1e-3}  # true values further apart than this (metrics.csv's units) differ
+
+
+def _check_same_motion(runs: Sequence[RunSeries]) -> None:
+    """InputError where two runs with ground truth hold different true poses: the settings alike, the
+    motion is still another (a random motion's seed draws it; a recording edited in between)."""
+    known = [r for r in runs if r.has_truth]
+    for other in known[1:]:
+        for dof in known[0].dofs:
+            a, b = known[0].true(dof), other.true(dof)
+            if a is None or b is None:
+                continue
+            differ = np.flatnonzero(np.abs(a - b) > _SAME_TRUTH[dof.unit])
+            if differ.size:
+                i = int(differ[0])
+                raise InputError(
+                    f"{DIFFERENT_MOTIONS}: the true {dof.name} at frame {known[0].frames[i]} is "
+                    f"{a[i]:.6g} {dof.unit} in {known[0].folder} and {b[i]:.6g} {dof.unit} in {other.folder} "
+                    f"(seeds {_seed(known[0])} and {_seed(other)}; a random motion's seed draws the motion); "
+                    "compare runs of the same frames of one sequence")
+
+
+def _seed(run: RunSeries) -> Any:
+    return (run.summary.get("config") or {}).get("seed")
 
 
 def _config_getter(name: str) -> Callable[[RunSeries], Any]:
@@ -158,6 +189,18 @@ def _copy_videos(runs: Sequence[RunSeries], out: Path) -> list[tuple[str, float]
             raise OutputError(f"cannot copy {source} into {out}: {exc.strerror or exc}") from None
         copies.append((name, fps))
     return copies
+
+
+def _linked_videos(runs: Sequence[RunSeries], page_folder: Path) -> list[tuple[str, float] | None]:
+    """Per run, the address of its own video relative to ``page_folder`` and its frame rate, or None
+    without one: for pages written beside the runs, which need no copies."""
+    links: list[tuple[str, float] | None] = []
+    for run in runs:
+        source = run.folder / "video.mp4"
+        fps = _video_fps(source) if source.is_file() else None
+        links.append(None if fps is None else
+                     (quote(Path(os.path.relpath(source.resolve(), page_folder.resolve())).as_posix()), fps))
+    return links
 
 
 def _swatch(k: int) -> str:
@@ -267,8 +310,10 @@ def _moving(runs: Sequence[RunSeries]) -> list[Dof]:
 
 
 def comparison_page(runs: Sequence[RunSeries], labels: Sequence[str], copies: Sequence[tuple[str, float] | None],
-                    out: Path) -> str:
-    """The HTML of the comparison of ``runs`` (named ``labels``; their copied videos ``copies``) in ``out``."""
+                    out: Path, plotly_src: str | None = None, by: str = "silenv report") -> str:
+    """The HTML of the comparison of ``runs`` (named ``labels``; their videos' addresses relative to ``out``
+    and frame rates ``copies``) in the folder ``out``; ``plotly_src`` as in :func:`page_scripts`; ``by``: the
+    command the footer says wrote it."""
     first = runs[0].summary
     labelled = list(zip(labels, runs, strict=True))
     moving = _moving(runs)
@@ -282,10 +327,10 @@ def comparison_page(runs: Sequence[RunSeries], labels: Sequence[str], copies: Se
         dof_charts=("<p>Grey: the true value; one colour per run, as in the tables above.</p>"
                     + chart_divs(per_dof, small=True)) if per_dof else "<p>No DOF moves in these runs.</p>",
         per_dof=_per_dof(runs, labels, moving))
-    footer = (f"Written by <code>silenv report</code> on {written_at()} from {len(runs)} run folders. Drag on a "
+    footer = (f"Written by <code>{escape(by)}</code> on {written_at()} from {len(runs)} run folders. Drag on a "
               "chart to zoom, double-click to zoom out, click to see that frame.")
     return html_page(title, escape(f"{len(runs[0].frames)} frames; one colour per run on every chart and table"),
-                     body, footer, page_scripts(runs[0].frames, fps, [*over_time, *per_dof]))
+                     body, footer, page_scripts(runs[0].frames, fps, [*over_time, *per_dof], plotly_src))
 
 
 def compare_runs(folders: Sequence[str | Path], out: str | Path) -> Path:
@@ -310,3 +355,15 @@ def compare_runs(folders: Sequence[str | Path], out: str | Path) -> Path:
         raise OutputError(f"--out {out}: cannot create this folder ({exc.strerror or exc})") from None
     copies = _copy_videos(runs, out)
     return write_text_atomic(page, comparison_page(runs, _labels(runs), copies, out))
+
+
+def overlay_page(folders: Sequence[str | Path], page: Path, plotly_src: str | None = None,
+                 by: str = "silenv report") -> Path:
+    """Write the comparison of the runs in ``folders`` as the file ``page``, linking the runs' own videos
+    where they are instead of copying them (for pages kept beside the runs, such as a sweep's overlays);
+    ``plotly_src``: the address of plotly.js relative to ``page`` (:func:`write_plotly_js`), inlined when
+    None; ``by`` as in :func:`comparison_page`. Refuses (InputError) what :func:`load_runs` refuses;
+    returns ``page``."""
+    runs = load_runs(folders)
+    return write_text_atomic(page, comparison_page(runs, _labels(runs), _linked_videos(runs, page.parent),
+                                                   page.parent, plotly_src, by))

@@ -6,7 +6,8 @@ Both the run page (:mod:`silenv.output.report_html`) and the comparison page
 ``summary.json``, read by :class:`RunSeries`), so the two pages show the same numbers.
 
 The page stays one file that opens offline: plotly.js (from the ``plotly`` package,
-:func:`plotly.offline.get_plotlyjs`) is inlined once, the chart data is a JSON ``<script>`` block, and
+:func:`plotly.offline.get_plotlyjs`) is inlined once (pages written together, a sweep's overlays, share
+one copy beside them instead), the chart data is a JSON ``<script>`` block, and
 :data:`PLAYER_JS` ties them together. A frame's place in a video is its index in the run's records over
 the video's frame rate (``write_video`` writes one picture per record at the sequence's rate), seeked to
 the middle of the frame's display interval so that rounding never lands on the previous picture. Only
@@ -29,11 +30,12 @@ from typing import Any
 import numpy as np
 
 from silenv.core.exceptions import InputError
-from silenv.output.files import to_json
+from silenv.output.files import to_json, write_text_atomic
 from silenv.tracking.metrics import LOSS_IOU, STILL_RANGE
 
 __all__ = ["RunSeries", "Dof", "time_charts", "dof_charts", "worst_frames", "chart_divs", "page_scripts",
-           "frame_bar", "html_value", "html_page", "written_at", "RUN_COLOURS", "PAGE_STYLE", "PLAYER_JS"]
+           "frame_bar", "html_value", "html_page", "written_at", "write_plotly_js", "RUN_COLOURS", "PAGE_STYLE",
+           "PLAYER_JS", "PLOTLY_FILE"]
 
 RUN_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf",
                "#bcbd22", "#7f7f7f")
@@ -403,10 +405,26 @@ def written_at() -> str:
     return datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
 
 
-def page_scripts(frames: list[int], fps: float | None, charts: Sequence[dict[str, Any]]) -> str:
-    """The page's scripts: the chart data, plotly.js (inlined once, only when there are charts) and
-    :data:`PLAYER_JS`. Put them at the end of ``<body>``, after the elements they use."""
+PLOTLY_FILE = "plotly.min.js"  # the name of plotly.js where pages share one copy (write_plotly_js)
+
+
+def write_plotly_js(folder: Path) -> Path:
+    """Write plotly.js into ``folder`` as :data:`PLOTLY_FILE`, for pages that load it from beside them
+    (``page_scripts(..., plotly_src=PLOTLY_FILE)``) instead of each inlining its 4.6 MB."""
+    return write_text_atomic(folder / PLOTLY_FILE, _plotly_js())
+
+
+def page_scripts(frames: list[int], fps: float | None, charts: Sequence[dict[str, Any]],
+                 plotly_src: str | None = None) -> str:
+    """The page's scripts: the chart data, plotly.js (only when there are charts: inlined, or loaded from
+    the relative address ``plotly_src`` where pages share one copy) and :data:`PLAYER_JS`. Put them at the
+    end of ``<body>``, after the elements they use."""
     data = to_json({"frames": frames, "fps": fps, "charts": list(charts)}, indent=None).replace("</", "<\\/")
-    plotly = f"<script>{_plotly_js()}</script>\n" if charts else ""
+    if not charts:
+        plotly = ""
+    elif plotly_src is None:
+        plotly = f"<script>{_plotly_js()}</script>\n"
+    else:
+        plotly = f'<script src="{escape(plotly_src)}"></script>\n'
     return (f'<script id="chart-data" type="application/json">{data}</script>\n{plotly}'
             f"<script>{PLAYER_JS}</script>")
