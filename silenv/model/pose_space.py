@@ -21,7 +21,8 @@ floors, walls and tables (geoms on the world or welded to it) do not count, as t
 ``0.01 E``; limited joints keep their ranges, unlimited hinges get +-180 degrees; rotation steps are 3
 degrees, except a free joint's: 0.02 rad (about 1.15 degrees), the turn that moves the object's far end
 (``E / 2`` from its centre) by one translation step. A scene description may override bounds, steps,
-defaults and levels.
+defaults and levels, and which free-joint translations follow the cameras' view on real input
+(``view_bounds``, default all of them; see :mod:`silenv.model.view_bounds`).
 """
 
 from __future__ import annotations
@@ -145,6 +146,8 @@ class PoseSpace:
         self.default = np.clip(self.from_qpos(self._qpos0), self.lower, self.upper)
         self.level = self._derive_levels(model)
         self.chain, self.body_chain, self.chain_parent = self._derive_chains(model)
+        # the translations whose bounds real input widens to the cameras' view (view_bounds)
+        self.follows_view = np.concatenate([*self.free_translations, np.zeros(0, np.int64)])
         if overrides:
             self._apply_overrides(overrides)
         self._check_consistent()
@@ -254,7 +257,7 @@ class PoseSpace:
         return np.where(self.is_rotation[index], np.radians(value), value)
 
     def _apply_overrides(self, overrides: Mapping) -> None:
-        known = {"bounds", "steps", "default", "levels"}
+        known = {"bounds", "steps", "default", "levels", "view_bounds"}
         unknown = set(overrides) - known
         if unknown:
             raise SceneError(f"unknown pose-space setting(s) {sorted(unknown)}; known: {sorted(known)}")
@@ -279,6 +282,20 @@ class PoseSpace:
                 target[idx] = self._to_internal(idx, value)
         if overrides.get("levels"):
             self.level = self._levels_from_patterns(overrides["levels"])
+        if "view_bounds" in overrides:
+            self.follows_view = self._view_bounds(overrides["view_bounds"])
+
+    def _view_bounds(self, patterns: Any) -> np.ndarray:
+        if not (isinstance(patterns, Sequence) and not isinstance(patterns, str)
+                and all(isinstance(p, str) for p in patterns)):
+            raise SceneError(f"pose-space setting 'view_bounds' must be a list of DOF name patterns, got {patterns!r}")
+        free = set(np.concatenate([*self.free_translations, np.zeros(0, np.int64)]).tolist())
+        index = np.unique(np.concatenate([self.match(p) for p in patterns] or [np.zeros(0, np.int64)]))
+        others = [self.names[i] for i in index if i not in free]
+        if others:
+            raise SceneError(f"pose-space setting 'view_bounds' names DOF(s) {others} that are not a free joint's "
+                             "translations (_tx, _ty, _tz): only those follow the cameras' view")
+        return index.astype(np.int64)
 
     def _levels_from_patterns(self, groups: Sequence[Sequence[str]]) -> np.ndarray:
         level = np.full(self.n_dof, -1, dtype=np.int64)
@@ -331,6 +348,21 @@ class PoseSpace:
     @property
     def span(self) -> np.ndarray:
         return self.upper - self.lower
+
+    @property
+    def free_translations(self) -> list[np.ndarray]:
+        """Per free joint, the indices of its translation DOFs ``_tx, _ty, _tz``: the world position of its
+        body, in metres."""
+        return [np.arange(first, first + 3) for first, _ in self._free]
+
+    def widen(self, index: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+        """Widen the bounds of the DOFs ``index`` to hold ``[lower, upper]`` (never narrowing them); returns
+        the indices whose bounds changed. The default pose is inside the old bounds, so it stays valid."""
+        index = np.asarray(index, dtype=np.int64)
+        lo, hi = np.minimum(self.lower[index], lower), np.maximum(self.upper[index], upper)
+        changed = index[(lo < self.lower[index]) | (hi > self.upper[index])]
+        self.lower[index], self.upper[index] = lo, hi
+        return changed
 
     def index(self, name: str) -> int:
         try:

@@ -25,6 +25,7 @@ from silenv.input.real import RealSequence, calibrated_rig, default_camera, open
 from silenv.input.sequences import TargetSequence, make_sequence
 from silenv.model.cameras import CameraRig
 from silenv.model.scene import Scene, load_scene
+from silenv.model.view_bounds import widen_translations_to_view
 from silenv.rendering import Renderer, backend_takes, make_renderer, parse_resolution, resolve_backend
 from silenv.rendering.counts import binary_silhouettes, iou
 from silenv.tracking.config import RunConfig, as_config
@@ -104,8 +105,16 @@ def input_rig(config: RunConfig, sequence: TargetSequence) -> CameraRig | None:
 
 def build_model(config: RunConfig, rig: CameraRig | None = None) -> Renderer:
     """The model being fitted: its own scene (with ``model_shape``) and renderer, seen through ``rig``
-    (default: the scene's cameras the config selects)."""
-    return _scene_renderer(config, config.model_shape, rig)
+    (default: the scene's cameras the config selects).
+
+    Seen through the cameras of real input (``rig`` given), its translation bounds are widened to what the
+    cameras see (:func:`silenv.model.view_bounds.widen_translations_to_view`): a filmed object may cross
+    the whole image, where the scene's bounds describe its synthetic motions.
+    """
+    renderer = _scene_renderer(config, config.model_shape, rig)
+    if rig is not None:
+        widen_translations_to_view(renderer.scene.pose_space, renderer.rig)
+    return renderer
 
 
 _POOR_START_IOU = 0.3  # a start pose overlapping the first frame less than this is warned about
