@@ -34,7 +34,7 @@ def test_calibrated_mask_folders_of_two_cameras_track(tmp_path):
             assert cv2.imwrite(str(folder / f"{f}.png"), target[c].astype(np.uint8) * 255)
         CameraRig([camera]).save(folder / "calibration.yaml")
     out = tmp_path / "run"
-    # no --frames: the command line tracks real input to its end (6 frames; RunConfig's default is 60)
+    # no --frames: real input is tracked to its end (6 frames; a synthetic motion's default is 60)
     assert main(["track", "--masks", str(tmp_path / "masks"), "--quiet", "--out", str(out)]) == 0
     summary = _summary(out)
     assert summary["cameras"] == world.rig.names and summary["frames"] == 6
@@ -159,3 +159,19 @@ def test_0_255_targets_are_not_mistaken_for_a_full_frame():
     with warnings.catch_warnings():
         warnings.simplefilter("error", SilenvWarning)
         start_pose(run.config, run.model, Bytes(), np.random.default_rng(0))
+
+
+def test_real_input_named_without_frames_is_tracked_to_its_end_through_every_door(tmp_path):
+    _, targets = _rendered_hand(cameras=1, frames=5)
+    folder = tmp_path / "masks"
+    folder.mkdir()
+    for f, target in enumerate(targets):
+        assert cv2.imwrite(str(folder / f"{f}.png"), target[0].astype(np.uint8) * 255)
+    clip = f"masks:{folder}"
+    assert RunConfig().replace(sequence=clip, cameras=1).frames is None
+    assert RunConfig.from_dict({"sequence": clip}).frames is None
+    assert RunConfig.from_dict({"sequence": clip, "frames": 3}).frames == 3  # frames given: kept
+    assert RunConfig(sequence=clip, frames=4).replace(sequence=f"video:{tmp_path}/a.mp4").frames == 4  # real to real
+    assert RunConfig().replace(sequence="random").frames == 60  # synthetic motions keep the default
+    run = build(sequence=clip, cameras=1)  # the library's door: the clip's 5 frames, not the default's 60
+    assert run.sequence.n_frames == 5 and len(run.track().records) == 5

@@ -121,8 +121,6 @@ def track_config(args: argparse.Namespace) -> RunConfig:
         given["sequence"] = f"{kind}:{getattr(args, kind)}"
         if kind in RECORDINGS and "scene" not in given and not args.config:  # the scene the recording is made for
             given["scene"] = {"bvh": "body", "leap": "hand"}[kind]
-        if kind in REAL_INPUTS and "frames" not in given and not args.config:  # a clip is tracked whole
-            given["frames"] = None
     try:
         return base.replace(**given)
     except OptionError as exc:

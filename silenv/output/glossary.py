@@ -77,7 +77,7 @@ CONFIG_FIELDS: tuple[Entry, ...] = (
                           "bvh:FILE (body motion capture) or leap:FILE (a Leap Motion hand recording), or real "
                           "input: masks:DIR (binary mask images) or video:FILE (a colour video, segmented)"),
     Entry("frames", "frames", "frames to track (null, or `--frames all`: the motion's own length, a recording "
-                              "to its end)"),
+                              "to its end); real input named without frames is tracked to its end"),
     Entry("fps", "Hz", "frame rate of the sequence: a motion is sampled at it, real input is taken to be filmed "
                        "at it (null: 25 Hz; a video's own rate)"),
     Entry("speed", "factor", "motion speed factor"),

@@ -234,7 +234,7 @@ class RunConfig:
         unknown = sorted((str(k) for k in set(settings) - set(cls.fields())), key=str)
         if unknown:
             raise OptionError(f"unknown run setting(s) {unknown}; the settings are: {', '.join(cls.fields())}")
-        return cls(**settings)
+        return cls(**_whole_clip(settings, None))
 
     @classmethod
     def from_file(cls, path: str | Path) -> RunConfig:
@@ -289,7 +289,20 @@ class RunConfig:
         unknown = sorted(set(changes) - set(self.fields()))
         if unknown:
             raise OptionError(f"unknown run setting(s) {unknown}; the settings are: {', '.join(self.fields())}")
-        return dataclasses.replace(self, **changes)
+        return dataclasses.replace(self, **_whole_clip(changes, self.sequence))
+
+
+def _whole_clip(settings: Mapping[str, Any], sequence: str | None) -> dict[str, Any]:
+    """``settings``, with ``frames`` null (the clip to its end) where they switch the sequence from a synthetic
+    one (or from none: the defaults) to real input without saying how many frames: the default's 60 frames
+    are a synthetic motion's length, and would refuse a shorter clip. Settings that give ``frames``, and
+    changes from one real input to another, keep theirs."""
+    out = dict(settings)
+    given = out.get("sequence")
+    if "frames" not in out and isinstance(given, str) and real_input(given) is not None \
+            and (sequence is None or real_input(sequence) is None):
+        out["frames"] = None
+    return out
 
 
 def as_config(config: RunConfig | Mapping[str, Any] | None) -> RunConfig:
