@@ -149,3 +149,28 @@ def test_silenv_train_algo_proposal_writes_the_folder_and_prints_the_evaluation(
         main(["train", "--algo", "proposal", "--steps", "1", "--out", str(tmp_path / "x"), "--options",
               '{"n_steps": 4}'])
     assert "--options ['n_steps'] not taken by --algo proposal" in capsys.readouterr().err
+
+
+def test_a_sweep_runs_a_network_named_from_its_file_labels_it_by_folder_and_refuses_a_missing_one(one_dof, tmp_path):
+    import shutil
+
+    from silenv.experiments.sweep import read_results, run_sweep, short_label, sweep_from_dict
+
+    here = tmp_path / "experiment"
+    shutil.copytree(one_dof.out, here / "nets" / "net")
+    sweep = {"name": "learned", "base": {"cameras": 1, "resolution": "40x30", "sequence": "random", "frames": 3,
+                                          "renders_per_frame": 50},
+             "grid": {"optimizer": ["learned:nets/net@random-search", "hierarchical-greedy"]}}
+    spec = sweep_from_dict(sweep, here)
+    assert spec.runs[0].config.optimizer == f"learned:{(here / 'nets' / 'net').resolve()}@random-search"
+    assert spec.runs[0].labels["optimizer"] == "learned:net@random-search"
+    assert short_label(f"sb3:{tmp_path}/policies/ppo") == "sb3:ppo"
+    run_sweep(spec, tmp_path / "out", workers=1, progress=False)
+    rows = read_results(tmp_path / "out")
+    assert sorted(r["status"] for r in rows) == ["done", "done"]
+    learned = next(r for r in rows if r["config"]["optimizer"].startswith("learned:"))
+    assert learned["run_dir"].startswith("learned-net-random-") and "-50-hand-random-seed0-" in learned["run_dir"]
+    with pytest.raises(InputError, match=r"the run .*nowhere holds no proposal network \(no proposal.json\)"):
+        sweep_from_dict({**sweep, "grid": {"optimizer": ["learned:nowhere"]}}, here)
+    with pytest.raises(OptionError, match="names no network"):
+        sweep_from_dict({**sweep, "grid": {"optimizer": ["learned:"]}}, here)

@@ -68,12 +68,11 @@ from silenv.core.threads import THREADS_ENV, available_cores, share_cores
 from silenv.core.workers import WorkerPool
 from silenv.input.real import real_input
 from silenv.input.sequences import recording
-from silenv.learning.policy_tracking import PREFIX as POLICY_PREFIX
-from silenv.learning.policy_tracking import is_policy, policy_folder
 from silenv.output.files import atomic_path, to_json, write_text_atomic
 from silenv.output.report import write_report
 from silenv.tracking.build import build
 from silenv.tracking.config import RunConfig
+from silenv.tracking.tracker import tracker_plugin
 
 __all__ = ["Sweep", "RunSpec", "load_sweep", "run_sweep", "read_results", "results_table", "run_one",
            "run_folder", "TABLE_METRICS"]
@@ -138,16 +137,19 @@ def _expand(value: Any, folder: Path, where: str) -> Any:
 
 def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
     """Relative paths taken from the sweep file's folder: a recording's, real input's (not a camera index)
-    and a policy's always, a scene's and cameras' file when it exists there (else they are names)."""
+    and a tracker plug-in's folder (``sb3:``, ``learned:``) always, a scene's and cameras' file when it exists
+    there (else they are names)."""
     out = dict(settings)
     for name in ("scene", "cameras"):
         value = out.get(name)
         if isinstance(value, str) and not Path(value).is_absolute() and (folder / value).is_file():
             out[name] = str((folder / value).resolve())
     optimizer = out.get("optimizer")
-    if isinstance(optimizer, str) and is_policy(optimizer) and policy_folder(optimizer) \
-            and not Path(policy_folder(optimizer)).is_absolute():
-        out["optimizer"] = f"{POLICY_PREFIX}{(folder / policy_folder(optimizer)).resolve()}"
+    plugin = tracker_plugin(optimizer) if isinstance(optimizer, str) else None
+    if plugin is not None:
+        named, rest = plugin.split(optimizer)
+        if named and not Path(named).is_absolute():
+            out["optimizer"] = f"{optimizer.partition(':')[0]}:{(folder / named).resolve()}{rest}"
     sequence = out.get("sequence")
     source = (recording(sequence) or real_input(sequence)) if isinstance(sequence, str) else None
     if source is not None and source[1] and not Path(source[1]).is_absolute() and not source[1].isdigit():
@@ -156,10 +158,12 @@ def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
 
 
 def short_label(text: str) -> str:
-    """A setting as a label: a recording (``bvh:FILE``) by its file's name, a policy (``sb3:FOLDER``) by its
-    folder's; anything else as it is."""
-    if is_policy(text):
-        return f"{POLICY_PREFIX}{Path(policy_folder(text)).name}"
+    """A setting as a label: a recording (``bvh:FILE``) by its file's name, a tracker plug-in (``sb3:FOLDER``,
+    ``learned:FOLDER@SEARCH``) by its folder's (and what follows it); anything else as it is."""
+    plugin = tracker_plugin(text)
+    if plugin is not None:
+        named, rest = plugin.split(text)
+        return f"{text.partition(':')[0]}:{Path(named).name}{rest}"
     source = recording(text) or real_input(text)
     return f"{source[0]}:{Path(source[1]).stem}" if source is not None else text
 
@@ -333,11 +337,14 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
     checked: set[str] = set()
     for spec in runs:
         config = spec.config
-        if is_policy(config.optimizer):
+        plugin = tracker_plugin(config.optimizer)
+        if plugin is not None:
             key = config.optimizer
-            if key not in checked and not (Path(policy_folder(key)) / "policy.json").is_file():
-                raise InputError(f"{where}: the run {spec.labels}: {policy_folder(key)} holds no trained policy "
-                                 "(policy.json)")
+            if key not in checked:
+                try:
+                    plugin.check(key)
+                except SilenvError as exc:
+                    raise type(exc)(f"{where}: the run {spec.labels}: {exc}") from None
         else:
             key = json.dumps([config.optimizer, config.preset, config.optimizer_options], sort_keys=True)
             if key not in checked:

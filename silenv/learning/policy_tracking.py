@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from silenv.core.exceptions import OptionError
+from silenv.core.exceptions import InputError, OptionError
 from silenv.input.sequences import TargetSequence
 from silenv.learning.evaluation import describe_spaces, load_policy
 from silenv.learning.wrappers import make_training_env
@@ -54,6 +54,20 @@ class PolicyTracker(BaseTracker):
     """Tracks sequences with the policy saved in a folder by ``silenv train`` (see the module docstring)."""
 
     what = "a trained policy"
+
+    @staticmethod
+    def split(optimizer: str) -> tuple[str, str]:
+        """The policy's folder an ``sb3:FOLDER`` setting names, and nothing after it."""
+        return (policy_folder(optimizer) if is_policy(optimizer) else optimizer), ""
+
+    @staticmethod
+    def check(optimizer: str) -> None:
+        """InputError where the folder holds no policy (``policy.json``)."""
+        folder = PolicyTracker.split(optimizer)[0]
+        if not folder:
+            raise OptionError("optimizer 'sb3:' names no policy; give sb3:FOLDER (a folder silenv train wrote)")
+        if not (Path(folder) / "policy.json").is_file():
+            raise InputError(f"{folder} holds no trained policy (policy.json)")
 
     def __init__(self, renderer: Renderer, optimizer: str, renders_per_frame: int = 150, error: str = "xor",
                  realtime_hz: float | None = None, seed: int = 0):

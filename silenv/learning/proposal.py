@@ -49,7 +49,7 @@ from silenv.output.files import atomic_path, prepare_run_folder, to_json, write_
 from silenv.rendering import Renderer, backend_takes, make_renderer, resolve_backend
 
 __all__ = ["ProposalNet", "ProposalModel", "ProposalResult", "PROPOSAL_FILES", "train_proposal", "load_proposal",
-           "held_out_pairs", "batch_on_dofs", "evaluate_proposal", "free_cores"]
+           "check_proposal_folder", "held_out_pairs", "batch_on_dofs", "evaluate_proposal", "free_cores"]
 
 PROPOSAL_FILES = ("proposal.pt", "proposal.json", "learning_curve.csv", "learning_curve.png")
 _CURVE_WINDOW = 50  # steps in the learning curve's moving mean
@@ -132,17 +132,22 @@ class ProposalModel:
         write_text_atomic(folder / "proposal.json", to_json(self.settings) + "\n")
 
 
+def check_proposal_folder(folder: str | Path) -> Path:
+    """The ``proposal.json`` of the network in ``folder``; InputError where there is none."""
+    path = Path(folder) / "proposal.json"
+    if not path.is_file():
+        raise InputError(f"{folder} holds no proposal network (no proposal.json); train one with silenv train "
+                         f"--algo proposal --out {folder}")
+    return path
+
+
 def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel:
     """The network saved in ``folder`` by :func:`train_proposal`, for a run seen like ``renderer``.
 
     InputError for a folder that holds no network; OptionError for one trained on another scene, other
     cameras, resolution or DOFs, naming both.
     """
-    folder = Path(folder)
-    path = folder / "proposal.json"
-    if not path.is_file():
-        raise InputError(f"{folder} holds no proposal network (no proposal.json); train one with silenv train "
-                         f"--algo proposal --out {folder}")
+    path = check_proposal_folder(folder)
     try:
         settings = json.loads(path.read_text())
         arch = settings["architecture"]

@@ -28,7 +28,7 @@ import torch
 
 from silenv.core.exceptions import OptionError
 from silenv.input.sequences import TargetSequence
-from silenv.learning.proposal import load_proposal
+from silenv.learning.proposal import check_proposal_folder, load_proposal
 from silenv.rendering import Renderer
 from silenv.tracking.loop import FrameSearch
 from silenv.tracking.session import FrameRecord, TrackingSession
@@ -40,15 +40,23 @@ PREFIX = "learned:"
 DEFAULT_SEARCH = ("hierarchical-greedy", "spend")
 
 
+def _split(optimizer: str) -> tuple[str, str]:
+    """The folder a ``learned:FOLDER[@...]`` setting names and the rest (``@...``, or ``""``): a folder that
+    exists is taken whole, ``@`` and all; otherwise the text from the last ``@`` is the rest."""
+    text = optimizer[len(PREFIX):] if optimizer.startswith(PREFIX) else optimizer
+    folder, at, search = text.rpartition("@")
+    if not at or Path(text).is_dir():
+        return text, ""
+    return folder, at + search
+
+
 def parse_learned(optimizer: str) -> tuple[Path, str, str | None]:
     """The folder, the refining search and its preset a ``learned:FOLDER[@OPTIMIZER[/PRESET]]`` setting names.
 
     A folder that exists is taken whole, ``@`` and all; otherwise the text after the last ``@`` names the search.
     """
-    text = optimizer[len(PREFIX):] if optimizer.startswith(PREFIX) else optimizer
-    folder, at, search = text.rpartition("@")
-    if not at or Path(text).is_dir():
-        folder, search = text, ""
+    folder, search = _split(optimizer)
+    search = search[1:]
     if not folder.strip():
         raise OptionError("optimizer 'learned:' names no network; give learned:FOLDER (a folder silenv train "
                           "--algo proposal wrote)")
@@ -65,6 +73,13 @@ class ProposalTracker(BaseTracker):
     """Tracks sequences with a proposal network, then a search, within each frame's budget (see the module)."""
 
     what = "a proposal network"
+    split = staticmethod(_split)
+
+    @staticmethod
+    def check(optimizer: str) -> None:
+        """OptionError for a setting that names no network or no search after ``@``; InputError where the
+        folder holds no network (``proposal.json``)."""
+        check_proposal_folder(parse_learned(optimizer)[0])
 
     def __init__(self, renderer: Renderer, optimizer: str, renders_per_frame: int = 150, error: str = "xor",
                  realtime_hz: float | None = None, seed: int = 0):

@@ -12,6 +12,7 @@ the time taken. Trackers of other kinds (a trained policy playing the env's door
 
 from __future__ import annotations
 
+import functools
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
@@ -189,6 +190,17 @@ class TrackerPlugin(Protocol):
     def __call__(self, renderer: Renderer, optimizer: str, *, renders_per_frame: int, error: str,
                  realtime_hz: float | None, seed: int) -> BaseTracker: ...
 
+    @staticmethod
+    def split(optimizer: str) -> tuple[str, str]:
+        """The folder a ``KIND:...`` setting names and the rest of it after the folder (``""`` when none),
+        so that sweeps can take the folder from the sweep file's and label runs by its name."""
+        ...
+
+    @staticmethod
+    def check(optimizer: str) -> None:
+        """Refuse (InputError, OptionError) a setting whose folder holds nothing to load, before any run."""
+        ...
+
 
 class Tracker(BaseTracker):
     """Track sequences rendered like ``renderer``'s with an optimiser (a name or an Optimizer).
@@ -253,7 +265,10 @@ def tracker_plugin(optimizer: str) -> TrackerPlugin | None:
     """The tracker class a ``KIND:ARGUMENT`` optimiser name plugs in (entry point ``KIND`` of
     :data:`TRACKER_PLUGINS`), or None for a search optimiser."""
     kind, named, _ = optimizer.partition(":")
-    if not named:
-        return None
+    return _plugin(kind) if named else None
+
+
+@functools.cache
+def _plugin(kind: str) -> TrackerPlugin | None:
     found = [ep for ep in entry_points(group=TRACKER_PLUGINS) if ep.name == kind]
     return cast("TrackerPlugin", found[0].load()) if found else None
