@@ -193,7 +193,7 @@ def test_a_sweep_report_overlays_a_rows_seeds_where_they_track_one_motion(sweep_
         re.search(r"seed\d", n).group(0) for n in names}
     assert '<script src="plotly.min.js"></script>' in page and get_plotlyjs()[:2000] not in page
     assert (sweep_report / "overlays" / "plotly.min.js").read_text() == get_plotlyjs()
-    assert "silenv compare (the sweep&#x27;s report)" in page
+    assert "silenv&#x27;s sweep report" in page
 
 
 def test_a_sweep_report_puts_the_methods_side_by_side_per_motion_and_seed(sweep_report):
@@ -211,3 +211,23 @@ def test_a_sweep_report_puts_the_methods_side_by_side_per_motion_and_seed(sweep_
             assert all(f"seed{seed}" in t["name"] and motion.split(" / ")[1] in t["name"] for t in traces)
     html = (sweep_report / "report.html").read_text()
     assert "<h2>Methods side by side</h2>" in html and 'href="overlays/methods-1.html"' in html
+
+
+def test_a_sweep_report_caps_its_overlay_pages_says_so_and_clears_an_earlier_reports(sweep_report, tmp_path,
+                                                                                     monkeypatch):
+    import silenv.experiments.sweep_overlays as overlays
+    from silenv.experiments.sweep_report import plot_sweep
+
+    out = tmp_path / "report"
+    plot_sweep(sweep_report / "results.csv", out)
+    pages = sorted(p.name for p in (out / "overlays").glob("*.html"))
+    assert pages == ["methods-1.html", "methods-2.html", "methods-3.html", "methods-4.html", "row-1.html",
+                     "row-2.html"]
+    monkeypatch.setattr(overlays, "MAX_PAGES", 3)
+    notes = plot_sweep(sweep_report / "results.csv", out).notes
+    assert "methods side by side pages: 3 not written, past the report's 3 overlay pages" in notes
+    assert len(list((out / "overlays").glob("*.html"))) == 3  # the earlier report's other pages are gone
+    monkeypatch.setattr(overlays, "MAX_RUNS", 1)
+    notes = plot_sweep(sweep_report / "results.csv", out).notes
+    assert "overlays of a row's seeds: 4 not written, each of more than 1 runs (one colour per run)" in notes
+    assert not (out / "overlays").exists()  # nothing written: no folder, no plotly.js

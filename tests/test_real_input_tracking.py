@@ -172,6 +172,7 @@ def test_real_input_named_without_frames_is_tracked_to_its_end_through_every_doo
     assert RunConfig.from_dict({"sequence": clip}).frames is None
     assert RunConfig.from_dict({"sequence": clip, "frames": 3}).frames == 3  # frames given: kept
     assert RunConfig(sequence=clip, frames=4).replace(sequence=f"video:{tmp_path}/a.mp4").frames == 4  # real to real
+    assert RunConfig(frames=10).replace(sequence=clip).frames == 10  # a config's own frames are kept
     assert RunConfig().replace(sequence="random").frames == 60  # synthetic motions keep the default
     run = build(sequence=clip, cameras=1)  # the library's door: the clip's 5 frames, not the default's 60
     assert run.sequence.n_frames == 5 and len(run.track().records) == 5

@@ -10,7 +10,7 @@ import pytest
 
 from silenv.cli import main
 from silenv.core.exceptions import SceneError
-from silenv.model.cameras import CameraRig
+from silenv.model.cameras import Camera, CameraRig
 from silenv.model.pose_space import PoseSpace
 from silenv.model.scene import load_scene
 from silenv.model.view_bounds import widen_translations_to_view
@@ -57,9 +57,31 @@ def test_cameras_from_two_sides_widen_every_axis_to_what_both_see_and_never_narr
         vs = [c.project(point[None])[0][1] + 0.5 for c in scene.cameras]  # from the image's top edge
         assert all(-1e-6 <= v <= c.height + 1e-6 for v, c in zip(vs, scene.cameras, strict=True))
         assert min(min(abs(v), abs(v - c.height)) for v, c in zip(vs, scene.cameras, strict=True)) < 1e-6
-    narrow = CameraRig([c.at_resolution(c.width, c.height) for c in scene.cameras])
-    widen_translations_to_view(space, narrow)  # again: nothing changes, nothing narrows
+    narrow = CameraRig([Camera(c.name, c.K * [[3], [3], [1]], c.R, c.t, c.width, c.height) for c in scene.cameras])
+    assert widen_translations_to_view(space, narrow) == {}  # a narrower view (3x the focal length) narrows nothing
     assert _bounds(space, "root_tz") == (lo, hi)
+    assert space.scene_lower[2] == -0.08 and space.scene_upper[2] == 0.08  # the scene's own, for learned models
+
+
+def test_one_camera_looking_across_the_floor_axes_widens_neither_so_the_depth_stays_bounded():
+    scene = load_scene("hand", cameras=["front"])
+    target = scene.pose_space.default[:3]
+    oblique = Camera.look_at("oblique", target + [0.28, -0.28, 0.0], target, 160, 120, fovy_deg=40)
+    widened = widen_translations_to_view(scene.pose_space, CameraRig([oblique]))
+    assert set(widened) == {"root_tz"}  # x and y are each half its depth: moving them slides along its sight
+    assert _bounds(scene.pose_space, "root_tx") == _bounds(scene.pose_space, "root_ty") == (-0.08, 0.08)
+
+
+def test_synthetic_runs_keep_the_scenes_bounds_and_real_input_widens_them(tmp_path):
+    from silenv.tracking.build import build
+
+    assert _bounds(build(sequence="flexion", frames=2).model.scene.pose_space, "root_tx") == (-0.08, 0.08)
+    folder = tmp_path / "masks"
+    folder.mkdir()
+    world = make_renderer(load_scene("hand", cameras=["front"]), resolution="80x60")
+    assert cv2.imwrite(str(folder / "0.png"), world.render(world.scene.pose_space.default)[0].astype(np.uint8) * 255)
+    lo, hi = _bounds(build(sequence=f"masks:{folder}", cameras=1).model.scene.pose_space, "root_tx")
+    assert lo < -0.15 and hi > 0.15
 
 
 def test_the_body_keeps_its_pelvis_height_the_scene_says_which_axes_follow_the_view():

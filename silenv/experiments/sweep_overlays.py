@@ -11,6 +11,8 @@ Two kinds, both :func:`silenv.output.compare_runs.overlay_page`:
 
 The pages share one plotly.js (``overlays/plotly.min.js``) instead of inlining 4.6 MB each, and link the
 runs' videos where they are, so the sweep's folder copied whole still opens offline; a page alone does not.
+A report writes at most :data:`MAX_PAGES` pages of at most :data:`MAX_RUNS` runs each, and says what it left
+out.
 """
 
 from __future__ import annotations
@@ -26,12 +28,14 @@ import pandas as pd
 
 from silenv.core.exceptions import InputError
 from silenv.output.compare_runs import DIFFERENT_MOTIONS, overlay_page
-from silenv.output.interactive import PLOTLY_FILE, write_plotly_js
+from silenv.output.interactive import PLOTLY_FILE, RUN_COLOURS, write_plotly_js
 
 __all__ = ["Overlays", "write_overlays", "OVERLAYS"]
 
 OVERLAYS = "overlays"  # the folder, beside the report, that holds the pages
-_BY = "silenv compare (the sweep's report)"
+_BY = "silenv's sweep report"
+MAX_PAGES = 200  # overlay pages one report writes at most (each reads its runs' files again)
+MAX_RUNS = len(RUN_COLOURS)  # runs on one page at most: one colour each
 
 Link = tuple[str, str | None]  # a link's text and address relative to the report, None where there is no page
 
@@ -52,37 +56,65 @@ def _relative(page: Path, report: Path) -> str:
 
 
 class _Writer:
-    """Writes pages into ``report/overlays``, plotly.js before the first of them; counts refusals."""
+    """Writes pages into ``report/overlays`` (plotly.js beside the first), at most :data:`MAX_PAGES`, each of
+    at most :data:`MAX_RUNS` runs; keeps what it refused and left out, and why."""
 
     def __init__(self, report: Path) -> None:
         self.report, self.folder = report, report / OVERLAYS
-        self.folder.mkdir(exist_ok=True)
-        for stale in self.folder.glob("*.html"):  # pages of an earlier table that this one may not have
-            stale.unlink()
-        self.shared = False
+        self.written = 0
         self.refused: list[str] = []
+        self.crowded = self.over = 0
 
     def page(self, name: str, folders: Sequence[Path]) -> str | None:
+        if len(folders) > MAX_RUNS:
+            self.crowded += 1
+            return None
+        if self.written >= MAX_PAGES:
+            self.over += 1
+            return None
+        self.folder.mkdir(exist_ok=True)
         try:
             page = overlay_page(folders, self.folder / name, PLOTLY_FILE, _BY)
         except InputError as exc:
             self.refused.append(str(exc))
             return None
-        if not self.shared:
+        if not self.written:
             write_plotly_js(self.folder)
-            self.shared = True
+        self.written += 1
         return _relative(page, self.report)
+
+    def left_out(self, what: str) -> list[str]:
+        """Notes of the pages of ``what`` not written since the last call, and why; resets the counts."""
+        notes = []
+        if self.crowded:
+            notes.append(f"{what}: {self.crowded} not written, each of more than {MAX_RUNS} runs (one colour per run)")
+        if self.over:
+            notes.append(f"{what}: {self.over} not written, past the report's {MAX_PAGES} overlay pages")
+        self.crowded = self.over = 0
+        return notes
+
+
+def _clear(folder: Path) -> None:
+    """Remove the pages (and plotly.js) of an earlier report, which this one may not write again."""
+    if not folder.is_dir():
+        return
+    for stale in [*folder.glob("*.html"), folder / PLOTLY_FILE]:
+        stale.unlink(missing_ok=True)
+    if not any(folder.iterdir()):
+        folder.rmdir()
 
 
 def write_overlays(frame: pd.DataFrame, table: pd.DataFrame, settings: Sequence[tuple[str, str]], report: Path,
                    text: Callable[[Any], str] = str) -> Overlays:
-    """Write the overlay pages of a sweep into ``report/overlays`` (see the module docstring).
+    """Write the overlay pages of a sweep into ``report/overlays`` (see the module docstring), replacing an
+    earlier report's.
 
     ``frame``: the runs, as :func:`silenv.experiments.sweep_report.load_table` reads them; ``table``: its
     :func:`~silenv.experiments.sweep_report.summary_table` (``attrs["runs"]``: each row's (seed, run folder)
     pairs); ``settings``: the varied settings that are not the method, as (name, title) (``config.<name>``
-    columns of ``frame``); ``text``: a setting's value as the pages' list shows it.
+    columns of ``frame``); ``text``: a setting's value (and a seed) as the pages' list shows it.
     """
+    _clear(report / OVERLAYS)
     runs_root: Path = frame.attrs["folder"] / "runs"
     found = {d for d in frame["run_dir"].astype(str) if (runs_root / d / "metrics.csv").is_file()}
     if not found:
@@ -94,12 +126,8 @@ def write_overlays(frame: pd.DataFrame, table: pd.DataFrame, settings: Sequence[
         folders = [runs_root / d for _, d in runs if d in found]
         rows.append(writer.page(f"row-{n}.html", folders) if len(folders) > 1 else None)
     out = Overlays(rows)
-    if writer.refused:
-        why = ("their seeds track different motions (a random motion's seed draws the motion)"
-               if all(m.startswith(DIFFERENT_MOTIONS) for m in writer.refused) else writer.refused[0])
-        out.notes.append(f"overlays of a row's seeds: {len(writer.refused)} of the {len(table)} rows are not "
-                         f"overlaid: {why}; 'Methods side by side' overlays the methods on one seed's motion")
-    writer.refused = []
+    refused_rows, writer.refused = writer.refused, []
+    row_notes = writer.left_out("overlays of a row's seeds")
     count = 0
     groups = frame.groupby(["case", *(f"config.{name}" for name, _ in settings)], sort=False, dropna=False)
     for values, part in groups:
@@ -112,9 +140,17 @@ def write_overlays(frame: pd.DataFrame, table: pd.DataFrame, settings: Sequence[
             if len(folders) < 2:
                 continue
             count += 1
-            links.append((f"seed {seed}", writer.page(f"methods-{count}.html", folders)))
+            links.append((f"seed {text(seed)}", writer.page(f"methods-{count}.html", folders)))
         if links:
             out.methods.append((str(values[0]), label, links))
+    if refused_rows:
+        why = ("their seeds track different motions (a random motion's seed draws the motion)"
+               if all(m.startswith(DIFFERENT_MOTIONS) for m in refused_rows) else refused_rows[0])
+        side = "; 'Methods side by side' overlays the methods on one seed's motion" if out.methods else ""
+        out.notes.append(f"overlays of a row's seeds: {len(refused_rows)} of the {len(table)} rows are not "
+                         f"overlaid: {why}{side}")
+    out.notes += row_notes
     if writer.refused:
         out.notes.append(f"methods side by side: {len(writer.refused)} pages not written, because {writer.refused[0]}")
+    out.notes += writer.left_out("methods side by side pages")
     return out

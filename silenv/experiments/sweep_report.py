@@ -539,6 +539,12 @@ def _run_links(table: pd.DataFrame, runs_of: Path, report: Path) -> tuple[list[l
                    "their seeds are not linked")
 
 
+def _links_clause(pages: bool, overlays: bool) -> str:
+    """The end of the report's first sentence: what the runs column links."""
+    linked = [*(["each seed's own page"] if pages else []), *(["the overlay of the row's seeds"] if overlays else [])]
+    return f"; the runs column links {' and '.join(linked)}." if linked else "."
+
+
 def _title(frame: pd.DataFrame) -> tuple[str, str | None]:
     """The report's title: the sweep's name from ``sweep.json`` beside the table; without one, the table's
     motions and optimisers (three of each at most), with a note saying why."""
@@ -640,8 +646,7 @@ def plot_sweep(table: str | Path, out: str | Path | None = None, title: str | No
              + f"; {count} seed{'s' * bool(seeds.max() != 1)} per method and motion; each cell is the mean ± the "
              f"sample standard deviation over seeds, the mean to {SIGNIFICANT} significant figures; the best of each "
              f"column within a motion is in bold (lowest, highest for IoU){order}"
-             + ("; the runs column links each seed's own page" if any(h for row in links for _, h in row) else "")
-             + (" and the overlay of the row's seeds." if any(overlays.rows) else "."))
+             + _links_clause(any(h for row in links for label, h in row if label != "overlay"), any(overlays.rows)))
     figures = list(written.values())
     front = pareto_table(frame)
     pareto = _pareto_text(frame) if not front.empty else ""

@@ -92,8 +92,8 @@ class ProposalModel:
 
     def __init__(self, net: ProposalNet, renderer: Renderer, settings: dict[str, Any]):
         self.net, self.renderer, self.settings = net.eval(), renderer, settings
-        space = renderer.scene.pose_space
-        self._lower, self._span = space.lower, np.maximum(space.upper - space.lower, 1e-12)
+        space = renderer.scene.pose_space  # normalised by the scene's own bounds, which real input does not widen
+        self._lower, self._span = space.scene_lower, np.maximum(space.scene_upper - space.scene_lower, 1e-12)
 
     @property
     def iterations(self) -> int:

@@ -168,9 +168,11 @@ class DiscreteMoves(gym.ActionWrapper, RecordConstructorArgs):
 class NormalizedPose(gym.ObservationWrapper, RecordConstructorArgs):
     """The ``pose`` observation mapped linearly from the DOF bounds to ``[-1, 1]``; other keys unchanged.
 
-    **Observation**: the env's ``Dict`` with ``pose`` ``Box(-1, 1, (n_dof,), float32)``: ``-1`` at the lower
-    bound, ``+1`` at the upper, ``2 * (pose - lower) / (upper - lower) - 1`` between (clipped against float32
-    rounding). ``info["pose"]`` keeps the exact pose in DOF units.
+    **Observation**: the env's ``Dict`` with ``pose`` ``Box(-1, 1, (n_dof,), float32)``: ``-1`` at the scene's
+    lower bound, ``+1`` at its upper, ``2 * (pose - lower) / (upper - lower) - 1`` between, clipped (real
+    input widens the translations' bounds to the cameras' view, :mod:`silenv.model.view_bounds`; beyond the
+    scene's own the value saturates, so a policy sees poses as it was trained to). ``info["pose"]`` keeps the
+    exact pose in DOF units.
     """
 
     def __init__(self, env: gym.Env):
@@ -178,7 +180,7 @@ class NormalizedPose(gym.ObservationWrapper, RecordConstructorArgs):
         gym.ObservationWrapper.__init__(self, env)
         space = _pose_space(env)
         inner = _dict_space(env, ("pose",), "NormalizedPose")
-        self.lower, self.span = space.lower.copy(), space.span.copy()
+        self.lower, self.span = space.scene_lower.copy(), space.scene_upper - space.scene_lower
         self.observation_space = spaces.Dict({**inner, "pose": spaces.Box(-1.0, 1.0, (space.n_dof,),
                                                                           dtype=np.float32)})
 

@@ -151,6 +151,8 @@ class PoseSpace:
         if overrides:
             self._apply_overrides(overrides)
         self._check_consistent()
+        # the bounds as the scene gives them, which widen() leaves: what learned models normalise poses by
+        self.scene_lower, self.scene_upper = self.lower.copy(), self.upper.copy()
 
     # --- construction helpers -------------------------------------------------------------------------
     @staticmethod
@@ -357,7 +359,8 @@ class PoseSpace:
 
     def widen(self, index: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
         """Widen the bounds of the DOFs ``index`` to hold ``[lower, upper]`` (never narrowing them); returns
-        the indices whose bounds changed. The default pose is inside the old bounds, so it stays valid."""
+        the indices whose bounds changed. The default pose is inside the old bounds, so it stays valid;
+        ``scene_lower``/``scene_upper`` keep the scene's own bounds."""
         index = np.asarray(index, dtype=np.int64)
         lo, hi = np.minimum(self.lower[index], lower), np.maximum(self.upper[index], upper)
         changed = index[(lo < self.lower[index]) | (hi > self.upper[index])]

@@ -107,12 +107,12 @@ def build_model(config: RunConfig, rig: CameraRig | None = None) -> Renderer:
     """The model being fitted: its own scene (with ``model_shape``) and renderer, seen through ``rig``
     (default: the scene's cameras the config selects).
 
-    Seen through the cameras of real input (``rig`` given), its translation bounds are widened to what the
-    cameras see (:func:`silenv.model.view_bounds.widen_translations_to_view`): a filmed object may cross
-    the whole image, where the scene's bounds describe its synthetic motions.
+    For real input (``masks:``, ``video:``) its translation bounds are widened to what the cameras see
+    (:func:`silenv.model.view_bounds.widen_translations_to_view`): a filmed object may cross the whole
+    image, where the scene's bounds describe its synthetic motions.
     """
     renderer = _scene_renderer(config, config.model_shape, rig)
-    if rig is not None:
+    if real_input(config.sequence) is not None:
         widen_translations_to_view(renderer.scene.pose_space, renderer.rig)
     return renderer
 

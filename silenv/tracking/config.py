@@ -49,6 +49,9 @@ __all__ = ["RunConfig", "INIT_MODES", "as_config"]
 INIT_MODES = ("truth", "default", "auto", "auto-pose")
 
 
+_DEFAULT_FRAMES = 60  # RunConfig's frames: a synthetic motion's length
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """Every setting of a tracking run; the defaults are the main job's (``make demo``).
@@ -64,7 +67,7 @@ class RunConfig:
     backend_options: dict[str, Any] = field(default_factory=dict)
     threads: int | None = None
     sequence: str = "flexion"
-    frames: int | None = 60
+    frames: int | None = _DEFAULT_FRAMES
     fps: float | None = None
     speed: float = 1.0
     start_s: float = 0.0
@@ -234,7 +237,7 @@ class RunConfig:
         unknown = sorted((str(k) for k in set(settings) - set(cls.fields())), key=str)
         if unknown:
             raise OptionError(f"unknown run setting(s) {unknown}; the settings are: {', '.join(cls.fields())}")
-        return cls(**_whole_clip(settings, None))
+        return cls(**_whole_clip(settings, None, _DEFAULT_FRAMES))
 
     @classmethod
     def from_file(cls, path: str | Path) -> RunConfig:
@@ -289,18 +292,19 @@ class RunConfig:
         unknown = sorted(set(changes) - set(self.fields()))
         if unknown:
             raise OptionError(f"unknown run setting(s) {unknown}; the settings are: {', '.join(self.fields())}")
-        return dataclasses.replace(self, **_whole_clip(changes, self.sequence))
+        return dataclasses.replace(self, **_whole_clip(changes, self.sequence, self.frames))
 
 
-def _whole_clip(settings: Mapping[str, Any], sequence: str | None) -> dict[str, Any]:
+
+def _whole_clip(settings: Mapping[str, Any], sequence: str | None, frames: int | None) -> dict[str, Any]:
     """``settings``, with ``frames`` null (the clip to its end) where they switch the sequence from a synthetic
-    one (or from none: the defaults) to real input without saying how many frames: the default's 60 frames
-    are a synthetic motion's length, and would refuse a shorter clip. Settings that give ``frames``, and
-    changes from one real input to another, keep theirs."""
+    one (or from none: the defaults) to real input without saying how many frames while the frames are still
+    the default's 60, a synthetic motion's length that would refuse a shorter clip. Settings that give
+    ``frames``, a config that set other frames, and changes from one real input to another keep theirs."""
     out = dict(settings)
     given = out.get("sequence")
-    if "frames" not in out and isinstance(given, str) and real_input(given) is not None \
-            and (sequence is None or real_input(sequence) is None):
+    if "frames" not in out and frames == _DEFAULT_FRAMES and isinstance(given, str) \
+            and real_input(given) is not None and (sequence is None or real_input(sequence) is None):
         out["frames"] = None
     return out
 
