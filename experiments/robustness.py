@@ -31,7 +31,7 @@ from tqdm import tqdm
 from silenv.experiments.sweep_report import markdown_table
 from silenv.input.sequences import SyntheticSequence
 from silenv.model.scene import scripted_motions
-from silenv.tracking.build import build, build_model, build_world
+from silenv.tracking.build import build, build_model, build_world, first_guess
 from silenv.tracking.config import RunConfig
 from silenv.tracking.initialise import initialise
 from silenv.tracking.metrics import joint_errors_mm
@@ -53,9 +53,13 @@ def _offsets(scene: str, rng: np.random.Generator) -> dict[str, float]:
     return offsets
 
 
-def initialisation_table(seeds: int) -> list[dict[str, object]]:
+def initialisation_table(seeds: int, budget: int = 6000, guesses: dict[str, str] | None = None
+                         ) -> list[dict[str, object]]:
+    """The initialisation's figures per scene, with ``budget`` renders and, where ``guesses`` names one for the scene,
+    a learned first guess (an ``init_guess`` setting, ``learned:FOLDER``)."""
     rows = []
     for scene in ("hand", "body"):
+        guess = (guesses or {}).get(scene)
         scale_errors, translation, rotation, ious, renders, seconds = [], [], [], [], [], []
         for seed in tqdm(range(seeds), desc=f"initialisation {scene}"):
             rng = np.random.default_rng(seed)
@@ -65,7 +69,8 @@ def initialisation_table(seeds: int) -> list[dict[str, object]]:
             model = build_model(config)
             space = world.scene.pose_space
             truth = space.clip(space.offset(_offsets(scene, rng)))
-            fit = initialise(model, SyntheticSequence(world, truth[None]).target(0), seed=seed)
+            fit = initialise(model, SyntheticSequence(world, truth[None]).target(0), seed=seed, renders=budget,
+                             first_guess=first_guess(config.replace(init="auto", init_guess=guess), model))
             error = space.difference(fit.pose, truth)
             root = space.levels[0]
             scale_errors.append(abs(fit.shape["scale"] / scale - 1))
@@ -74,7 +79,7 @@ def initialisation_table(seeds: int) -> list[dict[str, object]]:
             ious.append(fit.iou)
             renders.append(fit.renders)
             seconds.append(fit.seconds)
-        rows.append({"scene": scene, "starts": seeds,
+        rows.append({"scene": scene, "first guess": "learned" if guess else "grid", "starts": seeds,
                      "scale within 3 %": f"{np.mean(np.array(scale_errors) < 0.03):.0%}",
                      "median scale error": f"{100 * np.median(scale_errors):.1f} %",
                      "median root translation error (mm)": f"{np.median(translation):.1f}",

@@ -140,3 +140,38 @@ def test_env_init_auto_pose_keeps_the_shape_of_the_model_it_was_given():
                                           init="auto-pose", init_renders=600).unwrapped
     _, info = env.reset(seed=0)
     assert model.scene.shape.values["scale"] == 1.2 and info["iou"] > 0.9
+
+
+def test_a_first_guess_replaces_the_grid_its_proposals_re_centred_and_scored_one_render_a_round():
+    world, model = _world_and_model("hand", 1.0)
+    space = world.scene.pose_space
+    truth = space.offset({"root_tx": 0.02, "root_rz": 25, "root_rx": -20})
+    target = SyntheticSequence(world, truth[None]).target(0)
+    seen = []
+
+    def oracle(target_images, model_images, pose):  # the true rotations, with the translation off
+        seen.append((target_images.shape, model_images.shape, pose.shape))
+        guess = truth.copy()
+        guess[0] += 0.01
+        return guess
+
+    fit = initialise(model, target, fit_shape=False, renders=300, first_guess=oracle, guess_rounds=2)
+    assert [s["stage"] for s in fit.stages][:2] == ["centre", "guess"]
+    assert len(seen) == 2 and seen[0] == ((2, 60, 80), (2, 60, 80), (space.n_dof,))
+    error = space.difference(fit.pose, truth)
+    assert np.abs(error[:3]).max() < 0.004 and np.degrees(np.abs(error[3:6]).max()) < 2  # re-centred, refined
+    assert fit.iou > 0.97 and fit.renders <= 300 + 7
+    useless = initialise(model, target, fit_shape=False, renders=300, first_guess=lambda t, m, p: p + 1.0)
+    assert useless.stages[1]["pixel_error"] <= fit.stages[0]["pixel_error"]  # a worse proposal is not kept
+    with pytest.raises(OptionError, match="guess_rounds must be a whole number of at least 1"):
+        initialise(model, target, first_guess=oracle, guess_rounds=0)
+
+
+def test_init_guess_is_checked_and_needs_init_auto(capsys):
+    with pytest.raises(OptionError, match="'init_guess' must be null unless init is auto or auto-pose"):
+        RunConfig(init_guess="learned:nets/hand")
+    with pytest.raises(OptionError, match=r"KIND:ARGUMENT of an installed first-guess plug-in \(learned:FOLDER\)"):
+        RunConfig(init="auto", init_guess="grid")
+    with pytest.raises(SystemExit):
+        main(["track", "--init", "auto", "--init-guess", "learned:/nowhere", "--quiet", "--no-video", "--frames", "2"])
+    assert "/nowhere holds no proposal network (no proposal.json)" in capsys.readouterr().err

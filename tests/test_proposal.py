@@ -174,3 +174,16 @@ def test_a_sweep_runs_a_network_named_from_its_file_labels_it_by_folder_and_refu
         sweep_from_dict({**sweep, "grid": {"optimizer": ["learned:nowhere"]}}, here)
     with pytest.raises(OptionError, match="names no network"):
         sweep_from_dict({**sweep, "grid": {"optimizer": ["learned:"]}}, here)
+
+
+def test_a_network_is_the_initialisations_first_guess_through_init_guess(one_dof):
+    from silenv.tracking.build import build
+
+    run = build(init="auto-pose", init_guess=f"learned:{one_dof.out}", cameras=1, resolution="40x30",
+                sequence="static", frames=2, init_renders=200)
+    _, fit = run.start_pose()
+    assert [s["stage"] for s in fit.stages][:2] == ["centre", "guess"] and fit.renders <= 200 + 4
+    assert fit.iou > 0.9
+    with pytest.raises(OptionError, match="cameras"):  # trained on 1 camera: refused for 2, naming both
+        build(init="auto-pose", init_guess=f"learned:{one_dof.out}", cameras=2, resolution="40x30",
+              sequence="static", frames=2).start_pose()

@@ -180,9 +180,15 @@ def _label(value: Any) -> str:
     return "null" if value is None else str(value)
 
 
+# settings added since the sweep format settled, which count in a run's identity only when set: runs of a sweep
+# written before them keep their ids, so the sweep resumes instead of running again
+_LATER_SETTINGS = ("init_guess",)
+
+
 def run_id(config: RunConfig) -> str:
     """A run's identity: a hash of every setting, so a resumed sweep recognises the runs it has done."""
-    return hashlib.sha1(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+    settings = {k: v for k, v in config.to_dict().items() if not (k in _LATER_SETTINGS and v is None)}
+    return hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def _slug(text: str, limit: int) -> str:

@@ -28,7 +28,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -49,7 +49,7 @@ from silenv.output.files import atomic_path, prepare_run_folder, to_json, write_
 from silenv.rendering import Renderer, backend_takes, make_renderer, resolve_backend
 
 __all__ = ["ProposalNet", "ProposalModel", "ProposalResult", "PROPOSAL_FILES", "train_proposal", "load_proposal",
-           "check_proposal_folder", "held_out_pairs", "batch_on_dofs", "evaluate_proposal", "free_cores"]
+           "check_proposal_folder", "init_guess", "held_out_pairs", "batch_on_dofs", "evaluate_proposal", "free_cores"]
 
 PROPOSAL_FILES = ("proposal.pt", "proposal.json", "learning_curve.csv", "learning_curve.png")
 _CURVE_WINDOW = 50  # steps in the learning curve's moving mean
@@ -115,6 +115,23 @@ class ProposalModel:
         space = self.renderer.scene.pose_space
         return space.clip(pose + correction * space.steps)
 
+    @property
+    def dofs(self) -> np.ndarray:
+        """The indices of the DOFs the network was trained to correct (all, unless trained with ``dofs``)."""
+        names = self.settings["training"].get("dofs")
+        space = self.renderer.scene.pose_space
+        return np.arange(space.n_dof) if names is None else np.array([space.index(n) for n in names])
+
+    def first_guess(self, target: np.ndarray, model: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        """One proposal for the initialisation (a :class:`silenv.tracking.initialise.FirstGuess`): ``pose``
+        with the DOFs the network corrects (:attr:`dofs`) moved by its correction, from the target's and the
+        model's silhouettes ``(n_cameras, H, W)``."""
+        pose = np.asarray(pose, dtype=np.float64)
+        correction = self.predict(target[None], model[None], pose[None])[0]
+        moved = pose.copy()
+        moved[self.dofs] = self.apply(pose[None], correction[None])[0][self.dofs]
+        return moved
+
     def refine(self, target: np.ndarray, pose: np.ndarray, iterations: int) -> list[np.ndarray]:
         """Iterative error feedback on a batch: the estimates ``(B, n_dof)`` after each of ``iterations`` rounds
         (each renders the model at the current estimate with the model's own renderer, outside any budget)."""
@@ -141,12 +158,20 @@ def check_proposal_folder(folder: str | Path) -> Path:
     return path
 
 
+def init_guess(renderer: Renderer, folder: str) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+    """The first guess of ``init_guess: learned:FOLDER`` (the ``silenv.init_guesses`` entry point ``learned``):
+    the network in ``folder`` (:func:`load_proposal`, for runs seen like ``renderer``) proposing from the
+    silhouettes (:meth:`ProposalModel.first_guess`)."""
+    return load_proposal(folder, renderer).first_guess
+
+
 def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel:
     """The network saved in ``folder`` by :func:`train_proposal`, for a run seen like ``renderer``.
 
     InputError for a folder that holds no network; OptionError for one trained on another scene, other
     cameras, resolution or DOFs, naming both.
     """
+    folder = Path(folder)
     path = check_proposal_folder(folder)
     try:
         settings = json.loads(path.read_text())

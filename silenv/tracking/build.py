@@ -16,11 +16,12 @@ import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from silenv.core.exceptions import CalibrationError, OptionError, SilenvWarning
+from silenv.core.plugins import load_plugin
 from silenv.input.real import RealSequence, calibrated_rig, default_camera, open_real_input, real_input
 from silenv.input.sequences import TargetSequence, make_sequence
 from silenv.model.cameras import CameraRig
@@ -28,8 +29,8 @@ from silenv.model.scene import Scene, load_scene
 from silenv.model.view_bounds import widen_translations_to_view
 from silenv.rendering import Renderer, backend_takes, make_renderer, parse_resolution, resolve_backend
 from silenv.rendering.counts import binary_silhouettes, iou
-from silenv.tracking.config import RunConfig, as_config
-from silenv.tracking.initialise import Initialisation, initialise
+from silenv.tracking.config import INIT_GUESSES, RunConfig, as_config
+from silenv.tracking.initialise import FirstGuess, Initialisation, initialise
 from silenv.tracking.loop import FrameHook
 from silenv.tracking.session import FrameRecord, check_first_frame, initial_pose
 from silenv.tracking.tracker import BaseTracker, Tracker, TrackingResult, tracker_plugin
@@ -143,7 +144,7 @@ def start_pose(config: RunConfig, model: Renderer, sequence: TargetSequence, rng
         given = config.model_shape if shape is None else shape
         model.scene.set_shape({name: given.get(name, 1.0) for name in model.scene.shape.names})
         fit = initialise(model, sequence.target(0), fit_shape=config.init == "auto", renders=config.init_renders,
-                         seed=config.seed)
+                         seed=config.seed, first_guess=first_guess(config, model))
         pose, overlap = fit.pose, fit.iou
     else:
         if config.init == "default":
@@ -162,6 +163,19 @@ def start_pose(config: RunConfig, model: Renderer, sequence: TargetSequence, rng
         warnings.warn(f"the start pose overlaps the first frame at IoU {overlap:.2f}: {cause}", SilenvWarning,
                       stacklevel=2)
     return pose, fit
+
+
+def first_guess(config: RunConfig, model: Renderer) -> FirstGuess | None:
+    """The initialisation's learned first guess ``config.init_guess`` names (``KIND:ARGUMENT``: the entry point
+    ``KIND`` of :data:`~silenv.tracking.config.INIT_GUESSES`, called with the model's renderer and the
+    argument), or None without one."""
+    if config.init_guess is None:
+        return None
+    kind, _, argument = config.init_guess.partition(":")
+    make = load_plugin(INIT_GUESSES, kind)
+    if make is None:
+        raise OptionError(f"run setting 'init_guess': no first-guess plug-in {kind!r} is installed")
+    return cast("FirstGuess", make(model, argument))
 
 
 def _check_first_frame(sequence: TargetSequence, model: Renderer) -> None:

@@ -29,6 +29,7 @@ from silenv.core.limits import (
     SHAPE_RANGE,
     SPEED_RANGE,
 )
+from silenv.core.plugins import plugin_kinds
 from silenv.core.threads import check_threads
 from silenv.core.version import __version__
 from silenv.input.noise import make_noise
@@ -47,6 +48,7 @@ __all__ = ["RunConfig", "INIT_MODES", "as_config"]
 # how a run finds its start pose: the true first pose (synthetic input; else the default), the scene's
 # default pose, or silenv.tracking.initialise from the first frame (pose and shape, or the pose only)
 INIT_MODES = ("truth", "default", "auto", "auto-pose")
+INIT_GUESSES = "silenv.init_guesses"  # entry point group of first-guess plug-ins: KIND = "module:function"
 
 
 _DEFAULT_FRAMES = 60  # RunConfig's frames: a synthetic motion's length
@@ -85,6 +87,7 @@ class RunConfig:
     error: str = field(default="xor", metadata={"choices": available_errors})
     init: str = field(default="truth", metadata={"choices": lambda: INIT_MODES})
     init_renders: int = 6000
+    init_guess: str | None = None
     init_noise: float = 0.0
     segmentation: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
@@ -142,6 +145,15 @@ class RunConfig:
         if self.init in ("auto", "auto-pose") and self.init_noise:
             fail("init_noise", f"0 with init {self.init!r}, which finds the start pose itself (init_noise offsets "
                                "init truth or default)")
+        if self.init_guess is not None:
+            kinds = plugin_kinds(INIT_GUESSES)
+            given = self.init_guess if isinstance(self.init_guess, str) else ""
+            kind, named, argument = given.partition(":")
+            if kind not in kinds or not named or not argument:
+                listed = ", ".join(f"{k}:FOLDER" for k in kinds)
+                fail("init_guess", f"KIND:ARGUMENT of an installed first-guess plug-in ({listed}), or null")
+            if self.init not in ("auto", "auto-pose"):
+                fail("init_guess", "null unless init is auto or auto-pose (it is the initialisation's first guess)")
         if not 1 <= self.init_renders <= MAX_INIT_RENDERS:
             fail("init_renders", f"a whole number from 1 to {MAX_INIT_RENDERS:,}")
         if not 1 <= self.renders_per_frame <= MAX_RENDERS_PER_FRAME:

@@ -10,7 +10,9 @@ frame's silhouettes, in stages, each a search the tracker's own optimiser could 
 2. **orient**: a coarse grid of global rotations (every combination of -60..60 degrees in 30-degree steps
    about each rotational root DOF, all round in 30-degree steps about the vertical, a free joint's
    ``_rz``: 300 orientations), the best eight re-centred and refined over the root level, the best two of
-   those (or of them and the start) carried through stages 3 and 4;
+   those (or of them and the start) carried through stages 3 and 4; or, given a learned first guess (a
+   proposal network trained on the root's corrections, ``init_guess``), its proposals from the centred
+   start instead, :data:`GUESS_ROUNDS` rounds of one render each, the best carried on;
 3. **limbs**: the hierarchical greedy search over the first two levels of the tree (global pose, finger
    abductions and first flexions, or trunk and limb roots), then over every DOF, together with 4.;
 4. **shape**: the shape parameters join the search (global ``scale`` in the root level beside the
@@ -40,7 +42,7 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -53,8 +55,8 @@ from silenv.rendering import Renderer
 from silenv.tracking.loop import problem_from_pose_space
 from silenv.tracking.objective import Objective
 
-__all__ = ["Initialisation", "initialise", "rotation_grid", "silhouette_moments", "SHAPE_RANGE", "GRID_DEG",
-           "YAW_DEG"]
+__all__ = ["Initialisation", "initialise", "rotation_grid", "silhouette_moments", "FirstGuess", "SHAPE_RANGE",
+           "GRID_DEG", "YAW_DEG", "GUESS_ROUNDS"]
 
 SHAPE_RANGE = (0.7, 1.4)  # shape scales searched by default
 _SHAPE_STEP = 0.02
@@ -63,6 +65,16 @@ _MAX_RESTARTS = 100
 GRID_DEG = (-60.0, -30.0, 0.0, 30.0, 60.0)  # root rotation offsets tried about each axis
 YAW_DEG = tuple(float(d) for d in range(-150, 181, 30))  # about the vertical (a free joint's _rz): all round
 _KEEP_ORIENTATIONS = 8  # grid orientations refined over the root level
+GUESS_ROUNDS = 4  # rounds of a learned first guess, each one render
+
+
+class FirstGuess(Protocol):
+    """A learned proposal for stage 2 (:meth:`silenv.learning.proposal.ProposalModel.first_guess` makes one):
+    from the target silhouettes ``(n_cameras, H, W)``, the model's at ``pose`` and ``pose`` itself, a better
+    pose (it is clipped to the bounds and scored)."""
+
+    def __call__(self, target: np.ndarray, model: np.ndarray, pose: np.ndarray) -> np.ndarray: ...
+
 _REFINED_ORIENTATIONS = 2  # of those, refined over everything
 
 
@@ -262,6 +274,26 @@ class _Fit:
         return float(self.problem.lower[n]), float(self.problem.upper[n])
 
     # --- stage 2 ---------------------------------------------------------------------------------------
+    def guess(self, x: np.ndarray, error: float, first_guess: FirstGuess, rounds: int, translation: np.ndarray,
+              scale: bool) -> tuple[np.ndarray, float]:
+        """Rounds of ``first_guess`` from joint vector ``x`` (its error ``error``): each takes the proposal's
+        rotations and articulations, re-centres it (translation, and scale with ``scale``: what the silhouettes'
+        centroids and areas measure, which a network trained at one size does not) and scores it (one render);
+        the best of them and ``x``, with its error."""
+        n = self.space.n_dof
+        best, best_error = x, error
+        for _ in range(rounds):
+            if self.budget.left <= 0:
+                break
+            model = self.objective.silhouettes(x[:n])  # scored already: drawn again, not charged
+            proposed = self.space.clip(first_guess(self.objective.target, model, x[:n]))
+            proposed[translation] = x[translation]
+            x = self.joint(self.centre(proposed, translation, iterations=3, scale=scale))
+            e = float(self.errors(x)[0])
+            if e < best_error:
+                best, best_error = x, e
+        return best, best_error
+
     def orient(self, pose: np.ndarray, rotation: np.ndarray, translation: np.ndarray) -> list[tuple[np.ndarray, float]]:
         """The best few of a grid of global rotations, each re-centred and refined over the root level.
 
@@ -370,13 +402,16 @@ def _can_reshape(renderer: Renderer) -> bool:
 
 def initialise(renderer: Renderer, target: np.ndarray, start: np.ndarray | None = None, fit_shape: bool = True,
                shape_range: tuple[float, float] = SHAPE_RANGE, renders: int = 6000, min_gain: float = 0.01,
-               seed: int = 0) -> Initialisation:
+               seed: int = 0, first_guess: FirstGuess | None = None, guess_rounds: int = GUESS_ROUNDS
+               ) -> Initialisation:
     """Fit pose and (with ``fit_shape``) shape of ``renderer``'s model to one frame's ``target`` silhouettes.
 
     ``start``: the known start pose, placed anywhere (default: the scene's default pose); its global DOFs
     are what the search moves first. The model's scene keeps the fitted shape (or, when the fit raises or is
     interrupted, the shape it had). Renders are counted, not
-    budgeted per frame: ``renders`` bounds the whole initialisation. See the module docstring.
+    budgeted per frame: ``renders`` bounds the whole initialisation. ``first_guess`` (a learned proposal,
+    :class:`FirstGuess`) replaces the orientation grid of stage 2 by ``guess_rounds`` rounds of its
+    proposals from the centred start, one render each. See the module docstring.
     """
     t0 = time.perf_counter()
     space = renderer.scene.pose_space
@@ -392,10 +427,13 @@ def initialise(renderer: Renderer, target: np.ndarray, start: np.ndarray | None 
     if not target.any():
         raise InputError("the first frame's silhouettes are empty in every camera: there is nothing to initialise "
                          "on. Start the sequence at a frame where the object is in view")
+    if not is_whole(guess_rounds) or guess_rounds < 1:
+        raise OptionError(f"guess_rounds must be a whole number of at least 1, got {guess_rounds!r}")
     pose = space.clip(space.default.copy() if start is None else np.asarray(start, dtype=np.float64))
     before = renderer.scene.shape.values
+    guess = None if first_guess is None else (first_guess, int(guess_rounds))
     try:
-        return _initialise(renderer, target, pose, fit_shape, shape_range, int(renders), min_gain, seed, t0)
+        return _initialise(renderer, target, pose, fit_shape, shape_range, int(renders), min_gain, seed, t0, guess)
     except BaseException:  # an error or Ctrl-C mid-search: the model keeps the shape it came with
         renderer.scene.shape.apply(before)
         raise
@@ -403,7 +441,7 @@ def initialise(renderer: Renderer, target: np.ndarray, start: np.ndarray | None 
 
 def _initialise(renderer: Renderer, target: np.ndarray, pose: np.ndarray, fit_shape: bool,
                 shape_range: tuple[float, float], renders: int, min_gain: float, seed: int,
-                t0: float) -> Initialisation:
+                t0: float, guess: tuple[FirstGuess, int] | None) -> Initialisation:
     space = renderer.scene.pose_space
     scalable = fit_shape and _can_reshape(renderer)
     fit = _Fit(renderer, target, renders, seed, scalable, shape_range)
@@ -417,7 +455,11 @@ def _initialise(renderer: Renderer, target: np.ndarray, pose: np.ndarray, fit_sh
     error = float(fit.errors(x)[0])
     fit.record("centre", mark, error)
     candidates = [(x, error)]
-    if rotation.size and fit.budget.left > 0:
+    if guess is not None and fit.budget.left > 0:
+        mark = fit.renders
+        candidates = [fit.guess(x, error, *guess, translation=translation, scale=scalable)]
+        fit.record("guess", mark, candidates[0][1])
+    elif rotation.size and fit.budget.left > 0:
         mark = fit.renders
         candidates = fit.orient(pose, rotation, translation)[:_REFINED_ORIENTATIONS]
         fit.record("orient", mark, candidates[0][1])

@@ -12,12 +12,10 @@ the time taken. Trackers of other kinds (a trained policy playing the env's door
 
 from __future__ import annotations
 
-import functools
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from importlib.metadata import entry_points
 from typing import Any, ClassVar, Protocol, cast
 
 import numpy as np
@@ -25,6 +23,7 @@ from tqdm.auto import tqdm
 
 from silenv.core.checks import whole
 from silenv.core.limits import MAX_RENDERS_PER_FRAME
+from silenv.core.plugins import load_plugin, plugin_kinds
 from silenv.core.version import __version__
 from silenv.input.sequences import TargetSequence
 from silenv.model.scene import Scene
@@ -258,17 +257,11 @@ TRACKER_PLUGINS = "silenv.trackers"  # entry point group: KIND = "module:Tracker
 
 def tracker_plugin_kinds() -> list[str]:
     """The ``KIND`` of every tracker plug-in installed (``sb3``: a trained policy), without loading any."""
-    return sorted(ep.name for ep in entry_points(group=TRACKER_PLUGINS))
+    return plugin_kinds(TRACKER_PLUGINS)
 
 
 def tracker_plugin(optimizer: str) -> TrackerPlugin | None:
     """The tracker class a ``KIND:ARGUMENT`` optimiser name plugs in (entry point ``KIND`` of
     :data:`TRACKER_PLUGINS`), or None for a search optimiser."""
     kind, named, _ = optimizer.partition(":")
-    return _plugin(kind) if named else None
-
-
-@functools.cache
-def _plugin(kind: str) -> TrackerPlugin | None:
-    found = [ep for ep in entry_points(group=TRACKER_PLUGINS) if ep.name == kind]
-    return cast("TrackerPlugin", found[0].load()) if found else None
+    return cast("TrackerPlugin | None", load_plugin(TRACKER_PLUGINS, kind)) if named else None

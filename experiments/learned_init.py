@@ -1,0 +1,52 @@
+"""The initialisation with a learned first guess against its grid of orientations (issue 21).
+
+    .venv/bin/python experiments/learned_init.py [--out runs/learned_init] [--seeds 20]
+
+Trains, where ``OUT/hand`` and ``OUT/body`` do not hold one yet, a proposal network per scene on the root's
+corrections (2 cameras, 80x60, the README's command: 1,500 batches of 64 pairs, 10 steps of Gaussian spread
+on the six root DOFs, 4 rounds; about 5 minutes each on 2 cores), then prints the initialisation table of
+``experiments/robustness.py`` (random starts up to 4 cm and 30 deg off, world scales 10-15 % off) three ways:
+the grid with its 6,000 renders, the grid with 2,000, and the learned first guess with 2,000 (a third). The
+table is written to ``OUT/learned_init.md``. About 1 minute once the networks exist.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import pandas as pd
+from robustness import initialisation_table  # beside this script
+
+from silenv.experiments.sweep_report import markdown_table
+from silenv.learning.proposal import train_proposal
+
+ROOT = ["root_tx", "root_ty", "root_tz", "root_rx", "root_ry", "root_rz"]
+RECIPE = {"cameras": 2, "resolution": "80x60", "steps": 1500, "batch": 64, "spread": 10.0, "iterations": 4,
+          "motion": "random", "dofs": ROOT}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="runs/learned_init", help="folder for the networks and learned_init.md")
+    parser.add_argument("--seeds", type=int, default=20, help="random starts per scene")
+    args = parser.parse_args()
+    out = Path(args.out)
+    guesses = {}
+    for scene in ("hand", "body"):
+        folder = out / scene
+        if not (folder / "proposal.json").is_file():
+            result = train_proposal(folder, scene=scene, **RECIPE)
+            minutes = result.settings["training_seconds"] / 60
+            print(f"{scene}: trained in {minutes:.1f} min; held out {result.evaluation}")
+        guesses[scene] = f"learned:{folder}"
+    rows = [*initialisation_table(args.seeds), *initialisation_table(args.seeds, budget=2000),
+            *initialisation_table(args.seeds, budget=2000, guesses=guesses)]
+    table = pd.DataFrame(rows).sort_values(["scene"], kind="stable")
+    text = markdown_table(table)
+    (out / "learned_init.md").write_text(text + "\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
