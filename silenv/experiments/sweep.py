@@ -146,7 +146,7 @@ def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
             out[name] = str((folder / value).resolve())
     optimizer = out.get("optimizer")
     plugin = tracker_plugin(optimizer) if isinstance(optimizer, str) else None
-    if plugin is not None:
+    if plugin is not None and isinstance(optimizer, str):
         named, rest = plugin.split(optimizer)
         if named and not Path(named).is_absolute():
             out["optimizer"] = f"{optimizer.partition(':')[0]}:{(folder / named).resolve()}{rest}"
