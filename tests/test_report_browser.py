@@ -8,6 +8,8 @@ import json
 import os
 
 import pytest
+from selenium.common.exceptions import TimeoutException
+from selenium.webdriver.support.ui import WebDriverWait
 
 from silenv.cli import main
 from silenv.output.browser import VIDEO_PLAYS, file_url, find_chromium, headless_chromium
@@ -91,6 +93,14 @@ def _only_local_files(browser):
 
 
 def _charts_drawn(browser):
+    """What plotly drew, once it has drawn every chart (a loaded machine may take seconds after the load
+    event; waited for up to a minute, then reported with the console's messages)."""
+    try:
+        WebDriverWait(browser, 60, poll_frequency=0.2).until(
+            lambda b: (lambda d: d["plots"] == d["withSvg"] == d["expected"])(b.execute_script(CHARTS_DRAWN)))
+    except TimeoutException:
+        pytest.fail(f"plotly drew {browser.execute_script(CHARTS_DRAWN)} within a minute; console: "
+                    f"{browser.get_log('browser')}")
     drawn = browser.execute_script(CHARTS_DRAWN)
     assert drawn["expected"] >= 3 and drawn["plots"] == drawn["withSvg"] == drawn["expected"], drawn
     assert all(n >= 1 for n in drawn["traces"]), drawn
