@@ -100,7 +100,8 @@ def test_runs_of_a_sweep_compare_without_videos_and_their_pages_say_why_they_hav
     assert "sweep runs write no video" in own and "<code>silenv track --config summary.json" in own
     assert "--no-video" not in own
     page = compare_runs(folders, tmp_path / "cmp").read_text()
-    assert page.count("No video:") == 2 and 'id="play-all"' not in page
+    assert page.count("No video:") == 1 and "none of these 2 runs has a readable video.mp4" in page
+    assert 'id="play-all"' not in page and "<video" not in page
     assert '<td class="differs">hierarchical-greedy</td><td class="differs">random-search</td>' in page \
         or '<td class="differs">random-search</td><td class="differs">hierarchical-greedy</td>' in page
 

@@ -277,6 +277,12 @@ def _settings(runs: Sequence[RunSeries], labels: Sequence[str]) -> str:
 
 
 def _videos(runs: Sequence[RunSeries], labels: Sequence[str], copies: Sequence[tuple[str, float] | None]) -> str:
+    if all(c is None for c in copies):  # one banner, not one per run (a sweep's runs have none)
+        example = escape(str(runs[0].folder / "summary.json"))
+        return (f'<p class="banner warn">No video: none of these {len(runs)} runs has a readable video.mp4 (written '
+                "with --no-video, or by a sweep); <code>silenv track --config RUN/summary.json --out DIR</code> "
+                f"repeats a run with one, e.g. <code>silenv track --config {example} --out DIR</code>.</p>"
+                "<p>The slider and a click on a chart move the black line on every chart.</p>")
     figures = []
     for k, (run, copy) in enumerate(zip(runs, copies, strict=True)):
         caption = f"<figcaption>{_swatch(k)} {escape(labels[k])}</figcaption>"
