@@ -88,8 +88,19 @@ class ShapeParameters:
                     raise SceneError(f"shape segment {seg!r} names body {b!r}, which the model does not have")
                 ids.append(bid)
             self.segments[seg] = np.asarray(ids, dtype=np.int64)
+        self._masks = {seg: self._segment_masks(model, bodies) for seg, bodies in self.segments.items()}
         self._values = {name: 1.0 for name in self.names}
         self.version = 0  # bumped by every apply(): anything derived from the geometry compares it
+
+    @staticmethod
+    def _segment_masks(model: mujoco.MjModel, bodies: np.ndarray) -> dict[str, np.ndarray]:
+        """What a segment's scale moves, fixed by the model's tree: its bodies' children, its geoms (and of
+        those the axial and the uniformly scaled ones), its sites; computed once, as apply() runs in searches."""
+        children = np.isin(model.body_parentid, bodies)
+        children[0] = False
+        geoms = np.isin(model.geom_bodyid, bodies)
+        return {"children": children, "geoms": geoms, "axial": geoms & np.isin(model.geom_type, _AXIAL),
+                "uniform": geoms & np.isin(model.geom_type, _UNIFORM), "sites": np.isin(model.site_bodyid, bodies)}
 
     @property
     def names(self) -> list[str]:
@@ -145,18 +156,14 @@ class ShapeParameters:
             s = new[seg]
             if s == 1.0:
                 continue
-            children = np.isin(m.body_parentid, bodies)
-            children[0] = False
-            body_pos[children] *= s
+            masks = self._masks[seg]
+            body_pos[masks["children"]] *= s
             body_ipos[bodies] *= s
-            geoms = np.isin(m.geom_bodyid, bodies)
-            factor[geoms] *= s
-            geom_pos[geoms] *= s
-            axial = geoms & np.isin(m.geom_type, _AXIAL)
-            uniform = geoms & np.isin(m.geom_type, _UNIFORM)
-            geom_size[axial, 1] *= s
-            geom_size[uniform] *= s
-            site_pos[np.isin(m.site_bodyid, bodies)] *= s
+            factor[masks["geoms"]] *= s
+            geom_pos[masks["geoms"]] *= s
+            geom_size[masks["axial"], 1] *= s
+            geom_size[masks["uniform"]] *= s
+            site_pos[masks["sites"]] *= s
         self._refuse_unscalable(factor, new)
         mesh_factor = self._mesh_factors(factor)
         m.body_pos[:] = body_pos

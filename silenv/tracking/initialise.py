@@ -188,7 +188,10 @@ class _Fit:
         x = self.problem.clip(np.atleast_2d(x))
         n = self.space.n_dof
         out = np.empty(len(x))
-        shapes, group = np.unique(x[:, n:], axis=0, return_inverse=True)
+        if len(x) == 1:  # the greedy search's usual ask: no grouping to do
+            shapes, group = x[:, n:], np.zeros(1, dtype=np.int64)
+        else:
+            shapes, group = np.unique(x[:, n:], axis=0, return_inverse=True)
         for g, values in enumerate(shapes):
             rows = np.flatnonzero(group.reshape(-1) == g)
             if values.size:  # (apply does nothing when these are the values the model has now)
