@@ -145,8 +145,7 @@ def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
         if isinstance(value, str) and not Path(value).is_absolute() and (folder / value).is_file():
             out[name] = str((folder / value).resolve())
     optimizer = out.get("optimizer")
-    plugin = tracker_plugin(optimizer) if isinstance(optimizer, str) else None
-    if plugin is not None and isinstance(optimizer, str):
+    if isinstance(optimizer, str) and (plugin := tracker_plugin(optimizer)) is not None:
         named, rest = plugin.split(optimizer)
         if named and not Path(named).is_absolute():
             out["optimizer"] = f"{optimizer.partition(':')[0]}:{(folder / named).resolve()}{rest}"

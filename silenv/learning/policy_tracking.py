@@ -61,21 +61,24 @@ class PolicyTracker(BaseTracker):
         return (policy_folder(optimizer) if is_policy(optimizer) else optimizer), ""
 
     @staticmethod
-    def check(optimizer: str) -> None:
-        """InputError where the folder holds no policy (``policy.json``)."""
+    def _named_folder(optimizer: str) -> str:
+        """The folder ``split`` reads; OptionError where the setting names none."""
         folder = PolicyTracker.split(optimizer)[0]
         if not folder:
             raise OptionError("optimizer 'sb3:' names no policy; give sb3:FOLDER (a folder silenv train wrote)")
+        return folder
+
+    @staticmethod
+    def check(optimizer: str) -> None:
+        """OptionError for a setting that names no folder; InputError where it holds no policy (``policy.json``)."""
+        folder = PolicyTracker._named_folder(optimizer)
         if not (Path(folder) / "policy.json").is_file():
             raise InputError(f"{folder} holds no trained policy (policy.json)")
 
     def __init__(self, renderer: Renderer, optimizer: str, renders_per_frame: int = 150, error: str = "xor",
                  realtime_hz: float | None = None, seed: int = 0):
         super().__init__(renderer, renders_per_frame, error, realtime_hz, seed)
-        path = policy_folder(optimizer) if is_policy(optimizer) else optimizer
-        if not path:
-            raise OptionError("optimizer 'sb3:' names no policy; give sb3:FOLDER (a folder silenv train wrote)")
-        self.path = Path(path)
+        self.path = Path(self._named_folder(optimizer))
         self.model, self.policy_settings = load_policy(self.path)
         scene = self.policy_settings["env_kwargs"].get("scene", "hand")
         if scene != renderer.scene.name:

@@ -147,7 +147,7 @@ class PoseSpace:
         self.level = self._derive_levels(model)
         self.chain, self.body_chain, self.chain_parent = self._derive_chains(model)
         # the translations whose bounds real input widens to the cameras' view (view_bounds)
-        self.follows_view = np.concatenate([*self.free_translations, np.zeros(0, np.int64)])
+        self.follows_view = self._all_free_translations()
         if overrides:
             self._apply_overrides(overrides)
         self._check_consistent()
@@ -291,7 +291,7 @@ class PoseSpace:
         if not (isinstance(patterns, Sequence) and not isinstance(patterns, str)
                 and all(isinstance(p, str) for p in patterns)):
             raise SceneError(f"pose-space setting 'view_bounds' must be a list of DOF name patterns, got {patterns!r}")
-        free = set(np.concatenate([*self.free_translations, np.zeros(0, np.int64)]).tolist())
+        free = set(self._all_free_translations().tolist())
         index = np.unique(np.concatenate([self.match(p) for p in patterns] or [np.zeros(0, np.int64)]))
         others = [self.names[i] for i in index if i not in free]
         if others:
@@ -356,6 +356,9 @@ class PoseSpace:
         """Per free joint, the indices of its translation DOFs ``_tx, _ty, _tz``: the world position of its
         body, in metres."""
         return [np.arange(first, first + 3) for first, _ in self._free]
+
+    def _all_free_translations(self) -> np.ndarray:
+        return np.concatenate([*self.free_translations, np.zeros(0, np.int64)])
 
     def widen(self, index: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
         """Widen the bounds of the DOFs ``index`` to hold ``[lower, upper]`` (never narrowing them); returns

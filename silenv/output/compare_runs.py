@@ -172,15 +172,24 @@ def _video_fps(path: Path) -> float | None:
     return fps if fps > 0 else None
 
 
+def _readable_videos(runs: Sequence[RunSeries]) -> list[tuple[Path, float] | None]:
+    """Per run, its ``video.mp4`` and the frame rate the file says it has, or None without a readable one."""
+    out: list[tuple[Path, float] | None] = []
+    for run in runs:
+        source = run.folder / "video.mp4"
+        fps = _video_fps(source) if source.is_file() else None
+        out.append(None if fps is None else (source, fps))
+    return out
+
+
 def _copy_videos(runs: Sequence[RunSeries], out: Path) -> list[tuple[str, float] | None]:
     """Copy each run's video into ``out``; per run, ``(file name, frame rate)``, or None without one."""
     copies: list[tuple[str, float] | None] = []
-    for k, run in enumerate(runs, 1):
-        source = run.folder / "video.mp4"
-        fps = _video_fps(source) if source.is_file() else None
-        if fps is None:
+    for k, video in enumerate(_readable_videos(runs), 1):
+        if video is None:
             copies.append(None)
             continue
+        source, fps = video
         name = f"video-{k}.mp4"
         try:
             with atomic_path(out / name) as temp:
@@ -194,13 +203,9 @@ def _copy_videos(runs: Sequence[RunSeries], out: Path) -> list[tuple[str, float]
 def _linked_videos(runs: Sequence[RunSeries], page_folder: Path) -> list[tuple[str, float] | None]:
     """Per run, the address of its own video relative to ``page_folder`` and its frame rate, or None
     without one: for pages written beside the runs, which need no copies."""
-    links: list[tuple[str, float] | None] = []
-    for run in runs:
-        source = run.folder / "video.mp4"
-        fps = _video_fps(source) if source.is_file() else None
-        links.append(None if fps is None else
-                     (quote(Path(os.path.relpath(source.resolve(), page_folder.resolve())).as_posix()), fps))
-    return links
+    return [None if video is None else
+            (quote(Path(os.path.relpath(video[0].resolve(), page_folder.resolve())).as_posix()), video[1])
+            for video in _readable_videos(runs)]
 
 
 def _swatch(k: int) -> str:
