@@ -1,4 +1,4 @@
-"""The initialisation with a learned first guess against its grid of orientations (issue 21).
+"""The root networks' two uses (issue 21): the initialisation's first guess and loss recovery's hypotheses.
 
     .venv/bin/python experiments/learned_init.py [--out runs/learned_init] [--seeds 20]
 
@@ -7,7 +7,9 @@ corrections (2 cameras, 80x60, the README's command: 1,500 batches of 64 pairs, 
 on the six root DOFs, 4 rounds; about 5 minutes each on 2 cores), then prints the initialisation table of
 ``experiments/robustness.py`` (random starts up to 4 cm and 30 deg off, world scales 10-15 % off) three ways:
 the grid with its 6,000 renders, the grid with 2,000, and the learned first guess with 2,000 (a third). The
-table is written to ``OUT/learned_init.md``. About 1 minute once the networks exist.
+table is written to ``OUT/learned_init.md``, followed by the loss recovery table of ``robustness.py`` (two
+brusque jumps injected into a scripted motion, half as many sequences as starts) with recovery off, on, and
+on with the network refining its hypotheses (``recovery_guess``). About 2 minutes once the networks exist.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import argparse
 from pathlib import Path
 
 import pandas as pd
-from robustness import initialisation_table  # beside this script
+from robustness import initialisation_table, recovery_table  # beside this script
 
 from silenv.experiments.sweep_report import markdown_table
 from silenv.learning.proposal import train_proposal
@@ -43,7 +45,8 @@ def main() -> None:
     rows = [*initialisation_table(args.seeds), *initialisation_table(args.seeds, budget=2000),
             *initialisation_table(args.seeds, budget=2000, guesses=guesses)]
     table = pd.DataFrame(rows).sort_values(["scene"], kind="stable")
-    text = markdown_table(table)
+    recovery = pd.DataFrame(recovery_table(max(1, args.seeds // 2), guesses))
+    text = f"{markdown_table(table)}\n\n{markdown_table(recovery)}"
     (out / "learned_init.md").write_text(text + "\n")
     print(text)
 

@@ -105,14 +105,17 @@ def _jumping(scene: str, seed: int) -> tuple[object, SyntheticSequence]:
     return config, SyntheticSequence(world, space.clip(trajectory), name=f"{BASE_MOTION[scene]}+jumps")
 
 
-def recovery_table(seeds: int) -> list[dict[str, object]]:
+def recovery_table(seeds: int, guesses: dict[str, str] | None = None) -> list[dict[str, object]]:
+    """Loss recovery's figures per scene, off and on, and on with a learned guess (a ``recovery_guess`` setting,
+    ``learned:FOLDER``) where ``guesses`` names one for the scene."""
     rows = []
     for scene in ("hand", "body"):
-        for recovery in (False, True):
+        guess = (guesses or {}).get(scene)
+        for recovery, label in ((False, "off"), (True, "on"), *(((True, "on, learned guess"),) if guess else ())):
             back, frames_to, joint, renders, lost = [], [], [], [], []
-            for seed in tqdm(range(seeds), desc=f"recovery {scene} {'on' if recovery else 'off'}"):
+            for seed in tqdm(range(seeds), desc=f"recovery {scene} {label}"):
                 config, sequence = _jumping(scene, seed)
-                run = build(config.replace(recovery=recovery))
+                run = build(config.replace(recovery=recovery, recovery_guess=guess if "learned" in label else None))
                 result = run.tracker.run(sequence)
                 errors = joint_errors_mm(result.scene, result.poses, result.truths, sequence.world_scene)
                 ends = [*JUMPS_AT[1:], FRAMES]
@@ -124,7 +127,7 @@ def recovery_table(seeds: int) -> list[dict[str, object]]:
                 joint.append(errors.mean())
                 renders.append(result.renders.mean())
                 lost.append(result.summary()["lost_frames"])
-            rows.append({"scene": scene, "recovery": "on" if recovery else "off", "jumps": len(back),
+            rows.append({"scene": scene, "recovery": label, "jumps": len(back),
                          f"back under {BACK_MM['hand']:.0f}/{BACK_MM['body']:.0f} mm": f"{np.mean(back):.0%}",
                          "median frames to get back": f"{np.median(frames_to):.0f}" if frames_to else "-",
                          "frames lost (IoU < 0.5)": f"{np.mean(lost):.1f}",

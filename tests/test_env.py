@@ -235,16 +235,20 @@ def _through_both_doors(env, optimizer, env_hooks, tracker_hooks, **options) -> 
 
 @pytest.mark.parametrize("optimizer, hook", [
     ("hierarchical-greedy", "frame-differences"), ("cma-es", "frame-differences"),
-    ("hierarchical-greedy", "recovery"),
+    ("hierarchical-greedy", "recovery"), ("hierarchical-greedy", "recovery-guess"),
 ])
 def test_frozen_dofs_and_extra_renders_give_the_same_poses_through_both_doors(optimizer, hook):
-    motion = {"sequence": "random", "speed": 4.0} if hook == "recovery" else {"sequence": "abduction"}
+    motion = {"sequence": "random", "speed": 4.0} if hook.startswith("recovery") else {"sequence": "abduction"}
     env = make(cameras=2, frames=10, init_noise=2.0, renders_per_frame=64, **motion)
     renderer = env.unwrapped.renderer
 
     def hooks():
-        if hook == "recovery":  # sensitive enough to act on this sequence
-            return [LossRecovery(renderer.scene, renderer.rig, extra_renders=40, drop=0.99, patience=1)]
+        if hook.startswith("recovery"):  # sensitive enough to act on this sequence
+            def guess(target, model, pose):  # rounds that depend on the silhouettes drawn for them
+                return pose + renderer.scene.pose_space.steps * (target.mean() - model.mean())
+
+            return [LossRecovery(renderer.scene, renderer.rig, extra_renders=40, drop=0.99, patience=1,
+                                 **({"guess": guess, "draw": renderer.render} if hook == "recovery-guess" else {}))]
         return [FrameDifferences(renderer.scene, renderer.rig)]
 
     env_hooks, tracker_hooks = hooks(), hooks()

@@ -57,6 +57,58 @@ def test_a_worse_proposal_is_dropped_and_a_cut_off_one_ends_the_frame():
     assert search.ask() is not None
 
 
+class Rounds(FrameHook):
+    """Proposes two poses, then refines its better one by a step on the first DOF, ``rounds`` times."""
+
+    def __init__(self, rounds):
+        self.rounds, self.told = rounds, []
+
+    def propose(self, frame, pose, error):
+        self.left = self.rounds
+        return np.stack([pose + SPACE.steps, pose - SPACE.steps])
+
+    def refine(self, frame, poses, errors):
+        self.told.append((frame, poses.copy(), errors.copy()))
+        if not self.left:
+            return None
+        self.left -= 1
+        moved = poses[np.argmin(errors)].copy()
+        moved[0] += SPACE.steps[0]
+        return moved
+
+
+def test_a_hook_refines_its_own_proposals_in_rounds_before_the_optimiser_starts():
+    hook, other = Rounds(2), Recorder(SPACE.default + 2 * SPACE.steps)
+    search = FrameSearch("hierarchical-greedy", SPACE, 150, hooks=[other, hook])
+    search.reset()
+    search.begin_frame(0, SPACE.default, 10.0)
+    first = search.ask()
+    assert first.shape == (3, SPACE.n_dof)  # both hooks' proposals, in the hooks' order
+    search.tell(first, np.array([9.0, 8.0, 6.0]))
+    # the hook hears its own two poses and their errors only
+    np.testing.assert_array_equal(hook.told[0][1], first[1:])
+    np.testing.assert_array_equal(hook.told[0][2], [8.0, 6.0])
+    second = search.ask()
+    np.testing.assert_allclose(second, [first[2] + np.eye(SPACE.n_dof)[0] * SPACE.steps])  # its better, moved
+    search.tell(second, np.array([5.0]))
+    third = search.ask()
+    np.testing.assert_allclose(third[0, 0], second[0, 0] + SPACE.steps[0])
+    search.tell(third, np.array([7.0]))  # worse: the best stays the second round's pose
+    assert len(hook.told) == 3  # its last refine returned None: the optimiser starts
+    probe = search.ask()[0]
+    assert np.count_nonzero(probe != second[0]) == 1  # one step from the best pose of every round
+
+
+def test_a_round_cut_off_by_the_budget_ends_the_frame_without_a_refine():
+    hook = Rounds(3)
+    search = FrameSearch("hierarchical-greedy", SPACE, 150, hooks=[hook])
+    search.reset()
+    search.begin_frame(0, SPACE.default, 10.0)
+    poses = search.ask()
+    search.tell(poses[:1], np.array([4.0]))
+    assert hook.told == [] and search.ask() is None
+
+
 def test_constant_velocity_extrapolates_the_last_motion():
     hook = ConstantVelocity(damping=0.5)
     search = FrameSearch("hierarchical-greedy", SPACE, 150, hooks=[hook])

@@ -187,3 +187,23 @@ def test_a_network_is_the_initialisations_first_guess_through_init_guess(one_dof
     with pytest.raises(OptionError, match="cameras"):  # trained on 1 camera: refused for 2, naming both
         build(init="auto-pose", init_guess=f"learned:{one_dof.out}", cameras=2, resolution="40x30",
               sequence="static", frames=2).start_pose()
+
+
+def test_a_network_refines_loss_recoverys_hypotheses_through_recovery_guess(one_dof):
+    from silenv.tracking.build import build
+    from silenv.tracking.recovery import LossRecovery
+
+    run = build(recovery=True, recovery_guess=f"learned:{one_dof.out}", cameras=1, resolution="40x30",
+                sequence="static", frames=2)
+    hook = next(h for h in run.tracker.search.hooks if isinstance(h, LossRecovery))
+    assert hook.guess is not None and "guess_rounds=4" in repr(hook)
+    pose = run.model.scene.pose_space.default
+    target = run.model.render(pose[None])[0]
+    shifted = pose.copy()
+    shifted[0] += 3 * run.model.scene.pose_space.steps[0]
+    moved = hook.guess(target, run.model.render(shifted[None])[0], shifted)
+    assert abs(moved[0] - pose[0]) < abs(shifted[0] - pose[0])  # the network's correction of root_tx
+    np.testing.assert_array_equal(moved[1:], shifted[1:])  # the DOFs it was not trained on are kept
+    with pytest.raises(OptionError, match="cameras"):  # trained on 1 camera: refused for 2, naming both
+        build(recovery=True, recovery_guess=f"learned:{one_dof.out}", cameras=2, resolution="40x30",
+              sequence="static", frames=2)

@@ -134,3 +134,47 @@ def test_recovery_works_on_a_model_whose_root_does_not_turn(tmp_path):
           <geom type="capsule" fromto="0 0 0 0 0 0.6" size="0.03"/></body></body></worldbody></mujoco>""")
     result = build(RunConfig(scene=str(cart), sequence="random", cameras=1, frames=6, recovery=True)).track()
     assert len(result.records) == 6 and result.ious.mean() > 0.8
+
+
+class _OracleRoot:
+    """A learned guess that knows the truth's root: it checks that it is handed the model's silhouettes at
+    the pose it corrects, and moves that pose's root to the truth's."""
+
+    def __init__(self, model, truth):
+        self.model, self.truth, self.calls = model, truth, 0
+
+    def __call__(self, target, silhouettes, pose):
+        self.calls += 1
+        np.testing.assert_array_equal(silhouettes, self.model.render(pose[None])[0])
+        moved = pose.copy()
+        moved[:6] = self.truth[:6]
+        return moved
+
+
+def test_a_learned_guess_refines_the_hypotheses_within_the_recovery_frames_budget():
+    _, model, sequence = _jumping_hand(20, jump_at=8)
+    truth = sequence.trajectory[-1]
+    guess = _OracleRoot(model, truth)
+    # a grid far from the jump (10 deg offsets about the start): only the guess can bring the root there
+    hook = LossRecovery(model.scene, model.rig, extra_renders=150, grid_deg=(-10.0, 0.0, 10.0), samples=4,
+                        guess=guess, draw=model.render, guess_rounds=2, guess_keep=3)
+    result = Tracker(model, renders_per_frame=150, hooks=[hook]).run(sequence)
+    plain_hook = LossRecovery(model.scene, model.rig, extra_renders=150, grid_deg=(-10.0, 0.0, 10.0), samples=4)
+    plain = Tracker(model, renders_per_frame=150, hooks=[plain_hook]).run(sequence)
+    assert guess.calls and guess.calls <= 2 * 3 * hook.frames  # guess_keep poses per round, rounds per frame
+    assert hook.events[0].recovered is not None and result.ious[-5:].min() > 0.9
+    assert plain.ious[-5:].min() < 0.8 and plain_hook.events[0].recovered is None
+    assert result.renders.max() <= 300  # every pose the guess proposed was paid from the frame's budget
+
+
+def test_a_learned_guess_needs_the_models_silhouettes_and_recovery_on():
+    _, model, _ = _jumping_hand()
+    with pytest.raises(OptionError, match="a learned guess needs draw"):
+        LossRecovery(model.scene, model.rig, guess=lambda t, m, p: p)
+    with pytest.raises(OptionError, match="guess_rounds must be a whole number of at least 1"):
+        LossRecovery(model.scene, model.rig, guess=lambda t, m, p: p, draw=model.render, guess_rounds=0)
+    with pytest.raises(OptionError, match="'recovery_guess' must be null unless recovery is true"):
+        RunConfig(recovery_guess="learned:runs/x")
+    with pytest.raises(OptionError, match=r"'recovery_guess' must be KIND:ARGUMENT of an installed first-guess "
+                                          r"plug-in \(learned:FOLDER\)"):
+        RunConfig(recovery=True, recovery_guess="runs/x")

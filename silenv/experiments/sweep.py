@@ -181,7 +181,7 @@ def _label(value: Any) -> str:
 
 # settings added since the sweep format settled, which count in a run's identity only when set: runs of a sweep
 # written before them keep their ids, so the sweep resumes instead of running again
-_LATER_SETTINGS = ("init_guess",)
+_LATER_SETTINGS = ("init_guess", "recovery_guess")
 
 
 def run_id(config: RunConfig) -> str:

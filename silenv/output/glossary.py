@@ -97,8 +97,12 @@ CONFIG_FIELDS: tuple[Entry, ...] = (
     Entry("motion_prior", "0-1", "predict each frame's start pose from the last two estimates, with this damping "
                                  "(null: off)"),
     Entry("recovery", "bool", "detect a lost track (IoU falling below 0.8 of its recent level, in all cameras or "
-                              "one) and restart it from hypotheses, with `renders_per_frame` extra renders in each "
-                              "of up to 3 recovery frames (silenv.tracking.recovery)"),
+                              "one, or suddenly below 0.9 of it) and restart it from hypotheses, with "
+                              "`renders_per_frame` extra renders in each of up to 3 recovery frames "
+                              "(silenv.tracking.recovery)"),
+    Entry("recovery_guess", "", "a learned guess that refines loss recovery's hypotheses by rounds of error feedback: "
+                                "learned:FOLDER, a proposal network trained on the root's corrections (silenv train "
+                                "--algo proposal; null: the hypotheses alone; needs recovery)"),
     Entry("frame_differences", "bool", "hold still the DOFs whose parts lie only where the input did not change "
                                        "since the previous frame, so no budget goes on them "
                                        "(silenv.tracking.frame_differences)"),

@@ -16,12 +16,11 @@ import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 
 from silenv.core.exceptions import CalibrationError, OptionError, SilenvWarning
-from silenv.core.plugins import load_plugin
 from silenv.input.real import RealSequence, calibrated_rig, default_camera, open_real_input, real_input
 from silenv.input.sequences import TargetSequence, make_sequence
 from silenv.model.cameras import CameraRig
@@ -29,7 +28,7 @@ from silenv.model.scene import Scene, load_scene
 from silenv.model.view_bounds import widen_translations_to_view
 from silenv.rendering import Renderer, backend_takes, make_renderer, parse_resolution, resolve_backend
 from silenv.rendering.counts import binary_silhouettes, iou
-from silenv.tracking.config import INIT_GUESSES, RunConfig, as_config
+from silenv.tracking.config import RunConfig, as_config, learned_guess
 from silenv.tracking.initialise import FirstGuess, Initialisation, initialise
 from silenv.tracking.loop import FrameHook
 from silenv.tracking.session import FrameRecord, check_first_frame, initial_pose
@@ -166,16 +165,9 @@ def start_pose(config: RunConfig, model: Renderer, sequence: TargetSequence, rng
 
 
 def first_guess(config: RunConfig, model: Renderer) -> FirstGuess | None:
-    """The initialisation's learned first guess ``config.init_guess`` names (``KIND:ARGUMENT``: the entry point
-    ``KIND`` of :data:`~silenv.tracking.config.INIT_GUESSES`, called with the model's renderer and the
-    argument), or None without one."""
-    if config.init_guess is None:
-        return None
-    kind, _, argument = config.init_guess.partition(":")
-    make = load_plugin(INIT_GUESSES, kind)
-    if make is None:
-        raise OptionError(f"run setting 'init_guess': no first-guess plug-in {kind!r} is installed")
-    return cast("FirstGuess", make(model, argument))
+    """The initialisation's learned first guess ``config.init_guess`` names (:func:`learned_guess`), or None
+    without one."""
+    return None if config.init_guess is None else learned_guess(config.init_guess, model, "init_guess")
 
 
 def _check_first_frame(sequence: TargetSequence, model: Renderer) -> None:

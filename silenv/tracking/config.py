@@ -16,7 +16,7 @@ import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import silenv.optimizers as optimizers
 from silenv.core.checks import is_finite_number, is_flag, is_number, is_whole
@@ -29,7 +29,7 @@ from silenv.core.limits import (
     SHAPE_RANGE,
     SPEED_RANGE,
 )
-from silenv.core.plugins import plugin_kinds
+from silenv.core.plugins import load_plugin, plugin_kinds
 from silenv.core.threads import check_threads
 from silenv.core.version import __version__
 from silenv.input.noise import make_noise
@@ -38,6 +38,7 @@ from silenv.input.sequences import DEFAULT_FPS, recording
 from silenv.model.scene import check_scene_name
 from silenv.rendering import Renderer, available_backends, parse_resolution
 from silenv.tracking.frame_differences import FrameDifferences
+from silenv.tracking.initialise import FirstGuess
 from silenv.tracking.loop import ConstantVelocity, FrameHook
 from silenv.tracking.measures import available_errors
 from silenv.tracking.recovery import LossRecovery
@@ -52,6 +53,22 @@ INIT_GUESSES = "silenv.init_guesses"  # entry point group of first-guess plug-in
 
 
 _DEFAULT_FRAMES = 60  # RunConfig's frames: a synthetic motion's length
+
+
+def _names_guess(setting: object) -> bool:
+    """Whether ``setting`` is ``KIND:ARGUMENT`` with ``KIND`` an installed first-guess plug-in."""
+    kind, named, argument = setting.partition(":") if isinstance(setting, str) else ("", "", "")
+    return kind in plugin_kinds(INIT_GUESSES) and bool(named) and bool(argument)
+
+
+def learned_guess(setting: str, model: Renderer, name: str) -> FirstGuess:
+    """The learned guess a ``KIND:ARGUMENT`` run setting ``name`` names: entry point ``KIND`` of
+    :data:`INIT_GUESSES`, called with the model's renderer and the argument."""
+    kind, _, argument = setting.partition(":")
+    make = load_plugin(INIT_GUESSES, kind)
+    if make is None:
+        raise OptionError(f"run setting {name!r}: no first-guess plug-in {kind!r} is installed")
+    return cast("FirstGuess", make(model, argument))
 
 
 @dataclass(frozen=True)
@@ -82,6 +99,7 @@ class RunConfig:
     renders_per_frame: int = 150
     motion_prior: float | None = None
     recovery: bool = False
+    recovery_guess: str | None = None
     frame_differences: bool = False
     realtime_hz: float | None = None
     error: str = field(default="xor", metadata={"choices": available_errors})
@@ -113,9 +131,11 @@ class RunConfig:
             if isinstance(value, str) and ("/" in value or value.endswith((".json", ".xml", ".yaml", ".yml"))) \
                     and Path(value).is_file():
                 object.__setattr__(self, name, str(Path(value).resolve()))
-        kind, named, path = self.optimizer.partition(":")
-        if named and path.strip() and Path(path).exists():  # a plugin's folder (sb3:FOLDER), stored absolute too
-            object.__setattr__(self, "optimizer", f"{kind}:{Path(path).resolve()}")
+        for name in ("optimizer", "init_guess", "recovery_guess"):
+            value = getattr(self, name)
+            kind, named, path = value.partition(":") if isinstance(value, str) else ("", "", "")
+            if named and path.strip() and Path(path).exists():  # a plugin's folder (sb3:FOLDER), stored absolute too
+                object.__setattr__(self, name, f"{kind}:{Path(path).resolve()}")
         source = recording(self.sequence) or real_input(self.sequence)
         if source is not None and source[1] and Path(source[1]).exists():  # stored absolute, like files above
             object.__setattr__(self, "sequence", f"{source[0]}:{Path(source[1]).resolve()}")
@@ -145,15 +165,15 @@ class RunConfig:
         if self.init in ("auto", "auto-pose") and self.init_noise:
             fail("init_noise", f"0 with init {self.init!r}, which finds the start pose itself (init_noise offsets "
                                "init truth or default)")
-        if self.init_guess is not None:
-            kinds = plugin_kinds(INIT_GUESSES)
-            given = self.init_guess if isinstance(self.init_guess, str) else ""
-            kind, named, argument = given.partition(":")
-            if kind not in kinds or not named or not argument:
-                listed = ", ".join(f"{k}:FOLDER" for k in kinds)
-                fail("init_guess", f"KIND:ARGUMENT of an installed first-guess plug-in ({listed}), or null")
-            if self.init not in ("auto", "auto-pose"):
-                fail("init_guess", "null unless init is auto or auto-pose (it is the initialisation's first guess)")
+        for name in ("init_guess", "recovery_guess"):
+            given = getattr(self, name)
+            if given is not None and not _names_guess(given):
+                listed = ", ".join(f"{k}:FOLDER" for k in plugin_kinds(INIT_GUESSES))
+                fail(name, f"KIND:ARGUMENT of an installed first-guess plug-in ({listed}), or null")
+        if self.init_guess is not None and self.init not in ("auto", "auto-pose"):
+            fail("init_guess", "null unless init is auto or auto-pose (it is the initialisation's first guess)")
+        if self.recovery_guess is not None and not self.recovery:
+            fail("recovery_guess", "null unless recovery is true (it refines loss recovery's hypotheses)")
         if not 1 <= self.init_renders <= MAX_INIT_RENDERS:
             fail("init_renders", f"a whole number from 1 to {MAX_INIT_RENDERS:,}")
         if not 1 <= self.renders_per_frame <= MAX_RENDERS_PER_FRAME:
@@ -289,7 +309,9 @@ class RunConfig:
         for the model being fitted by ``model``."""
         hooks: list[FrameHook] = [] if self.motion_prior is None else [ConstantVelocity(self.motion_prior)]
         if self.recovery:
-            hooks.append(LossRecovery(model.scene, model.rig, extra_renders=self.renders_per_frame))
+            guess = None if self.recovery_guess is None else learned_guess(self.recovery_guess, model, "recovery_guess")
+            hooks.append(LossRecovery(model.scene, model.rig, extra_renders=self.renders_per_frame, guess=guess,
+                                      draw=model.render))
         if self.frame_differences:
             hooks.append(FrameDifferences(model.scene, model.rig))
         return hooks

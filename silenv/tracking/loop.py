@@ -6,7 +6,9 @@ video frame. Each frame:
 1. ``begin_frame(frame, pose, error, target)``: the pose the session carried in (the best of the previous
    frame), its error and the frame's input silhouettes. Every hook sees the input, may propose poses for
    this frame (a motion prediction, re-initialisation hypotheses), those are asked for first, as one batch,
-   and may ask for extra renders in this frame (loss recovery), which the session grants.
+   and may ask for extra renders in this frame (loss recovery), which the session grants. Once that batch
+   is told, each hook that proposed hears the errors of its own poses and may propose another round
+   (``refine``: a learned correction of its best hypotheses), asked for in turn, until none has more.
 2. The optimiser starts from the best pose known so far in the frame and is asked until it has nothing
    left to try or the frame ends. DOFs a hook froze for the frame (never in a frame given extra renders)
    are held at that start pose in every pose evaluated: the optimiser is told, for each pose it asked,
@@ -43,12 +45,14 @@ def problem_from_pose_space(space: PoseSpace) -> Problem:
 
 
 class FrameHook:
-    """What happens between frames; every method is optional. Hooks see poses and the input, never render.
+    """What happens between frames; every method is optional. Hooks see poses and the input; every pose they
+    propose is evaluated (and its render counted) by the loop.
 
     ``reset`` starts a run (or an episode) with its problem and random generator; ``observe`` sees a frame's
     input silhouettes; ``propose`` returns poses ``(k, n_dof)`` worth evaluating at the start of a frame, or
-    None; ``extra_renders`` asks for renders beyond the frame's budget; ``frozen`` names DOFs not worth
-    searching in the frame; ``frame_done`` sees each closed frame; ``summary`` reports the run's figures.
+    None; ``refine`` returns the next round given the errors of the last; ``extra_renders`` asks for renders
+    beyond the frame's budget; ``frozen`` names DOFs not worth searching in the frame; ``frame_done`` sees
+    each closed frame; ``summary`` reports the run's figures.
     """
 
     def reset(self, problem: Problem, rng: np.random.Generator) -> None:
@@ -67,6 +71,12 @@ class FrameHook:
 
     def propose(self, frame: int, pose: np.ndarray, error: float) -> np.ndarray | None:
         """Poses to try at the start of ``frame``, before the optimiser, given the pose carried in."""
+        return None
+
+    def refine(self, frame: int, poses: np.ndarray, errors: np.ndarray) -> np.ndarray | None:
+        """Another round of poses to try in ``frame``, given the errors of the round this hook proposed last
+        (``poses`` as the loop evaluated them, clipped into the bounds); None ends its rounds in the frame. Not
+        asked when the frame's budget ran out during that round."""
         return None
 
     def frame_done(self, record: FrameRecord) -> None:
@@ -132,6 +142,8 @@ class FrameSearch:
         self._pose: np.ndarray | None = None
         self._error = np.inf
         self._proposals: np.ndarray | None = None
+        self._proposers: list[tuple[FrameHook, int]] = []  # the hooks behind the proposals asked, and their counts
+        self._frame = 0
         self._over = False
         self._frozen: np.ndarray | None = None
         self._asked: np.ndarray | None = None  # the optimiser's own ask, before frozen DOFs were held
@@ -159,8 +171,8 @@ class FrameSearch:
         if target is not None:
             for hook in self.hooks:
                 hook.observe(frame, target)
-        proposed = [p for hook in self.hooks if (p := hook.propose(frame, self._pose.copy(), self._error)) is not None]
-        self._proposals = self.problem.clip(np.concatenate([np.atleast_2d(p) for p in proposed])) if proposed else None
+        self._frame = frame
+        self._set_proposals([(hook, hook.propose(frame, self._pose.copy(), self._error)) for hook in self.hooks])
         extra = sum(int(hook.extra_renders(frame)) for hook in self.hooks)
         masks = [np.asarray(m, dtype=bool) for hook in self.hooks if (m := hook.frozen(frame)) is not None]
         # a frame given extra renders is searched in full: hypotheses need every DOF free to be refined
@@ -169,6 +181,13 @@ class FrameSearch:
         if self._proposals is None:
             self._start_optimizer()
         return extra
+
+    def _set_proposals(self, proposed: list[tuple[FrameHook, np.ndarray | None]]) -> None:
+        """The next batch to ask for: the poses each hook proposed (None: none), clipped, in the hooks' order."""
+        rounds = [(hook, self.problem.clip(np.atleast_2d(np.asarray(p, dtype=np.float64)))) for hook, p in proposed
+                  if p is not None and np.size(p)]
+        self._proposers = [(hook, len(p)) for hook, p in rounds]
+        self._proposals = np.concatenate([p for _, p in rounds]) if rounds else None
 
     def _start_optimizer(self) -> None:
         if self._pose is None:
@@ -217,7 +236,13 @@ class FrameSearch:
         complete = errors.size == self._proposals.shape[0]
         self._proposals = None
         if complete:
-            self._start_optimizer()
+            proposed, start = [], 0
+            for hook, n in self._proposers:
+                proposed.append((hook, hook.refine(self._frame, poses[start: start + n], errors[start: start + n])))
+                start += n
+            self._set_proposals(proposed)
+            if self._proposals is None:
+                self._start_optimizer()
         else:  # a partial answer means the frame's budget is spent: nothing more to ask until the next frame
             self._over = True
 

@@ -7,10 +7,14 @@ pose that only overlaps the input locally, e.g. in the view where the object mov
 sight) falls below ``drop`` times its reference level, or below ``floor``. The reference is the higher of
 the median IoU of the last ``window`` good frames and that of the first ``window`` good frames of the run
 (so a slow drift, which drags the recent median down with it, is still caught); the first frame, which
-has no reference yet, counts good.
-``patience`` bad frames in a row make a loss. A loss still bad after its recovery frames is given up on:
-the good-frame history (both medians) is cleared, so the level the track settled at becomes the reference (the object
-may simply show less of itself now) and the hook does not spend extra renders on every frame.
+has no reference yet, counts good. A *sudden* fall also makes a frame bad: its IoU below ``sudden`` times
+the recent median alone (a brusque turn that leaves much of the outline overlapping, which ``drop`` misses).
+``patience`` bad frames in a row make a loss; a good frame during its recovery frames recovers it. A loss whose
+last recovery frame meets the ``drop`` rule but not the ``sudden`` one counts recovered too, at a new level:
+the recent median starts again from that frame (the object may show less of itself in its new pose). A loss
+below the ``drop`` level after its recovery frames is given up on: the good-frame history (both medians) is
+cleared, so the level the track settled at becomes the reference (the object may simply show less of itself
+now) and the hook does not spend extra renders on every frame.
 
 Recovery, for the next ``frames`` frames (or until a frame is good again): the search first evaluates a
 batch of hypotheses, then the optimiser refines the best of them and of the pose carried in, with
@@ -27,6 +31,14 @@ hypotheses:
   silhouette geoms' centres weighted by their bounding volumes, from the kinematics: no render) sits there,
   and in later frames also by up to ``translation_spread`` steps at random.
 
+With a learned guess (``guess``, a :class:`~silenv.tracking.initialise.FirstGuess`: run setting
+``recovery_guess``, a proposal network trained on the root's corrections), each batch of hypotheses is
+followed by ``guess_rounds`` rounds of error feedback (:meth:`LossRecovery.refine`): the ``guess_keep``
+best poses of the last round each move by the network's correction, read from the input and the model's
+silhouettes at that pose, and are tried as they are and placed by the global fit. The model's silhouettes
+are drawn again (``draw``) only for poses the loop has just evaluated and counted, as a tracker that kept
+its renders would have them; each new pose tried costs a render of the frame's budget.
+
 What it cannot do: the global fit only moves the root; an object that turned far (more than the spread)
 or changed its articulation entirely is found only when a sampled or the start hypothesis lands in its
 basin. A model without free-floating root translation (a fixed base) gets no global fit.
@@ -35,6 +47,7 @@ basin. A model without free-floating root translation (a fixed base) gets no glo
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,7 +58,7 @@ from silenv.model.cameras import CameraRig
 from silenv.model.pose_space import TRANSLATION
 from silenv.model.scene import Scene
 from silenv.optimizers import Problem
-from silenv.tracking.initialise import GRID_DEG, rotation_grid, silhouette_moments
+from silenv.tracking.initialise import GRID_DEG, GUESS_ROUNDS, FirstGuess, rotation_grid, silhouette_moments
 from silenv.tracking.loop import FrameHook
 from silenv.tracking.session import FrameRecord
 
@@ -87,17 +100,22 @@ def silhouette_centre(rig: CameraRig, target: np.ndarray, prior: np.ndarray) -> 
 class LossRecovery(FrameHook):
     """Detects a lost track and restarts the search from hypotheses; see the module docstring.
 
-    ``events`` lists the losses acted on in the current run.
+    ``events`` lists the losses acted on in the current run. ``guess`` needs ``draw``, the model's silhouettes
+    ``(B, n_cameras, H, W)`` of poses ``(B, n_dof)`` (the fitted model's ``Renderer.render``).
     """
 
     def __init__(self, scene: Scene, rig: CameraRig, extra_renders: int = 300, drop: float = 0.8,
-                 floor: float = 0.3, patience: int = 2, frames: int = 3, samples: int = 60,
-                 grid_deg: tuple[float, ...] = GRID_DEG, translation_spread: float = 3.0, window: int = 10):
-        for name, value, low, high in (("drop", drop, 0.0, 1.0), ("floor", floor, 0.0, 1.0)):
+                 sudden: float = 0.9, floor: float = 0.3, patience: int = 2, frames: int = 3, samples: int = 60,
+                 grid_deg: tuple[float, ...] = GRID_DEG, translation_spread: float = 3.0, window: int = 10,
+                 guess: FirstGuess | None = None, draw: Callable[[np.ndarray], np.ndarray] | None = None,
+                 guess_rounds: int = GUESS_ROUNDS, guess_keep: int = 8):
+        for name, value, low, high in (("drop", drop, 0.0, 1.0), ("sudden", sudden, 0.0, 1.0),
+                                       ("floor", floor, 0.0, 1.0)):
             if not is_number(value) or not low <= value <= high:
                 raise OptionError(f"loss recovery: {name} must be a number from {low:g} to {high:g}, got {value!r}")
         for name, value, low in (("extra_renders", extra_renders, 0), ("patience", patience, 1),
-                                 ("frames", frames, 1), ("samples", samples, 0), ("window", window, 1)):
+                                 ("frames", frames, 1), ("samples", samples, 0), ("window", window, 1),
+                                 ("guess_rounds", guess_rounds, 1), ("guess_keep", guess_keep, 1)):
             if not is_whole(value) or value < low:
                 raise OptionError(f"loss recovery: {name} must be a whole number of at least {low}, got {value!r}")
         if not is_number(translation_spread) \
@@ -111,10 +129,16 @@ class LossRecovery(FrameHook):
         if not degrees or not all(np.isfinite(degrees)):
             raise OptionError(f"loss recovery: grid_deg must be a non-empty list of angles in degrees, got "
                               f"{grid_deg!r}")
+        if guess is not None and draw is None:
+            raise OptionError("loss recovery: a learned guess needs draw, the model's silhouettes of poses (the "
+                              "fitted model's Renderer.render)")
         self.scene, self.rig = scene, rig
+        self.guess, self.draw = guess, draw
+        self.guess_rounds, self.guess_keep = int(guess_rounds), int(guess_keep)
         self.space = space = scene.pose_space
         self.extra = int(extra_renders)
-        self.drop, self.floor, self.patience, self.frames = float(drop), float(floor), int(patience), int(frames)
+        self.drop, self.sudden, self.floor = float(drop), float(sudden), float(floor)
+        self.patience, self.frames = int(patience), int(frames)
         self.samples = int(samples)
         self.translation_spread = float(translation_spread)
         self.window = int(window)
@@ -140,6 +164,8 @@ class LossRecovery(FrameHook):
         self._acting = False
         self._rebase = False
         self._target: np.ndarray | None = None
+        self._rounds_left = 0
+        self._centre: np.ndarray | None = None
 
     @property
     def recovering(self) -> bool:
@@ -175,6 +201,8 @@ class LossRecovery(FrameHook):
         centre = None
         if self._xyz is not None and self._target is not None:
             centre = silhouette_centre(self.rig, self._target, self._geometric_centres(good[None])[0])
+        self._centre = centre
+        self._rounds_left = self.guess_rounds if self.guess is not None else 0
         starts = [good, pose] + ([self._start] if self._start is not None else [])
         first = self._recovering == self.frames - 1
         if first:  # the first recovery frame: the grid of root rotations
@@ -191,15 +219,39 @@ class LossRecovery(FrameHook):
                 * self.translation_spread * self.space.steps[self._root_translation]
         return self.space.clip(np.concatenate([np.stack(starts), centred]))
 
+    def refine(self, frame: int, poses: np.ndarray, errors: np.ndarray) -> np.ndarray | None:
+        """A round of the learned guess from the best poses of the last round (see the module)."""
+        if not self._acting or self._rounds_left <= 0 or self._target is None or not errors.size:
+            return None
+        assert self.guess is not None and self.draw is not None
+        self._rounds_left -= 1
+        finite = np.flatnonzero(np.isfinite(errors))
+        if not finite.size:
+            return None
+        order = finite[np.argsort(errors[finite], kind="stable")]  # best first
+        first = np.unique(poses[order], axis=0, return_index=True)[1]  # each distinct pose once
+        kept = poses[order[np.sort(first)[: self.guess_keep]]]
+        models = self.draw(kept)  # evaluated in this frame already: drawn again, not charged
+        moved = self.space.clip(np.stack([self.guess(self._target, m, p) for m, p in zip(models, kept, strict=True)]))
+        return np.concatenate([moved, self._centred(moved, self._centre)])
+
     def extra_renders(self, frame: int) -> int:
         return self.extra if self._acting else 0
 
-    def _is_bad(self, record: FrameRecord) -> bool:
+    @property
+    def _in_loss(self) -> bool:
+        """Whether the last loss is still neither recovered nor given up."""
+        return bool(self.events) and self.events[-1].recovered is None and self.events[-1].given_up is None
+
+    def _is_bad(self, record: FrameRecord, sudden: bool = True) -> bool:
+        """Whether ``record`` is a bad frame: by the ``drop`` rule, and by the ``sudden`` one unless told not to."""
         if not self._good:  # the first frame (or the first after giving up) sets the level
             return False
         recent = float(np.median(self._good))
         reference = max(recent, float(np.median(self._first))) if self._first else recent
         if record.iou < max(self.floor, self.drop * reference):
+            return True
+        if sudden and record.iou < self.sudden * recent:
             return True
         if record.camera_iou is None or not self._good_camera:
             return False
@@ -220,22 +272,28 @@ class LossRecovery(FrameHook):
             self._start = record.pose.copy()
         if self._rebase and self._recovering == 0:
             self._rebase = False
-            if self._is_bad(record):  # not found: the level the track settled at is the reference from here
+            if self._is_bad(record, sudden=False):  # not found: the level it settled at is the reference from here
                 self._good.clear()
                 self._first.clear()
                 self._good_camera.clear()
                 self.events[-1].given_up = record.frame
                 self._keep_good(record)
                 return
+            if self._is_bad(record):  # back above the drop level, not the recent one: held at a new level
+                self._good.clear()
+                self._good_camera.clear()
+                self.events[-1].recovered = record.frame
+                self._keep_good(record)
+                return
         if not self._is_bad(record):
-            self._keep_good(record)
-            if self.events and self.events[-1].recovered is None and self.events[-1].given_up is None:
+            if self._in_loss:
                 self.events[-1].recovered = record.frame
                 self._recovering = 0
+            self._keep_good(record)
             return
         self._bad_run += 1
         if self._bad_run >= self.patience and self._recovering == 0:
-            if not self.events or self.events[-1].recovered is not None or self.events[-1].given_up is not None:
+            if not self._in_loss:
                 self.events.append(RecoveryEvent(record.frame))
             self._recovering = self.frames
             self._bad_run = 0
@@ -245,5 +303,6 @@ class LossRecovery(FrameHook):
                 "recovery_successes": sum(e.recovered is not None for e in self.events)}
 
     def __repr__(self) -> str:
-        return (f"LossRecovery(extra_renders={self.extra}, drop={self.drop}, patience={self.patience}, "
-                f"frames={self.frames}, samples={self.samples})")
+        guess = f", guess_rounds={self.guess_rounds}, guess_keep={self.guess_keep}" if self.guess is not None else ""
+        return (f"LossRecovery(extra_renders={self.extra}, drop={self.drop}, sudden={self.sudden}, "
+                f"patience={self.patience}, frames={self.frames}, samples={self.samples}{guess})")
