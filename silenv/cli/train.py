@@ -35,6 +35,9 @@ def _cmd_proposal(args: argparse.Namespace) -> int:
 
     if args.env:
         raise OptionError("--env sets the RL env; --algo proposal takes --cameras, --resolution and --options")
+    if args.clone_pairs:
+        raise OptionError("--clone-pairs warm-starts an RL policy (ppo, a2c); --algo proposal learns the correction "
+                          "itself")
     unknown = sorted(set(args.options) - set(_PROPOSAL_OPTIONS))
     if unknown:
         raise OptionError(f"--options {unknown} not taken by --algo proposal; it takes {', '.join(_PROPOSAL_OPTIONS)}")
@@ -67,8 +70,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
     steps = _DEFAULT_STEPS["rl"] if args.steps is None else args.steps
     result = train(args.out, args.algo, steps, env_kwargs, seed=args.seed, n_envs=args.envs,
                    progress=not args.quiet, eval_episodes=args.eval_episodes, algo_kwargs=args.options,
-                   overwrite=args.overwrite)
+                   overwrite=args.overwrite, clone_pairs=args.clone_pairs, clone_rounds=args.clone_rounds)
     s = result.settings
+    if s["cloning"] is not None:
+        c = s["cloning"]
+        print(f"cloned the true correction from {c['pairs']} pairs in {c['rounds']} rounds in {c['seconds']:.1f} s "
+              f"(mean squared action error {c['losses'][0]:.4f} -> {c['losses'][-1]:.4f})")
     print(f"trained {s['algo']} for {s['timesteps']} steps ({s['episodes']} episodes) in "
           f"{s['training_seconds']:.1f} s, {s['steps_per_second']:.0f} steps/s")
     print("wrote " + ", ".join(str(p) for p in result.files.values()))
@@ -112,6 +119,10 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--options", type=json_object, default={},
                    help="the algorithm's options as JSON, e.g. '{\"n_steps\": 256, \"learning_rate\": 0.0001}'; "
                         "proposal: " + ", ".join(_PROPOSAL_OPTIONS))
+    p.add_argument("--clone-pairs", type=int, default=0,
+                   help="first warm-start the policy (ppo, a2c) by behaviour cloning of the true correction over "
+                        "this many env steps (DAgger, silenv.learning.cloning; 0: none)")
+    p.add_argument("--clone-rounds", type=int, default=5, help="DAgger rounds of --clone-pairs")
     p.add_argument("--eval-episodes", type=int, default=3, help="held-back episodes to evaluate on (0: none)")
     p.add_argument("--overwrite", action="store_true", help="replace the training already in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

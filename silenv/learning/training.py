@@ -11,6 +11,11 @@
 - ``evaluation.json``: :func:`silenv.learning.evaluation.evaluate`'s figures for the trained policy and for the
   "wait" baseline.
 
+With ``clone_pairs`` (ppo, a2c), the policy is first warm-started by behaviour cloning of the true correction
+(:func:`silenv.learning.cloning.clone_expert`, in one env of seed ``seed + 2000``) and then trained by the
+algorithm for ``steps``; its action noise starts low (``log_std_init`` -2 unless ``policy_kwargs`` gives one),
+so that the first rollouts act like the cloned policy. ``policy.json`` records the cloning's losses and time.
+
 Seeds: env worker ``k`` is built with the run setting ``seed + k`` and first reset with the same seed. The
 ``random`` sequence draws its trajectory from the run setting when the env is built (a reset re-draws only
 the segmentation noise), so a worker trains on one trajectory. The evaluation at the end of a training
@@ -59,6 +64,8 @@ TRAIN_FILES = ("model.zip", "policy.json", "evaluation.json", "learning_curve.cs
 _TRAIN_FOLDERS = ("monitor", "tb")
 _KEPT_UNTIL_REPLACED = ("model.zip", "policy.json")
 _EVAL_SEED_OFFSET = 1000
+_CLONE_SEED_OFFSET = 2000
+_CLONED_LOG_STD = -2.0  # a cloned policy's initial action noise (log of the standard deviation)
 _CURVE_WINDOW = 10  # episodes in the learning curve's moving mean
 _FLAG = "--out"
 
@@ -169,14 +176,16 @@ def _progress_bar(total: int, desc: str) -> BaseCallback:
 # --- train ------------------------------------------------------------------------------------------------
 def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Mapping[str, Any] | None = None,
           seed: int = 0, n_envs: int = 1, progress: bool = True, eval_episodes: int = 3,
-          algo_kwargs: Mapping[str, Any] | None = None, overwrite: bool = False) -> TrainResult:
+          algo_kwargs: Mapping[str, Any] | None = None, overwrite: bool = False, clone_pairs: int = 0,
+          clone_rounds: int = 5) -> TrainResult:
     """Train ``algo`` for ``steps`` env steps in :func:`~silenv.learning.wrappers.make_training_env` ``(**env_kwargs)``.
 
     ``algo_kwargs`` go to the SB3 class (``n_steps``, ``learning_rate``, ``policy_kwargs``, ...; the
     extractor is :class:`~silenv.learning.features.SilhouetteExtractor` unless ``policy_kwargs`` names another).
     Off-policy algorithms get a replay buffer of ``steps`` transitions unless ``buffer_size`` is given
-    (SB3's default of a million image observations would not fit in memory). Checks every setting and the
-    folder before any training; see the module's docstring for the files and the seeds.
+    (SB3's default of a million image observations would not fit in memory). ``clone_pairs`` env steps of
+    behaviour cloning over ``clone_rounds`` rounds warm-start the policy (0: none; see the module). Checks
+    every setting and the folder before any training; see the module's docstring for the files and the seeds.
     """
     spec, cls = algorithm(algo)
     steps = whole(steps, "steps", 1)
@@ -187,6 +196,9 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
     if seed + n_envs > 2**32 - 1:
         raise OptionError(f"seed must be below 2**32 - n_envs (SB3's and numpy's limit), got {seed}")
     eval_episodes = whole(eval_episodes, "eval_episodes", 0)
+    clone_pairs, clone_rounds = whole(clone_pairs, "clone_pairs", 0), whole(clone_rounds, "clone_rounds", 1)
+    if clone_pairs and algo not in ("ppo", "a2c"):
+        raise OptionError(f"behaviour cloning (clone_pairs) warm-starts ppo and a2c, not {algo}")
     kwargs = training_env_kwargs(algo, spec, env_kwargs)
     options = mapping(algo_kwargs, "algo_kwargs")
     for reserved in ("env", "policy", "seed", "tensorboard_log"):
@@ -203,7 +215,9 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm  # torch loads here, after the checks
 
 
-    options["policy_kwargs"] = {"features_extractor_class": SilhouetteExtractor, **options.get("policy_kwargs", {})}
+    options["policy_kwargs"] = {"features_extractor_class": SilhouetteExtractor,
+                                **({"log_std_init": _CLONED_LOG_STD} if clone_pairs else {}),
+                                **options.get("policy_kwargs", {})}
     if issubclass(cls, OffPolicyAlgorithm):
         options.setdefault("buffer_size", steps)
     _check_options(cls, spec, probe, seed, options, algo_kwargs)  # closes the probe
@@ -218,6 +232,7 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
     import torch
 
     torch_threads = torch.get_num_threads()
+    cloning = None
     try:  # the options were checked by _check_options
         vec = vec_env({**kwargs, "threads": threads}, seed, n_envs, monitor_dir)
         try:
@@ -225,6 +240,14 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
             torch.set_num_threads(threads)
             model = cls(spec.policy, vec, seed=seed, verbose=0, tensorboard_log=str(folder / "tb") if tb else None,
                         **options)
+            if clone_pairs:
+                from silenv.learning.cloning import clone_expert
+
+                teacher = make_env({**kwargs, "threads": threads}, seed + _CLONE_SEED_OFFSET)
+                try:
+                    cloning = clone_expert(model, teacher, clone_pairs, clone_rounds, seed=seed, progress=progress)
+                finally:
+                    teacher.close()
             callback = _progress_bar(steps, f"{algo} {kwargs['scene']}") if progress else None
             start = time.perf_counter()
             model.learn(total_timesteps=steps, callback=callback, tb_log_name=algo)
@@ -253,6 +276,7 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
         "n_envs": n_envs, "threads": {"renderer_per_env": renderer_threads, "torch": threads},
         "algo_kwargs": dict(algo_kwargs or {}), "episodes": episodes,
         "training_seconds": seconds, "steps_per_second": model.num_timesteps / seconds,
+        "cloning": None if cloning is None else cloning.as_dict(),
         "versions": versions(spec), "run_settings": run_settings,
     }
     write_text_atomic(files["policy"], _dumps(settings))
