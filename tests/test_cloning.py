@@ -57,6 +57,10 @@ def test_cloning_is_refused_where_it_cannot_work(tmp_path):
         train(tmp_path / "x", "sac", steps=10, env_kwargs=ENV, clone_pairs=10, progress=False)
     with pytest.raises(OptionError, match="clone_pairs must be a whole number of at least 0"):
         train(tmp_path / "x", "ppo", steps=10, env_kwargs=ENV, clone_pairs=-1, progress=False)
+    with pytest.raises(OptionError, match=r"clone_pairs \(3\) must be at least clone_rounds \(5\)"):
+        train(tmp_path / "x", "ppo", steps=10, env_kwargs=ENV, clone_pairs=3, progress=False)
+    with pytest.raises(OptionError, match="needs the continuous actions: leave discrete out"):
+        train(tmp_path / "x", "ppo", steps=10, env_kwargs={**ENV, "discrete": True}, clone_pairs=10, progress=False)
     assert not (tmp_path / "x").exists()
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv
@@ -87,5 +91,8 @@ def test_the_command_line_clones_then_trains_and_says_so(tmp_path, capsys):
     settings = json.loads((out / "policy.json").read_text())
     assert settings["cloning"]["pairs"] == 64 and len(settings["cloning"]["losses"]) == 2
     args = parser.parse_args(["train", "--algo", "proposal", "--out", str(tmp_path / "p"), "--clone-pairs", "10"])
-    with pytest.raises(OptionError, match="--clone-pairs warm-starts an RL policy"):
+    with pytest.raises(OptionError, match="--clone-pairs and --clone-rounds warm-start an RL policy"):
+        args.func(args)
+    args = parser.parse_args(["train", "--out", str(tmp_path / "p"), "--clone-rounds", "3"])
+    with pytest.raises(OptionError, match="give --clone-pairs too"):
         args.func(args)

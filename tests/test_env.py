@@ -242,18 +242,24 @@ def test_frozen_dofs_and_extra_renders_give_the_same_poses_through_both_doors(op
     env = make(cameras=2, frames=10, init_noise=2.0, renders_per_frame=64, **motion)
     renderer = env.unwrapped.renderer
 
-    def hooks():
+    def hooks(calls):
         if hook.startswith("recovery"):  # sensitive enough to act on this sequence
             def guess(target, model, pose):  # rounds that depend on the silhouettes drawn for them
+                calls.append(1)
                 return pose + renderer.scene.pose_space.steps * (target.mean() - model.mean())
 
+            # a grid of 27 root turns: the first recovery frame's 33 hypotheses fit its 104 renders
             return [LossRecovery(renderer.scene, renderer.rig, extra_renders=40, drop=0.99, patience=1,
+                                 grid_deg=(-30.0, 0.0, 30.0), samples=20,
                                  **({"guess": guess, "draw": renderer.render} if hook == "recovery-guess" else {}))]
         return [FrameDifferences(renderer.scene, renderer.rig)]
 
-    env_hooks, tracker_hooks = hooks(), hooks()
+    env_calls, tracker_calls = [], []
+    env_hooks, tracker_hooks = hooks(env_calls), hooks(tracker_calls)
     _through_both_doors(env, optimizer, env_hooks, tracker_hooks)
     assert env_hooks[0].summary() == tracker_hooks[0].summary() and any(env_hooks[0].summary().values())
+    if hook == "recovery-guess":  # the guess ran, as often through either door
+        assert len(env_calls) == len(tracker_calls) > 0
 
 
 def test_any_optimizer_drives_the_env():

@@ -141,3 +141,24 @@ def test_the_tracker_tells_hooks_about_every_frame():
     result = silenv.Tracker(renderer, hooks=[hook, ConstantVelocity()]).run(seq)
     assert hook.calls == ["reset", *[c for f in range(4) for c in (("propose", f), ("done", f))]]
     assert result.settings["hooks"] == ["Recorder", "ConstantVelocity"]
+
+
+def test_only_the_hooks_that_proposed_are_refined_and_an_empty_round_starts_the_optimiser():
+    class Empty(Rounds):
+        def refine(self, frame, poses, errors):
+            self.told.append(frame)
+            return np.empty((0, SPACE.n_dof))
+
+    class Silent(Rounds):
+        def propose(self, frame, pose, error):
+            return None
+
+    empty, silent = Empty(1), Silent(1)
+    search = FrameSearch("hierarchical-greedy", SPACE, 150, hooks=[empty, silent])
+    search.reset()
+    search.begin_frame(0, SPACE.default, 10.0)
+    poses = search.ask()
+    search.tell(poses, np.array([3.0, 4.0]))
+    assert empty.told == [0] and silent.told == []
+    probe = search.ask()[0]  # nothing more proposed: the optimiser, from the best proposal
+    assert np.count_nonzero(probe != poses[0]) == 1

@@ -207,3 +207,21 @@ def test_a_network_refines_loss_recoverys_hypotheses_through_recovery_guess(one_
     with pytest.raises(OptionError, match="cameras"):  # trained on 1 camera: refused for 2, naming both
         build(recovery=True, recovery_guess=f"learned:{one_dof.out}", cameras=2, resolution="40x30",
               sequence="static", frames=2)
+
+
+def test_a_sweep_anchors_guess_folders_at_its_file_and_refuses_a_missing_one(one_dof, tmp_path):
+    import shutil
+
+    from silenv.experiments.sweep import sweep_from_dict
+
+    here = tmp_path / "experiment"
+    shutil.copytree(one_dof.out, here / "nets" / "net")
+    sweep = {"name": "guesses", "base": {"cameras": 1, "resolution": "40x30", "sequence": "static", "frames": 2,
+                                         "recovery": True, "init": "auto"},
+             "grid": {"recovery_guess": ["learned:nets/net", None], "init_guess": ["learned:nets/net"]}}
+    runs = sweep_from_dict(sweep, here).runs
+    net = (here / "nets" / "net").resolve()
+    assert {r.config.recovery_guess for r in runs} == {f"learned:{net}", None}
+    assert {r.config.init_guess for r in runs} == {f"learned:{net}"}
+    with pytest.raises(InputError, match="recovery_guess names the folder .*nowhere, which does not exist"):
+        sweep_from_dict({**sweep, "grid": {"recovery_guess": ["learned:nowhere"]}}, here)

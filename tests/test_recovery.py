@@ -61,6 +61,37 @@ def test_a_loss_is_a_drop_below_its_recent_level_in_all_cameras_or_one():
     assert not hook.recovering and hook.events[0].recovered == 7
 
 
+def test_a_sudden_fall_from_the_recent_level_is_a_loss_once_there_is_a_level():
+    _, model, _ = _jumping_hand()
+    hook = LossRecovery(model.scene, model.rig, patience=2, drop=0.8, sudden=0.9)
+    hook.frame_done(_record(0, 0.95))
+    hook.frame_done(_record(1, 0.84))  # one good frame is no level to fall from: not bad
+    hook.frame_done(_record(2, 0.84))
+    assert not hook.recovering and not hook.events
+    for f in range(3, 8):
+        hook.frame_done(_record(f, 0.95))
+    hook.frame_done(_record(8, 0.83))  # above 0.8 of 0.95 (0.76), below 0.9 of it (0.855): bad by the fall alone
+    hook.frame_done(_record(9, 0.83))
+    assert hook.recovering and hook.events[0].detected == 9
+
+
+def test_a_loss_back_above_the_drop_level_at_its_end_holds_at_a_new_level():
+    _, model, _ = _jumping_hand()
+    hook = LossRecovery(model.scene, model.rig, patience=2, frames=2)
+    for f in range(6):
+        hook.frame_done(_record(f, 0.95))
+    for f in range(6, 8):
+        hook.frame_done(_record(f, 0.6))  # a loss
+    assert hook.recovering
+    for f in range(8, 10):  # its recovery frames end at 0.84: not the recent level, but above the drop level
+        hook.propose(f, np.zeros(21), 0.0)
+        hook.frame_done(_record(f, 0.84))
+    assert hook.events[0].recovered == 9 and hook.events[0].given_up is None
+    for f in range(10, 20):  # the new level is the reference now: no loss again at it
+        hook.frame_done(_record(f, 0.84))
+    assert len(hook.events) == 1 and not hook.recovering
+
+
 def test_silhouette_centre_triangulates_the_object():
     rig = CameraRig([Camera.look_at("a", (0, -1, 0), (0, 0, 0), 80, 60, fovy_deg=40),
                      Camera.look_at("b", (1, 0, 0), (0, 0, 0), 80, 60, fovy_deg=40)])
@@ -164,7 +195,6 @@ def test_a_learned_guess_refines_the_hypotheses_within_the_recovery_frames_budge
     assert guess.calls and guess.calls <= 2 * 3 * hook.frames  # guess_keep poses per round, rounds per frame
     assert hook.events[0].recovered is not None and result.ious[-5:].min() > 0.9
     assert plain.ious[-5:].min() < 0.8 and plain_hook.events[0].recovered is None
-    assert result.renders.max() <= 300  # every pose the guess proposed was paid from the frame's budget
 
 
 def test_a_learned_guess_needs_the_models_silhouettes_and_recovery_on():

@@ -8,6 +8,7 @@ from typing import Any
 from silenv.cli.args import cameras_arg, json_object
 from silenv.core.exceptions import OptionError
 from silenv.learning.algorithms import ALGORITHMS
+from silenv.learning.cloning import CLONE_ROUNDS
 from silenv.learning.training import train
 from silenv.model.scene import available_scenes
 
@@ -35,9 +36,9 @@ def _cmd_proposal(args: argparse.Namespace) -> int:
 
     if args.env:
         raise OptionError("--env sets the RL env; --algo proposal takes --cameras, --resolution and --options")
-    if args.clone_pairs:
-        raise OptionError("--clone-pairs warm-starts an RL policy (ppo, a2c); --algo proposal learns the correction "
-                          "itself")
+    if args.clone_pairs or args.clone_rounds is not None:
+        raise OptionError("--clone-pairs and --clone-rounds warm-start an RL policy (ppo, a2c); --algo proposal "
+                          "learns the correction itself")
     unknown = sorted(set(args.options) - set(_PROPOSAL_OPTIONS))
     if unknown:
         raise OptionError(f"--options {unknown} not taken by --algo proposal; it takes {', '.join(_PROPOSAL_OPTIONS)}")
@@ -67,10 +68,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
         raise OptionError(f"give {sorted(set(flags) & set(args.env))} with --cameras/--resolution or in --env, "
                           "not both")
     env_kwargs = {"scene": args.scene, "image": args.image, "downsample": args.downsample, **args.env, **flags}
+    if args.clone_rounds is not None and not args.clone_pairs:
+        raise OptionError("--clone-rounds divides --clone-pairs into DAgger rounds; give --clone-pairs too")
     steps = _DEFAULT_STEPS["rl"] if args.steps is None else args.steps
     result = train(args.out, args.algo, steps, env_kwargs, seed=args.seed, n_envs=args.envs,
                    progress=not args.quiet, eval_episodes=args.eval_episodes, algo_kwargs=args.options,
-                   overwrite=args.overwrite, clone_pairs=args.clone_pairs, clone_rounds=args.clone_rounds)
+                   overwrite=args.overwrite, clone_pairs=args.clone_pairs,
+                   clone_rounds=CLONE_ROUNDS if args.clone_rounds is None else args.clone_rounds)
     s = result.settings
     if s["cloning"] is not None:
         c = s["cloning"]
@@ -122,7 +126,8 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--clone-pairs", type=int, default=0,
                    help="first warm-start the policy (ppo, a2c) by behaviour cloning of the true correction over "
                         "this many env steps (DAgger, silenv.learning.cloning; 0: none)")
-    p.add_argument("--clone-rounds", type=int, default=5, help="DAgger rounds of --clone-pairs")
+    p.add_argument("--clone-rounds", type=int, default=None,
+                   help=f"DAgger rounds of --clone-pairs (default {CLONE_ROUNDS})")
     p.add_argument("--eval-episodes", type=int, default=3, help="held-back episodes to evaluate on (0: none)")
     p.add_argument("--overwrite", action="store_true", help="replace the training already in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

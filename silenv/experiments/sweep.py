@@ -71,7 +71,7 @@ from silenv.input.sequences import recording
 from silenv.output.files import atomic_path, to_json, write_text_atomic
 from silenv.output.report import write_report
 from silenv.tracking.build import build
-from silenv.tracking.config import RunConfig
+from silenv.tracking.config import GUESS_SETTINGS, RunConfig
 from silenv.tracking.tracker import tracker_plugin
 
 __all__ = ["Sweep", "RunSpec", "load_sweep", "run_sweep", "read_results", "results_table", "run_one",
@@ -136,9 +136,10 @@ def _expand(value: Any, folder: Path, where: str) -> Any:
 
 
 def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
-    """Relative paths taken from the sweep file's folder: a recording's, real input's (not a camera index)
-    and a tracker plug-in's folder (``sb3:``, ``learned:``) always, a scene's and cameras' file when it exists
-    there (else they are names)."""
+    """Relative paths taken from the sweep file's folder: a recording's, real input's (not a camera index),
+    a tracker plug-in's folder (``sb3:``, ``learned:``) and a learned guess's (``init_guess``,
+    ``recovery_guess``: ``KIND:FOLDER``) always, a scene's and cameras' file when it exists there (else they
+    are names)."""
     out = dict(settings)
     for name in ("scene", "cameras"):
         value = out.get(name)
@@ -149,6 +150,10 @@ def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
         named, rest = plugin.split(optimizer)
         if named and not Path(named).is_absolute():
             out["optimizer"] = f"{optimizer.partition(':')[0]}:{(folder / named).resolve()}{rest}"
+    for name in GUESS_SETTINGS:
+        kind, named, path = value.partition(":") if isinstance(value := out.get(name), str) else ("", "", "")
+        if named and path.strip() and not Path(path).is_absolute():
+            out[name] = f"{kind}:{(folder / path).resolve()}"
     sequence = out.get("sequence")
     source = (recording(sequence) or real_input(sequence)) if isinstance(sequence, str) else None
     if source is not None and source[1] and not Path(source[1]).is_absolute() and not source[1].isdigit():
@@ -358,6 +363,11 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
                 except SilenvError as exc:
                     raise OptionError(f"{where}: the run {spec.labels}: {exc}") from None
         checked.add(key)
+        for name in GUESS_SETTINGS:
+            folder = (getattr(config, name) or ":").partition(":")[2]
+            if folder and not Path(folder).is_dir():
+                raise InputError(f"{where}: the run {spec.labels}: {name} names the folder {folder}, which does not "
+                                 "exist; train the network there first (silenv train --algo proposal)")
         source = recording(config.sequence)
         if source is not None and not Path(source[1]).is_file():
             raise InputError(f"{where}: the run {spec.labels}: the recording {source[1] or '(none)'} is not a file")

@@ -32,8 +32,9 @@ from silenv.learning.envs import tracking_env
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
 
-__all__ = ["CloningResult", "clone_expert", "expert_action", "COMMIT_WITHIN"]
+__all__ = ["CloningResult", "clone_expert", "expert_action", "check_rounds", "CLONE_ROUNDS", "COMMIT_WITHIN"]
 
+CLONE_ROUNDS = 5  # DAgger rounds by default
 COMMIT_WITHIN = 0.5  # the expert commits once every DOF is within this many search steps of the truth
 _BATCH = 128
 _LEARNING_RATE = 1e-3
@@ -50,8 +51,16 @@ class CloningResult:
     seconds: float
 
     def as_dict(self) -> dict[str, Any]:
+        """The figures as ``policy.json`` records them under ``cloning``, with what the expert was."""
         return {"pairs": self.pairs, "rounds": self.rounds, "epochs": self.epochs, "losses": self.losses,
                 "seconds": self.seconds, "expert": f"the true correction, committing within {COMMIT_WITHIN} steps"}
+
+
+def check_rounds(pairs: int, rounds: int) -> None:
+    """OptionError unless every DAgger round gets at least one pair."""
+    if pairs < rounds:
+        raise OptionError(f"clone_pairs ({pairs}) must be at least clone_rounds ({rounds}), a pair per round at "
+                          "least: clone more pairs, or in fewer rounds")
 
 
 def expert_action(env: gym.Env, info: Mapping[str, Any]) -> np.ndarray:
@@ -67,8 +76,8 @@ def expert_action(env: gym.Env, info: Mapping[str, Any]) -> np.ndarray:
     return np.append(action, 1.0 if np.abs(correction).max() < COMMIT_WITHIN else -1.0).astype(np.float32)
 
 
-def clone_expert(model: BaseAlgorithm, env: gym.Env, pairs: int, rounds: int = 5, epochs: int = 3, seed: int = 0,
-                 progress: bool = True) -> CloningResult:
+def clone_expert(model: BaseAlgorithm, env: gym.Env, pairs: int, rounds: int = CLONE_ROUNDS, epochs: int = 3,
+                 seed: int = 0, progress: bool = True) -> CloningResult:
     """Fit ``model``'s policy to :func:`expert_action` by DAgger over ``pairs`` env steps of ``env`` (see the module).
 
     ``env`` is a single training env with continuous actions (:func:`~silenv.learning.wrappers.make_training_env`);
@@ -78,6 +87,7 @@ def clone_expert(model: BaseAlgorithm, env: gym.Env, pairs: int, rounds: int = 5
     from stable_baselines3.common.policies import ActorCriticPolicy
 
     pairs, rounds, epochs = whole(pairs, "clone_pairs", 1), whole(rounds, "clone_rounds", 1), whole(epochs, "epochs", 1)
+    check_rounds(pairs, rounds)
     policy = model.policy
     if not isinstance(policy, ActorCriticPolicy) or not isinstance(env.action_space, gym.spaces.Box):
         raise OptionError("behaviour cloning trains the actor-critic policies of ppo and a2c with continuous actions; "

@@ -47,6 +47,7 @@ from silenv.core.exceptions import OptionError, OutputError
 from silenv.core.limits import check_memory, check_workers
 from silenv.core.threads import share_cores
 from silenv.learning.algorithms import REPLAY_BUFFER, Algorithm, algorithm, versions
+from silenv.learning.cloning import CLONE_ROUNDS, check_rounds, clone_expert
 from silenv.learning.envs import make_env, tracking_env, training_env_kwargs, vec_env
 from silenv.learning.evaluation import evaluate_model
 from silenv.learning.features import SilhouetteExtractor
@@ -177,7 +178,7 @@ def _progress_bar(total: int, desc: str) -> BaseCallback:
 def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Mapping[str, Any] | None = None,
           seed: int = 0, n_envs: int = 1, progress: bool = True, eval_episodes: int = 3,
           algo_kwargs: Mapping[str, Any] | None = None, overwrite: bool = False, clone_pairs: int = 0,
-          clone_rounds: int = 5) -> TrainResult:
+          clone_rounds: int = CLONE_ROUNDS) -> TrainResult:
     """Train ``algo`` for ``steps`` env steps in :func:`~silenv.learning.wrappers.make_training_env` ``(**env_kwargs)``.
 
     ``algo_kwargs`` go to the SB3 class (``n_steps``, ``learning_rate``, ``policy_kwargs``, ...; the
@@ -200,6 +201,11 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
     if clone_pairs and algo not in ("ppo", "a2c"):
         raise OptionError(f"behaviour cloning (clone_pairs) warm-starts ppo and a2c, not {algo}")
     kwargs = training_env_kwargs(algo, spec, env_kwargs)
+    if clone_pairs:
+        check_rounds(clone_pairs, clone_rounds)
+        if kwargs.get("discrete"):
+            raise OptionError("behaviour cloning (clone_pairs) needs the continuous actions: leave discrete out of "
+                              "the env settings (--env)")
     options = mapping(algo_kwargs, "algo_kwargs")
     for reserved in ("env", "policy", "seed", "tensorboard_log"):
         if reserved in options:
@@ -241,8 +247,6 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
             model = cls(spec.policy, vec, seed=seed, verbose=0, tensorboard_log=str(folder / "tb") if tb else None,
                         **options)
             if clone_pairs:
-                from silenv.learning.cloning import clone_expert
-
                 teacher = make_env({**kwargs, "threads": threads}, seed + _CLONE_SEED_OFFSET)
                 try:
                     cloning = clone_expert(model, teacher, clone_pairs, clone_rounds, seed=seed, progress=progress)

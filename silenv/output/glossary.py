@@ -192,7 +192,9 @@ SUMMARY_KEYS: tuple[Entry, ...] = (
           _INIT),
     Entry("recovery_attempts", "losses", "losses the loss recovery acted on", "recovery on"),
     Entry("recovery_successes", "losses", "of those, losses found again: a good frame came within their recovery "
-                                          "frames (the others were given up, or the run ended first)",
+                                          "frames, or the last of them was back above 0.8 of the reference "
+                                          "(held at a new level; the others were given up, or the run ended "
+                                          "first)",
           "recovery on"),
     Entry("frozen_share", "0-1", "share of DOF-frames the frame differences held still", "frame_differences on"),
     Entry("config", "", "the run's settings as given (RunConfig): `silenv track --config summary.json` repeats "

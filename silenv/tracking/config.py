@@ -44,12 +44,13 @@ from silenv.tracking.measures import available_errors
 from silenv.tracking.recovery import LossRecovery
 from silenv.tracking.tracker import tracker_plugin_kinds
 
-__all__ = ["RunConfig", "INIT_MODES", "as_config"]
+__all__ = ["RunConfig", "INIT_MODES", "GUESS_SETTINGS", "as_config", "learned_guess"]
 
 # how a run finds its start pose: the true first pose (synthetic input; else the default), the scene's
 # default pose, or silenv.tracking.initialise from the first frame (pose and shape, or the pose only)
 INIT_MODES = ("truth", "default", "auto", "auto-pose")
 INIT_GUESSES = "silenv.init_guesses"  # entry point group of first-guess plug-ins: KIND = "module:function"
+GUESS_SETTINGS = ("init_guess", "recovery_guess")  # the run settings that name one, KIND:FOLDER
 
 
 _DEFAULT_FRAMES = 60  # RunConfig's frames: a synthetic motion's length
@@ -131,7 +132,7 @@ class RunConfig:
             if isinstance(value, str) and ("/" in value or value.endswith((".json", ".xml", ".yaml", ".yml"))) \
                     and Path(value).is_file():
                 object.__setattr__(self, name, str(Path(value).resolve()))
-        for name in ("optimizer", "init_guess", "recovery_guess"):
+        for name in ("optimizer", *GUESS_SETTINGS):
             value = getattr(self, name)
             kind, named, path = value.partition(":") if isinstance(value, str) else ("", "", "")
             if named and path.strip() and Path(path).exists():  # a plugin's folder (sb3:FOLDER), stored absolute too
@@ -165,7 +166,7 @@ class RunConfig:
         if self.init in ("auto", "auto-pose") and self.init_noise:
             fail("init_noise", f"0 with init {self.init!r}, which finds the start pose itself (init_noise offsets "
                                "init truth or default)")
-        for name in ("init_guess", "recovery_guess"):
+        for name in GUESS_SETTINGS:
             given = getattr(self, name)
             if given is not None and not _names_guess(given):
                 listed = ", ".join(f"{k}:FOLDER" for k in plugin_kinds(INIT_GUESSES))

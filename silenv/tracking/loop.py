@@ -76,7 +76,8 @@ class FrameHook:
     def refine(self, frame: int, poses: np.ndarray, errors: np.ndarray) -> np.ndarray | None:
         """Another round of poses to try in ``frame``, given the errors of the round this hook proposed last
         (``poses`` as the loop evaluated them, clipped into the bounds); None ends its rounds in the frame. Not
-        asked when the frame's budget ran out during that round."""
+        asked when the frame's budget ran out before that round was all evaluated; asked when its last pose
+        took the frame's last render, and then what it proposes is never evaluated."""
         return None
 
     def frame_done(self, record: FrameRecord) -> None:
@@ -229,8 +230,8 @@ class FrameSearch:
             self.optimizer.tell(poses, errors, chain_errors)
             self._over = asked is not None and errors.size < asked.shape[0]
             return
-        if errors.size:
-            i = int(np.argmin(errors))
+        if np.any(np.isfinite(errors)):
+            i = int(np.nanargmin(errors))
             if errors[i] < self._error:
                 self._pose, self._error = np.array(poses[i], dtype=np.float64), float(errors[i])
         complete = errors.size == self._proposals.shape[0]

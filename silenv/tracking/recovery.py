@@ -8,7 +8,8 @@ sight) falls below ``drop`` times its reference level, or below ``floor``. The r
 the median IoU of the last ``window`` good frames and that of the first ``window`` good frames of the run
 (so a slow drift, which drags the recent median down with it, is still caught); the first frame, which
 has no reference yet, counts good. A *sudden* fall also makes a frame bad: its IoU below ``sudden`` times
-the recent median alone (a brusque turn that leaves much of the outline overlapping, which ``drop`` misses).
+the recent median alone (a brusque turn that leaves much of the outline overlapping, which ``drop`` misses),
+once that median is of at least :data:`SUDDEN_AFTER` good frames (one noisy frame is no level to fall from).
 ``patience`` bad frames in a row make a loss; a good frame during its recovery frames recovers it. A loss whose
 last recovery frame meets the ``drop`` rule but not the ``sudden`` one counts recovered too, at a new level:
 the recent median starts again from that frame (the object may show less of itself in its new pose). A loss
@@ -37,7 +38,11 @@ followed by ``guess_rounds`` rounds of error feedback (:meth:`LossRecovery.refin
 best poses of the last round each move by the network's correction, read from the input and the model's
 silhouettes at that pose, and are tried as they are and placed by the global fit. The model's silhouettes
 are drawn again (``draw``) only for poses the loop has just evaluated and counted, as a tracker that kept
-its renders would have them; each new pose tried costs a render of the frame's budget.
+its renders would have them (under a wall clock, ``realtime_hz``, the drawing takes frame time like
+everything else); each new pose tried costs a render of the frame's budget. The first recovery frame's
+batch of hypotheses (131 poses with the default grid) must fit in the frame's budget with its extra renders
+for the rounds to follow it in that frame: ``renders_per_frame`` of at least 66 with the run setting's
+extra renders (as many again).
 
 What it cannot do: the global fit only moves the root; an object that turned far (more than the spread)
 or changed its articulation entirely is found only when a sampled or the start hypothesis lands in its
@@ -62,13 +67,16 @@ from silenv.tracking.initialise import GRID_DEG, GUESS_ROUNDS, FirstGuess, rotat
 from silenv.tracking.loop import FrameHook
 from silenv.tracking.session import FrameRecord
 
-__all__ = ["LossRecovery", "RecoveryEvent", "silhouette_centre"]
+__all__ = ["LossRecovery", "RecoveryEvent", "silhouette_centre", "SUDDEN_AFTER"]
+
+SUDDEN_AFTER = 3  # good frames in the recent median before a sudden fall from it counts
 
 
 @dataclass
 class RecoveryEvent:
-    """One loss the hook acted on: the frame it was detected at, the first good frame after it (None: none
-    yet), or the frame it was given up at (its recovery frames spent without a good frame)."""
+    """One loss the hook acted on: the frame it was detected at, the frame it was recovered at (a good frame
+    within its recovery frames, or its last recovery frame back above the ``drop`` level: held at a new level;
+    None: not yet), or the frame it was given up at (its recovery frames spent below the ``drop`` level)."""
 
     detected: int
     recovered: int | None = None
@@ -251,7 +259,7 @@ class LossRecovery(FrameHook):
         reference = max(recent, float(np.median(self._first))) if self._first else recent
         if record.iou < max(self.floor, self.drop * reference):
             return True
-        if sudden and record.iou < self.sudden * recent:
+        if sudden and len(self._good) >= SUDDEN_AFTER and record.iou < self.sudden * recent:
             return True
         if record.camera_iou is None or not self._good_camera:
             return False
