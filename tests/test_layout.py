@@ -75,7 +75,7 @@ def test_a_users_optimizers_and_scenes_in_the_working_folder_do_not_shadow_silen
 
 def test_the_wheel_ships_the_licence_the_type_hints_scenes_and_extras(tmp_path):
     """What a user installing from PyPI gets: the MIT licence file, py.typed (type checkers read silenv's hints),
-    the scenes, both installed subpackages, classifiers and the extras including ``all``."""
+    the scenes, the shipped networks, both installed subpackages, classifiers and the extras including ``all``."""
     import zipfile
 
     # built as pip builds it for a user: in an isolated environment with pyproject's setuptools (a fresh venv's own
@@ -89,6 +89,7 @@ def test_the_wheel_ships_the_licence_the_type_hints_scenes_and_extras(tmp_path):
     assert "silenv/py.typed" in names
     assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names)
     assert {"silenv/scenes/hand.xml", "silenv/optimizers/hybrid.py", "silenv/rendering/_raster.py"} <= names
+    assert {f"silenv/learning/networks/{n}-root/proposal.{e}" for n in ("hand", "body") for e in ("pt", "json")} <= names
     assert not any(n.startswith(("optimizers/", "scenes/", "tests/")) for n in names)
     assert "License-Expression: MIT" in metadata and "Classifier: Typing :: Typed" in metadata
     extras = {line.split(":", 1)[1].strip() for line in metadata.splitlines() if line.startswith("Provides-Extra:")}

@@ -64,6 +64,7 @@ from silenv.core import limits
 from silenv.core.checks import is_whole
 from silenv.core.data import data_root
 from silenv.core.exceptions import InputError, OptionError, OutputError, SilenvError, SilenvWarning, WorkerError
+from silenv.core.plugins import load_plugin
 from silenv.core.threads import THREADS_ENV, available_cores, share_cores
 from silenv.core.workers import WorkerPool
 from silenv.input.real import real_input
@@ -71,7 +72,7 @@ from silenv.input.sequences import recording
 from silenv.output.files import atomic_path, to_json, write_text_atomic
 from silenv.output.report import write_report
 from silenv.tracking.build import build
-from silenv.tracking.config import GUESS_SETTINGS, RunConfig
+from silenv.tracking.config import GUESS_SETTINGS, INIT_GUESSES, RunConfig
 from silenv.tracking.tracker import tracker_plugin
 
 __all__ = ["Sweep", "RunSpec", "load_sweep", "run_sweep", "read_results", "results_table", "run_one",
@@ -136,10 +137,10 @@ def _expand(value: Any, folder: Path, where: str) -> Any:
 
 
 def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
-    """Relative paths taken from the sweep file's folder: a recording's, real input's (not a camera index),
-    a tracker plug-in's folder (``sb3:``, ``learned:``) and a learned guess's (``init_guess``,
-    ``recovery_guess``: ``KIND:FOLDER``) always, a scene's and cameras' file when it exists there (else they
-    are names)."""
+    """Relative paths taken from the sweep file's folder: a recording's and real input's (not a camera index)
+    always; a tracker plug-in's folder (``sb3:``, ``learned:``), a learned guess's (``init_guess``,
+    ``recovery_guess``: ``KIND:FOLDER``), a scene's and cameras' file when they exist there (else they are
+    names, e.g. of a shipped network or a built-in scene, or paths from the working folder)."""
     out = dict(settings)
     for name in ("scene", "cameras"):
         value = out.get(name)
@@ -148,11 +149,11 @@ def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
     optimizer = out.get("optimizer")
     if isinstance(optimizer, str) and (plugin := tracker_plugin(optimizer)) is not None:
         named, rest = plugin.split(optimizer)
-        if named and not Path(named).is_absolute():
+        if named and not Path(named).is_absolute() and (folder / named).exists():
             out["optimizer"] = f"{optimizer.partition(':')[0]}:{(folder / named).resolve()}{rest}"
     for name in GUESS_SETTINGS:
         kind, named, path = value.partition(":") if isinstance(value := out.get(name), str) else ("", "", "")
-        if named and path.strip() and not Path(path).is_absolute():
+        if named and path.strip() and not Path(path).is_absolute() and (folder / path).exists():
             out[name] = f"{kind}:{(folder / path).resolve()}"
     sequence = out.get("sequence")
     source = (recording(sequence) or real_input(sequence)) if isinstance(sequence, str) else None
@@ -364,10 +365,13 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
                     raise OptionError(f"{where}: the run {spec.labels}: {exc}") from None
         checked.add(key)
         for name in GUESS_SETTINGS:
-            folder = (getattr(config, name) or ":").partition(":")[2]
-            if folder and not Path(folder).is_dir():
-                raise InputError(f"{where}: the run {spec.labels}: {name} names the folder {folder}, which does not "
-                                 "exist; train the network there first (silenv train --algo proposal)")
+            kind, _, argument = (getattr(config, name) or "").partition(":")
+            guess = load_plugin(INIT_GUESSES, kind) if kind else None
+            if guess is not None and hasattr(guess, "check"):
+                try:
+                    guess.check(argument)
+                except SilenvError as exc:
+                    raise type(exc)(f"{where}: the run {spec.labels}: {name}: {exc}") from None
         source = recording(config.sequence)
         if source is not None and not Path(source[1]).is_file():
             raise InputError(f"{where}: the run {spec.labels}: the recording {source[1] or '(none)'} is not a file")

@@ -28,7 +28,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -49,9 +49,11 @@ from silenv.output.files import atomic_path, prepare_run_folder, to_json, write_
 from silenv.rendering import Renderer, backend_takes, make_renderer, resolve_backend
 
 __all__ = ["ProposalNet", "ProposalModel", "ProposalResult", "PROPOSAL_FILES", "train_proposal", "load_proposal",
-           "check_proposal_folder", "init_guess", "held_out_pairs", "batch_on_dofs", "evaluate_proposal", "free_cores"]
+           "check_proposal_folder", "LearnedGuess", "shipped_networks", "network_folder", "SHIPPED", "held_out_pairs",
+           "batch_on_dofs", "evaluate_proposal", "free_cores"]
 
 PROPOSAL_FILES = ("proposal.pt", "proposal.json", "learning_curve.csv", "learning_curve.png")
+SHIPPED = Path(__file__).parent / "networks"  # the networks that come with the package, one folder each
 _CURVE_WINDOW = 50  # steps in the learning curve's moving mean
 _EVAL_FRAMES = 200  # frames of each held-back random motion the evaluation draws poses from
 
@@ -149,20 +151,46 @@ class ProposalModel:
         write_text_atomic(folder / "proposal.json", to_json(self.settings) + "\n")
 
 
-def check_proposal_folder(folder: str | Path) -> Path:
-    """The ``proposal.json`` of the network in ``folder``; InputError where there is none."""
-    path = Path(folder) / "proposal.json"
-    if not path.is_file():
-        raise InputError(f"{folder} holds no proposal network (no proposal.json); train one with silenv train "
-                         f"--algo proposal --out {folder}")
+def shipped_networks() -> list[str]:
+    """The names of the networks that come with the package (:data:`SHIPPED`), each usable as ``learned:NAME``."""
+    return sorted(p.name for p in SHIPPED.iterdir() if (p / "proposal.json").is_file()) if SHIPPED.is_dir() else []
+
+
+def network_folder(folder: str | Path) -> Path:
+    """The folder a ``learned:`` setting names: ``folder`` where it exists, else the shipped network of that name,
+    else ``folder`` as given (which then holds no network)."""
+    path = Path(folder)
+    if not path.exists() and str(folder) in shipped_networks():
+        return SHIPPED / str(folder)
     return path
 
 
-def init_guess(renderer: Renderer, folder: str) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
-    """The first guess of ``init_guess: learned:FOLDER`` (the ``silenv.init_guesses`` entry point ``learned``):
-    the network in ``folder`` (:func:`load_proposal`, for runs seen like ``renderer``) proposing from the
-    silhouettes (:meth:`ProposalModel.first_guess`)."""
-    return load_proposal(folder, renderer).first_guess
+def check_proposal_folder(folder: str | Path) -> Path:
+    """The ``proposal.json`` of the network in ``folder`` (or shipped under that name); InputError where there is
+    none."""
+    path = network_folder(folder) / "proposal.json"
+    if not path.is_file():
+        raise InputError(f"{folder} holds no proposal network (no proposal.json); train one with silenv train "
+                         f"--algo proposal --out {folder}, or name a shipped one ({', '.join(shipped_networks())})")
+    return path
+
+
+class LearnedGuess:
+    """The ``learned`` first-guess plug-in (entry point group ``silenv.init_guesses``) of ``init_guess`` and
+    ``recovery_guess: learned:FOLDER``: the network in ``FOLDER`` (or shipped under that name;
+    :func:`load_proposal`, for runs seen like ``renderer``) proposing from the silhouettes, a
+    :class:`~silenv.tracking.initialise.FirstGuess` (:meth:`ProposalModel.first_guess`)."""
+
+    def __init__(self, renderer: Renderer, folder: str):
+        self.model = load_proposal(folder, renderer)
+
+    def __call__(self, target: np.ndarray, model: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        return self.model.first_guess(target, model, pose)
+
+    @staticmethod
+    def check(folder: str) -> None:
+        """InputError where ``folder`` holds no network and no shipped one has that name (before any run)."""
+        check_proposal_folder(folder)
 
 
 def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel:
@@ -171,8 +199,8 @@ def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel:
     InputError for a folder that holds no network; OptionError for one trained on another scene, other
     cameras, resolution or DOFs, naming both.
     """
-    folder = Path(folder)
     path = check_proposal_folder(folder)
+    folder = path.parent
     try:
         settings = json.loads(path.read_text())
         arch = settings["architecture"]
