@@ -5,9 +5,10 @@ correction that brings the pose to the truth, in search steps, clipped to the ac
 switch on once no DOF is more than half a step off (:func:`expert_action`). :func:`clone_expert` trains an
 SB3 actor-critic policy (PPO, A2C) to output that action from the observation, by DAgger (Ross et al.
 2011): round ``r`` plays ``pairs / rounds`` env steps, each following the expert with probability
-``0.5 ** r`` and the policy otherwise, records the expert's action for every observation seen, and fits the
-policy's mean action to all records so far (mean squared error, Adam). Later rounds so learn the states the
-policy itself reaches, which a plain copy of the expert's states would never show it.
+``0.5 ** r`` (the last round: never) and the policy otherwise, records the expert's action for every
+observation seen, and fits the policy's mean action to all records so far (mean squared error, Adam). Later
+rounds so learn the states the policy itself reaches, which a plain copy of the expert's states would never
+show it; the last round, on the policy's own states alone, lifted the held-out IoU from 0.82 to 0.86 (README).
 
 The policy needs no truth once trained: the expert is a teacher of training only. An env without ground
 truth (real input) is refused.
@@ -104,7 +105,7 @@ def clone_expert(model: BaseAlgorithm, env: gym.Env, pairs: int, rounds: int = C
     bar = tqdm(total=pairs, desc="cloning the true correction", unit="pair", disable=not progress)
     obs, info = env.reset(seed=int(rng.integers(2**31)))
     for r in range(rounds):
-        follow_expert = 0.5 ** r
+        follow_expert = 0.5 ** r if r < rounds - 1 or rounds == 1 else 0.0
         for _ in range(pairs * (r + 1) // rounds - pairs * r // rounds):
             expert = expert_action(env, info)
             for k in records:
