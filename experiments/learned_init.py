@@ -1,15 +1,22 @@
-"""The root networks' two uses (issue 21): the initialisation's first guess and loss recovery's hypotheses.
+"""Learned guesses (issue 21): the initialisation's first guess and loss recovery's hypotheses.
 
     .venv/bin/python experiments/learned_init.py [--out runs/learned_init] [--seeds 20]
 
-Trains, where ``OUT/hand`` and ``OUT/body`` do not hold one yet, a proposal network per scene on the root's
-corrections (2 cameras, 80x60, the README's command: 1,500 batches of 64 pairs, 10 steps of Gaussian spread
-on the six root DOFs, 4 rounds; about 5 minutes each on 2 cores), then prints the initialisation table of
-``experiments/robustness.py`` (random starts up to 4 cm and 30 deg off, world scales 10-15 % off) three ways:
-the grid with its 6,000 renders, the grid with 2,000, and the learned first guess with 2,000 (a third). The
-table is written to ``OUT/learned_init.md``, followed by the loss recovery table of ``robustness.py`` (two
-brusque jumps injected into a scripted motion, half as many sequences as starts) with recovery off, on, and
-on with the network refining its hypotheses (``recovery_guess``). About 2 minutes once the networks exist.
+Trains, where ``OUT`` does not hold them yet, two proposal networks per scene (2 cameras, 80x60, 1,500
+batches of 64 pairs, 4 rounds; the README's commands, 2-5 minutes each on 2 cores):
+
+- ``OUT/hand``, ``OUT/body``: the root's corrections alone (10 steps of Gaussian spread on the six root DOFs),
+  the initialisation's first guess;
+- ``OUT/hand-recovery``, ``OUT/body-recovery``: every DOF's (10 steps on the root, 3 below it: spread
+  ``[10, 3]``), loss recovery's; these two ship with the package as ``learned:hand-recovery`` and
+  ``learned:body-recovery``.
+
+Then prints the initialisation table of ``experiments/robustness.py`` (random starts up to 4 cm and 30 deg off,
+world scales 10-15 % off) three ways: the grid with its 6,000 renders, the grid with 2,000, and the learned
+first guess with 2,000 (a third); and its loss recovery table (two brusque jumps injected into a scripted
+motion, half as many sequences as starts) with recovery off, on, and on with the recovery network refining
+its hypotheses (``recovery_guess``). Both are written to ``OUT/learned_init.md``. About 3 minutes once the
+networks exist.
 """
 
 from __future__ import annotations
@@ -24,8 +31,8 @@ from silenv.experiments.sweep_report import markdown_table
 from silenv.learning.proposal import train_proposal
 
 ROOT = ["root_tx", "root_ty", "root_tz", "root_rx", "root_ry", "root_rz"]
-RECIPE = {"cameras": 2, "resolution": "80x60", "steps": 1500, "batch": 64, "spread": 10.0, "iterations": 4,
-          "motion": "random", "dofs": ROOT}
+COMMON = {"cameras": 2, "resolution": "80x60", "steps": 1500, "batch": 64, "iterations": 4, "motion": "random"}
+RECIPES = {"": {**COMMON, "spread": 10.0, "dofs": ROOT}, "-recovery": {**COMMON, "spread": [10.0, 3.0]}}
 
 
 def main() -> None:
@@ -34,18 +41,19 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=20, help="random starts per scene")
     args = parser.parse_args()
     out = Path(args.out)
-    guesses = {}
-    for scene in ("hand", "body"):
-        folder = out / scene
-        if not (folder / "proposal.json").is_file():
-            result = train_proposal(folder, scene=scene, **RECIPE)
-            minutes = result.settings["training_seconds"] / 60
-            print(f"{scene}: trained in {minutes:.1f} min; held out {result.evaluation}")
-        guesses[scene] = f"learned:{folder}"
+    guesses: dict[str, dict[str, str]] = {suffix: {} for suffix in RECIPES}
+    for suffix, recipe in RECIPES.items():
+        for scene in ("hand", "body"):
+            folder = out / f"{scene}{suffix}"
+            if not (folder / "proposal.json").is_file():
+                result = train_proposal(folder, scene=scene, **recipe)
+                minutes = result.settings["training_seconds"] / 60
+                print(f"{folder.name}: trained in {minutes:.1f} min; held out {result.evaluation}")
+            guesses[suffix][scene] = f"learned:{folder}"
     rows = [*initialisation_table(args.seeds), *initialisation_table(args.seeds, budget=2000),
-            *initialisation_table(args.seeds, budget=2000, guesses=guesses)]
+            *initialisation_table(args.seeds, budget=2000, guesses=guesses[""])]
     table = pd.DataFrame(rows).sort_values(["scene"], kind="stable")
-    recovery = pd.DataFrame(recovery_table(max(1, args.seeds // 2), guesses))
+    recovery = pd.DataFrame(recovery_table(max(1, args.seeds // 2), guesses["-recovery"]))
     text = f"{markdown_table(table)}\n\n{markdown_table(recovery)}"
     (out / "learned_init.md").write_text(text + "\n")
     print(text)

@@ -75,3 +75,18 @@ def test_a_recording_is_a_motion_too():
 def test_bad_settings_are_refused(hand2, change, message):
     with pytest.raises(OptionError, match=message):
         CorrectionStream(hand2, **change)
+
+
+def test_spread_is_one_number_or_one_per_level_of_the_tree():
+    import silenv
+    from silenv.learning.corrections import spread_per_dof
+
+    space = silenv.load_scene("hand").pose_space
+    np.testing.assert_array_equal(spread_per_dof(space, 2), np.full(space.n_dof, 2.0))
+    per_dof = spread_per_dof(space, [10, 3])
+    assert set(per_dof[space.levels[0]]) == {10.0} and set(np.delete(per_dof, space.levels[0])) == {3.0}
+    three = spread_per_dof(space, [10, 3, 1])  # the last value goes to every deeper level
+    np.testing.assert_array_equal(three, np.where(space.level == 0, 10.0, np.where(space.level == 1, 3.0, 1.0)))
+    for bad in (0, -1, [], [10, "x"], "10", [10, float("nan")]):
+        with pytest.raises(OptionError, match="spread is the perturbation in DOF steps"):
+            spread_per_dof(space, bad)

@@ -228,33 +228,28 @@ def test_a_sweep_anchors_guess_folders_at_its_file_and_refuses_a_missing_one(one
 
 
 @pytest.mark.parametrize("scene", ["hand", "body"])
-def test_the_shipped_root_networks_turn_a_turned_object_back(scene):
-    from silenv.learning.proposal import LearnedGuess, shipped_networks
+def test_the_shipped_recovery_networks_correct_held_back_poses(scene):
+    from silenv.learning.proposal import LearnedGuess, evaluate_proposal, shipped_networks
 
-    assert {"hand-root", "body-root"} <= set(shipped_networks())
+    assert {"hand-recovery", "body-recovery"} <= set(shipped_networks())
     renderer = silenv.make_renderer(silenv.load_scene(scene, cameras=2), resolution=(80, 60), threads=1)
-    guess = LearnedGuess(renderer, f"{scene}-root")  # a name, not a folder: the network that ships
-    space = renderer.scene.pose_space
-    truth = space.default
-    turned = space.clip(space.offset({"root_rz": 20, "root_rx": -10, "root_tx": 0.01}))
-    target, pose = renderer.render(truth[None])[0], turned
-    for _ in range(4):  # rounds of error feedback, as loss recovery and the initialisation run them
-        pose = guess(target, renderer.render(pose[None])[0], pose)
-    root = space.levels[0]
-    assert np.abs(space.difference(pose, truth)[root]).sum() < 0.5 * np.abs(space.difference(turned, truth)[root]).sum()
-    np.testing.assert_array_equal(pose[space.levels[1]], turned[space.levels[1]])  # trained on the root alone
+    guess = LearnedGuess(renderer, f"{scene}-recovery")  # a name, not a folder: the network that ships
+    assert guess.model.settings["training"]["spread"] == [10.0, 3.0]
+    # poses of held-back motions perturbed as in its training: 4 rounds of error feedback cut the error
+    ev = evaluate_proposal(guess.model, held_out_pairs(renderer, 96, [10, 3]), 4, None)
+    assert ev["after_k"] < 0.75 * ev["before"]
 
 
 def test_a_shipped_network_is_named_in_run_settings_and_sweeps(tmp_path):
     from silenv.experiments.sweep import sweep_from_dict
     from silenv.tracking.build import build
 
-    run = build(recovery=True, recovery_guess="learned:hand-root", cameras=2, resolution="80x60",
+    run = build(recovery=True, recovery_guess="learned:hand-recovery", cameras=2, resolution="80x60",
                 sequence="static", frames=2)
-    assert run.config.recovery_guess == "learned:hand-root"  # no folder of that name here: the shipped one
+    assert run.config.recovery_guess == "learned:hand-recovery"  # no folder of that name here: the shipped one
     sweep = {"name": "shipped", "base": {"cameras": 2, "sequence": "static", "frames": 2, "recovery": True},
-             "grid": {"recovery_guess": ["learned:hand-root"]}}
-    assert sweep_from_dict(sweep, tmp_path).runs[0].config.recovery_guess == "learned:hand-root"
+             "grid": {"recovery_guess": ["learned:hand-recovery"]}}
+    assert sweep_from_dict(sweep, tmp_path).runs[0].config.recovery_guess == "learned:hand-recovery"
     with pytest.raises(InputError, match=r"recovery_guess: nowhere holds no proposal network .*or name a shipped "
-                                         r"one \(body-root, hand-root\)"):
+                                         r"one \(body-recovery, hand-recovery\)"):
         sweep_from_dict({**sweep, "grid": {"recovery_guess": ["learned:nowhere"]}}, tmp_path)

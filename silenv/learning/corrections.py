@@ -6,7 +6,8 @@ pose (where a tracker's model stands), and the correction that brings the second
 smooth random motion every ``motion_frames`` frames, each from a seed the stream draws at or above
 :data:`TRAINING_SEEDS`, so that held-back evaluation motions, seeds 0, 1, ..., are never trained on), a scene's
 scripted motion by name, or a recording (``bvh:FILE``, ``leap:FILE``) converted once. The perturbation is
-Gaussian, ``spread`` steps per DOF, clipped to the bounds; the label is computed after clipping, so
+Gaussian, ``spread`` steps per DOF (one number, or one per level of the parameter tree: :func:`spread_per_dof`),
+clipped to the bounds; the label is computed after clipping, so
 ``model_pose + correction * steps == true_pose`` holds exactly (to rounding).
 
 Both poses of every pair are rendered in one batch of the renderer (any backend), so the stream runs at the
@@ -16,7 +17,7 @@ stream's own generator (``seed``): the same seed gives the same batches.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +27,7 @@ from silenv.core.exceptions import OptionError
 from silenv.input.leap import leap_trajectory
 from silenv.input.mocap import bvh_trajectory
 from silenv.input.sequences import DEFAULT_FPS, available_sequences, random_trajectory, recording, scripted_trajectory
+from silenv.model.pose_space import PoseSpace
 from silenv.rendering import Renderer
 
 __all__ = ["CorrectionBatch", "CorrectionStream", "TRAINING_SEEDS"]
@@ -48,16 +50,27 @@ class CorrectionBatch:
         return len(self.correction)
 
 
+def spread_per_dof(space: PoseSpace, spread: float | Sequence[float]) -> np.ndarray:
+    """The perturbation's standard deviation in steps for every DOF ``(n_dof,)``: ``spread`` for all, or one value
+    per level of the parameter tree (the root's first; the last also for every deeper level), e.g. ``[10, 3]``:
+    10 steps for the root, 3 for everything below it. OptionError for anything else."""
+    values = [spread] if is_finite_number(spread) else list(spread) if isinstance(spread, (list, tuple)) else []
+    if not values or not all(is_finite_number(v) and v > 0 for v in values):
+        raise OptionError("spread is the perturbation in DOF steps: a positive number, or a list of them, one per "
+                          f"level of the parameter tree from the root (e.g. [10, 3]); got {spread!r}")
+    per_level = np.array([float(v) for v in values])
+    return per_level[np.minimum(space.level, len(per_level) - 1)]
+
+
 class CorrectionStream:
     """An endless stream of :class:`CorrectionBatch` drawn from ``renderer``'s scene, cameras and resolution."""
 
-    def __init__(self, renderer: Renderer, motion: str = "random", batch: int = 256, spread: float = 3.0,
+    def __init__(self, renderer: Renderer, motion: str = "random", batch: int = 256,
+                 spread: float | Sequence[float] = 3.0,
                  seed: int = 0, motion_frames: int = 400, fps: float = DEFAULT_FPS):
         for name, value, least in (("batch", batch, 1), ("motion_frames", motion_frames, 2), ("seed", seed, 0)):
             if not is_whole(value) or value < least:
                 raise OptionError(f"{name} must be a whole number of at least {least}, got {value!r}")
-        if not is_finite_number(spread) or spread <= 0:
-            raise OptionError(f"spread is the perturbation in DOF steps, a positive number; got {spread!r}")
         if not is_finite_number(fps) or fps <= 0:
             raise OptionError(f"fps must be a positive number of frames per second, got {fps!r}")
         scene = renderer.scene
@@ -66,7 +79,8 @@ class CorrectionStream:
             raise OptionError(f"motion must be 'random', one of scene {scene.name!r}'s motions "
                               f"{[m for m in available_sequences(scene) if m in scene.sequences]} or a recording "
                               f"(bvh:FILE, leap:FILE); got {motion!r}")
-        self.renderer, self.motion, self.batch, self.spread = renderer, motion, int(batch), float(spread)
+        self.renderer, self.motion, self.batch = renderer, motion, int(batch)
+        self.spread = spread_per_dof(scene.pose_space, spread)  # steps, per DOF
         self.motion_frames, self.fps = int(motion_frames), float(fps)
         self.rng = np.random.default_rng(seed)
         self._space = scene.pose_space

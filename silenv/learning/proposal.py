@@ -43,7 +43,7 @@ from silenv.core.exceptions import InputError, OptionError, OutputError
 from silenv.core.threads import available_cores
 from silenv.core.version import __version__
 from silenv.input.sequences import DEFAULT_FPS, random_trajectory
-from silenv.learning.corrections import CorrectionBatch, CorrectionStream
+from silenv.learning.corrections import CorrectionBatch, CorrectionStream, spread_per_dof
 from silenv.model.scene import load_scene
 from silenv.output.files import atomic_path, prepare_run_folder, to_json, write_text_atomic
 from silenv.rendering import Renderer, backend_takes, make_renderer, resolve_backend
@@ -235,15 +235,16 @@ def batch_on_dofs(stream: CorrectionStream, dofs: Sequence[int]) -> CorrectionBa
     return CorrectionBatch(batch.target, stream.renderer.render(model), batch.true_pose, model, correction)
 
 
-def held_out_pairs(renderer: Renderer, n: int, spread: float, dofs: Sequence[int] | None = None,
+def held_out_pairs(renderer: Renderer, n: int, spread: float | Sequence[float], dofs: Sequence[int] | None = None,
                    seeds: int = 4, fps: float = DEFAULT_FPS) -> CorrectionBatch:
     """``n`` pairs from ``random`` motions of the evaluation seeds ``0 .. seeds - 1`` (never trained on),
-    perturbed by Gaussian noise of ``spread`` steps (on ``dofs`` only when given), drawn from seed 0."""
+    perturbed by Gaussian noise of ``spread`` steps (:func:`~silenv.learning.corrections.spread_per_dof`; on
+    ``dofs`` only when given), drawn from seed 0."""
     space = renderer.scene.pose_space
     rng = np.random.default_rng(0)
     pool = np.concatenate([random_trajectory(renderer.scene, _EVAL_FRAMES, fps, seed=s) for s in range(seeds)])
     true = pool[rng.integers(0, len(pool), n)]
-    noise = rng.normal(0.0, spread, true.shape) * space.steps
+    noise = rng.normal(0.0, spread_per_dof(space, spread), true.shape) * space.steps
     if dofs is not None:
         mask = np.zeros(space.n_dof, dtype=bool)
         mask[list(dofs)] = True
@@ -325,16 +326,19 @@ def _learning_curve(losses: list[float], csv_path: Path, png_path: Path, title: 
 
 
 def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | list[str] = 2,
-                   resolution: str = "80x60", steps: int = 2000, batch: int = 64, spread: float = 2.0,
+                   resolution: str = "80x60", steps: int = 2000, batch: int = 64,
+                   spread: float | Sequence[float] = 2.0,
                    learning_rate: float = 1e-3, iterations: int = 3, motion: str = "random",
                    dofs: Sequence[str] | None = None, eval_pairs: int = 512, seed: int = 0,
                    threads: int | None = None, backend: str = "auto", progress: bool = True,
                    overwrite: bool = False) -> ProposalResult:
     """Train a :class:`ProposalNet` for ``steps`` batches of the correction stream and write ``out``.
 
-    ``dofs`` (names) perturbs only those DOFs (a one-DOF correction, for tests and studies); the held-out
-    error is then over those DOFs. ``threads``: PyTorch's and the renderer's threads (default: the cores the
-    load leaves free, 1 or 2: :func:`free_cores`). The learning rate decays by cosine to a tenth over the steps.
+    ``spread``: the perturbation in steps, one number or one per level of the parameter tree from the root
+    (:func:`~silenv.learning.corrections.spread_per_dof`). ``dofs`` (names) perturbs only those DOFs (a one-DOF
+    correction, for tests and studies); the held-out error is then over those DOFs. ``threads``: PyTorch's and
+    the renderer's threads (default: the cores the load leaves free, 1 or 2: :func:`free_cores`). The learning
+    rate decays by cosine to a tenth over the steps.
     """
     steps, batch, iterations = whole(steps, "steps", 1), whole(batch, "batch", 1), whole(iterations, "iterations", 1)
     eval_pairs, seed = whole(eval_pairs, "eval_pairs", 1), whole(seed, "seed", 0)
@@ -362,7 +366,9 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
         settings: dict[str, Any] = {
             **_describe(renderer), "n_dof": space.n_dof,
             "architecture": {"class": "ProposalNet", "channels": channels, "grid": grid, "hidden": hidden},
-            "training": {"steps": steps, "batch": batch, "spread": spread, "learning_rate": learning_rate,
+            "training": {"steps": steps, "batch": batch,
+                         "spread": list(spread) if isinstance(spread, (list, tuple)) else spread,
+                         "learning_rate": learning_rate,
                          "iterations": iterations, "motion": motion, "dofs": None if dofs is None else list(dofs),
                          "seed": seed, "threads": n_threads, "backend": renderer.name, "loss": "huber",
                          "optimizer": "adam", "schedule": "cosine to 0.1"},

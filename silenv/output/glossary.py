@@ -101,9 +101,9 @@ CONFIG_FIELDS: tuple[Entry, ...] = (
                               "`renders_per_frame` extra renders in each of up to 3 recovery frames "
                               "(silenv.tracking.recovery)"),
     Entry("recovery_guess", "", "a learned guess that refines loss recovery's hypotheses by rounds of error feedback: "
-                                "learned:FOLDER, a proposal network trained on the root's corrections (silenv train "
-                                "--algo proposal), or learned:hand-root / learned:body-root, shipped for 2 cameras "
-                                "at 80x60 (null: the hypotheses alone; needs recovery)"),
+                                "learned:FOLDER, a proposal network (silenv train "
+                                "--algo proposal), or learned:hand-recovery / learned:body-recovery, shipped for 2 "
+                                "cameras at 80x60 (null: the hypotheses alone; needs recovery)"),
     Entry("frame_differences", "bool", "hold still the DOFs whose parts lie only where the input did not change "
                                        "since the previous frame, so no budget goes on them "
                                        "(silenv.tracking.frame_differences)"),
@@ -117,8 +117,7 @@ CONFIG_FIELDS: tuple[Entry, ...] = (
                                      "outside every frame's budget)"),
     Entry("init_guess", "", "a learned first guess for init auto/auto-pose instead of its grid of orientations: "
                             "learned:FOLDER, a proposal network trained on the root's corrections (silenv train "
-                            "--algo proposal), or learned:hand-root / learned:body-root, shipped for 2 cameras at "
-                            "80x60 (null: the grid)"),
+                            "--algo proposal; null: the grid)"),
     Entry("init_noise", "steps", "start pose offset (init truth or default), standard deviation in steps per "
                                  "DOF"),
     Entry("segmentation", "", "options of the video segmentation (video:FILE), e.g. {\"method\": \"knn\", "
