@@ -2,14 +2,11 @@
 
     .venv/bin/python experiments/learned_init.py [--out runs/learned_init] [--seeds 20]
 
-Trains, where ``OUT`` does not hold them yet, two proposal networks per scene (2 cameras, 80x60, 1,500
-batches of 64 pairs, 4 rounds; the README's commands, 2-5 minutes each on 2 cores):
-
-- ``OUT/hand``, ``OUT/body``: the root's corrections alone (10 steps of Gaussian spread on the six root DOFs),
-  the initialisation's first guess;
-- ``OUT/hand-recovery``, ``OUT/body-recovery``: every DOF's (10 steps on the root, 3 below it: spread
-  ``[10, 3]``), loss recovery's; these two ship with the package as ``learned:hand-recovery`` and
-  ``learned:body-recovery``.
+Trains, where ``OUT/hand`` and ``OUT/body`` do not hold one yet, a proposal network per scene on the root's
+corrections (2 cameras, 80x60, the README's command: 1,500 batches of 64 pairs, 10 steps of Gaussian spread on
+the six root DOFs, 4 rounds; about 5 minutes each on 2 cores), the initialisation's first guess. Loss recovery
+uses the networks that ship with the package, ``learned:hand-recovery`` and ``learned:body-recovery`` (every
+DOF, spread ``[10, 3]``; the README's command reproduces them).
 
 Then prints the initialisation table of ``experiments/robustness.py`` (random starts up to 4 cm and 30 deg off,
 world scales 10-15 % off) three ways: the grid with its 6,000 renders, the grid with 2,000, and the learned
@@ -31,8 +28,9 @@ from silenv.experiments.sweep_report import markdown_table
 from silenv.learning.proposal import train_proposal
 
 ROOT = ["root_tx", "root_ty", "root_tz", "root_rx", "root_ry", "root_rz"]
-COMMON = {"cameras": 2, "resolution": "80x60", "steps": 1500, "batch": 64, "iterations": 4, "motion": "random"}
-RECIPES = {"": {**COMMON, "spread": 10.0, "dofs": ROOT}, "-recovery": {**COMMON, "spread": [10.0, 3.0]}}
+RECIPE = {"cameras": 2, "resolution": "80x60", "steps": 1500, "batch": 64, "spread": 10.0, "iterations": 4,
+          "motion": "random", "dofs": ROOT}
+RECOVERY = {"hand": "learned:hand-recovery", "body": "learned:body-recovery"}  # shipped with the package
 
 
 def main() -> None:
@@ -41,19 +39,18 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=20, help="random starts per scene")
     args = parser.parse_args()
     out = Path(args.out)
-    guesses: dict[str, dict[str, str]] = {suffix: {} for suffix in RECIPES}
-    for suffix, recipe in RECIPES.items():
-        for scene in ("hand", "body"):
-            folder = out / f"{scene}{suffix}"
-            if not (folder / "proposal.json").is_file():
-                result = train_proposal(folder, scene=scene, **recipe)
-                minutes = result.settings["training_seconds"] / 60
-                print(f"{folder.name}: trained in {minutes:.1f} min; held out {result.evaluation}")
-            guesses[suffix][scene] = f"learned:{folder}"
+    guesses = {}
+    for scene in ("hand", "body"):
+        folder = out / scene
+        if not (folder / "proposal.json").is_file():
+            result = train_proposal(folder, scene=scene, **RECIPE)
+            minutes = result.settings["training_seconds"] / 60
+            print(f"{scene}: trained in {minutes:.1f} min; held out {result.evaluation}")
+        guesses[scene] = f"learned:{folder}"
     rows = [*initialisation_table(args.seeds), *initialisation_table(args.seeds, budget=2000),
-            *initialisation_table(args.seeds, budget=2000, guesses=guesses[""])]
+            *initialisation_table(args.seeds, budget=2000, guesses=guesses)]
     table = pd.DataFrame(rows).sort_values(["scene"], kind="stable")
-    recovery = pd.DataFrame(recovery_table(max(1, args.seeds // 2), guesses["-recovery"]))
+    recovery = pd.DataFrame(recovery_table(max(1, args.seeds // 2), RECOVERY))
     text = f"{markdown_table(table)}\n\n{markdown_table(recovery)}"
     (out / "learned_init.md").write_text(text + "\n")
     print(text)

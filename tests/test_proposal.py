@@ -223,7 +223,7 @@ def test_a_sweep_anchors_guess_folders_at_its_file_and_refuses_a_missing_one(one
     net = (here / "nets" / "net").resolve()
     assert {r.config.recovery_guess for r in runs} == {f"learned:{net}", None}
     assert {r.config.init_guess for r in runs} == {f"learned:{net}"}
-    with pytest.raises(InputError, match="recovery_guess: nowhere holds no proposal network"):
+    with pytest.raises(InputError, match="recovery_guess: .*experiment/nowhere holds no proposal network"):
         sweep_from_dict({**sweep, "grid": {"recovery_guess": ["learned:nowhere"]}}, here)
 
 
@@ -250,6 +250,14 @@ def test_a_shipped_network_is_named_in_run_settings_and_sweeps(tmp_path):
     sweep = {"name": "shipped", "base": {"cameras": 2, "sequence": "static", "frames": 2, "recovery": True},
              "grid": {"recovery_guess": ["learned:hand-recovery"]}}
     assert sweep_from_dict(sweep, tmp_path).runs[0].config.recovery_guess == "learned:hand-recovery"
-    with pytest.raises(InputError, match=r"recovery_guess: nowhere holds no proposal network .*or name a shipped "
+    with pytest.raises(InputError, match=r"recovery_guess: .*nowhere holds no proposal network .*or name a shipped "
                                          r"one \(body-recovery, hand-recovery\)"):
         sweep_from_dict({**sweep, "grid": {"recovery_guess": ["learned:nowhere"]}}, tmp_path)
+
+
+def test_a_sweep_takes_other_plug_in_folders_from_its_file_even_when_missing(tmp_path):
+    from silenv.experiments.sweep import sweep_from_dict
+
+    sweep = {"name": "missing", "base": {"frames": 2}, "grid": {"optimizer": ["sb3:policy"]}}
+    with pytest.raises(InputError, match=str(tmp_path.resolve() / "policy")):  # named where the file says
+        sweep_from_dict(sweep, tmp_path)

@@ -136,17 +136,20 @@ def _expand(value: Any, folder: Path, where: str) -> Any:
     return value
 
 
-def _is_relative_folder(text: str, folder: Path) -> bool:
-    """Whether a plug-in's ``text`` is a relative folder to take from ``folder``: one that exists there, or any
-    relative path with a ``/`` (a bare name found nowhere there names a shipped network)."""
-    return bool(text.strip()) and not Path(text).is_absolute() and ("/" in text or (folder / text).exists())
+def _is_relative_folder(text: str, folder: Path, plugin: object) -> bool:
+    """Whether a plug-in's ``text`` is a relative folder to take from ``folder``: any relative path, except a
+    name the plug-in ships (its ``shipped()``, e.g. ``learned:hand-recovery``) with no folder of that name there."""
+    if not text.strip() or Path(text).is_absolute():
+        return False
+    shipped = getattr(plugin, "shipped", None)
+    return not (callable(shipped) and text in shipped() and not (folder / text).exists())
 
 
 def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
-    """Relative paths taken from the sweep file's folder: a recording's and real input's (not a camera index)
-    always; a tracker plug-in's folder (``sb3:``, ``learned:``) and a learned guess's (``init_guess``,
-    ``recovery_guess``: ``KIND:FOLDER``) when it exists there or is a path (has a ``/``), else it is a name
-    (of a shipped network); a scene's and cameras' file when it exists there (else they are names)."""
+    """Relative paths taken from the sweep file's folder: a recording's and real input's (not a camera index),
+    and a tracker plug-in's folder (``sb3:``, ``learned:``) and a learned guess's (``init_guess``,
+    ``recovery_guess``: ``KIND:FOLDER``) always, but for the name of a network the plug-in ships with no folder
+    of that name there; a scene's and cameras' file when it exists there (else they are names)."""
     out = dict(settings)
     for name in ("scene", "cameras"):
         value = out.get(name)
@@ -155,11 +158,11 @@ def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
     optimizer = out.get("optimizer")
     if isinstance(optimizer, str) and (plugin := tracker_plugin(optimizer)) is not None:
         named, rest = plugin.split(optimizer)
-        if _is_relative_folder(named, folder):
+        if _is_relative_folder(named, folder, plugin):
             out["optimizer"] = f"{optimizer.partition(':')[0]}:{(folder / named).resolve()}{rest}"
     for name in GUESS_SETTINGS:
         kind, named, path = value.partition(":") if isinstance(value := out.get(name), str) else ("", "", "")
-        if named and _is_relative_folder(path, folder):
+        if named and _is_relative_folder(path, folder, load_plugin(INIT_GUESSES, kind)):
             out[name] = f"{kind}:{(folder / path).resolve()}"
     sequence = out.get("sequence")
     source = (recording(sequence) or real_input(sequence)) if isinstance(sequence, str) else None

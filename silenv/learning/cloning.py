@@ -5,7 +5,7 @@ correction that brings the pose to the truth, in search steps, clipped to the ac
 switch on once no DOF is more than half a step off (:func:`expert_action`). :func:`clone_expert` trains an
 SB3 actor-critic policy (PPO, A2C) to output that action from the observation, by DAgger (Ross et al.
 2011): round ``r`` plays ``pairs / rounds`` env steps, each following the expert with probability
-``0.5 ** r`` (the last round: never) and the policy otherwise, records the expert's action for every
+``0.5 ** r`` (the last of several rounds: never) and the policy otherwise, records the expert's action for every
 observation seen, and fits the policy's mean action to all records so far (mean squared error, Adam). Later
 rounds so learn the states the policy itself reaches, which a plain copy of the expert's states would never
 show it; the last round, on the policy's own states alone, lifted the held-out IoU from 0.82 to 0.86 (README).
@@ -54,7 +54,8 @@ class CloningResult:
     def as_dict(self) -> dict[str, Any]:
         """The figures as ``policy.json`` records them under ``cloning``, with what the expert was."""
         return {"pairs": self.pairs, "rounds": self.rounds, "epochs": self.epochs, "losses": self.losses,
-                "seconds": self.seconds, "expert": f"the true correction, committing within {COMMIT_WITHIN} steps"}
+                "seconds": self.seconds, "expert": f"the true correction, committing within {COMMIT_WITHIN} steps",
+                "schedule": "round r follows the expert with probability 0.5**r, the last of several rounds never"}
 
 
 def check_rounds(pairs: int, rounds: int) -> None:

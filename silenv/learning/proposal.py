@@ -192,6 +192,11 @@ class LearnedGuess:
         """InputError where ``folder`` holds no network and no shipped one has that name (before any run)."""
         check_proposal_folder(folder)
 
+    @staticmethod
+    def shipped() -> list[str]:
+        """The names of the networks that ship with the package (:func:`shipped_networks`)."""
+        return shipped_networks()
+
 
 def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel:
     """The network saved in ``folder`` by :func:`train_proposal`, for a run seen like ``renderer``.

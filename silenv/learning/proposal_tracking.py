@@ -28,7 +28,7 @@ import torch
 
 from silenv.core.exceptions import OptionError
 from silenv.input.sequences import TargetSequence
-from silenv.learning.proposal import check_proposal_folder, load_proposal
+from silenv.learning.proposal import check_proposal_folder, load_proposal, shipped_networks
 from silenv.rendering import Renderer
 from silenv.tracking.loop import FrameSearch
 from silenv.tracking.session import FrameRecord, TrackingSession
@@ -74,6 +74,7 @@ class ProposalTracker(BaseTracker):
 
     what = "a proposal network"
     split = staticmethod(_split)
+    shipped = staticmethod(shipped_networks)  # names a setting may give instead of a folder
 
     @staticmethod
     def check(optimizer: str) -> None:

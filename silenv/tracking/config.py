@@ -49,7 +49,9 @@ __all__ = ["RunConfig", "INIT_MODES", "GUESS_SETTINGS", "as_config", "learned_gu
 # how a run finds its start pose: the true first pose (synthetic input; else the default), the scene's
 # default pose, or silenv.tracking.initialise from the first frame (pose and shape, or the pose only)
 INIT_MODES = ("truth", "default", "auto", "auto-pose")
-INIT_GUESSES = "silenv.init_guesses"  # entry point group of first-guess plug-ins: KIND = "module:function"
+# entry point group of first-guess plug-ins, KIND = "module:Class": Class(renderer, argument) is a FirstGuess; an
+# optional static check(argument) refuses a bad argument before any run, shipped() lists names it takes for folders
+INIT_GUESSES = "silenv.init_guesses"
 GUESS_SETTINGS = ("init_guess", "recovery_guess")  # the run settings that name one, KIND:FOLDER
 
 

@@ -33,7 +33,7 @@ hypotheses:
   and in later frames also by up to ``translation_spread`` steps at random.
 
 With a learned guess (``guess``, a :class:`~silenv.tracking.initialise.FirstGuess`: run setting
-``recovery_guess``, a proposal network trained on the root's corrections), each batch of hypotheses is
+``recovery_guess``, a proposal network, e.g. the shipped ``learned:hand-recovery``), each batch of hypotheses is
 followed by ``guess_rounds`` rounds of error feedback (:meth:`LossRecovery.refine`): the ``guess_keep``
 best poses of the last round each move by the network's correction, read from the input and the model's
 silhouettes at that pose, and are tried as they are and placed by the global fit. The model's silhouettes
