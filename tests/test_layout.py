@@ -95,3 +95,10 @@ def test_the_wheel_ships_the_licence_the_type_hints_scenes_and_extras(tmp_path):
     assert "License-Expression: MIT" in metadata and "Classifier: Typing :: Typed" in metadata
     extras = {line.split(":", 1)[1].strip() for line in metadata.splitlines() if line.startswith("Provides-Extra:")}
     assert {"all", "rl", "viewer", "distributed", "nevergrad", "rerun"} <= extras
+
+
+def test_the_command_line_starts_without_pytorch_or_stable_baselines3():
+    """``silenv track`` and ``--help`` need neither: they load on first use (training, a trained policy or network)."""
+    code = "import sys, silenv.cli; print(sorted(m for m in ('torch', 'stable_baselines3') if m in sys.modules))"
+    done = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, timeout=120)
+    assert done.stdout.strip() == "[]"

@@ -50,7 +50,6 @@ from silenv.learning.algorithms import REPLAY_BUFFER, Algorithm, algorithm, vers
 from silenv.learning.cloning import CLONE_ROUNDS, check_rounds, clone_expert
 from silenv.learning.envs import make_env, tracking_env, training_env_kwargs, vec_env
 from silenv.learning.evaluation import evaluate_model
-from silenv.learning.features import SilhouetteExtractor
 from silenv.output.files import atomic_path, prepare_run_folder, to_json, write_text_atomic
 
 if TYPE_CHECKING:  # torch and SB3 load on first use: the command line builds its parser without them
@@ -220,6 +219,7 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
                      "train fewer --steps, or give a smaller buffer_size in --options")
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm  # torch loads here, after the checks
 
+    from silenv.learning.features import SilhouetteExtractor
 
     options["policy_kwargs"] = {"features_extractor_class": SilhouetteExtractor,
                                 **({"log_std_init": _CLONED_LOG_STD} if clone_pairs else {}),
