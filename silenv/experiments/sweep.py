@@ -64,7 +64,6 @@ from silenv.core import limits
 from silenv.core.checks import is_whole
 from silenv.core.data import data_root
 from silenv.core.exceptions import InputError, OptionError, OutputError, SilenvError, SilenvWarning, WorkerError
-from silenv.core.plugins import load_plugin
 from silenv.core.threads import THREADS_ENV, available_cores, share_cores
 from silenv.core.workers import WorkerPool
 from silenv.input.real import real_input
@@ -72,7 +71,7 @@ from silenv.input.sequences import recording
 from silenv.output.files import atomic_path, to_json, write_text_atomic
 from silenv.output.report import write_report
 from silenv.tracking.build import build
-from silenv.tracking.config import GUESS_SETTINGS, INIT_GUESSES, RunConfig
+from silenv.tracking.config import GUESS_SETTINGS, RunConfig, guess_plugin
 from silenv.tracking.tracker import tracker_plugin
 
 __all__ = ["Sweep", "RunSpec", "load_sweep", "run_sweep", "read_results", "results_table", "run_one",
@@ -161,8 +160,8 @@ def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
         if _is_relative_folder(named, folder, plugin):
             out["optimizer"] = f"{optimizer.partition(':')[0]}:{(folder / named).resolve()}{rest}"
     for name in GUESS_SETTINGS:
-        kind, named, path = value.partition(":") if isinstance(value := out.get(name), str) else ("", "", "")
-        if named and _is_relative_folder(path, folder, load_plugin(INIT_GUESSES, kind)):
+        plugin, kind, path = guess_plugin(value if isinstance(value := out.get(name), str) else None)
+        if plugin is not None and _is_relative_folder(path, folder, plugin):
             out[name] = f"{kind}:{(folder / path).resolve()}"
     sequence = out.get("sequence")
     source = (recording(sequence) or real_input(sequence)) if isinstance(sequence, str) else None
@@ -374,8 +373,7 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
                     raise OptionError(f"{where}: the run {spec.labels}: {exc}") from None
         checked.add(key)
         for name in GUESS_SETTINGS:
-            kind, _, argument = (getattr(config, name) or "").partition(":")
-            guess = load_plugin(INIT_GUESSES, kind) if kind else None
+            guess, _, argument = guess_plugin(getattr(config, name))
             if guess is not None and hasattr(guess, "check"):
                 try:
                     guess.check(argument)

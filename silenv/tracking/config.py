@@ -44,7 +44,7 @@ from silenv.tracking.measures import available_errors
 from silenv.tracking.recovery import LossRecovery
 from silenv.tracking.tracker import tracker_plugin_kinds
 
-__all__ = ["RunConfig", "INIT_MODES", "GUESS_SETTINGS", "as_config", "learned_guess"]
+__all__ = ["RunConfig", "INIT_MODES", "GUESS_SETTINGS", "as_config", "guess_plugin", "learned_guess"]
 
 # how a run finds its start pose: the true first pose (synthetic input; else the default), the scene's
 # default pose, or silenv.tracking.initialise from the first frame (pose and shape, or the pose only)
@@ -64,11 +64,17 @@ def _names_guess(setting: object) -> bool:
     return kind in plugin_kinds(INIT_GUESSES) and bool(named) and bool(argument)
 
 
+def guess_plugin(setting: str | None) -> tuple[Any | None, str, str]:
+    """The first-guess plug-in a ``KIND:ARGUMENT`` setting names (entry point ``KIND`` of :data:`INIT_GUESSES`,
+    loaded; None where none is installed or the setting is None), its ``KIND`` and its ``ARGUMENT``."""
+    kind, _, argument = (setting or "").partition(":")
+    return (load_plugin(INIT_GUESSES, kind) if kind else None), kind, argument
+
+
 def learned_guess(setting: str, model: Renderer, name: str) -> FirstGuess:
-    """The learned guess a ``KIND:ARGUMENT`` run setting ``name`` names: entry point ``KIND`` of
-    :data:`INIT_GUESSES`, called with the model's renderer and the argument."""
-    kind, _, argument = setting.partition(":")
-    make = load_plugin(INIT_GUESSES, kind)
+    """The learned guess a ``KIND:ARGUMENT`` run setting ``name`` names (:func:`guess_plugin`), made with the
+    model's renderer and the argument."""
+    make, kind, argument = guess_plugin(setting)
     if make is None:
         raise OptionError(f"run setting {name!r}: no first-guess plug-in {kind!r} is installed")
     return cast("FirstGuess", make(model, argument))
