@@ -33,9 +33,11 @@ from silenv.learning.envs import tracking_env
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
 
-__all__ = ["CloningResult", "clone_expert", "expert_action", "check_rounds", "CLONE_ROUNDS", "COMMIT_WITHIN"]
+__all__ = ["CloningResult", "clone_expert", "expert_action", "check_rounds", "CLONE_ROUNDS", "CLONEABLE",
+           "COMMIT_WITHIN"]
 
 CLONE_ROUNDS = 5  # DAgger rounds by default
+CLONEABLE = ("ppo", "a2c")  # the algorithms that clone: actor-critic policies
 COMMIT_WITHIN = 0.5  # the expert commits once every DOF is within this many search steps of the truth
 _BATCH = 128
 _LEARNING_RATE = 1e-3
@@ -92,8 +94,8 @@ def clone_expert(model: BaseAlgorithm, env: gym.Env, pairs: int, rounds: int = C
     check_rounds(pairs, rounds)
     policy = model.policy
     if not isinstance(policy, ActorCriticPolicy) or not isinstance(env.action_space, gym.spaces.Box):
-        raise OptionError("behaviour cloning trains the actor-critic policies of ppo and a2c with continuous actions; "
-                          f"{type(model).__name__} with {env.action_space} cannot clone")
+        raise OptionError(f"behaviour cloning trains the actor-critic policies of {' and '.join(CLONEABLE)} with "
+                          f"continuous actions; {type(model).__name__} with {env.action_space} cannot clone")
     spaces = env.observation_space.spaces if isinstance(env.observation_space, gym.spaces.Dict) else {}
     per_pair = sum(int(np.prod(s.shape or ())) * np.dtype(s.dtype).itemsize for s in spaces.values())
     check_memory(f"{pairs:,} cloned observations", 2.0 * pairs * per_pair, "clone fewer pairs (clone_pairs)")

@@ -47,7 +47,7 @@ from silenv.core.exceptions import OptionError, OutputError
 from silenv.core.limits import check_memory, check_workers
 from silenv.core.threads import share_cores
 from silenv.learning.algorithms import REPLAY_BUFFER, Algorithm, algorithm, versions
-from silenv.learning.cloning import CLONE_ROUNDS, check_rounds, clone_expert
+from silenv.learning.cloning import CLONE_ROUNDS, CLONEABLE, check_rounds, clone_expert
 from silenv.learning.envs import make_env, tracking_env, training_env_kwargs, vec_env
 from silenv.learning.evaluation import evaluate_model
 from silenv.output.files import atomic_path, prepare_run_folder, to_json, write_text_atomic
@@ -197,8 +197,8 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
         raise OptionError(f"seed must be below 2**32 - n_envs (SB3's and numpy's limit), got {seed}")
     eval_episodes = whole(eval_episodes, "eval_episodes", 0)
     clone_pairs, clone_rounds = whole(clone_pairs, "clone_pairs", 0), whole(clone_rounds, "clone_rounds", 1)
-    if clone_pairs and algo not in ("ppo", "a2c"):
-        raise OptionError(f"behaviour cloning (clone_pairs) warm-starts ppo and a2c, not {algo}")
+    if clone_pairs and algo not in CLONEABLE:
+        raise OptionError(f"behaviour cloning (clone_pairs) warm-starts {' and '.join(CLONEABLE)}, not {algo}")
     kwargs = training_env_kwargs(algo, spec, env_kwargs)
     if clone_pairs:
         check_rounds(clone_pairs, clone_rounds)
