@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from silenv.cli import main as silenv_main
-from silenv.output.browser import file_url, headless_chromium
+from silenv.output.browser import headless_chromium, open_page
 from silenv.output.files import atomic_path
 
 # an async script: once the videos have their first picture, hides the players' buttons (the picture, not
@@ -87,12 +87,12 @@ def main() -> int:
     if status:
         return status
     with headless_chromium(width=1200, height=1300) as browser:
-        browser.get(file_url(run / "report.html"))
+        open_page(browser, run / "report.html")
         _write(args.figures / "report.png", browser.get_screenshot_as_png())
         browser.execute_async_script(_SEEK, args.frame)
         _shoot(browser, "Frame by frame", args.figures / "report_video.png")
         _shoot(browser, "Error over time", args.figures / "report_charts.png")
-        browser.get(file_url(compare / "report.html"))
+        open_page(browser, compare / "report.html")
         browser.execute_async_script(_SEEK, args.frame)
         _shoot(browser, "Videos", args.figures / "report_compare.png")
     return 0

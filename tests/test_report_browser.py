@@ -12,7 +12,8 @@ from selenium.common.exceptions import TimeoutException
 from selenium.webdriver.support.ui import WebDriverWait
 
 from silenv.cli import main
-from silenv.output.browser import VIDEO_PLAYS, file_url, find_chromium, headless_chromium
+from silenv.core.exceptions import RendererError
+from silenv.output.browser import VIDEO_PLAYS, find_chromium, headless_chromium, open_page
 
 FRAMES, FPS = 10, 25.0
 
@@ -108,8 +109,7 @@ def _charts_drawn(browser):
 
 
 def test_the_report_loads_shows_its_picture_and_plays_its_video(browser, run_folder):
-    browser.get(file_url(run_folder / "report.html"))
-    assert browser.execute_script("return document.readyState") == "complete"
+    open_page(browser, run_folder / "report.html")
     assert "silenv run: hand / flexion" in browser.title
     images = browser.execute_script(
         "return Array.from(document.images).map(i => [i.alt, i.complete, i.naturalWidth, i.naturalHeight])")
@@ -124,7 +124,7 @@ def test_the_report_loads_shows_its_picture_and_plays_its_video(browser, run_fol
 
 
 def test_the_charts_render_and_the_slider_clicks_and_links_seek_the_video(browser, run_folder):
-    browser.get(file_url(run_folder / "report.html"))
+    open_page(browser, run_folder / "report.html")
     drawn = _charts_drawn(browser)
     assert drawn["traces"][1] == 3  # IoU: all cameras, front, side
     browser.execute_script("document.querySelector('video').pause()")
@@ -150,7 +150,7 @@ def test_the_charts_render_and_the_slider_clicks_and_links_seek_the_video(browse
 
 
 def test_the_comparison_page_renders_and_one_slider_seeks_both_videos(browser, comparison):
-    browser.get(file_url(comparison))
+    open_page(browser, comparison)
     assert "silenv comparison: hand / flexion, 2 runs" in browser.title
     drawn = _charts_drawn(browser)
     assert drawn["traces"][0] == 2  # pixel error: one trace per run
@@ -177,7 +177,7 @@ def sweep_overlay(tmp_path_factory):
 
 def test_a_sweep_overlay_draws_its_charts_with_the_shared_plotly_and_fetches_only_local_files(browser,
                                                                                             sweep_overlay):
-    browser.get(file_url(sweep_overlay))
+    open_page(browser, sweep_overlay)
     assert "silenv comparison: hand / flexion, 2 runs" in browser.title
     drawn = _charts_drawn(browser)
     assert drawn["traces"][0] == 2
@@ -187,3 +187,21 @@ def test_a_sweep_overlay_draws_its_charts_with_the_shared_plotly_and_fetches_onl
     _only_local_files(browser)
     assert browser.execute_script('return document.querySelector("script[src]").src').endswith(
         "/overlays/plotly.min.js")  # the charts were drawn by the shared copy: the page inlines none
+
+
+class _StillLoading:
+    """A driver whose page never finishes loading."""
+
+    def get(self, url):
+        self.url = url
+
+    def execute_script(self, script):
+        return "loading"
+
+
+def test_a_page_that_does_not_finish_loading_is_named_with_its_state(tmp_path):
+    page = tmp_path / "report.html"
+    driver = _StillLoading()
+    with pytest.raises(RendererError, match=r"report\.html had not loaded 0\.3 s after .*'loading'"):
+        open_page(driver, page, timeout=0.3)
+    assert driver.url == page.resolve().as_uri()

@@ -16,7 +16,7 @@ from typing import Any
 
 from silenv.core.exceptions import RendererError
 
-__all__ = ["find_chromium", "headless_chromium", "file_url", "VIDEO_PLAYS"]
+__all__ = ["find_chromium", "headless_chromium", "file_url", "open_page", "VIDEO_PLAYS"]
 
 _BROWSERS = ("chromium", "chromium-browser", "google-chrome", "chrome")
 _DRIVERS = ("chromedriver",)
@@ -63,6 +63,25 @@ def headless_chromium(width: int = 1200, height: int = 1400) -> Iterator[Any]:
 
 def file_url(path: str | Path) -> str:
     return Path(path).resolve().as_uri()
+
+
+def open_page(driver: Any, path: str | Path, timeout: float = 60.0) -> None:
+    """Open a local page and return once its document has loaded (``document.readyState`` is complete).
+
+    ChromeDriver's ``get`` may return while a large page is still loading, as it did once in CI on a busy
+    machine; this waits up to ``timeout`` seconds more and raises ``RendererError`` naming the page's state.
+    """
+    from selenium.common.exceptions import TimeoutException
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    driver.get(file_url(path))
+    try:
+        WebDriverWait(driver, timeout, poll_frequency=0.1).until(
+            lambda d: d.execute_script("return document.readyState") == "complete")
+    except TimeoutException:
+        state = driver.execute_script("return document.readyState")
+        raise RendererError(f"{path} had not loaded {timeout:g} s after it was opened "
+                            f"(document.readyState is {state!r})") from None
 
 
 # an async script: plays the page's video and reports once a frame has been shown (or the error)
