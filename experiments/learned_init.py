@@ -4,7 +4,7 @@
 
 Trains, where ``OUT/hand`` and ``OUT/body`` do not hold one yet, a proposal network per scene on the root's
 corrections (2 cameras, 80x60, the README's command: 1,500 batches of 64 pairs, 10 steps of Gaussian spread on
-the six root DOFs, 4 rounds; about 5 minutes each on 2 cores), the initialisation's first guess. Loss recovery
+the six root DOFs, 4 rounds; about 1.5 minutes each on 2 cores), the initialisation's first guess. Loss recovery
 uses the networks that ship with the package, ``learned:hand-recovery`` and ``learned:body-recovery`` (every
 DOF, spread ``[10, 3]``; the README's command reproduces them).
 
@@ -12,7 +12,7 @@ Then prints the initialisation table of ``experiments/robustness.py`` (random st
 world scales 10-15 % off) three ways: the grid with its 6,000 renders, the grid with 2,000, and the learned
 first guess with 2,000 (a third); and its loss recovery table (two brusque jumps injected into a scripted
 motion, half as many sequences as starts) with recovery off, on, and on with the recovery network refining
-its hypotheses (``recovery_guess``). Both are written to ``OUT/learned_init.md``. About 3 minutes once the
+its hypotheses (``recovery_guess``). Both are written to ``OUT/learned_init.md``. About 4 minutes once the
 networks exist.
 """
 

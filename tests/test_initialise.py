@@ -142,7 +142,7 @@ def test_env_init_auto_pose_keeps_the_shape_of_the_model_it_was_given():
     assert model.scene.shape.values["scale"] == 1.2 and info["iou"] > 0.9
 
 
-def test_a_first_guess_replaces_the_grid_its_proposals_re_centred_and_scored_one_render_a_round():
+def test_a_first_guess_moves_the_grids_best_poses_its_proposals_re_centred_and_scored_each_round():
     world, model = _world_and_model("hand", 1.0)
     space = world.scene.pose_space
     truth = space.offset({"root_tx": 0.02, "root_rz": 25, "root_rx": -20})
@@ -155,13 +155,15 @@ def test_a_first_guess_replaces_the_grid_its_proposals_re_centred_and_scored_one
         guess[0] += 0.01
         return guess
 
-    fit = initialise(model, target, fit_shape=False, renders=300, first_guess=oracle, guess_rounds=2)
-    assert [s["stage"] for s in fit.stages][:2] == ["centre", "guess"]
-    assert len(seen) == 2 and seen[0] == ((2, 60, 80), (2, 60, 80), (space.n_dof,))
+    fit = initialise(model, target, fit_shape=False, renders=1500, first_guess=oracle, guess_rounds=2)
+    assert [s["stage"] for s in fit.stages][:2] == ["centre", "orient"]
+    assert len(seen) == 2 * (1 + 8) and seen[0] == ((2, 60, 80), (2, 60, 80), (space.n_dof,))  # start + best 8
     error = space.difference(fit.pose, truth)
     assert np.abs(error[:3]).max() < 0.004 and np.degrees(np.abs(error[3:6]).max()) < 2  # re-centred, refined
-    assert fit.iou > 0.97 and fit.renders <= 300 + 7
-    useless = initialise(model, target, fit_shape=False, renders=300, first_guess=lambda t, m, p: p + 1.0)
+    assert fit.iou > 0.97 and fit.renders <= 1500 + 7
+    grid = initialise(model, target, fit_shape=False, renders=6000)
+    assert fit.stages[1]["renders"] < grid.stages[1]["renders"] / 2  # moved by the guess, not searched
+    useless = initialise(model, target, fit_shape=False, renders=1500, first_guess=lambda t, m, p: p + 1.0)
     assert useless.stages[1]["pixel_error"] <= fit.stages[0]["pixel_error"]  # a worse proposal is not kept
     with pytest.raises(OptionError, match="guess_rounds must be a whole number of at least 1"):
         initialise(model, target, first_guess=oracle, guess_rounds=0)

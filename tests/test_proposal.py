@@ -176,13 +176,18 @@ def test_a_sweep_runs_a_network_named_from_its_file_labels_it_by_folder_and_refu
         sweep_from_dict({**sweep, "grid": {"optimizer": ["learned:"]}}, here)
 
 
-def test_a_network_is_the_initialisations_first_guess_through_init_guess(one_dof):
+def test_a_network_is_the_initialisations_first_guess_through_init_guess(one_dof, monkeypatch):
+    from silenv.learning.proposal import ProposalModel
     from silenv.tracking.build import build
 
+    calls = []
+    first_guess = ProposalModel.first_guess
+    monkeypatch.setattr(ProposalModel, "first_guess", lambda self, *a: calls.append(1) or first_guess(self, *a))
     run = build(init="auto-pose", init_guess=f"learned:{one_dof.out}", cameras=1, resolution="40x30",
-                sequence="static", frames=2, init_renders=200)
+                sequence="static", frames=2, init_renders=1500)
     _, fit = run.start_pose()
-    assert [s["stage"] for s in fit.stages][:2] == ["centre", "guess"] and fit.renders <= 200 + 4
+    assert [s["stage"] for s in fit.stages][:2] == ["centre", "orient"] and fit.renders <= 1500 + 4
+    assert len(calls) == 4 * (1 + 8)  # its rounds from the start and from the grid's best 8
     assert fit.iou > 0.9
     with pytest.raises(OptionError, match="cameras"):  # trained on 1 camera: refused for 2, naming both
         build(init="auto-pose", init_guess=f"learned:{one_dof.out}", cameras=2, resolution="40x30",

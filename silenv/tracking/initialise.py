@@ -10,9 +10,10 @@ frame's silhouettes, in stages, each a search the tracker's own optimiser could 
 2. **orient**: a coarse grid of global rotations (every combination of -60..60 degrees in 30-degree steps
    about each rotational root DOF, all round in 30-degree steps about the vertical, a free joint's
    ``_rz``: 300 orientations), the best eight re-centred and refined over the root level, the best two of
-   those (or of them and the start) carried through stages 3 and 4; or, given a learned first guess (a
-   proposal network trained on the root's corrections, ``init_guess``), its proposals from the centred
-   start instead, :data:`GUESS_ROUNDS` rounds of one render each, the best carried on;
+   those (or of them and the start) carried through stages 3 and 4. Given a learned first guess (a
+   proposal network trained on the root's corrections, ``init_guess``), the start and the best eight are
+   moved by :data:`GUESS_ROUNDS` rounds of its proposals instead (each re-centred and scored: about 70
+   renders where the search spends 300), and only the best two of those refined over the root level;
 3. **limbs**: the hierarchical greedy search over the first two levels of the tree (global pose, finger
    abductions and first flexions, or trunk and limb roots), then over every DOF, together with 4.;
 4. **shape**: the shape parameters join the search (global ``scale`` in the root level beside the
@@ -64,7 +65,8 @@ _SHAKE_STEPS = 3.0  # spread of a restart, in steps per dimension
 _MAX_RESTARTS = 100
 GRID_DEG = (-60.0, -30.0, 0.0, 30.0, 60.0)  # root rotation offsets tried about each axis
 YAW_DEG = tuple(float(d) for d in range(-150, 181, 30))  # about the vertical (a free joint's _rz): all round
-_KEEP_ORIENTATIONS = 8  # grid orientations refined over the root level
+_KEEP_ORIENTATIONS = 8  # grid orientations refined over the root level (or moved by a learned guess)
+_ROOT_RENDERS = 300  # renders of each refinement over the root level in stage 2
 GUESS_ROUNDS = 4  # rounds of a learned first guess, each one render
 
 
@@ -297,8 +299,12 @@ class _Fit:
                 best, best_error = x, e
         return best, best_error
 
-    def orient(self, pose: np.ndarray, rotation: np.ndarray, translation: np.ndarray) -> list[tuple[np.ndarray, float]]:
-        """The best few of a grid of global rotations, each re-centred and refined over the root level.
+    def orient(self, pose: np.ndarray, rotation: np.ndarray, translation: np.ndarray,
+               guess: tuple[FirstGuess, int] | None = None, scale: bool = False) -> list[tuple[np.ndarray, float]]:
+        """The best few of a grid of global rotations, each re-centred and refined over the root level; or,
+        given a learned ``guess`` (the proposal and its rounds; ``scale``: re-centre the scale too), each moved
+        by :meth:`guess` instead, the start pose too, a few renders each where a search spends hundreds, and
+        only the best :data:`_REFINED_ORIENTATIONS` of those refined over the root level.
 
         A rotation about the root also moves the silhouette's centroid: each grid pose is shifted by one
         linear centroid step (the translation Jacobian of the start pose) before it is scored. Returns
@@ -312,15 +318,26 @@ class _Fit:
         if translation.size and self.budget.left > 2 * len(candidates) + translation.size + 1:
             candidates = self._shift_centroids(pose, candidates, translation)
         f = self.errors(np.stack([self.joint(c) for c in candidates]))
-        found = [(self.joint(pose), float(self.errors(self.joint(pose))[0]))]
+        start = self.joint(pose)
+        found = [(start, float(self.errors(start)[0]))]
+        if guess is not None:
+            found.append(self.guess(*found[0], *guess, translation=translation, scale=scale))
         shape_now = self.shape.values
         for i in np.argsort(f, kind="stable")[:_KEEP_ORIENTATIONS]:
             if self.budget.left <= 0:
                 break
             self.shape.apply(shape_now)
-            start = self.joint(self.centre(candidates[i], translation, iterations=4))
-            found.append(self.refine(start, self.problem.levels[0], 300))
-        return sorted(found, key=lambda pair: pair[1])
+            if guess is None:
+                centred = self.joint(self.centre(candidates[i], translation, iterations=4))
+                found.append(self.refine(centred, self.problem.levels[0], _ROOT_RENDERS))
+            else:  # scored again: the guess before changed the shape, which forgets the poses scored
+                x = self.joint(candidates[i])
+                found.append(self.guess(x, float(self.errors(x)[0]), *guess, translation=translation, scale=scale))
+        found.sort(key=lambda pair: pair[1])
+        if guess is not None:
+            found = sorted((self.refine(x, self.problem.levels[0], _ROOT_RENDERS)
+                            for x, _ in found[:_REFINED_ORIENTATIONS]), key=lambda pair: pair[1])
+        return found
 
     def _seen(self, probed: np.ndarray) -> np.ndarray:
         """Cameras ``(n_cameras,)`` whose input and every probe's silhouette ``(k, n_cameras, 3)`` show the
@@ -413,8 +430,8 @@ def initialise(renderer: Renderer, target: np.ndarray, start: np.ndarray | None 
     are what the search moves first. The model's scene keeps the fitted shape (or, when the fit raises or is
     interrupted, the shape it had). Renders are counted, not
     budgeted per frame: ``renders`` bounds the whole initialisation. ``first_guess`` (a learned proposal,
-    :class:`FirstGuess`) replaces the orientation grid of stage 2 by ``guess_rounds`` rounds of its
-    proposals from the centred start, one render each. See the module docstring.
+    :class:`FirstGuess`) moves the start and the orientation grid's best poses in stage 2 by ``guess_rounds``
+    rounds of its proposals (a scene without root rotations: the start alone). See the module docstring.
     """
     t0 = time.perf_counter()
     space = renderer.scene.pose_space
@@ -458,14 +475,14 @@ def _initialise(renderer: Renderer, target: np.ndarray, pose: np.ndarray, fit_sh
     error = float(fit.errors(x)[0])
     fit.record("centre", mark, error)
     candidates = [(x, error)]
-    if guess is not None and fit.budget.left > 0:
+    if rotation.size and fit.budget.left > 0:
+        mark = fit.renders
+        candidates = fit.orient(pose, rotation, translation, guess, scalable)[:_REFINED_ORIENTATIONS]
+        fit.record("orient", mark, candidates[0][1])
+    elif guess is not None and fit.budget.left > 0:
         mark = fit.renders
         candidates = [fit.guess(x, error, *guess, translation=translation, scale=scalable)]
         fit.record("guess", mark, candidates[0][1])
-    elif rotation.size and fit.budget.left > 0:
-        mark = fit.renders
-        candidates = fit.orient(pose, rotation, translation)[:_REFINED_ORIENTATIONS]
-        fit.record("orient", mark, candidates[0][1])
     upper = np.concatenate(fit.problem.levels[:2])
     every = np.arange(fit.problem.n_dof)
     best, best_error = x, np.inf
