@@ -5,6 +5,7 @@ import gymnasium as gym
 import imageio_ffmpeg
 import numpy as np
 import pytest
+from doors import assert_same_through_both_doors
 from gymnasium.utils.env_checker import check_env
 from gymnasium.wrappers import RecordVideo
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
@@ -215,22 +216,12 @@ def test_a_search_through_env_step_equals_the_tracker(optimizer, options, hooks)
 
 
 def _through_both_doors(env, optimizer, env_hooks, tracker_hooks, **options) -> None:
-    """Search ``env``'s sequence through env.step and through the Tracker (64 renders per frame, seed 5):
-    the same poses and renders in every frame."""
+    """Search ``env``'s sequence through env.step and through the Tracker (64 renders per frame and what hooks
+    grant, seed 5): the same poses and renders in every frame."""
     policy = OptimizerPolicy(env, optimizer, seed=5, hooks=env_hooks, **options)
-    obs, info = env.reset(seed=4)
-    start = info["pose"].copy()
-    truncated = False
-    while not truncated:
-        obs, r, term, truncated, info = env.step(policy(obs, info))
-    through_env = env.session.records
     tracker = silenv.Tracker(env.renderer, optimizer, renders_per_frame=64, error="xor", seed=5,
                              hooks=tracker_hooks, **options)
-    through_tracker = tracker.run(env.sequence, start=start).records
-    assert len(through_env) == len(through_tracker) == env.sequence.n_frames
-    for a, b in zip(through_env, through_tracker, strict=True):
-        assert a.renders == b.renders
-        np.testing.assert_allclose(a.pose, b.pose, atol=1e-9)
+    assert_same_through_both_doors(env, policy, tracker, None)
 
 
 @pytest.mark.parametrize("optimizer, hook", [

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from doors import assert_same_through_both_doors
 
 import silenv
 from silenv.core.exceptions import InputError, OptionError
@@ -107,6 +108,37 @@ def test_every_frame_stays_within_its_renders_and_repeats_with_the_seed(one_dof,
     np.testing.assert_array_equal(result.poses, again.poses)
     with pytest.raises(OptionError, match="too small at 10"):  # the refining greedy search needs 2 x 21 renders
         ProposalTracker(hand1, f"learned:{one_dof.out}", renders_per_frame=10)
+
+
+def test_the_learned_optimiser_visits_the_same_poses_through_both_doors(one_dof):
+    from silenv.learning.env import SilhouetteTrackingEnv
+    from silenv.learning.proposal_tracking import ProposalPolicy
+
+    env = SilhouetteTrackingEnv(resolution="40x30", cameras=1, sequence="random", frames=4, init_noise=2.0,
+                                renders_per_frame=45, error="xor", seed=3)
+    policy = ProposalPolicy(env, f"learned:{one_dof.out}", seed=1)
+    tracker = ProposalTracker(env.renderer, f"learned:{one_dof.out}", renders_per_frame=45, seed=1)
+    calls = {policy: [], tracker: []}
+    for door in calls:  # the network's calls through each door
+        door.proposal.predict = lambda *a, p=door.proposal.predict, seen=calls[door]: seen.append(1) or p(*a)
+    assert_same_through_both_doors(env, policy, tracker, 45)
+    assert len(calls[policy]) == len(calls[tracker]) >= env.sequence.n_frames  # its rounds in every frame
+
+
+def test_the_env_takes_a_learned_optimiser_setting_and_each_policy_refuses_the_others_kind(one_dof):
+    from silenv.learning.env import SilhouetteTrackingEnv
+    from silenv.learning.policies import OptimizerPolicy
+    from silenv.learning.proposal_tracking import ProposalPolicy
+
+    env = SilhouetteTrackingEnv(resolution="40x30", cameras=1, frames=2, optimizer=f"learned:{one_dof.out}")
+    env.reset(seed=0)
+    assert ProposalPolicy(env).search.optimizer.name == "hierarchical-greedy"  # the env's setting, its search
+    with pytest.raises(OptionError, match=r"names a proposal network, not a search.*ProposalPolicy\(env\)"):
+        OptimizerPolicy(env)
+    with pytest.raises(OptionError, match="ProposalPolicy plays a proposal network.*got optimizer 'cma-es'"):
+        ProposalPolicy(env, "cma-es")
+    with pytest.raises(InputError, match="proposal"):
+        SilhouetteTrackingEnv(resolution="40x30", cameras=1, frames=2, optimizer="learned:/nowhere/net")
 
 
 def test_the_proposal_costs_a_render_a_round_and_is_kept_only_when_better(one_dof, hand1):

@@ -6,6 +6,7 @@ with a seed, never exceeds the frame's budget, and runs the same through both do
 import numpy as np
 import pytest
 import silenv.optimizers as optimizers
+from doors import assert_same_through_both_doors
 from silenv.optimizers import OptionError, Problem
 from silenv.optimizers.local import CmaState, annealing_weights, cma_search, pattern_search, systematic_resample
 
@@ -89,26 +90,16 @@ def test_each_method_is_deterministic_with_a_seed(hand2, name, preset, options, 
 
 @pytest.mark.parametrize("name, preset, options, budget", METHODS, ids=IDS)
 def test_each_method_gives_the_same_poses_through_env_step_and_the_tracker(name, preset, options, budget):
-    """Both doors drive one FrameSearch (as tests/test_env.py::_through_both_doors checks for the shipped
-    searches): the same renders and poses in every frame, the frame's last, partly told batch included."""
+    """Both doors drive one FrameSearch (as tests/test_env.py checks for the shipped searches): the same
+    renders and poses in every frame, the frame's last, partly told batch included."""
     # the error both doors minimise is the same measure (the env's default is "normalized"): the staged search's
     # anchor adds pixels per step to it, so unlike the rank-only searches it is not blind to the measure's scale
     env = SilhouetteTrackingEnv(resolution=RES, cameras=2, sequence="flexion", frames=4, init_noise=2.0,
                                 renders_per_frame=budget, error="xor")
     policy = OptimizerPolicy(env, name, seed=5, preset=preset, hooks=(), **options)
-    obs, info = env.reset(seed=4)
-    start = info["pose"].copy()
-    truncated = False
-    while not truncated:
-        obs, r, term, truncated, info = env.step(policy(obs, info))
-    through_env = env.session.records
     tracker = silenv.Tracker(env.renderer, name, renders_per_frame=budget, error="xor", seed=5, preset=preset,
                              **options)
-    through_tracker = tracker.run(env.sequence, start=start).records
-    assert len(through_env) == len(through_tracker) == env.sequence.n_frames
-    for a, b in zip(through_env, through_tracker, strict=True):
-        assert a.renders == b.renders <= budget
-        np.testing.assert_allclose(a.pose, b.pose, atol=1e-9)
+    assert_same_through_both_doors(env, policy, tracker, budget)
 
 
 def test_annealed_pf_carries_its_particles_between_frames_and_forgets_them_on_setup():

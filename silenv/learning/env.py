@@ -25,6 +25,7 @@ from silenv.rendering import Renderer, make_renderer
 from silenv.tracking.build import build_model, build_world, input_rig, renderer_options, start_pose
 from silenv.tracking.config import RunConfig, as_config
 from silenv.tracking.session import TrackingSession
+from silenv.tracking.tracker import tracker_plugin
 
 __all__ = ["SilhouetteTrackingEnv", "ENV_DEFAULTS"]
 
@@ -80,7 +81,8 @@ class SilhouetteTrackingEnv(gym.Env):
     ``speed``, ``noise``, ``world_shape``, ``model_shape``, ``renders_per_frame``, ``realtime_hz``,
     ``error``, ``init``, ``init_renders``, ``init_noise``, ``segmentation``, ``seed``; the optimiser fields
     are not used here, nor are ``motion_prior``, ``recovery`` and ``frame_differences`` unless an
-    :class:`~silenv.learning.policies.OptimizerPolicy` drives the env), on top of ``config``
+    :class:`~silenv.learning.policies.OptimizerPolicy` drives the env, or a ``learned:`` optimiser's
+    :class:`~silenv.learning.proposal_tracking.ProposalPolicy`), on top of ``config``
     (a whole RunConfig) or of the env's defaults: 1 camera, the ``random`` sequence at its own length and
     the ``normalized`` error. The world that makes the targets and the model being fitted are two scenes
     built from those settings (:func:`~silenv.tracking.build.build_world`, :func:`~silenv.tracking.build.build_model`).
@@ -165,9 +167,13 @@ class SilhouetteTrackingEnv(gym.Env):
         self.max_steps_per_frame = max_steps_per_frame or default_steps
         self.session = TrackingSession(self.sequence, self.renderer, self.renders_per_frame, self.config.error,
                                        self.config.realtime_hz, clock, sleep)
-        # the optimiser settings are for an OptimizerPolicy: refuse names, presets or options that do not exist
-        # now (its budget is checked when a policy is made: an RL agent may work with fewer renders)
-        optimizers.make(self.config.optimizer, self.config.preset, **self.config.optimizer_options).close()
+        # the optimiser settings are for an OptimizerPolicy (a proposal network's for a ProposalPolicy): refuse
+        # names, presets, options or folders that do not exist now (its budget is checked when a policy is made:
+        # an RL agent may work with fewer renders)
+        if (plugin := tracker_plugin(self.config.optimizer)) is not None:
+            plugin.check(self.config.optimizer)
+        else:
+            optimizers.make(self.config.optimizer, self.config.preset, **self.config.optimizer_options).close()
         space = self.scene.pose_space
         n_cam, h, w = self.renderer.image_shape
         span = space.span.astype(np.float32)

@@ -23,6 +23,7 @@ import numpy as np
 from silenv.core.exceptions import OptionError
 from silenv.optimizers import Optimizer
 from silenv.tracking.loop import FrameHook, FrameSearch
+from silenv.tracking.tracker import tracker_plugin
 
 __all__ = ["OptimizerPolicy"]
 
@@ -41,6 +42,11 @@ class OptimizerPolicy:
         if optimizer is None:  # the env's run description says which search, as for the Tracker door
             optimizer, preset = config.optimizer, preset if preset is not None else config.preset
             options = {**config.optimizer_options, **options}
+        if isinstance(optimizer, str) and (plugin := tracker_plugin(optimizer)) is not None:
+            raise OptionError(f"optimizer {optimizer!r} names {plugin.what}, not a search; OptimizerPolicy plays "
+                              f"searches. Play a proposal network (learned:) with "
+                              f"silenv.learning.proposal_tracking.ProposalPolicy(env), a trained policy (sb3:) by "
+                              f"loading it and calling its predict(obs)")
         if hooks is None:
             hooks = config.hooks(self.session.renderer)
         self.search = FrameSearch.for_session(self.session, optimizer, config.seed if seed is None else seed, hooks,
@@ -55,22 +61,42 @@ class OptimizerPolicy:
         return self.search.optimizer
 
     def __call__(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
-        pose = info["pose"]
-        if self._frame is None or info["frame"] != self._frame or info["steps_in_frame"] == 0:
-            if info["frame"] == 0 and info["steps_in_frame"] == 0:  # a new episode: the same seed, as the Tracker
-                self.search.reset()
-            elif self._batch is not None:
-                # the step that ended the frame evaluated one more asked pose (its error, in the frame it was
-                # drawn in, is step_error): tell the batch as far as it got, as the Tracker door does
-                if info.get("step_error") is not None and len(self._errors) < len(self._batch):
-                    self._errors.append(info["step_error"])
-                self.search.tell(self._batch[: len(self._errors)], np.asarray(self._errors))
+        if self._frame_begins(info):
+            self._close_frame(info)
             self._frame = info["frame"]
-            self.session.grant(self.search.begin_frame(info["frame"], pose, info["error"],
-                                                       self.session.objective.target))
-            self._batch, self._errors = None, []
-        elif self._batch is not None:
+            return self._begin(obs, info)
+        if self._batch is not None:
             self._errors.append(info["error"])  # the error of the pose our last action reached
+        return self._next(info)
+
+    def _frame_begins(self, info: dict[str, Any]) -> bool:
+        """Whether ``info`` shows a frame this policy has not acted in yet (or a new episode)."""
+        return self._frame is None or info["frame"] != self._frame or info["steps_in_frame"] == 0
+
+    def _close_frame(self, info: dict[str, Any]) -> None:
+        """The frame before is over: a new episode resets the search, else the batch in flight is told."""
+        if info["frame"] == 0 and info["steps_in_frame"] == 0:  # a new episode: the same seed, as the Tracker
+            self.search.reset()
+        elif self._batch is not None:
+            # the step that ended the frame evaluated one more asked pose (its error, in the frame it was
+            # drawn in, is step_error): tell the batch as far as it got, as the Tracker door does
+            if info.get("step_error") is not None and len(self._errors) < len(self._batch):
+                self._errors.append(info["step_error"])
+            self.search.tell(self._batch[: len(self._errors)], np.asarray(self._errors))
+        self._batch, self._errors = None, []
+
+    def _begin(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
+        """The first action in a new frame: the search begins from the pose carried in."""
+        self._start_search(info["frame"], info["pose"], info["error"])
+        return self._next(info)
+
+    def _start_search(self, frame: int, pose: np.ndarray, error: float) -> None:
+        self.session.grant(self.search.begin_frame(frame, pose, error, self.session.objective.target))
+        self._batch, self._errors = None, []
+
+    def _next(self, info: dict[str, Any]) -> np.ndarray:
+        """The step to the search's next pose (told its batch once complete), or the all-zero wait."""
+        pose = info["pose"]
         while True:
             if self._batch is not None and len(self._errors) == len(self._batch):
                 self.search.tell(self._batch, np.asarray(self._errors))

@@ -13,28 +13,35 @@ searches'. Each frame:
 
 The search is named after an ``@``: ``learned:FOLDER@hierarchical-greedy/paper`` (``OPTIMIZER`` or
 ``OPTIMIZER/PRESET``; default ``hierarchical-greedy/spend``). Like ``sb3:``, the plug-in takes no preset,
-options or hooks of the run. It runs through the Tracker's door only: the Gymnasium env makes its searches
-with :func:`silenv.optimizers.make`, which knows no plug-ins (nor ``sb3:``).
+options or hooks of the run.
+
+:class:`ProposalPolicy` is its Gymnasium door: the same rounds and the same search played through
+``env.step``, one pose per step, visiting the same poses with the same renders as the Tracker's door (unless a
+frame's budget is smaller than the network's rounds: the Tracker then begins the search in a frame already
+over, the policy does not).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch
 
 from silenv.core.exceptions import OptionError
 from silenv.input.sequences import TargetSequence
-from silenv.learning.proposal import check_proposal_folder, load_proposal, shipped_networks
+from silenv.learning.policies import OptimizerPolicy
+from silenv.learning.proposal import ProposalModel, check_proposal_folder, load_proposal, shipped_networks
 from silenv.rendering import Renderer
 from silenv.tracking.loop import FrameSearch
 from silenv.tracking.session import FrameRecord, TrackingSession
 from silenv.tracking.tracker import BaseTracker
 
-__all__ = ["ProposalTracker", "PREFIX", "DEFAULT_SEARCH", "parse_learned"]
+__all__ = ["ProposalTracker", "ProposalPolicy", "PREFIX", "DEFAULT_SEARCH", "parse_learned"]
 
 PREFIX = "learned:"
 DEFAULT_SEARCH = ("hierarchical-greedy", "spend")
@@ -143,3 +150,72 @@ class ProposalTracker(BaseTracker):
         finally:
             torch.set_num_threads(torch_threads)
             search.close()
+
+
+@dataclass
+class _Rounds:
+    """A frame's rounds of error feedback through ``env.step``: the pose carried in, the best reached, rounds left."""
+
+    carried: tuple[np.ndarray, float]
+    best: tuple[np.ndarray, float]
+    left: int
+
+
+class ProposalPolicy(OptimizerPolicy):
+    """``policy(obs, info) -> action`` playing ``learned:FOLDER[@OPTIMIZER[/PRESET]]`` through ``env.step`` for
+    a :class:`~silenv.learning.env.SilhouetteTrackingEnv` (or its wrappers): in each frame the network's rounds
+    of error feedback from the pose carried in, one step each, a step back to the carried pose if none beat it,
+    then the search's asks as :class:`~silenv.learning.policies.OptimizerPolicy` plays them.
+
+    ``optimizer`` defaults to the env's own ``optimizer`` setting; ``seed`` to its ``seed``. The network is
+    refused, naming both, where it was trained on another scene, cameras, resolution or DOFs than the env's.
+    """
+
+    def __init__(self, env: gym.Env, optimizer: str | None = None, seed: int | None = None):
+        base = env.unwrapped
+        config = getattr(base, "config", None)
+        optimizer = optimizer if optimizer is not None else getattr(config, "optimizer", "")
+        if not isinstance(optimizer, str) or not optimizer.startswith(PREFIX):
+            raise OptionError(f"ProposalPolicy plays a proposal network, learned:FOLDER[@OPTIMIZER[/PRESET]]; "
+                              f"got optimizer {optimizer!r} (a search: use OptimizerPolicy)")
+        path, search, preset = parse_learned(optimizer)
+        if not hasattr(base, "session"):
+            raise OptionError(f"ProposalPolicy drives silenv's tracking env (SilhouetteTrackingEnv), not "
+                              f"{type(base).__name__}")
+        self.proposal: ProposalModel = load_proposal(path, base.session.renderer)
+        super().__init__(env, search, seed, preset, hooks=())
+        self._rounds: _Rounds | None = None
+
+    def __call__(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
+        if self._rounds is not None and not self._frame_begins(info):
+            pose, error = info["pose"], info["error"]  # where the last round's step went
+            if error < self._rounds.best[1]:
+                self._rounds.best = (pose.copy(), float(error))
+            return self._round(info)
+        self._rounds = None
+        return super().__call__(obs, info)
+
+    def _begin(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
+        carried = (info["pose"].copy(), float(info["error"]))
+        self._rounds = _Rounds(carried, carried, self.proposal.iterations)
+        return self._round(info)
+
+    def _round(self, info: dict[str, Any]) -> np.ndarray:
+        """The step to the network's next estimate; after the last round, the search begins from the best."""
+        rounds = self._rounds
+        assert rounds is not None
+        pose = info["pose"]
+        if rounds.left > 0:
+            rounds.left -= 1
+            objective = self.session.objective
+            model = objective.silhouettes(pose)[None]  # evaluated in this frame: drawn again, no render counted
+            estimate = self.proposal.apply(pose[None], self.proposal.predict(objective.target[None], model,
+                                                                             pose[None]))[0]
+            if not np.array_equal(estimate, pose):  # (the same estimate again: the rounds are over)
+                return estimate - pose
+        self._rounds = None
+        start, error = rounds.best if rounds.best[1] < rounds.carried[1] else rounds.carried
+        self._start_search(info["frame"], start, error)
+        if np.array_equal(start, pose):
+            return self._next(info)
+        return start - pose  # back to a pose evaluated in this frame: no render
