@@ -277,6 +277,24 @@ def test_the_shipped_recovery_networks_correct_held_back_poses(scene):
     assert ev["after_k"] < 0.75 * ev["before"]
 
 
+def test_the_shipped_tracking_network_tracks_held_back_motion_closer_than_the_greedy_search():
+    from silenv.learning.proposal import evaluate_proposal, load_proposal, network_folder
+    from silenv.tracking.build import build
+
+    renderer = silenv.make_renderer(silenv.load_scene("hand", cameras=2), resolution=(80, 60), threads=1)
+    model = load_proposal(network_folder("hand"), renderer)  # a name, not a folder: the network that ships
+    assert model.settings["training"]["spread"] == [3, 4, 1] and model.iterations == 3
+    ev = evaluate_proposal(model, held_out_pairs(renderer, 96, [3, 4, 1]), 3, None)
+    assert ev["after_k"] < 0.6 * ev["before"]
+    settings = {"cameras": 2, "resolution": "80x60", "renders_per_frame": 50, "sequence": "random", "frames": 20,
+                "seed": 0, "threads": 1}
+    learned = build(optimizer="learned:hand", **settings).track().summary()
+    greedy = build(optimizer="hierarchical-greedy", **settings).track().summary()
+    assert learned["mean_renders_used"] <= 50 and learned["optimizer"] == "learned:hand"
+    assert learned["mean_joint_error_mm"] < 0.8 * greedy["mean_joint_error_mm"]
+    assert learned["mean_iou"] > greedy["mean_iou"]
+
+
 def test_a_shipped_network_is_named_in_run_settings_and_sweeps(tmp_path):
     from silenv.experiments.sweep import sweep_from_dict
     from silenv.tracking.build import build
@@ -288,7 +306,7 @@ def test_a_shipped_network_is_named_in_run_settings_and_sweeps(tmp_path):
              "grid": {"recovery_guess": ["learned:hand-recovery"]}}
     assert sweep_from_dict(sweep, tmp_path).runs[0].config.recovery_guess == "learned:hand-recovery"
     with pytest.raises(InputError, match=r"recovery_guess: .*nowhere holds no proposal network .*or name a shipped "
-                                         r"one \(body-recovery, hand-recovery\)"):
+                                         r"one \(body-recovery, hand, hand-recovery\)"):
         sweep_from_dict({**sweep, "grid": {"recovery_guess": ["learned:nowhere"]}}, tmp_path)
 
 
