@@ -10,7 +10,7 @@ from silenv.core.exceptions import InputError, OptionError
 from silenv.input.sequences import SyntheticSequence
 from silenv.tracking.build import build, build_model, build_world
 from silenv.tracking.config import RunConfig
-from silenv.tracking.initialise import initialise, rotation_grid
+from silenv.tracking.initialise import _Fit, initialise, rotation_grid
 
 
 def _world_and_model(scene: str, world_scale: float):
@@ -163,8 +163,13 @@ def test_a_first_guess_moves_the_grids_best_poses_its_proposals_re_centred_and_s
     assert fit.iou > 0.97 and fit.renders <= 1500 + 7
     grid = initialise(model, target, fit_shape=False, renders=6000)
     assert fit.stages[1]["renders"] < grid.stages[1]["renders"] / 2  # moved by the guess, not searched
-    useless = initialise(model, target, fit_shape=False, renders=1500, first_guess=lambda t, m, p: p + 1.0)
-    assert useless.stages[1]["pixel_error"] <= fit.stages[0]["pixel_error"]  # a worse proposal is not kept
+    # a proposal worse every round is not kept: the pose moved is the one given, with its error
+    start = _Fit(model, target, 200, 0, False, (0.7, 1.4))
+    x = start.joint(space.clip(space.default))
+    error = float(start.errors(x)[0])
+    root = space.levels[0]
+    kept, kept_error = start.guess(x, error, lambda t, m, p: p + 1.0, 3, root[~space.is_rotation[root]], False)
+    assert kept is x and kept_error == error and 3 < start.renders - 1 <= 3 * (3 * 4 + 1)  # rounds were spent
     with pytest.raises(OptionError, match="guess_rounds must be a whole number of at least 1"):
         initialise(model, target, first_guess=oracle, guess_rounds=0)
 

@@ -135,10 +135,20 @@ def test_the_env_takes_a_learned_optimiser_setting_and_each_policy_refuses_the_o
     assert ProposalPolicy(env).search.optimizer.name == "hierarchical-greedy"  # the env's setting, its search
     with pytest.raises(OptionError, match=r"names a proposal network, not a search.*ProposalPolicy\(env\)"):
         OptimizerPolicy(env)
-    with pytest.raises(OptionError, match="ProposalPolicy plays a proposal network.*got optimizer 'cma-es'"):
+    with pytest.raises(OptionError, match=r"ProposalPolicy plays a proposal network.*got optimizer 'cma-es' "
+                                          r"\(a search: play it with OptimizerPolicy\)"):
         ProposalPolicy(env, "cma-es")
+    with pytest.raises(OptionError, match=r"'sb3:somewhere' \(a trained policy: call its predict"):
+        ProposalPolicy(env, "sb3:somewhere")
     with pytest.raises(InputError, match="proposal"):
         SilhouetteTrackingEnv(resolution="40x30", cameras=1, frames=2, optimizer="learned:/nowhere/net")
+    # refused through the env as build() refuses them: a search that does not exist, settings the network ignores
+    with pytest.raises(OptionError, match="no-such"):
+        SilhouetteTrackingEnv(resolution="40x30", cameras=1, frames=2, optimizer=f"learned:{one_dof.out}@no-such")
+    for extra in ({"preset": "paper"}, {"motion_prior": 0.5}, {"recovery": True}):
+        with pytest.raises(OptionError, match="a proposal network .* takes no preset"):
+            SilhouetteTrackingEnv(resolution="40x30", cameras=1, frames=2, optimizer=f"learned:{one_dof.out}",
+                                  **extra)
 
 
 def test_the_proposal_costs_a_render_a_round_and_is_kept_only_when_better(one_dof, hand1):

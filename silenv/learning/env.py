@@ -22,10 +22,9 @@ from silenv.input.sequences import SyntheticSequence, TargetSequence, make_seque
 from silenv.output.viewer import Viewer, check_viewer
 from silenv.output.visualize import ComparisonView
 from silenv.rendering import Renderer, make_renderer
-from silenv.tracking.build import build_model, build_world, input_rig, renderer_options, start_pose
+from silenv.tracking.build import build_model, build_world, input_rig, plugin_of, renderer_options, start_pose
 from silenv.tracking.config import RunConfig, as_config
 from silenv.tracking.session import TrackingSession
-from silenv.tracking.tracker import tracker_plugin
 
 __all__ = ["SilhouetteTrackingEnv", "ENV_DEFAULTS"]
 
@@ -81,8 +80,8 @@ class SilhouetteTrackingEnv(gym.Env):
     ``speed``, ``noise``, ``world_shape``, ``model_shape``, ``renders_per_frame``, ``realtime_hz``,
     ``error``, ``init``, ``init_renders``, ``init_noise``, ``segmentation``, ``seed``; the optimiser fields
     are not used here, nor are ``motion_prior``, ``recovery`` and ``frame_differences`` unless an
-    :class:`~silenv.learning.policies.OptimizerPolicy` drives the env, or a ``learned:`` optimiser's
-    :class:`~silenv.learning.proposal_tracking.ProposalPolicy`), on top of ``config``
+    :class:`~silenv.learning.policies.OptimizerPolicy` drives the env; a ``learned:`` optimiser, which a
+    :class:`~silenv.learning.proposal_tracking.ProposalPolicy` plays, takes none of them), on top of ``config``
     (a whole RunConfig) or of the env's defaults: 1 camera, the ``random`` sequence at its own length and
     the ``normalized`` error. The world that makes the targets and the model being fitted are two scenes
     built from those settings (:func:`~silenv.tracking.build.build_world`, :func:`~silenv.tracking.build.build_model`).
@@ -170,7 +169,7 @@ class SilhouetteTrackingEnv(gym.Env):
         # the optimiser settings are for an OptimizerPolicy (a proposal network's for a ProposalPolicy): refuse
         # names, presets, options or folders that do not exist now (its budget is checked when a policy is made:
         # an RL agent may work with fewer renders)
-        if (plugin := tracker_plugin(self.config.optimizer)) is not None:
+        if (plugin := plugin_of(self.config)) is not None:
             plugin.check(self.config.optimizer)
         else:
             optimizers.make(self.config.optimizer, self.config.preset, **self.config.optimizer_options).close()

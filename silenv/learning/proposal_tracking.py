@@ -16,9 +16,8 @@ The search is named after an ``@``: ``learned:FOLDER@hierarchical-greedy/paper``
 options or hooks of the run.
 
 :class:`ProposalPolicy` is its Gymnasium door: the same rounds and the same search played through
-``env.step``, one pose per step, visiting the same poses with the same renders as the Tracker's door (unless a
-frame's budget is smaller than the network's rounds: the Tracker then begins the search in a frame already
-over, the policy does not).
+``env.step``, one pose per step, visiting the same poses with the same renders as the Tracker's door (a frame the rounds
+spend in full is searched by neither).
 """
 
 from __future__ import annotations
@@ -32,14 +31,16 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+import silenv.optimizers as optimizers
 from silenv.core.exceptions import OptionError
 from silenv.input.sequences import TargetSequence
 from silenv.learning.policies import OptimizerPolicy
 from silenv.learning.proposal import ProposalModel, check_proposal_folder, load_proposal, shipped_networks
 from silenv.rendering import Renderer
 from silenv.tracking.loop import FrameSearch
+from silenv.tracking.objective import Objective
 from silenv.tracking.session import FrameRecord, TrackingSession
-from silenv.tracking.tracker import BaseTracker
+from silenv.tracking.tracker import BaseTracker, tracker_plugin
 
 __all__ = ["ProposalTracker", "ProposalPolicy", "PREFIX", "DEFAULT_SEARCH", "parse_learned"]
 
@@ -76,6 +77,20 @@ def parse_learned(optimizer: str) -> tuple[Path, str, str | None]:
     return Path(folder), name, preset or None
 
 
+def next_estimate(proposal: ProposalModel, objective: Objective, pose: np.ndarray) -> np.ndarray:
+    """One round of error feedback: ``pose`` (evaluated in ``objective``'s frame, so its silhouettes are drawn
+    again, no render counted) moved by the network's correction, clipped into the bounds. Both doors' step, on
+    one PyTorch thread (one image pair per call: more threads would only wait)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        batch = pose[None]
+        return proposal.apply(batch, proposal.predict(objective.target[None], objective.silhouettes(pose)[None],
+                                                      batch))[0]
+    finally:
+        torch.set_num_threads(threads)
+
+
 class ProposalTracker(BaseTracker):
     """Tracks sequences with a proposal network, then a search, within each frame's budget (see the module)."""
 
@@ -85,9 +100,11 @@ class ProposalTracker(BaseTracker):
 
     @staticmethod
     def check(optimizer: str) -> None:
-        """OptionError for a setting that names no network or no search after ``@``; InputError where the
-        folder holds no network (``proposal.json``)."""
-        check_proposal_folder(parse_learned(optimizer)[0])
+        """OptionError for a setting that names no network, or no search or a search that does not exist after
+        ``@``; InputError where the folder holds no network (``proposal.json``)."""
+        folder, search, preset = parse_learned(optimizer)
+        check_proposal_folder(folder)
+        optimizers.make(search, preset).close()
 
     def __init__(self, renderer: Renderer, optimizer: str, renders_per_frame: int = 150, error: str = "xor",
                  realtime_hz: float | None = None, seed: int = 0):
@@ -113,18 +130,17 @@ class ProposalTracker(BaseTracker):
                 "proposal_iterations": self.iterations, "refine_optimizer": search.name}
 
     def propose(self, session: TrackingSession) -> None:
-        """Iterative error feedback from the carried pose; the best estimate becomes the session's pose if it
-        beats the carried one."""
-        objective = session.objective
-        target = objective.target[None]
+        """Iterative error feedback from the carried pose (until an estimate repeats itself); the best estimate
+        becomes the session's pose if it beats the carried one."""
         carried_error = session.error
         estimate, best, best_error = session.pose, session.pose, carried_error
         for _ in range(self.iterations):
             if session.frame_over:
                 return
-            model = objective.silhouettes(estimate)[None]  # evaluated in this frame: drawn again, no render counted
-            batch = estimate[None]
-            estimate = self.proposal.apply(batch, self.proposal.predict(target, model, batch))[0]
+            moved = next_estimate(self.proposal, session.objective, estimate)
+            if np.array_equal(moved, estimate):
+                break
+            estimate = moved
             errors = session.evaluate_affordable(estimate[None])
             if errors.size == 0:
                 break
@@ -139,16 +155,14 @@ class ProposalTracker(BaseTracker):
         search.reset()
         session.add_listener(search.end_frame)
         session.add_listener(closed)
-        torch_threads = torch.get_num_threads()
-        torch.set_num_threads(1)  # one image pair per call: threads would only wait
         try:
             session.start(start)
             while not session.done:
                 self.propose(session)
-                search.run_frame(session)
+                if not session.frame_over:  # (the rounds may spend a small budget: no search begins then)
+                    search.run_frame(session)
                 session.advance()
         finally:
-            torch.set_num_threads(torch_threads)
             search.close()
 
 
@@ -173,15 +187,16 @@ class ProposalPolicy(OptimizerPolicy):
 
     def __init__(self, env: gym.Env, optimizer: str | None = None, seed: int | None = None):
         base = env.unwrapped
-        config = getattr(base, "config", None)
-        optimizer = optimizer if optimizer is not None else getattr(config, "optimizer", "")
-        if not isinstance(optimizer, str) or not optimizer.startswith(PREFIX):
-            raise OptionError(f"ProposalPolicy plays a proposal network, learned:FOLDER[@OPTIMIZER[/PRESET]]; "
-                              f"got optimizer {optimizer!r} (a search: use OptimizerPolicy)")
-        path, search, preset = parse_learned(optimizer)
-        if not hasattr(base, "session"):
+        if not hasattr(base, "session") or not hasattr(base, "config"):
             raise OptionError(f"ProposalPolicy drives silenv's tracking env (SilhouetteTrackingEnv), not "
                               f"{type(base).__name__}")
+        optimizer = base.config.optimizer if optimizer is None else optimizer
+        if not isinstance(optimizer, str) or not optimizer.startswith(PREFIX):
+            other = "a trained policy: call its predict(obs)" if isinstance(optimizer, str) and tracker_plugin(
+                optimizer) is not None else "a search: play it with OptimizerPolicy"
+            raise OptionError(f"ProposalPolicy plays a proposal network, learned:FOLDER[@OPTIMIZER[/PRESET]]; "
+                              f"got optimizer {optimizer!r} ({other})")
+        path, search, preset = parse_learned(optimizer)
         self.proposal: ProposalModel = load_proposal(path, base.session.renderer)
         super().__init__(env, search, seed, preset, hooks=())
         self._rounds: _Rounds | None = None
@@ -207,10 +222,7 @@ class ProposalPolicy(OptimizerPolicy):
         pose = info["pose"]
         if rounds.left > 0:
             rounds.left -= 1
-            objective = self.session.objective
-            model = objective.silhouettes(pose)[None]  # evaluated in this frame: drawn again, no render counted
-            estimate = self.proposal.apply(pose[None], self.proposal.predict(objective.target[None], model,
-                                                                             pose[None]))[0]
+            estimate = next_estimate(self.proposal, self.session.objective, pose)
             if not np.array_equal(estimate, pose):  # (the same estimate again: the rounds are over)
                 return estimate - pose
         self._rounds = None

@@ -32,7 +32,7 @@ from silenv.tracking.config import RunConfig, as_config, learned_guess
 from silenv.tracking.initialise import FirstGuess, Initialisation, initialise
 from silenv.tracking.loop import FrameHook
 from silenv.tracking.session import FrameRecord, check_first_frame, initial_pose
-from silenv.tracking.tracker import BaseTracker, Tracker, TrackingResult, tracker_plugin
+from silenv.tracking.tracker import BaseTracker, Tracker, TrackerPlugin, TrackingResult, tracker_plugin
 
 __all__ = ["Run", "build", "build_world", "build_model", "start_pose", "renderer_options", "input_rig"]
 
@@ -211,6 +211,18 @@ class Run:
         return result
 
 
+def plugin_of(config: RunConfig, hooks: Sequence[FrameHook] = ()) -> TrackerPlugin | None:
+    """The tracker plug-in ``config.optimizer`` names (None for a search), refusing (OptionError) a preset,
+    optimizer options, motion prior, loss recovery, frame differences or ``hooks`` beside it: a plug-in acts as
+    it was trained, through either door."""
+    plugin = tracker_plugin(config.optimizer)
+    if plugin is not None and (config.preset or config.optimizer_options or config.uses_hooks or hooks):
+        raise OptionError(f"{plugin.what} (optimizer {config.optimizer.partition(':')[0]}:PATH) takes no preset, "
+                          "optimizer options, motion prior, loss recovery, frame differences or hooks: it acts as it "
+                          "was trained")
+    return plugin
+
+
 def build(config: RunConfig | Mapping[str, Any] | None = None, hooks: Sequence[FrameHook] = (),
           **changes: Any) -> Run:
     """Make the run ``config`` describes (default: the main job's), with any settings ``changes``.
@@ -219,11 +231,7 @@ def build(config: RunConfig | Mapping[str, Any] | None = None, hooks: Sequence[F
     from its ``summary.json`` runs without them.
     """
     config = as_config(config).replace(**changes)
-    plugin = tracker_plugin(config.optimizer)
-    if plugin is not None and (config.preset or config.optimizer_options or config.uses_hooks or hooks):
-        raise OptionError(f"{plugin.what} (optimizer {config.optimizer.partition(':')[0]}:PATH) takes no preset, "
-                          "optimizer options, motion prior, loss recovery, frame differences or hooks: it acts as it "
-                          "was trained")
+    plugin = plugin_of(config, hooks)
     world, sequence = build_world(config)
     model = build_model(config, input_rig(config, sequence))
     tracker: BaseTracker

@@ -67,7 +67,7 @@ GRID_DEG = (-60.0, -30.0, 0.0, 30.0, 60.0)  # root rotation offsets tried about 
 YAW_DEG = tuple(float(d) for d in range(-150, 181, 30))  # about the vertical (a free joint's _rz): all round
 _KEEP_ORIENTATIONS = 8  # grid orientations refined over the root level (or moved by a learned guess)
 _ROOT_RENDERS = 300  # renders of each refinement over the root level in stage 2
-GUESS_ROUNDS = 4  # rounds of a learned first guess, each one render
+GUESS_ROUNDS = 4  # rounds of a learned first guess, each re-centred (a few renders) and scored (one)
 
 
 class FirstGuess(Protocol):
@@ -283,8 +283,8 @@ class _Fit:
               scale: bool) -> tuple[np.ndarray, float]:
         """Rounds of ``first_guess`` from joint vector ``x`` (its error ``error``): each takes the proposal's
         rotations and articulations, re-centres it (translation, and scale with ``scale``: what the silhouettes'
-        centroids and areas measure, which a network trained at one size does not) and scores it (one render);
-        the best of them and ``x``, with its error."""
+        centroids and areas measure, which a network trained at one size does not: up to 3 Gauss-Newton steps of
+        one render per parameter and one) and scores it (one render); the best of them and ``x``, with its error."""
         n = self.space.n_dof
         best, best_error = x, error
         for _ in range(rounds):
@@ -320,9 +320,9 @@ class _Fit:
         f = self.errors(np.stack([self.joint(c) for c in candidates]))
         start = self.joint(pose)
         found = [(start, float(self.errors(start)[0]))]
-        if guess is not None:
-            found.append(self.guess(*found[0], *guess, translation=translation, scale=scale))
-        shape_now = self.shape.values
+        shape_now = self.shape.values  # the grid's, which a guess's re-centring changes
+        if guess is not None:  # the start moved (or kept, when no round beats it)
+            found = [self.guess(*found[0], *guess, translation=translation, scale=scale)]
         for i in np.argsort(f, kind="stable")[:_KEEP_ORIENTATIONS]:
             if self.budget.left <= 0:
                 break
@@ -330,7 +330,7 @@ class _Fit:
             if guess is None:
                 centred = self.joint(self.centre(candidates[i], translation, iterations=4))
                 found.append(self.refine(centred, self.problem.levels[0], _ROOT_RENDERS))
-            else:  # scored again: the guess before changed the shape, which forgets the poses scored
+            else:  # scored again: changing the shape back and forth forgets the poses scored
                 x = self.joint(candidates[i])
                 found.append(self.guess(x, float(self.errors(x)[0]), *guess, translation=translation, scale=scale))
         found.sort(key=lambda pair: pair[1])
