@@ -110,19 +110,25 @@ def test_every_frame_stays_within_its_renders_and_repeats_with_the_seed(one_dof,
         ProposalTracker(hand1, f"learned:{one_dof.out}", renders_per_frame=10)
 
 
-def test_the_learned_optimiser_visits_the_same_poses_through_both_doors(one_dof):
+@pytest.mark.parametrize("search, budget", [("", 45), ("@random-search", 3), ("@random-search", 5)],
+                         ids=["greedy", "rounds-spend-the-frame", "rounds-then-search"])
+def test_the_learned_optimiser_visits_the_same_poses_through_both_doors(one_dof, search, budget):
+    from gymnasium.wrappers import RecordEpisodeStatistics
+
     from silenv.learning.env import SilhouetteTrackingEnv
     from silenv.learning.proposal_tracking import ProposalPolicy
 
     env = SilhouetteTrackingEnv(resolution="40x30", cameras=1, sequence="random", frames=4, init_noise=2.0,
-                                renders_per_frame=45, error="xor", seed=3)
-    policy = ProposalPolicy(env, f"learned:{one_dof.out}", seed=1)
-    tracker = ProposalTracker(env.renderer, f"learned:{one_dof.out}", renders_per_frame=45, seed=1)
+                                renders_per_frame=budget, error="xor", seed=3)
+    name = f"learned:{one_dof.out}{search}"
+    policy = ProposalPolicy(RecordEpisodeStatistics(env), name, seed=1)  # made from a wrapped env
+    tracker = ProposalTracker(env.renderer, name, renders_per_frame=budget, seed=1)
     calls = {policy: [], tracker: []}
     for door in calls:  # the network's calls through each door
         door.proposal.predict = lambda *a, p=door.proposal.predict, seen=calls[door]: seen.append(1) or p(*a)
-    assert_same_through_both_doors(env, policy, tracker, 45)
-    assert len(calls[policy]) == len(calls[tracker]) >= env.sequence.n_frames  # its rounds in every frame
+    for _ in range(2):  # a second episode: the search starts again from its seed, through both doors
+        assert_same_through_both_doors(env, policy, tracker, budget)
+    assert len(calls[policy]) == len(calls[tracker]) >= 2 * env.sequence.n_frames  # its rounds in every frame
 
 
 def test_the_env_takes_a_learned_optimiser_setting_and_each_policy_refuses_the_others_kind(one_dof):
