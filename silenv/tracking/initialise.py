@@ -11,9 +11,10 @@ frame's silhouettes, in stages, each a search the tracker's own optimiser could 
    about each rotational root DOF, all round in 30-degree steps about the vertical, a free joint's
    ``_rz``: 300 orientations), the best eight re-centred and refined over the root level, the best two of
    those (or of them and the start) carried through stages 3 and 4. Given a learned first guess (a
-   proposal network trained on the root's corrections, ``init_guess``), the start and the best eight are
-   moved by :data:`GUESS_ROUNDS` rounds of its proposals instead (each re-centred and scored: about 70
-   renders where the search spends 300), and only the best two of those refined over the root level;
+   proposal network trained on the root's corrections, ``init_guess``), the start, then at its re-centred
+   scale the best eight, are moved by :data:`GUESS_ROUNDS` rounds of its proposals instead (each re-centred
+   and scored: about 70 renders where the search spends 300), and only the best two of those refined over
+   the root level;
 3. **limbs**: the hierarchical greedy search over the first two levels of the tree (global pose, finger
    abductions and first flexions, or trunk and limb roots), then over every DOF, together with 4.;
 4. **shape**: the shape parameters join the search (global ``scale`` in the root level beside the
@@ -320,9 +321,10 @@ class _Fit:
         f = self.errors(np.stack([self.joint(c) for c in candidates]))
         start = self.joint(pose)
         found = [(start, float(self.errors(start)[0]))]
-        shape_now = self.shape.values  # the grid's, which a guess's re-centring changes
-        if guess is not None:  # the start moved (or kept, when no round beats it)
+        if guess is not None:  # the start moved (or kept, when no round beats it), and the grid's poses moved
             found = [self.guess(*found[0], *guess, translation=translation, scale=scale)]
+            self.adopt(found[0][0])  # at its scale: re-centred on the silhouettes' areas at a better orientation
+        shape_now = self.shape.values
         for i in np.argsort(f, kind="stable")[:_KEEP_ORIENTATIONS]:
             if self.budget.left <= 0:
                 break
