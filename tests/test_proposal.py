@@ -144,7 +144,7 @@ def test_the_env_takes_a_learned_optimiser_setting_and_each_policy_refuses_the_o
     with pytest.raises(OptionError, match=r"ProposalPolicy plays a proposal network.*got optimizer 'cma-es' "
                                           r"\(a search: play it with OptimizerPolicy\)"):
         ProposalPolicy(env, "cma-es")
-    with pytest.raises(OptionError, match=r"'sb3:somewhere' \(a trained policy: call its predict"):
+    with pytest.raises(OptionError, match=r"'sb3:somewhere' \(a trained policy: load it and call its predict"):
         ProposalPolicy(env, "sb3:somewhere")
     with pytest.raises(InputError, match="proposal"):
         SilhouetteTrackingEnv(resolution="40x30", cameras=1, frames=2, optimizer="learned:/nowhere/net")

@@ -43,10 +43,8 @@ class OptimizerPolicy:
             optimizer, preset = config.optimizer, preset if preset is not None else config.preset
             options = {**config.optimizer_options, **options}
         if isinstance(optimizer, str) and (plugin := tracker_plugin(optimizer)) is not None:
-            how = ("play it with silenv.learning.proposal_tracking.ProposalPolicy(env)" if optimizer.startswith(
-                "learned:") else "load it and call its predict(obs)")
             raise OptionError(f"optimizer {optimizer!r} names {plugin.what}, not a search, and OptimizerPolicy plays "
-                              f"searches: {how}")
+                              f"searches: {plugin.env_door}")
         if hooks is None:
             hooks = config.hooks(self.session.renderer)
         self.search = FrameSearch.for_session(self.session, optimizer, config.seed if seed is None else seed, hooks,

@@ -54,6 +54,7 @@ class PolicyTracker(BaseTracker):
     """Tracks sequences with the policy saved in a folder by ``silenv train`` (see the module docstring)."""
 
     what = "a trained policy"
+    env_door = "load it and call its predict(obs)"
 
     @staticmethod
     def split(optimizer: str) -> tuple[str, str]:

@@ -95,6 +95,7 @@ class ProposalTracker(BaseTracker):
     """Tracks sequences with a proposal network, then a search, within each frame's budget (see the module)."""
 
     what = "a proposal network"
+    env_door = "play it with silenv.learning.proposal_tracking.ProposalPolicy(env)"
     split = staticmethod(_split)
     shipped = staticmethod(shipped_networks)  # names a setting may give instead of a folder
 
@@ -192,8 +193,8 @@ class ProposalPolicy(OptimizerPolicy):
                               f"{type(base).__name__}")
         optimizer = base.config.optimizer if optimizer is None else optimizer
         if not isinstance(optimizer, str) or not optimizer.startswith(PREFIX):
-            other = "a trained policy: call its predict(obs)" if isinstance(optimizer, str) and tracker_plugin(
-                optimizer) is not None else "a search: play it with OptimizerPolicy"
+            plugin = tracker_plugin(optimizer) if isinstance(optimizer, str) else None
+            other = "a search: play it with OptimizerPolicy" if plugin is None else f"{plugin.what}: {plugin.env_door}"
             raise OptionError(f"ProposalPolicy plays a proposal network, learned:FOLDER[@OPTIMIZER[/PRESET]]; "
                               f"got optimizer {optimizer!r} ({other})")
         path, search, preset = parse_learned(optimizer)

@@ -182,9 +182,11 @@ class BaseTracker(ABC):
 
 class TrackerPlugin(Protocol):
     """What a tracker plug-in (an entry point of :data:`TRACKER_PLUGINS`) provides: how its
-    trackers are named in messages, and how one is made for a run (a BaseTracker subclass is one)."""
+    trackers are named in messages, how ``env.step`` plays one, and how one is made for a run (a BaseTracker
+    subclass is one)."""
 
     what: str
+    env_door: str  # how to play it through env.step, for messages: "play it with ...", "load it and ..."
 
     def __call__(self, renderer: Renderer, optimizer: str, *, renders_per_frame: int, error: str,
                  realtime_hz: float | None, seed: int) -> BaseTracker: ...
