@@ -8,7 +8,7 @@ import silenv
 from silenv.core.data import data_root
 from silenv.core.exceptions import OptionError
 from silenv.input.sequences import random_trajectory, scripted_trajectory
-from silenv.learning.corrections import TRAINING_SEEDS, CorrectionStream
+from silenv.learning.corrections import TRAINING_SEEDS, CorrectionStream, perturbation, spread_per_dof
 
 RES = (80, 60)
 
@@ -71,7 +71,11 @@ def test_a_recording_is_a_motion_too():
                                              ({"spread": -1.0}, "spread is the perturbation in DOF steps"),
                                              ({"motion": "jumping"}, "motion must be 'random'"),
                                              ({"seed": -3}, "seed must be a whole number of at least 0"),
-                                             ({"motion_frames": 1}, "motion_frames must be a whole number")])
+                                             ({"motion_frames": 1}, "motion_frames must be a whole number"),
+                                             ({"scales": [3, 0.5]}, "scales is the range"),
+                                             ({"scales": [0, 2]}, "scales is the range"),
+                                             ({"scales": [2]}, "scales is the range"),
+                                             ({"scales": "2"}, "scales is the range")])
 def test_bad_settings_are_refused(hand2, change, message):
     with pytest.raises(OptionError, match=message):
         CorrectionStream(hand2, **change)
@@ -90,3 +94,17 @@ def test_spread_is_one_number_or_one_per_level_of_the_tree():
     for bad in (0, -1, [], [10, "x"], "10", [10, float("nan")]):
         with pytest.raises(OptionError, match="spread is the perturbation in DOF steps"):
             spread_per_dof(space, bad)
+
+
+def test_scales_multiply_each_pairs_perturbation_by_one_factor_within_the_range(hand2):
+    spread = spread_per_dof(hand2.scene.pose_space, [3, 4, 1])
+    plain = perturbation(np.random.default_rng(5), spread, 400)
+    np.testing.assert_array_equal(plain, np.random.default_rng(5).normal(0.0, spread, (400, 21)))  # no factor drawn
+    np.testing.assert_allclose(perturbation(np.random.default_rng(5), spread, 400, (2.0, 2.0)), 2 * plain)
+    factor = perturbation(np.random.default_rng(5), spread, 400, (0.5, 3.0)) / plain
+    np.testing.assert_allclose(factor, factor[:, :1] * np.ones((1, 21)))  # one factor per row: proportions kept
+    assert 0.5 <= factor.min() < 0.6 and 2.7 < factor.max() <= 3.0
+    assert abs(np.log(factor[:, 0]).mean() - np.log(np.sqrt(1.5))) < 0.1  # log-uniform: the mean log at sqrt(lo*hi)'s
+    batch = CorrectionStream(hand2, batch=64, spread=[3, 4, 1], scales=[0.5, 3], seed=2).next_batch()
+    np.testing.assert_allclose(batch.model_pose + batch.correction * hand2.scene.pose_space.steps, batch.true_pose,
+                               atol=1e-6)

@@ -7,7 +7,8 @@ smooth random motion every ``motion_frames`` frames, each from a seed the stream
 :data:`TRAINING_SEEDS`, so that held-back evaluation motions, seeds 0, 1, ..., are never trained on), a scene's
 scripted motion by name, or a recording (``bvh:FILE``, ``leap:FILE``) converted once. The perturbation is
 Gaussian, ``spread`` steps per DOF (one number, or one per level of the parameter tree: :func:`spread_per_dof`),
-clipped to the bounds; the label is computed after clipping, so
+optionally times a factor per pair drawn log-uniformly from ``scales`` (:func:`perturbation`), clipped to the
+bounds; the label is computed after clipping, so
 ``model_pose + correction * steps == true_pose`` holds exactly (to rounding).
 
 Both poses of every pair are rendered in one batch of the renderer (any backend), so the stream runs at the
@@ -30,7 +31,7 @@ from silenv.input.sequences import DEFAULT_FPS, available_sequences, random_traj
 from silenv.model.pose_space import PoseSpace
 from silenv.rendering import Renderer
 
-__all__ = ["CorrectionBatch", "CorrectionStream", "TRAINING_SEEDS"]
+__all__ = ["CorrectionBatch", "CorrectionStream", "TRAINING_SEEDS", "spread_per_dof", "check_scales", "perturbation"]
 
 TRAINING_SEEDS = 1_000_000  # random motions the stream draws have seeds from here up; evaluation uses 0, 1, ...
 
@@ -62,11 +63,39 @@ def spread_per_dof(space: PoseSpace, spread: float | Sequence[float]) -> np.ndar
     return per_level[np.minimum(space.level, len(per_level) - 1)]
 
 
+def check_scales(scales: Sequence[float] | None) -> tuple[float, float] | None:
+    """``scales`` as ``(low, high)`` (None: every pair at ``spread``); OptionError unless two positive numbers,
+    the first at most the second."""
+    if scales is None:
+        return None
+    values = list(scales) if isinstance(scales, (list, tuple)) else []
+    if len(values) != 2 or not all(is_finite_number(v) and v > 0 for v in values) or values[0] > values[1]:
+        raise OptionError("scales is the range the perturbation's spread is scaled by per pair, two positive numbers "
+                          f"low <= high (e.g. [0.5, 3]), or null for none; got {scales!r}")
+    return float(values[0]), float(values[1])
+
+
+def perturbation(rng: np.random.Generator, spread: np.ndarray, n: int,
+                 scales: tuple[float, float] | None = None) -> np.ndarray:
+    """``n`` perturbations ``(n, n_dof)`` in DOF steps: Gaussian of ``spread`` (per DOF) and, with ``scales``, each
+    row times one factor drawn log-uniformly from ``[low, high]``.
+
+    A tracker's own residual is heavy-tailed: mostly a few steps, and far off in the frames where it has lost
+    the object. Scaling whole rows keeps the DOFs' proportions while covering both, so that a network trained
+    on them also pulls a lost pose back; a row is scaled before any clipping, and nothing is drawn for the factor
+    without ``scales`` (the stream then draws exactly what it did before scales existed).
+    """
+    noise = rng.normal(0.0, spread, (n, len(spread)))
+    if scales is not None:
+        noise *= np.exp(rng.uniform(np.log(scales[0]), np.log(scales[1]), (n, 1)))
+    return noise
+
+
 class CorrectionStream:
     """An endless stream of :class:`CorrectionBatch` drawn from ``renderer``'s scene, cameras and resolution."""
 
     def __init__(self, renderer: Renderer, motion: str = "random", batch: int = 256,
-                 spread: float | Sequence[float] = 3.0,
+                 spread: float | Sequence[float] = 3.0, scales: Sequence[float] | None = None,
                  seed: int = 0, motion_frames: int = 400, fps: float = DEFAULT_FPS):
         for name, value, least in (("batch", batch, 1), ("motion_frames", motion_frames, 2), ("seed", seed, 0)):
             if not is_whole(value) or value < least:
@@ -81,6 +110,7 @@ class CorrectionStream:
                               f"(bvh:FILE, leap:FILE); got {motion!r}")
         self.renderer, self.motion, self.batch = renderer, motion, int(batch)
         self.spread = spread_per_dof(scene.pose_space, spread)  # steps, per DOF
+        self.scales = check_scales(scales)
         self.motion_frames, self.fps = int(motion_frames), float(fps)
         self.rng = np.random.default_rng(seed)
         self._space = scene.pose_space
@@ -113,8 +143,7 @@ class CorrectionStream:
         """The next ``batch`` pairs (one renderer call for both poses of every pair)."""
         space = self._space
         true = self._true_poses()
-        noise = self.rng.normal(0.0, self.spread, true.shape) * space.steps
-        model = space.clip(true + noise)
+        model = space.clip(true + perturbation(self.rng, self.spread, len(true), self.scales) * space.steps)
         images = self.renderer.render(np.concatenate([true, model]))
         correction = ((true - model) / space.steps).astype(np.float32)
         return CorrectionBatch(images[: self.batch], images[self.batch :], true, model, correction)

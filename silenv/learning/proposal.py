@@ -43,7 +43,7 @@ from silenv.core.exceptions import InputError, OptionError, OutputError
 from silenv.core.threads import available_cores
 from silenv.core.version import __version__
 from silenv.input.sequences import DEFAULT_FPS, random_trajectory
-from silenv.learning.corrections import CorrectionBatch, CorrectionStream, spread_per_dof
+from silenv.learning.corrections import CorrectionBatch, CorrectionStream, check_scales, perturbation, spread_per_dof
 from silenv.model.scene import load_scene
 from silenv.output.files import atomic_path, prepare_run_folder, to_json, write_text_atomic
 from silenv.rendering import Renderer, backend_takes, make_renderer, resolve_backend
@@ -241,15 +241,15 @@ def batch_on_dofs(stream: CorrectionStream, dofs: Sequence[int]) -> CorrectionBa
 
 
 def held_out_pairs(renderer: Renderer, n: int, spread: float | Sequence[float], dofs: Sequence[int] | None = None,
-                   seeds: int = 4, fps: float = DEFAULT_FPS) -> CorrectionBatch:
+                   seeds: int = 4, fps: float = DEFAULT_FPS, scales: Sequence[float] | None = None) -> CorrectionBatch:
     """``n`` pairs from ``random`` motions of the evaluation seeds ``0 .. seeds - 1`` (never trained on),
-    perturbed by Gaussian noise of ``spread`` steps (:func:`~silenv.learning.corrections.spread_per_dof`; on
-    ``dofs`` only when given), drawn from seed 0."""
+    perturbed as the stream perturbs (:func:`~silenv.learning.corrections.perturbation`: Gaussian noise of
+    ``spread`` steps, rows scaled within ``scales``; on ``dofs`` only when given), drawn from seed 0."""
     space = renderer.scene.pose_space
     rng = np.random.default_rng(0)
     pool = np.concatenate([random_trajectory(renderer.scene, _EVAL_FRAMES, fps, seed=s) for s in range(seeds)])
     true = pool[rng.integers(0, len(pool), n)]
-    noise = rng.normal(0.0, spread_per_dof(space, spread), true.shape) * space.steps
+    noise = perturbation(rng, spread_per_dof(space, spread), n, check_scales(scales)) * space.steps
     if dofs is not None:
         mask = np.zeros(space.n_dof, dtype=bool)
         mask[list(dofs)] = True
@@ -332,7 +332,7 @@ def _learning_curve(losses: list[float], csv_path: Path, png_path: Path, title: 
 
 def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | list[str] = 2,
                    resolution: str = "80x60", steps: int = 2000, batch: int = 64,
-                   spread: float | Sequence[float] = 2.0,
+                   spread: float | Sequence[float] = 2.0, scales: Sequence[float] | None = None,
                    learning_rate: float = 1e-3, iterations: int = 3, motion: str = "random",
                    dofs: Sequence[str] | None = None, eval_pairs: int = 512, seed: int = 0,
                    threads: int | None = None, backend: str = "auto", progress: bool = True,
@@ -340,7 +340,9 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
     """Train a :class:`ProposalNet` for ``steps`` batches of the correction stream and write ``out``.
 
     ``spread``: the perturbation in steps, one number or one per level of the parameter tree from the root
-    (:func:`~silenv.learning.corrections.spread_per_dof`). ``dofs`` (names) perturbs only those DOFs (a one-DOF
+    (:func:`~silenv.learning.corrections.spread_per_dof`); ``scales`` ``[low, high]`` scales each pair's
+    perturbation by a factor drawn log-uniformly between them (:func:`~silenv.learning.corrections.perturbation`),
+    and the held-out pairs are drawn alike. ``dofs`` (names) perturbs only those DOFs (a one-DOF
     correction, for tests and studies); the held-out error is then over those DOFs. ``threads``: PyTorch's and
     the renderer's threads (default: the cores the load leaves free, 1 or 2: :func:`free_cores`). The learning
     rate decays by cosine to a tenth over the steps.
@@ -360,7 +362,7 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
         if unknown or not dofs:
             raise OptionError(f"dofs must name DOFs of scene {scene!r} ({', '.join(space.names)}); got {list(dofs)}")
         picked = [list(space.names).index(d) for d in dofs]
-    stream = CorrectionStream(renderer, motion=motion, batch=batch, spread=spread, seed=seed)
+    stream = CorrectionStream(renderer, motion=motion, batch=batch, spread=spread, scales=scales, seed=seed)
     folder = _prepare_folder(out, overwrite)
     torch_threads = torch.get_num_threads()
     torch.manual_seed(seed)
@@ -373,6 +375,7 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
             "architecture": {"class": "ProposalNet", "channels": channels, "grid": grid, "hidden": hidden},
             "training": {"steps": steps, "batch": batch,
                          "spread": list(spread) if isinstance(spread, (list, tuple)) else spread,
+                         "scales": None if stream.scales is None else list(stream.scales),
                          "learning_rate": learning_rate,
                          "iterations": iterations, "motion": motion, "dofs": None if dofs is None else list(dofs),
                          "seed": seed, "threads": n_threads, "backend": renderer.name, "loss": "huber",
@@ -404,8 +407,8 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
         seconds = time.perf_counter() - start
         bar.close()
         net.eval()
-        evaluation = evaluate_proposal(proposal, held_out_pairs(renderer, eval_pairs, spread, picked), iterations,
-                                       picked)
+        held_out = held_out_pairs(renderer, eval_pairs, spread, picked, scales=scales)
+        evaluation = evaluate_proposal(proposal, held_out, iterations, picked)
     finally:
         torch.set_num_threads(torch_threads)
     settings.update(training_seconds=seconds, pairs_per_second=steps * batch / seconds,
