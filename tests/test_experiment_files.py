@@ -29,9 +29,9 @@ def test_each_sweep_file_loads(path):
     try:
         sweep = load_sweep(path)
     except InputError as exc:
-        if "holds no trained policy" not in str(exc):
+        if "holds no trained policy" not in str(exc) and "holds no proposal network" not in str(exc):
             raise
-        pytest.skip(f"needs the policy its header trains first: {exc}")
+        pytest.skip(f"needs the policy or network its header trains first: {exc}")
     assert sweep.runs and len({r.run_id for r in sweep.runs}) == len(sweep.runs)
 
 

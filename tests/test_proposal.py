@@ -188,11 +188,12 @@ def test_silenv_train_algo_proposal_writes_the_folder_and_prints_the_evaluation(
     out = tmp_path / "net"
     assert main(["train", "--algo", "proposal", "--scene", "hand", "--cameras", "1", "--resolution", "40x30",
                  "--steps", "3", "--quiet", "--out", str(out), "--options",
-                 '{"batch": 8, "eval_pairs": 16, "threads": 1}']) == 0
+                 '{"batch": 8, "eval_pairs": 16, "threads": 1, "scales": [0.5, 2]}']) == 0
     printed = capsys.readouterr().out
     assert "trained the proposal network for 3 steps of 8 pairs" in printed
     assert "held-out evaluation, 16 pairs" in printed and "after 3" in printed
     assert (out / "proposal.json").is_file() and (out / "proposal.pt").is_file()
+    assert json.loads((out / "proposal.json").read_text())["training"]["scales"] == [0.5, 2.0]
     with pytest.raises(SystemExit):
         main(["train", "--algo", "proposal", "--steps", "1", "--out", str(tmp_path / "x"), "--options",
               '{"n_steps": 4}'])
@@ -299,7 +300,8 @@ def test_the_shipped_tracking_network_tracks_held_back_motion_closer_than_the_gr
 
     renderer = silenv.make_renderer(silenv.load_scene("hand", cameras=2), resolution=(80, 60), threads=1)
     model = load_proposal(network_folder("hand"), renderer)  # a name, not a folder: the network that ships
-    assert model.settings["training"]["spread"] == [3, 4, 1] and model.iterations == 3
+    training = model.settings["training"]
+    assert training["spread"] == [3, 4, 1] and training["batch"] == 128 and model.iterations == 3
     ev = evaluate_proposal(model, held_out_pairs(renderer, 96, [3, 4, 1]), 3, None)
     assert ev["after_k"] < 0.6 * ev["before"]
     settings = {"cameras": 2, "resolution": "80x60", "renders_per_frame": 50, "sequence": "random", "frames": 20,
