@@ -2,7 +2,7 @@
 # takes for the body's 28 DOFs is 56), on 10 random body motions it was not trained on (seeds 10-19), 3 cameras at
 # 80x60. It does not ship (it tracks no better than the greedy search): train it first (about 7 minutes on 2 cores),
 #   silenv train --algo proposal --scene body --cameras 3 --resolution 80x60 --steps 4000 --out runs/tracking/body \
-#     --options '{"spread": [2.5, 3, 3, 1.5], "scales": [0.5, 3], "batch": 128, "iterations": 3, "threads": 2}'
+#     --options '{"spread": [2.5, 3, 3, 1.5], "scales": [0.5, 3], "batch": 128, "iterations": 3}'
 #   silenv compare experiments/learned_tracking_body.yaml --out runs/learned_tracking_body
 # (the network's folder is named from this file's folder).
 name: A tracking network vs the greedy search, body, 60 renders per frame

@@ -3,11 +3,13 @@
     .venv/bin/python experiments/learned_tracking_variants.py [--out runs/learned_tracking_variants]
 
 Trains each recipe of :data:`VARIANTS` into ``OUT/NAME`` where that folder holds no network yet (2 cameras,
-80x60, ``silenv train --algo proposal`` with these options; 2 to 12 minutes each on 2 cores, about an hour for
-all), then tracks hand ``random`` motions of seeds 10-39 at 50 renders per frame with each and with the greedy
-search (60 frames; about 4 minutes) and prints, and writes to ``OUT/variants.md``, the mean joint error and IoU
-over the 30 motions and the joint error's ratio to the greedy search's. Seeds 10-39 are the motions the
-shipped recipe was chosen on; ``experiments/learned_tracking_hand.yaml`` measures it on others (40-69).
+80x60, ``silenv train --algo proposal`` with these options; 2 to 10 minutes each with 2 threads, about half
+an hour for all), then tracks hand ``random`` motions of seeds 10-39 at 50 renders per frame with each and with
+the greedy search (60 frames; about 4 minutes) and prints, and writes to ``OUT/variants.md``, the mean joint
+error and IoU over the 30 motions and the joint error's ratio to the greedy search's. Retraining a network (its
+folder deleted) reruns the sweep: a run is known by its folder's name, not by the network in it. Seeds 10-39
+are the motions the shipped recipe was chosen on; ``experiments/learned_tracking_hand.yaml`` measures it on
+others (40-69).
 
 A recipe trains the same network with 1 or 2 threads (the same random draws; checked bit for bit here), but
 another draw of the same recipe tracks differently by up to 0.7 mm here, as much as the recipes differ.
@@ -16,11 +18,12 @@ another draw of the same recipe tracks differently by up to 0.7 mm here, as much
 from __future__ import annotations
 
 import argparse
+import shutil
 from pathlib import Path
 
 import pandas as pd
 
-from silenv.experiments.sweep import load_sweep, read_results, run_sweep
+from silenv.experiments.sweep import load_sweep, read_results, results_table, run_sweep
 from silenv.experiments.sweep_report import markdown_table
 from silenv.learning.proposal import train_proposal
 
@@ -46,17 +49,19 @@ def main() -> None:
         if not (out / name / "proposal.json").is_file():
             result = train_proposal(out / name, scene="hand", cameras=2, resolution="80x60", **{**BASE, **options})
             print(f"{name}: trained in {result.settings['training_seconds'] / 60:.1f} min")
+            shutil.rmtree(out / "sweep", ignore_errors=True)  # a run's id names the folder, not the network in it
     methods = [f'    - {{optimizer: "learned:{out / name}"}}' for name in VARIANTS] + [f"    - {{optimizer: {GREEDY}}}"]
     sweep_file = out / "variants.yaml"
     sweep_file.write_text("name: learned:hand variants\nbase: {scene: hand, cameras: 2, resolution: 80x60, sequence: "
                           "random, frames: 60, renders_per_frame: 50}\ngrid:\n  method:\n" + "\n".join(methods)
                           + f"\nseeds: {SEEDS}\n")
-    run_sweep(load_sweep(sweep_file), out / "sweep")
-    rows = pd.json_normalize(read_results(out / "sweep"))
+    sweep = load_sweep(sweep_file)
+    run_sweep(sweep, out / "sweep", retry_failed=True)
+    rows = pd.DataFrame(results_table(sweep, read_results(out / "sweep")))  # the last record of each run
     failed = rows[rows["status"] != "done"]
     if len(failed):
-        raise SystemExit(f"{len(failed)} runs failed ({failed['message'].iloc[0]}); see {out / 'sweep'}")
-    means = rows.groupby("config.optimizer")[["metrics.mean_joint_error_mm", "metrics.mean_iou"]].mean()
+        raise SystemExit(f"{len(failed)} runs failed ({failed['message'].iloc[0]}); run this again to retry them")
+    means = rows.groupby("config.optimizer")[["mean_joint_error_mm", "mean_iou"]].mean()
     means.columns = ["joint", "iou"]
     greedy = means.loc[GREEDY, "joint"]
     names = {f"learned:{out / name}": description for name, (description, _) in VARIANTS.items()} | {GREEDY: GREEDY}

@@ -82,9 +82,6 @@ def test_bad_settings_are_refused(hand2, change, message):
 
 
 def test_spread_is_one_number_or_one_per_level_of_the_tree():
-    import silenv
-    from silenv.learning.corrections import spread_per_dof
-
     space = silenv.load_scene("hand").pose_space
     np.testing.assert_array_equal(spread_per_dof(space, 2), np.full(space.n_dof, 2.0))
     per_dof = spread_per_dof(space, [10, 3])
@@ -98,13 +95,28 @@ def test_spread_is_one_number_or_one_per_level_of_the_tree():
 
 def test_scales_multiply_each_pairs_perturbation_by_one_factor_within_the_range(hand2):
     spread = spread_per_dof(hand2.scene.pose_space, [3, 4, 1])
-    plain = perturbation(np.random.default_rng(5), spread, 400)
-    np.testing.assert_array_equal(plain, np.random.default_rng(5).normal(0.0, spread, (400, 21)))  # no factor drawn
+    rng, reference = np.random.default_rng(5), np.random.default_rng(5)
+    plain = perturbation(rng, spread, 400)
+    np.testing.assert_array_equal(plain, reference.normal(0.0, spread, (400, 21)))
+    assert rng.bit_generator.state == reference.bit_generator.state  # no factor drawn: the draws of before scales
     np.testing.assert_allclose(perturbation(np.random.default_rng(5), spread, 400, (2.0, 2.0)), 2 * plain)
     factor = perturbation(np.random.default_rng(5), spread, 400, (0.5, 3.0)) / plain
     np.testing.assert_allclose(factor, factor[:, :1] * np.ones((1, 21)))  # one factor per row: proportions kept
     assert 0.5 <= factor.min() < 0.6 and 2.7 < factor.max() <= 3.0
     assert abs(np.log(factor[:, 0]).mean() - np.log(np.sqrt(1.5))) < 0.1  # log-uniform: the mean log at sqrt(lo*hi)'s
-    batch = CorrectionStream(hand2, batch=64, spread=[3, 4, 1], scales=[0.5, 3], seed=2).next_batch()
-    np.testing.assert_allclose(batch.model_pose + batch.correction * hand2.scene.pose_space.steps, batch.true_pose,
-                               atol=1e-6)
+
+
+def test_the_stream_and_the_held_out_pairs_scale_their_perturbations(hand2):
+    from silenv.learning.proposal import held_out_pairs
+
+    space = hand2.scene.pose_space
+    for draw in (lambda scales: CorrectionStream(hand2, batch=64, spread=0.5, scales=scales, seed=2).next_batch(),
+                 lambda scales: held_out_pairs(hand2, 64, 0.5, seeds=1, scales=scales)):
+        plain, doubled = draw(None), draw([2, 2])
+        np.testing.assert_array_equal(plain.true_pose, doubled.true_pose)
+        moved = (plain.model_pose - plain.true_pose) / space.steps
+        twice = plain.true_pose + 2 * moved * space.steps
+        inside = np.isclose(space.clip(twice), twice)
+        assert inside.mean() > 0.9  # (the DOFs the bounds did not clip)
+        np.testing.assert_allclose(-doubled.correction[inside], 2 * moved[inside], atol=1e-5)
+        np.testing.assert_allclose(doubled.model_pose + doubled.correction * space.steps, doubled.true_pose, atol=1e-6)

@@ -29,7 +29,8 @@ def test_each_sweep_file_loads(path):
     try:
         sweep = load_sweep(path)
     except InputError as exc:
-        if "holds no trained policy" not in str(exc) and "holds no proposal network" not in str(exc):
+        missing = "holds no trained policy" in str(exc) or "holds no proposal network" in str(exc)
+        if not missing or "/runs/" not in str(exc):  # only what a header trains into runs/ may be missing
             raise
         pytest.skip(f"needs the policy or network its header trains first: {exc}")
     assert sweep.runs and len({r.run_id for r in sweep.runs}) == len(sweep.runs)

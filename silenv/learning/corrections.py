@@ -81,9 +81,10 @@ def perturbation(rng: np.random.Generator, spread: np.ndarray, n: int,
     row times one factor drawn log-uniformly from ``[low, high]``.
 
     A tracker's own residual is heavy-tailed: mostly a few steps, and far off in the frames where it has lost
-    the object. Scaling whole rows keeps the DOFs' proportions while covering both, so that a network trained
-    on them also pulls a lost pose back; a row is scaled before any clipping, and nothing is drawn for the factor
-    without ``scales`` (the stream then draws exactly what it did before scales existed).
+    the object. Scaling whole rows keeps the DOFs' proportions while covering both (meant to teach a network to
+    pull a lost pose back; on the hand it tracked no better, README "Learned proposals"). A row is scaled before
+    any clipping; without ``scales`` nothing is drawn for the factor, so the stream draws exactly what it did
+    before scales existed. ``scales`` is taken as :func:`check_scales` returns it.
     """
     noise = rng.normal(0.0, spread, (n, len(spread)))
     if scales is not None:
