@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from silenv.experiments.sweep import load_sweep, read_results, results_table, run_sweep
+from silenv.experiments.sweep import read_results, results_table, run_sweep, sweep_from_dict
 from silenv.experiments.sweep_report import markdown_table
 from silenv.learning.proposal import train_proposal
 
@@ -50,12 +50,10 @@ def main() -> None:
             result = train_proposal(out / name, scene="hand", cameras=2, resolution="80x60", **{**BASE, **options})
             print(f"{name}: trained in {result.settings['training_seconds'] / 60:.1f} min")
             shutil.rmtree(out / "sweep", ignore_errors=True)  # a run's id names the folder, not the network in it
-    methods = [f'    - {{optimizer: "learned:{out / name}"}}' for name in VARIANTS] + [f"    - {{optimizer: {GREEDY}}}"]
-    sweep_file = out / "variants.yaml"
-    sweep_file.write_text("name: learned:hand variants\nbase: {scene: hand, cameras: 2, resolution: 80x60, sequence: "
-                          "random, frames: 60, renders_per_frame: 50}\ngrid:\n  method:\n" + "\n".join(methods)
-                          + f"\nseeds: {SEEDS}\n")
-    sweep = load_sweep(sweep_file)
+    methods = [{"optimizer": f"learned:{out / name}"} for name in VARIANTS] + [{"optimizer": GREEDY}]
+    sweep = sweep_from_dict({"name": "learned:hand variants", "seeds": SEEDS, "grid": {"method": methods},
+                             "base": {"scene": "hand", "cameras": 2, "resolution": "80x60", "sequence": "random",
+                                      "frames": 60, "renders_per_frame": 50}}, out)
     run_sweep(sweep, out / "sweep", retry_failed=True)
     rows = pd.DataFrame(results_table(sweep, read_results(out / "sweep")))  # the last record of each run
     failed = rows[rows["status"] != "done"]
