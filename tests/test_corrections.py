@@ -91,6 +91,8 @@ def test_spread_is_one_number_or_one_per_level_of_the_tree():
     for bad in (0, -1, [], [10, "x"], "10", [10, float("nan")]):
         with pytest.raises(OptionError, match="spread is the perturbation in DOF steps"):
             spread_per_dof(space, bad)
+    with pytest.raises(OptionError, match="spread gives 4 values.*tree has 3 levels"):  # never dropped silently
+        spread_per_dof(space, [3, 4, 1, 1])
 
 
 def test_scales_multiply_each_pairs_perturbation_by_one_factor_within_the_range(hand2):

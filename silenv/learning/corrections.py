@@ -54,11 +54,17 @@ class CorrectionBatch:
 def spread_per_dof(space: PoseSpace, spread: float | Sequence[float]) -> np.ndarray:
     """The perturbation's standard deviation in steps for every DOF ``(n_dof,)``: ``spread`` for all, or one value
     per level of the parameter tree (the root's first; the last also for every deeper level), e.g. ``[10, 3]``:
-    10 steps for the root, 3 for everything below it. OptionError for anything else."""
+    10 steps for the root, 3 for everything below it. OptionError for anything else, and for more values than the
+    tree has levels."""
     values = [spread] if is_finite_number(spread) else list(spread) if isinstance(spread, (list, tuple)) else []
     if not values or not all(is_finite_number(v) and v > 0 for v in values):
         raise OptionError("spread is the perturbation in DOF steps: a positive number, or a list of them, one per "
                           f"level of the parameter tree from the root (e.g. [10, 3]); got {spread!r}")
+    levels = len(space.levels)
+    if len(values) > levels:
+        raise OptionError(f"spread gives {len(values)} values, one per level of the parameter tree, but this scene's "
+                          f"tree has {levels} levels: give at most {levels} (the last one also covers any deeper "
+                          f"level); got {spread!r}")
     per_level = np.array([float(v) for v in values])
     return per_level[np.minimum(space.level, len(per_level) - 1)]
 
