@@ -225,6 +225,22 @@ def test_a_sweep_runs_a_network_named_from_its_file_labels_it_by_folder_and_refu
         sweep_from_dict({**sweep, "grid": {"optimizer": ["learned:"]}}, here)
 
 
+@pytest.mark.parametrize(("change", "message"), [
+    ({"cameras": 2}, r"trained on cameras \['front'\]; this run has \['front', '\w+'\]"),
+    ({"resolution": "80x60"}, "trained on resolution 40x30; this run has 80x60"),
+    ({"scene": "body"}, "trained on scene hand; this run has body")])
+def test_a_sweep_refuses_a_network_trained_for_other_runs_before_any_run(one_dof, tmp_path, change, message):
+    from silenv.experiments.sweep import sweep_from_dict
+
+    base = {"cameras": 1, "resolution": "40x30", "sequence": "random", "frames": 2}
+    assert sweep_from_dict({"name": "fits", "base": base, "grid": {"optimizer": [f"learned:{one_dof.out}"]}}, tmp_path)
+    for grid in ({"optimizer": [f"learned:{one_dof.out}"]},
+                 {"recovery": [True], "recovery_guess": [f"learned:{one_dof.out}"]},
+                 {"init": ["auto"], "init_guess": [f"learned:{one_dof.out}"]}):
+        with pytest.raises(OptionError, match=r"the run .*" + message):
+            sweep_from_dict({"name": "other", "base": {**base, **change}, "grid": grid}, tmp_path)
+
+
 def test_a_network_is_the_initialisations_first_guess_through_init_guess(one_dof, monkeypatch):
     from silenv.learning.proposal import ProposalModel
     from silenv.tracking.build import build

@@ -262,6 +262,18 @@ def test_a_policy_is_refused_where_its_observations_would_not_fit(ppo_run):
         build(RunConfig(optimizer=f"sb3:{ppo_run.out.parent}", cameras=1, resolution="40x30", frames=2))
 
 
+def test_a_sweep_refuses_a_policy_trained_for_other_runs_before_any_run(ppo_run, tmp_path):
+    from silenv.experiments.sweep import sweep_from_dict
+
+    base = {"optimizer": f"sb3:{ppo_run.out}", "cameras": 1, "resolution": "40x30", "sequence": "flexion"}
+    assert sweep_from_dict({"name": "fits", "base": base, "seeds": [0, 1]}, tmp_path)
+    for change, message in (({"cameras": 2}, r"trained on cameras \['front'\] at 40x30; this run has \['front', "),
+                            ({"resolution": "80x60"}, "at 40x30; this run has .* at 80x60"),
+                            ({"scene": "body", "sequence": "walk"}, "trained on the 'hand' scene")):
+        with pytest.raises(OptionError, match=r"the run .*" + message):
+            sweep_from_dict({"name": "other", "base": {**base, **change}}, tmp_path)
+
+
 def test_a_policy_runs_in_a_sweep_beside_the_search_methods(ppo_run, tmp_path):
     from silenv.experiments.sweep import run_sweep, sweep_from_dict
 

@@ -71,8 +71,8 @@ from silenv.input.sequences import recording
 from silenv.output.files import atomic_path, to_json, write_text_atomic
 from silenv.output.report import write_report
 from silenv.tracking.build import build
-from silenv.tracking.config import GUESS_SETTINGS, RunConfig, guess_plugin
-from silenv.tracking.tracker import tracker_plugin
+from silenv.tracking.config import GUESS_SETTINGS, RunConfig, guess_plugin, run_view
+from silenv.tracking.tracker import RunView, tracker_plugin
 
 __all__ = ["Sweep", "RunSpec", "load_sweep", "run_sweep", "read_results", "results_table", "run_one",
            "run_folder", "TABLE_METRICS"]
@@ -351,17 +351,23 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
 
 
 def _check_runs(runs: list[RunSpec], where: str) -> None:
-    """What can be checked of the runs without running them: optimisers and their options, and that the
-    files they read exist."""
+    """What can be checked of the runs without running them: optimisers and their options, that the files they
+    read exist, and that a network a run names (``learned:``, ``sb3:``, a learned guess) was trained on the run's
+    scene, cameras and resolution, where these are known before the run (:func:`run_view`)."""
     checked: set[str] = set()
+    views: dict[str, RunView | None] = {}
     for spec in runs:
         config = spec.config
+        seen_key = json.dumps([config.scene, config.cameras, config.resolution, config.sequence], sort_keys=True)
+        if seen_key not in views:
+            views[seen_key] = run_view(config)
+        seen = views[seen_key]
         plugin = tracker_plugin(config.optimizer)
         if plugin is not None:
-            key = config.optimizer
+            key = json.dumps([config.optimizer, seen_key])
             if key not in checked:
                 try:
-                    plugin.check(key)
+                    plugin.check(config.optimizer, seen)
                 except SilenvError as exc:
                     raise type(exc)(f"{where}: the run {spec.labels}: {exc}") from None
         else:
@@ -376,7 +382,7 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
             guess, _, argument = guess_plugin(getattr(config, name))
             if guess is not None and hasattr(guess, "check"):
                 try:
-                    guess.check(argument)
+                    guess.check(argument, seen)
                 except SilenvError as exc:
                     raise type(exc)(f"{where}: the run {spec.labels}: {name}: {exc}") from None
         source = recording(config.sequence)

@@ -25,11 +25,12 @@ from silenv.tracking.tracker import TrackingResult
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
 
-__all__ = ["load_policy", "evaluate", "evaluate_model", "describe_spaces"]
+__all__ = ["load_policy", "read_policy_settings", "evaluate", "evaluate_model", "describe_spaces"]
 
 
-def load_policy(policy_dir: str | Path) -> tuple[BaseAlgorithm, dict[str, Any]]:
-    """The SB3 model saved in ``policy_dir`` by :func:`train`, and its ``policy.json``."""
+def read_policy_settings(policy_dir: str | Path) -> dict[str, Any]:
+    """The ``policy.json`` :func:`train` wrote in ``policy_dir`` (InputError where there is none to read), without
+    loading the model."""
     folder = Path(policy_dir)
     path = folder / "policy.json"
     if not folder.is_dir():
@@ -46,6 +47,14 @@ def load_policy(policy_dir: str | Path) -> tuple[BaseAlgorithm, dict[str, Any]]:
     if algo not in ALGORITHMS:
         raise InputError(f"{path}: the policy was saved by an unknown algorithm {algo!r}; silenv loads "
                          f"{', '.join(ALGORITHMS)}")
+    return settings
+
+
+def load_policy(policy_dir: str | Path) -> tuple[BaseAlgorithm, dict[str, Any]]:
+    """The SB3 model saved in ``policy_dir`` by :func:`train`, and its ``policy.json``."""
+    folder = Path(policy_dir)
+    settings = read_policy_settings(folder)
+    algo = settings["algo"]
     _, cls = algorithm(algo)
     model_path = folder / "model.zip"
     if not model_path.is_file():

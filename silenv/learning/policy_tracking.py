@@ -24,12 +24,12 @@ import numpy as np
 
 from silenv.core.exceptions import InputError, OptionError
 from silenv.input.sequences import TargetSequence
-from silenv.learning.evaluation import describe_spaces, load_policy
+from silenv.learning.evaluation import describe_spaces, load_policy, read_policy_settings
 from silenv.learning.wrappers import make_training_env
 from silenv.model.scene import load_scene
 from silenv.rendering import Renderer
 from silenv.tracking.session import FrameRecord
-from silenv.tracking.tracker import BaseTracker
+from silenv.tracking.tracker import BaseTracker, RunView
 
 __all__ = ["PolicyTracker", "PREFIX", "is_policy", "policy_folder"]
 
@@ -48,6 +48,22 @@ def is_policy(optimizer: str) -> bool:
 def policy_folder(optimizer: str) -> str:
     """The folder an ``sb3:FOLDER`` optimiser setting names (empty when it names none)."""
     return optimizer[len(PREFIX):]
+
+
+def _refuse_other_views(folder: Path, settings: dict[str, Any], scene: str, cameras: list[str],
+                        resolution: str) -> None:
+    """OptionError, naming both, where the policy ``settings`` describe was trained on another scene, or (where
+    they record them) other cameras or resolution."""
+    trained_scene = settings["env_kwargs"].get("scene", "hand")
+    if trained_scene != scene:
+        raise OptionError(f"the policy in {folder} was trained on the {trained_scene!r} scene; this run tracks "
+                          f"{scene!r}")
+    trained = settings.get("run_settings") or {}
+    if trained:
+        seen = (list(load_scene(trained["scene"], cameras=trained["cameras"]).cameras.names), trained["resolution"])
+        if seen != (cameras, resolution):
+            raise OptionError(f"the policy in {folder} was trained on cameras {seen[0]} at {seen[1]}; this run has "
+                              f"{cameras} at {resolution}: track with the cameras and resolution it was trained on")
 
 
 class PolicyTracker(BaseTracker):
@@ -70,30 +86,23 @@ class PolicyTracker(BaseTracker):
         return folder
 
     @staticmethod
-    def check(optimizer: str) -> None:
-        """OptionError for a setting that names no folder; InputError where it holds no policy (``policy.json``)."""
+    def check(optimizer: str, seen: RunView | None = None) -> None:
+        """OptionError for a setting that names no folder, or a policy trained on another scene, cameras or
+        resolution than ``seen``'s; InputError where it holds no policy (``policy.json``)."""
         folder = PolicyTracker._named_folder(optimizer)
         if not (Path(folder) / "policy.json").is_file():
             raise InputError(f"{folder} holds no trained policy (policy.json)")
+        if seen is not None:
+            _refuse_other_views(Path(folder), read_policy_settings(folder), seen.scene, list(seen.cameras),
+                                seen.resolution)
 
     def __init__(self, renderer: Renderer, optimizer: str, renders_per_frame: int = 150, error: str = "xor",
                  realtime_hz: float | None = None, seed: int = 0):
         super().__init__(renderer, renders_per_frame, error, realtime_hz, seed)
         self.path = Path(self._named_folder(optimizer))
         self.model, self.policy_settings = load_policy(self.path)
-        scene = self.policy_settings["env_kwargs"].get("scene", "hand")
-        if scene != renderer.scene.name:
-            raise OptionError(f"the policy in {self.path} was trained on the {scene!r} scene; this run tracks "
-                              f"{renderer.scene.name!r}")
-        trained = self.policy_settings.get("run_settings") or {}
-        if trained:
-            cameras = load_scene(trained["scene"], cameras=trained["cameras"]).cameras.names
-            seen = (list(cameras), trained["resolution"])
-            given = (list(renderer.rig.names), f"{renderer.width}x{renderer.height}")
-            if seen != given:
-                raise OptionError(f"the policy in {self.path} was trained on cameras {seen[0]} at {seen[1]}; this run "
-                                  f"has {given[0]} at {given[1]}: track with the cameras and resolution it was "
-                                  "trained on")
+        _refuse_other_views(self.path, self.policy_settings, renderer.scene.name, list(renderer.rig.names),
+                            f"{renderer.width}x{renderer.height}")
 
     @property
     def name(self) -> str:

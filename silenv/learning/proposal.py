@@ -47,10 +47,11 @@ from silenv.learning.corrections import CorrectionBatch, CorrectionStream, check
 from silenv.model.scene import load_scene
 from silenv.output.files import atomic_path, prepare_run_folder, to_json, write_text_atomic
 from silenv.rendering import Renderer, backend_takes, make_renderer, resolve_backend
+from silenv.tracking.tracker import RunView
 
 __all__ = ["ProposalNet", "ProposalModel", "ProposalResult", "PROPOSAL_FILES", "train_proposal", "load_proposal",
            "check_proposal_folder", "LearnedGuess", "shipped_networks", "network_folder", "SHIPPED", "held_out_pairs",
-           "batch_on_dofs", "evaluate_proposal", "free_cores"]
+           "batch_on_dofs", "evaluate_proposal", "free_cores", "check_proposal_fits"]
 
 PROPOSAL_FILES = ("proposal.pt", "proposal.json", "learning_curve.csv", "learning_curve.png")
 SHIPPED = Path(__file__).parent / "networks"  # the networks that come with the package, one folder each
@@ -188,14 +189,47 @@ class LearnedGuess:
         return self.model.first_guess(target, model, pose)
 
     @staticmethod
-    def check(folder: str) -> None:
-        """InputError where ``folder`` holds no network and no shipped one has that name (before any run)."""
-        check_proposal_folder(folder)
+    def check(folder: str, seen: RunView | None = None) -> None:
+        """InputError where ``folder`` holds no network and no shipped one has that name; OptionError where it was
+        trained on another view than ``seen``'s (before any run)."""
+        check_proposal_fits(folder, seen)
 
     @staticmethod
     def shipped() -> list[str]:
         """The names of the networks that ship with the package (:func:`shipped_networks`)."""
         return shipped_networks()
+
+
+_VIEW_KEYS = {"scene": "scene", "cameras": "cameras", "resolution": "resolution", "dof_names": "DOFs"}
+
+
+def _read_settings(path: Path) -> dict[str, Any]:
+    """A ``proposal.json``; InputError where it cannot be read as one."""
+    try:
+        settings = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"cannot read {path} as a proposal network's description: {exc!r}") from None
+    missing = [k for k in ("architecture", *_VIEW_KEYS) if k not in settings] if isinstance(settings, dict) else []
+    if not isinstance(settings, dict) or missing:
+        raise InputError(f"cannot read {path} as a proposal network's description: "
+                         f"{'no ' + ', '.join(missing) if missing else 'not a JSON object'}")
+    return settings
+
+
+def _refuse_other_views(folder: Path, settings: dict[str, Any], given: dict[str, Any]) -> None:
+    """OptionError, naming both, where the network was trained on another scene, cameras, resolution or DOFs."""
+    for key, what in _VIEW_KEYS.items():
+        if settings[key] != given[key]:
+            raise OptionError(f"the proposal network in {folder} was trained on {what} {settings[key]}; this run has "
+                              f"{given[key]}: track with the {what} it was trained on, or train another")
+
+
+def check_proposal_fits(folder: str | Path, seen: RunView | None) -> None:
+    """InputError where ``folder`` holds no network (:func:`check_proposal_folder`); OptionError where it was
+    trained on another view than ``seen``'s (a sweep's check before its runs; None: not known yet)."""
+    path = check_proposal_folder(folder)
+    if seen is not None:
+        _refuse_other_views(path.parent, _read_settings(path), seen.describe())
 
 
 def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel:
@@ -206,20 +240,14 @@ def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel:
     """
     path = check_proposal_folder(folder)
     folder = path.parent
+    settings = _read_settings(path)
+    _refuse_other_views(folder, settings, _describe(renderer))
     try:
-        settings = json.loads(path.read_text())
         arch = settings["architecture"]
-        trained = {k: settings[k] for k in ("scene", "cameras", "resolution", "dof_names")}
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as exc:
+        net = ProposalNet(len(settings["cameras"]), len(settings["dof_names"]), arch["channels"], arch["grid"],
+                          arch["hidden"])
+    except (KeyError, TypeError) as exc:
         raise InputError(f"cannot read {path} as a proposal network's description: {exc!r}") from None
-    given = _describe(renderer)
-    for key, what in (("scene", "scene"), ("cameras", "cameras"), ("resolution", "resolution"),
-                      ("dof_names", "DOFs")):
-        if trained[key] != given[key]:
-            raise OptionError(f"the proposal network in {folder} was trained on {what} {trained[key]}; this run has "
-                              f"{given[key]}: track with the {what} it was trained on, or train another")
-    net = ProposalNet(len(trained["cameras"]), len(trained["dof_names"]), arch["channels"], arch["grid"],
-                      arch["hidden"])
     try:
         net.load_state_dict(torch.load(folder / "proposal.pt", map_location="cpu", weights_only=True))
     except (OSError, RuntimeError, EOFError) as exc:

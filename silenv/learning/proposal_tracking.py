@@ -35,12 +35,12 @@ import silenv.optimizers as optimizers
 from silenv.core.exceptions import OptionError
 from silenv.input.sequences import TargetSequence
 from silenv.learning.policies import OptimizerPolicy
-from silenv.learning.proposal import ProposalModel, check_proposal_folder, load_proposal, shipped_networks
+from silenv.learning.proposal import ProposalModel, check_proposal_fits, load_proposal, shipped_networks
 from silenv.rendering import Renderer
 from silenv.tracking.loop import FrameSearch
 from silenv.tracking.objective import Objective
 from silenv.tracking.session import FrameRecord, TrackingSession
-from silenv.tracking.tracker import BaseTracker, tracker_plugin
+from silenv.tracking.tracker import BaseTracker, RunView, tracker_plugin
 
 __all__ = ["ProposalTracker", "ProposalPolicy", "PREFIX", "DEFAULT_SEARCH", "parse_learned"]
 
@@ -100,11 +100,12 @@ class ProposalTracker(BaseTracker):
     shipped = staticmethod(shipped_networks)  # names a setting may give instead of a folder
 
     @staticmethod
-    def check(optimizer: str) -> None:
+    def check(optimizer: str, seen: RunView | None = None) -> None:
         """OptionError for a setting that names no network, or no search or a search that does not exist after
-        ``@``; InputError where the folder holds no network (``proposal.json``)."""
+        ``@``, or a network trained on another view than ``seen``'s; InputError where the folder holds no network
+        (``proposal.json``)."""
         folder, search, preset = parse_learned(optimizer)
-        check_proposal_folder(folder)
+        check_proposal_fits(folder, seen)
         optimizers.make(search, preset).close()
 
     def __init__(self, renderer: Renderer, optimizer: str, renders_per_frame: int = 150, error: str = "xor",

@@ -20,7 +20,7 @@ from typing import Any, cast
 
 import silenv.optimizers as optimizers
 from silenv.core.checks import is_finite_number, is_flag, is_number, is_whole
-from silenv.core.exceptions import InputError, OptionError, SceneError
+from silenv.core.exceptions import InputError, OptionError, SceneError, SilenvError
 from silenv.core.limits import (
     FPS_RANGE,
     MAX_INIT_RENDERS,
@@ -35,16 +35,17 @@ from silenv.core.version import __version__
 from silenv.input.noise import make_noise
 from silenv.input.real import real_input
 from silenv.input.sequences import DEFAULT_FPS, recording
-from silenv.model.scene import check_scene_name
+from silenv.model.scene import check_scene_name, load_scene
 from silenv.rendering import Renderer, available_backends, parse_resolution
 from silenv.tracking.frame_differences import FrameDifferences
 from silenv.tracking.initialise import FirstGuess
 from silenv.tracking.loop import ConstantVelocity, FrameHook
 from silenv.tracking.measures import available_errors
 from silenv.tracking.recovery import LossRecovery
-from silenv.tracking.tracker import tracker_plugin_kinds
+from silenv.tracking.tracker import RunView, tracker_plugin_kinds
 
-__all__ = ["RunConfig", "INIT_MODES", "GUESS_SETTINGS", "as_config", "guess_plugin", "learned_guess"]
+__all__ = ["RunConfig", "INIT_MODES", "GUESS_SETTINGS", "as_config", "guess_plugin", "learned_guess",
+           "run_view"]
 
 # how a run finds its start pose: the true first pose (synthetic input; else the default), the scene's
 # default pose, or silenv.tracking.initialise from the first frame (pose and shape, or the pose only)
@@ -69,6 +70,19 @@ def guess_plugin(setting: str | None) -> tuple[Any | None, str, str]:
     loaded; None where none is installed or the setting is None), its ``KIND`` and its ``ARGUMENT``."""
     kind, _, argument = (setting or "").partition(":")
     return (load_plugin(INIT_GUESSES, kind) if kind else None), kind, argument
+
+
+def run_view(config: RunConfig) -> RunView | None:
+    """The :class:`RunView` of a synthetic run whose cameras the scene names (a count or camera names); None for
+    real input or cameras from a calibration file, whose views are known only once the input is opened."""
+    if real_input(config.sequence) is not None:
+        return None
+    try:
+        scene = load_scene(config.scene, cameras=config.cameras)
+        width, height = parse_resolution(config.resolution)
+    except SilenvError:
+        return None
+    return RunView(scene.name, tuple(scene.cameras.names), f"{width}x{height}", tuple(scene.pose_space.names))
 
 
 def learned_guess(setting: str, model: Renderer, name: str) -> FirstGuess:

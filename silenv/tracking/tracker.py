@@ -35,7 +35,7 @@ from silenv.tracking.metrics import summarize
 from silenv.tracking.session import FrameRecord, TrackingSession, initial_pose
 
 __all__ = ["BaseTracker", "Tracker", "TrackingResult", "TrackerPlugin", "tracker_plugin", "TRACKER_PLUGINS",
-           "tracker_plugin_kinds"]
+           "tracker_plugin_kinds", "RunView"]
 
 
 @dataclass
@@ -180,6 +180,22 @@ class BaseTracker(ABC):
         return TrackingResult(scene, sequence, records, settings, time.perf_counter() - t0, interrupted)
 
 
+@dataclass(frozen=True)
+class RunView:
+    """How a run sees its object, where that is known before the run: what a network trained for other runs
+    (``learned:``, ``sb3:``, a learned guess) must have been trained on to be used in it."""
+
+    scene: str
+    cameras: tuple[str, ...]
+    resolution: str  # "WxH"
+    dof_names: tuple[str, ...]
+
+    def describe(self) -> dict[str, Any]:
+        """As a trained network's description records it (lists, like its JSON)."""
+        return {"scene": self.scene, "cameras": list(self.cameras), "resolution": self.resolution,
+                "dof_names": list(self.dof_names)}
+
+
 class TrackerPlugin(Protocol):
     """What a tracker plug-in (an entry point of :data:`TRACKER_PLUGINS`) provides: how its
     trackers are named in messages, how ``env.step`` plays one, and how one is made for a run (a BaseTracker
@@ -198,8 +214,9 @@ class TrackerPlugin(Protocol):
         ...
 
     @staticmethod
-    def check(optimizer: str) -> None:
-        """Refuse (InputError, OptionError) a setting whose folder holds nothing to load, before any run."""
+    def check(optimizer: str, seen: RunView | None = None) -> None:
+        """Refuse (InputError, OptionError) a setting whose folder holds nothing to load, or what was trained on
+        another view than ``seen``'s (a sweep's runs; None: not known yet), before any run."""
         ...
 
 
