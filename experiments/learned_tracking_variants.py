@@ -3,8 +3,8 @@
     .venv/bin/python experiments/learned_tracking_variants.py [--out runs/learned_tracking_variants]
 
 Trains each recipe of :data:`VARIANTS` into ``OUT/NAME`` where that folder holds no network yet (2 cameras,
-80x60, ``silenv train --algo proposal`` with these options; 2 to 10 minutes each with 2 threads, about half
-an hour for all), then tracks hand ``random`` motions of seeds 10-39 at 50 renders per frame with each and with
+80x60, ``silenv train --algo proposal`` with these options; 2 to 10 minutes each with 2 threads, about 40
+minutes for all), then tracks hand ``random`` motions of seeds 10-39 at 50 renders per frame with each and with
 the greedy search (60 frames; about 4 minutes) and prints, and writes to ``OUT/variants.md``, the mean joint
 error and IoU over the 30 motions and the joint error's ratio to the greedy search's. Retraining a network (its
 folder deleted) reruns the sweep: a run is known by its folder's name, not by the network in it. Seeds 10-39
@@ -29,12 +29,13 @@ from silenv.learning.proposal import train_proposal
 
 BASE = {"spread": [3, 4, 1], "iterations": 3}
 VARIANTS = {  # name: (description, training options)
-    "b3000x64": ("3,000 batches of 64 (shipped before)", {"steps": 3000, "batch": 64}),
+    "b3000x64": ("3,000 batches of 64 (shipped first)", {"steps": 3000, "batch": 64}),
     "b3000x64-scales3": ("3,000 x 64, scales [0.5, 3]", {"steps": 3000, "batch": 64, "scales": [0.5, 3]}),
-    "b4000x128": ("4,000 x 128 (shipped)", {"steps": 4000, "batch": 128}),
+    "b4000x128": ("4,000 x 128 (shipped before)", {"steps": 4000, "batch": 128}),
     "b4000x128-scales3": ("4,000 x 128, scales [0.5, 3]", {"steps": 4000, "batch": 128, "scales": [0.5, 3]}),
     "b4000x128-scales5": ("4,000 x 128, scales [0.5, 5]", {"steps": 4000, "batch": 128, "scales": [0.5, 5]}),
     "b6000x128": ("6,000 x 128", {"steps": 6000, "batch": 128}),
+    "b4000x128-root500": ("4,000 x 128, root_steps 500 (shipped)", {"steps": 4000, "batch": 128, "root_steps": 500}),
 }
 SEEDS = list(range(10, 40))
 GREEDY = "hierarchical-greedy"

@@ -39,6 +39,34 @@ def test_a_tiny_training_learns_a_one_dof_correction(one_dof):
     assert np.mean(settings["losses"][-20:]) < np.mean(settings["losses"][:20])
 
 
+def test_root_steps_train_the_roots_corrections_alone_first(tmp_path, monkeypatch):
+    import silenv.learning.proposal as proposal
+
+    trained = []
+    loss = proposal.nn.HuberLoss.forward
+    monkeypatch.setattr(proposal.nn.HuberLoss, "forward", lambda self, out, label: trained.append(label.numpy()) or
+                        loss(self, out, label))
+    result = train_proposal(tmp_path / "net", cameras=1, resolution="40x30", steps=4, batch=16, root_steps=2,
+                            eval_pairs=8, threads=1, progress=False)
+    root = silenv.load_scene("hand").pose_space.levels[0]
+    limbs = np.delete(np.arange(21), root)
+    assert len(trained) == 4
+    for step, label in enumerate(trained):  # the corrections trained on, in steps: the root's alone, then every DOF
+        assert np.abs(label[:, root]).mean() > 1.0
+        assert (np.abs(label[:, limbs]).max() == 0) == (step < 2)
+    assert result.settings["training"]["root_steps"] == 2
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ({"root_steps": 4}, r"root_steps \(4\) must be fewer than steps \(4\)"),
+    ({"root_steps": -1}, "root_steps must be a whole number"),
+    ({"root_steps": 1, "dofs": ["root_tx"]}, "give one or the other")])
+def test_bad_root_steps_are_refused(tmp_path, change, message):
+    with pytest.raises(OptionError, match=message):
+        train_proposal(tmp_path / "net", cameras=1, resolution="40x30", steps=4, progress=False, **change)
+    assert not (tmp_path / "net").exists()  # refused before any folder is made
+
+
 def test_a_folder_holding_a_network_is_refused_unless_overwritten(one_dof):
     with pytest.raises(silenv.OutputError, match="already holds a proposal network"):
         train_proposal(one_dof.out, cameras=1, resolution="40x30", steps=1, progress=False)
@@ -188,12 +216,13 @@ def test_silenv_train_algo_proposal_writes_the_folder_and_prints_the_evaluation(
     out = tmp_path / "net"
     assert main(["train", "--algo", "proposal", "--scene", "hand", "--cameras", "1", "--resolution", "40x30",
                  "--steps", "3", "--quiet", "--out", str(out), "--options",
-                 '{"batch": 8, "eval_pairs": 16, "threads": 1, "scales": [0.5, 2]}']) == 0
+                 '{"batch": 8, "eval_pairs": 16, "threads": 1, "scales": [0.5, 2], "root_steps": 1}']) == 0
     printed = capsys.readouterr().out
     assert "trained the proposal network for 3 steps of 8 pairs" in printed
     assert "held-out evaluation, 16 pairs" in printed and "after 3" in printed
     assert (out / "proposal.json").is_file() and (out / "proposal.pt").is_file()
-    assert json.loads((out / "proposal.json").read_text())["training"]["scales"] == [0.5, 2.0]
+    training = json.loads((out / "proposal.json").read_text())["training"]
+    assert training["scales"] == [0.5, 2.0] and training["root_steps"] == 1
     with pytest.raises(SystemExit):
         main(["train", "--algo", "proposal", "--steps", "1", "--out", str(tmp_path / "x"), "--options",
               '{"n_steps": 4}'])
@@ -318,8 +347,14 @@ def test_the_shipped_tracking_network_tracks_held_back_motion_closer_than_the_gr
     model = load_proposal(network_folder("hand"), renderer)  # a name, not a folder: the network that ships
     training = model.settings["training"]
     assert training["spread"] == [3, 4, 1] and training["batch"] == 128 and model.iterations == 3
-    ev = evaluate_proposal(model, held_out_pairs(renderer, 96, [3, 4, 1]), 3, None)
+    assert training["root_steps"] == 500
+    pairs = held_out_pairs(renderer, 96, [3, 4, 1])
+    ev = evaluate_proposal(model, pairs, 3, None)
     assert ev["after_k"] < 0.6 * ev["before"]
+    space = renderer.scene.pose_space
+    for name in ("root_rx", "root_ry", "root_ty"):  # the root's rotations too: the point of root_steps
+        one = evaluate_proposal(model, pairs, 3, [space.index(name)])
+        assert one["after_k"] < 0.6 * one["before"], name
     settings = {"cameras": 2, "resolution": "80x60", "renders_per_frame": 50, "sequence": "random", "frames": 20,
                 "seed": 0, "threads": 1}
     learned = build(optimizer="learned:hand", **settings).track().summary()

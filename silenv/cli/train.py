@@ -26,8 +26,8 @@ class _Help(argparse.ArgumentDefaultsHelpFormatter):
 
 _FLAG_SETTINGS = {"scene": "--scene", "image": "--image", "downsample": "--downsample", "seed": "--seed"}
 _DEFAULT_STEPS = {"rl": 20000, "proposal": 2000}  # env steps for the RL algorithms; batches for proposal
-_PROPOSAL_OPTIONS = ("batch", "spread", "scales", "learning_rate", "iterations", "motion", "dofs", "eval_pairs",
-                     "threads", "backend")
+_PROPOSAL_OPTIONS = ("batch", "spread", "scales", "learning_rate", "iterations", "motion", "dofs", "root_steps",
+                     "eval_pairs", "threads", "backend")
 
 
 def _cmd_proposal(args: argparse.Namespace) -> int:

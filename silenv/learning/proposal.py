@@ -362,7 +362,7 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
                    resolution: str = "80x60", steps: int = 2000, batch: int = 64,
                    spread: float | Sequence[float] = 2.0, scales: Sequence[float] | None = None,
                    learning_rate: float = 1e-3, iterations: int = 3, motion: str = "random",
-                   dofs: Sequence[str] | None = None, eval_pairs: int = 512, seed: int = 0,
+                   dofs: Sequence[str] | None = None, root_steps: int = 0, eval_pairs: int = 512, seed: int = 0,
                    threads: int | None = None, backend: str = "auto", progress: bool = True,
                    overwrite: bool = False) -> ProposalResult:
     """Train a :class:`ProposalNet` for ``steps`` batches of the correction stream and write ``out``.
@@ -371,12 +371,22 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
     (:func:`~silenv.learning.corrections.spread_per_dof`); ``scales`` ``[low, high]`` scales each pair's
     perturbation by a factor drawn log-uniformly between them (:func:`~silenv.learning.corrections.perturbation`),
     and the held-out pairs are drawn alike. ``dofs`` (names) perturbs only those DOFs (a one-DOF
-    correction, for tests and studies); the held-out error is then over those DOFs. ``threads``: PyTorch's and
+    correction, for tests and studies); the held-out error is then over those DOFs. ``root_steps``: the first
+    that many batches perturb the root level of the parameter tree alone (a curriculum down the tree, as the greedy
+    search descends it): trained on every DOF from the start, the network barely learns the root's rotations,
+    whose silhouette changes the limbs' corrections mask (README "Learned proposals"). ``threads``: PyTorch's and
     the renderer's threads (default: the cores the load leaves free, 1 or 2: :func:`free_cores`). The learning
     rate decays by cosine to a tenth over the steps.
     """
     steps, batch, iterations = whole(steps, "steps", 1), whole(batch, "batch", 1), whole(iterations, "iterations", 1)
     eval_pairs, seed = whole(eval_pairs, "eval_pairs", 1), whole(seed, "seed", 0)
+    root_steps = whole(root_steps, "root_steps", 0)
+    if root_steps >= steps:
+        raise OptionError(f"root_steps ({root_steps}) must be fewer than steps ({steps}): the batches after them train "
+                          "every DOF")
+    if root_steps and dofs is not None:
+        raise OptionError("root_steps perturbs the root level alone first, dofs only the DOFs named: give one or the "
+                          "other")
     if not is_finite_number(learning_rate) or learning_rate <= 0:
         raise OptionError(f"learning_rate must be a positive number, got {learning_rate!r}")
     n_threads = free_cores() if threads is None else whole(threads, "threads", 1)
@@ -404,7 +414,7 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
             "training": {"steps": steps, "batch": batch,
                          "spread": list(spread) if isinstance(spread, (list, tuple)) else spread,
                          "scales": None if stream.scales is None else list(stream.scales),
-                         "learning_rate": learning_rate,
+                         "learning_rate": learning_rate, "root_steps": root_steps,
                          "iterations": iterations, "motion": motion, "dofs": None if dofs is None else list(dofs),
                          "seed": seed, "threads": n_threads, "backend": renderer.name, "loss": "huber",
                          "optimizer": "adam", "schedule": "cosine to 0.1"},
@@ -419,9 +429,11 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
         bar = tqdm(total=steps, desc=f"proposal {scene}", unit="step", disable=not progress)
         start = time.perf_counter()
         net.train()
-        for _ in range(steps):
+        root = list(space.levels[0])
+        for step in range(steps):
             t0 = time.perf_counter()
-            pairs = stream.next_batch() if picked is None else batch_on_dofs(stream, picked)
+            perturbed = root if step < root_steps else picked
+            pairs = stream.next_batch() if perturbed is None else batch_on_dofs(stream, perturbed)
             data_seconds += time.perf_counter() - t0
             images, pose = proposal._inputs(pairs.target, pairs.model, pairs.model_pose)
             loss = loss_fn(net(images, pose), torch.from_numpy(pairs.correction))
