@@ -1,7 +1,7 @@
 # The shipped tracking network learned:hand beside the greedy search at 50 renders per frame, on 30 random hand
 # motions it was not trained on (seeds 40-69; training drew its motions from seeds 1,000,000 up) and that played no
 # part in choosing its recipe (experiments/learned_tracking_variants.py chose it on seeds 10-39), 2 cameras at
-# 80x60. learned:hand ships with the package; the README's recipe reproduces it (about 5 minutes on 2 cores):
+# 80x60. learned:hand ships with the package; the README's recipe reproduces it (about 4.6 minutes on 2 cores):
 #   silenv train --algo proposal --scene hand --cameras 2 --resolution 80x60 --steps 4000 --out runs/tracking/hand \
 #     --options '{"spread": [3, 4, 1], "batch": 128, "iterations": 3, "root_steps": 500}'
 #   silenv compare experiments/learned_tracking_hand.yaml --out runs/learned_tracking_hand

@@ -91,7 +91,7 @@ def test_spread_is_one_number_or_one_per_level_of_the_tree():
     for bad in (0, -1, [], [10, "x"], "10", [10, float("nan")]):
         with pytest.raises(OptionError, match="spread is the perturbation in DOF steps"):
             spread_per_dof(space, bad)
-    with pytest.raises(OptionError, match="spread gives 4 values.*tree has 3 levels"):  # never dropped silently
+    with pytest.raises(OptionError, match="spread gives 4 values.*tree has 3 levels: give at most 3"):  # none dropped
         spread_per_dof(space, [3, 4, 1, 1])
 
 

@@ -262,12 +262,25 @@ def test_a_sweep_refuses_a_network_trained_for_other_runs_before_any_run(one_dof
     from silenv.experiments.sweep import sweep_from_dict
 
     base = {"cameras": 1, "resolution": "40x30", "sequence": "random", "frames": 2}
-    assert sweep_from_dict({"name": "fits", "base": base, "grid": {"optimizer": [f"learned:{one_dof.out}"]}}, tmp_path)
     for grid in ({"optimizer": [f"learned:{one_dof.out}"]},
                  {"recovery": [True], "recovery_guess": [f"learned:{one_dof.out}"]},
                  {"init": ["auto"], "init_guess": [f"learned:{one_dof.out}"]}):
+        assert len(sweep_from_dict({"name": "fits", "base": base, "grid": grid}, tmp_path).runs) == 1
         with pytest.raises(OptionError, match=r"the run .*" + message):
             sweep_from_dict({"name": "other", "base": {**base, **change}, "grid": grid}, tmp_path)
+
+
+def test_a_runs_view_is_known_before_it_runs_only_for_synthetic_input(tmp_path):
+    from silenv.tracking.config import RunConfig, run_view
+
+    view = run_view(RunConfig(scene="hand", cameras=["side", "front"], resolution="40x30"))
+    assert view is not None and view.cameras == ("side", "front") and view.resolution == "40x30"
+    assert view.dof_names == tuple(silenv.load_scene("hand").pose_space.names) and view.scene == "hand"
+    assert view.describe()["cameras"] == ["side", "front"]
+    (tmp_path / "masks").mkdir()
+    assert run_view(RunConfig(sequence=f"masks:{tmp_path / 'masks'}")) is None  # cameras may come with the input
+    (tmp_path / "broken.json").write_text('{"mjcf": "hand.xml", "dofs": 5}')
+    assert run_view(RunConfig(scene=str(tmp_path / "broken.json"))) is None  # the run says why, not this check
 
 
 def test_a_network_is_the_initialisations_first_guess_through_init_guess(one_dof, monkeypatch):
@@ -352,9 +365,9 @@ def test_the_shipped_tracking_network_tracks_held_back_motion_closer_than_the_gr
     ev = evaluate_proposal(model, pairs, 3, None)
     assert ev["after_k"] < 0.6 * ev["before"]
     space = renderer.scene.pose_space
-    for name in ("root_rx", "root_ry", "root_ty"):  # the root's rotations too: the point of root_steps
+    for name, most in (("root_rx", 0.6), ("root_ry", 0.6), ("root_rz", 0.9)):  # the root's rotations: root_steps
         one = evaluate_proposal(model, pairs, 3, [space.index(name)])
-        assert one["after_k"] < 0.6 * one["before"], name
+        assert one["after_k"] < most * one["before"], name
     settings = {"cameras": 2, "resolution": "80x60", "renders_per_frame": 50, "sequence": "random", "frames": 20,
                 "seed": 0, "threads": 1}
     learned = build(optimizer="learned:hand", **settings).track().summary()

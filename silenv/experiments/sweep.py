@@ -356,14 +356,19 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
     scene, cameras and resolution, where these are known before the run (:func:`run_view`)."""
     checked: set[str] = set()
     views: dict[str, RunView | None] = {}
+
+    def seen_by(config: RunConfig) -> tuple[str, RunView | None]:
+        """The run's view (worked out once per scene, cameras, resolution and input) and its key."""
+        key = json.dumps([config.scene, config.cameras, config.resolution, real_input(config.sequence) is None])
+        if key not in views:
+            views[key] = run_view(config)
+        return key, views[key]
+
     for spec in runs:
         config = spec.config
-        seen_key = json.dumps([config.scene, config.cameras, config.resolution, config.sequence], sort_keys=True)
-        if seen_key not in views:
-            views[seen_key] = run_view(config)
-        seen = views[seen_key]
         plugin = tracker_plugin(config.optimizer)
         if plugin is not None:
+            seen_key, seen = seen_by(config)
             key = json.dumps([config.optimizer, seen_key])
             if key not in checked:
                 try:
@@ -382,7 +387,7 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
             guess, _, argument = guess_plugin(getattr(config, name))
             if guess is not None and hasattr(guess, "check"):
                 try:
-                    guess.check(argument, seen)
+                    guess.check(argument, seen_by(config)[1])
                 except SilenvError as exc:
                     raise type(exc)(f"{where}: the run {spec.labels}: {name}: {exc}") from None
         source = recording(config.sequence)

@@ -62,9 +62,8 @@ def spread_per_dof(space: PoseSpace, spread: float | Sequence[float]) -> np.ndar
                           f"level of the parameter tree from the root (e.g. [10, 3]); got {spread!r}")
     levels = len(space.levels)
     if len(values) > levels:
-        raise OptionError(f"spread gives {len(values)} values, one per level of the parameter tree, but this scene's "
-                          f"tree has {levels} levels: give at most {levels} (the last one also covers any deeper "
-                          f"level); got {spread!r}")
+        raise OptionError(f"spread gives {len(values)} values, one per level of the parameter tree, but the "
+                          f"scene's tree has {levels} levels: give at most {levels}; got {spread!r}")
     per_level = np.array([float(v) for v in values])
     return per_level[np.minimum(space.level, len(per_level) - 1)]
 

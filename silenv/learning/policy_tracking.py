@@ -88,13 +88,15 @@ class PolicyTracker(BaseTracker):
     @staticmethod
     def check(optimizer: str, seen: RunView | None = None) -> None:
         """OptionError for a setting that names no folder, or a policy trained on another scene, cameras or
-        resolution than ``seen``'s; InputError where it holds no policy (``policy.json``)."""
+        resolution than ``seen``'s; InputError where it holds no policy (``policy.json``) or one that cannot be
+        read (:func:`~silenv.learning.evaluation.read_policy_settings`)."""
         folder = PolicyTracker._named_folder(optimizer)
         if not (Path(folder) / "policy.json").is_file():
-            raise InputError(f"{folder} holds no trained policy (policy.json)")
+            raise InputError(f"{folder} holds no trained policy (policy.json); train one with silenv train --out "
+                             f"{folder}")
+        settings = read_policy_settings(folder)
         if seen is not None:
-            _refuse_other_views(Path(folder), read_policy_settings(folder), seen.scene, list(seen.cameras),
-                                seen.resolution)
+            _refuse_other_views(Path(folder), settings, seen.scene, list(seen.cameras), seen.resolution)
 
     def __init__(self, renderer: Renderer, optimizer: str, renders_per_frame: int = 150, error: str = "xor",
                  realtime_hz: float | None = None, seed: int = 0):

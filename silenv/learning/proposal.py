@@ -374,7 +374,7 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
     correction, for tests and studies); the held-out error is then over those DOFs. ``root_steps``: the first
     that many batches perturb the root level of the parameter tree alone (a curriculum down the tree, as the greedy
     search descends it): trained on every DOF from the start, the network barely learns the root's rotations,
-    whose silhouette changes the limbs' corrections mask (README "Learned proposals"). ``threads``: PyTorch's and
+    which it confuses with many small moves of the limbs (README "Learned proposals"). ``threads``: PyTorch's and
     the renderer's threads (default: the cores the load leaves free, 1 or 2: :func:`free_cores`). The learning
     rate decays by cosine to a tenth over the steps.
     """

@@ -20,7 +20,7 @@ from typing import Any, cast
 
 import silenv.optimizers as optimizers
 from silenv.core.checks import is_finite_number, is_flag, is_number, is_whole
-from silenv.core.exceptions import InputError, OptionError, SceneError, SilenvError
+from silenv.core.exceptions import InputError, OptionError, SceneError
 from silenv.core.limits import (
     FPS_RANGE,
     MAX_INIT_RENDERS,
@@ -73,14 +73,15 @@ def guess_plugin(setting: str | None) -> tuple[Any | None, str, str]:
 
 
 def run_view(config: RunConfig) -> RunView | None:
-    """The :class:`RunView` of a synthetic run whose cameras the scene names (a count or camera names); None for
-    real input or cameras from a calibration file, whose views are known only once the input is opened."""
+    """The :class:`RunView` of a synthetic run, as its model will be built (the scene's cameras the ``cameras``
+    setting selects, or those of a calibration file); None for real input, whose cameras may come with the input,
+    and where the scene or its cameras do not load (the run then fails on its own, saying why)."""
     if real_input(config.sequence) is not None:
         return None
     try:
         scene = load_scene(config.scene, cameras=config.cameras)
         width, height = parse_resolution(config.resolution)
-    except SilenvError:
+    except Exception:  # noqa: BLE001  any fault of the scene is the run's to report, not this early check's
         return None
     return RunView(scene.name, tuple(scene.cameras.names), f"{width}x{height}", tuple(scene.pose_space.names))
 
