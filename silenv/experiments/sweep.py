@@ -386,10 +386,14 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
         for name in GUESS_SETTINGS:
             guess, _, argument = guess_plugin(getattr(config, name))
             if guess is not None and hasattr(guess, "check"):
-                try:
-                    guess.check(argument, seen_by(config)[1])
-                except SilenvError as exc:
-                    raise type(exc)(f"{where}: the run {spec.labels}: {name}: {exc}") from None
+                seen_key, seen = seen_by(config)
+                key = json.dumps([name, getattr(config, name), seen_key])
+                if key not in checked:
+                    try:
+                        guess.check(argument, seen)
+                    except SilenvError as exc:
+                        raise type(exc)(f"{where}: the run {spec.labels}: {name}: {exc}") from None
+                    checked.add(key)
         source = recording(config.sequence)
         if source is not None and not Path(source[1]).is_file():
             raise InputError(f"{where}: the run {spec.labels}: the recording {source[1] or '(none)'} is not a file")

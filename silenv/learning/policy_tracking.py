@@ -50,19 +50,19 @@ def policy_folder(optimizer: str) -> str:
     return optimizer[len(PREFIX):]
 
 
-def _refuse_other_views(folder: Path, settings: dict[str, Any], scene: str, cameras: list[str],
-                        resolution: str) -> None:
-    """OptionError, naming both, where the policy ``settings`` describe was trained on another scene, or (where
-    they record them) other cameras or resolution."""
+def _refuse_other_views(folder: Path, settings: dict[str, Any], seen: RunView) -> None:
+    """OptionError, naming both, where the policy ``settings`` describe was trained on another scene than
+    ``seen``'s, or (where they record them) other cameras or resolution."""
+    scene, cameras, resolution = seen.scene, list(seen.cameras), seen.resolution
     trained_scene = settings["env_kwargs"].get("scene", "hand")
     if trained_scene != scene:
         raise OptionError(f"the policy in {folder} was trained on the {trained_scene!r} scene; this run tracks "
                           f"{scene!r}")
     trained = settings.get("run_settings") or {}
     if trained:
-        seen = (list(load_scene(trained["scene"], cameras=trained["cameras"]).cameras.names), trained["resolution"])
-        if seen != (cameras, resolution):
-            raise OptionError(f"the policy in {folder} was trained on cameras {seen[0]} at {seen[1]}; this run has "
+        was = (list(load_scene(trained["scene"], cameras=trained["cameras"]).cameras.names), trained["resolution"])
+        if was != (cameras, resolution):
+            raise OptionError(f"the policy in {folder} was trained on cameras {was[0]} at {was[1]}; this run has "
                               f"{cameras} at {resolution}: track with the cameras and resolution it was trained on")
 
 
@@ -96,15 +96,14 @@ class PolicyTracker(BaseTracker):
                              f"{folder}")
         settings = read_policy_settings(folder)
         if seen is not None:
-            _refuse_other_views(Path(folder), settings, seen.scene, list(seen.cameras), seen.resolution)
+            _refuse_other_views(Path(folder), settings, seen)
 
     def __init__(self, renderer: Renderer, optimizer: str, renders_per_frame: int = 150, error: str = "xor",
                  realtime_hz: float | None = None, seed: int = 0):
         super().__init__(renderer, renders_per_frame, error, realtime_hz, seed)
         self.path = Path(self._named_folder(optimizer))
         self.model, self.policy_settings = load_policy(self.path)
-        _refuse_other_views(self.path, self.policy_settings, renderer.scene.name, list(renderer.rig.names),
-                            f"{renderer.width}x{renderer.height}")
+        _refuse_other_views(self.path, self.policy_settings, RunView.of(renderer))
 
     @property
     def name(self) -> str:

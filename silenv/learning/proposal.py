@@ -84,12 +84,6 @@ class ProposalNet(nn.Module):
         return self.head(torch.cat([self.cnn(images), pose], dim=1))
 
 
-def _describe(renderer: Renderer) -> dict[str, Any]:
-    """What a network is tied to: the scene, its cameras, the resolution and the DOFs."""
-    return {"scene": renderer.scene.name, "cameras": list(renderer.rig.names),
-            "resolution": f"{renderer.width}x{renderer.height}", "dof_names": list(renderer.scene.pose_space.names)}
-
-
 class ProposalModel:
     """A :class:`ProposalNet` with the pose space it was trained on: predicts corrections from silhouettes."""
 
@@ -216,8 +210,10 @@ def _read_settings(path: Path) -> dict[str, Any]:
     return settings
 
 
-def _refuse_other_views(folder: Path, settings: dict[str, Any], given: dict[str, Any]) -> None:
-    """OptionError, naming both, where the network was trained on another scene, cameras, resolution or DOFs."""
+def _refuse_other_views(folder: Path, settings: dict[str, Any], seen: RunView) -> None:
+    """OptionError, naming both, where the network was trained on another scene, cameras, resolution or DOFs than
+    ``seen``'s."""
+    given = seen.describe()
     for key, what in _VIEW_KEYS.items():
         if settings[key] != given[key]:
             raise OptionError(f"the proposal network in {folder} was trained on {what} {settings[key]}; this run has "
@@ -229,7 +225,7 @@ def check_proposal_fits(folder: str | Path, seen: RunView | None) -> None:
     trained on another view than ``seen``'s (a sweep's check before its runs; None: not known yet)."""
     path = check_proposal_folder(folder)
     if seen is not None:
-        _refuse_other_views(path.parent, _read_settings(path), seen.describe())
+        _refuse_other_views(path.parent, _read_settings(path), seen)
 
 
 def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel:
@@ -241,7 +237,7 @@ def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel:
     path = check_proposal_folder(folder)
     folder = path.parent
     settings = _read_settings(path)
-    _refuse_other_views(folder, settings, _describe(renderer))
+    _refuse_other_views(folder, settings, RunView.of(renderer))
     try:
         arch = settings["architecture"]
         net = ProposalNet(len(settings["cameras"]), len(settings["dof_names"]), arch["channels"], arch["grid"],
@@ -409,7 +405,7 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
         channels, grid, hidden = [16, 32, 64, 64], [4, 5], 256
         net = ProposalNet(len(renderer.rig), space.n_dof, channels, grid, hidden)
         settings: dict[str, Any] = {
-            **_describe(renderer), "n_dof": space.n_dof,
+            **RunView.of(renderer).describe(), "n_dof": space.n_dof,
             "architecture": {"class": "ProposalNet", "channels": channels, "grid": grid, "hidden": hidden},
             "training": {"steps": steps, "batch": batch,
                          "spread": list(spread) if isinstance(spread, (list, tuple)) else spread,

@@ -190,6 +190,12 @@ class RunView:
     resolution: str  # "WxH"
     dof_names: tuple[str, ...]
 
+    @classmethod
+    def of(cls, renderer: Renderer) -> RunView:
+        """How ``renderer`` sees its scene (a run's model, a training's renderer)."""
+        return cls(renderer.scene.name, tuple(renderer.rig.names), f"{renderer.width}x{renderer.height}",
+                   tuple(renderer.scene.pose_space.names))
+
     def describe(self) -> dict[str, Any]:
         """As a trained network's description records it (lists, like its JSON)."""
         return {"scene": self.scene, "cameras": list(self.cameras), "resolution": self.resolution,
