@@ -84,7 +84,8 @@ def initialisation_table(seeds: int, budget: int = 6000, guesses: dict[str, str]
                      "median scale error": f"{100 * np.median(scale_errors):.1f} %",
                      "median root translation error (mm)": f"{np.median(translation):.1f}",
                      "median root rotation error (deg)": f"{np.median(rotation):.1f}",
-                     "median IoU": f"{np.median(ious):.3f}", "renders": f"{np.mean(renders):.0f}",
+                     "median IoU": f"{np.median(ious):.3f}", "mean IoU": f"{np.mean(ious):.3f}",
+                     "renders": f"{np.mean(renders):.0f}",
                      "seconds": f"{np.mean(seconds):.1f}"})
     return rows
 

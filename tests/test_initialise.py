@@ -10,7 +10,7 @@ from silenv.core.exceptions import InputError, OptionError
 from silenv.input.sequences import SyntheticSequence
 from silenv.tracking.build import build, build_model, build_world
 from silenv.tracking.config import RunConfig
-from silenv.tracking.initialise import _Fit, initialise, rotation_grid
+from silenv.tracking.initialise import GUESS_GRID_DEG, GUESS_YAW_DEG, _Fit, initialise, rotation_grid
 
 
 def _world_and_model(scene: str, world_scale: float):
@@ -169,9 +169,39 @@ def test_a_first_guess_moves_the_grids_best_poses_its_proposals_re_centred_and_s
     error = float(start.errors(x)[0])
     root = space.levels[0]
     kept, kept_error = start.guess(x, error, lambda t, m, p: p + 1.0, 3, root[~space.is_rotation[root]], False)
-    assert kept is x and kept_error == error and 3 < start.renders - 1 <= 3 * (3 * 4 + 1)  # rounds were spent
+    # rounds were spent: each re-centres by one Gauss-Newton step (4 renders) and scores (1)
+    assert kept is x and kept_error == error and 3 < start.renders - 1 <= 3 * (4 + 1)
     with pytest.raises(OptionError, match="guess_rounds must be a whole number of at least 1"):
         initialise(model, target, first_guess=oracle, guess_rounds=0)
+
+
+def test_with_a_first_guess_the_grid_is_coarser_four_poses_are_searched_and_restarts_wait(monkeypatch):
+    """A learned guess starts from the 60-degree grid, four of its poses are searched over the root (150 renders
+    each), and the two kept share every render left: restarts take only what their searches leave."""
+    world, model = _world_and_model("hand", 0.9)
+    space = world.scene.pose_space
+    truth = space.offset({"root_tx": 0.02, "root_rz": 25, "root_rx": -20, "index_abd": 8})
+    target = SyntheticSequence(world, truth[None]).target(0)
+    seen, searched = [], []
+    refine = _Fit.refine
+
+    def spy(self, x, dims, renders):
+        searched.append((len(dims), renders))
+        return refine(self, x, dims, renders)
+
+    monkeypatch.setattr(_Fit, "refine", spy)
+    fit = initialise(model, target, renders=2000, guess_rounds=1,
+                     first_guess=lambda t, m, pose: (seen.append(pose.copy()), pose)[1])  # moves nothing
+    offsets = np.degrees(np.array(seen)[1:, 3:6])  # the grid's best 8, after the start
+    assert len(offsets) == 8
+    assert np.isin(np.round(offsets[:, :2]), GUESS_GRID_DEG).all()
+    assert np.isin(np.round(offsets[:, 2]), GUESS_YAW_DEG).all()
+    assert len(rotation_grid([GUESS_GRID_DEG, GUESS_GRID_DEG, GUESS_YAW_DEG])) == 54
+    root = len(space.levels[0]) + 1  # and the global scale
+    assert searched[:4] == [(root, 150)] * 4 and searched[4][0] > root
+    stages = [s["stage"] for s in fit.stages]
+    assert stages[:2] == ["centre", "orient"] and "restart" not in stages  # 1,200 renders left: none to spare
+    assert 2000 <= fit.renders <= 2007
 
 
 def test_init_guess_is_checked_and_needs_init_auto(capsys):

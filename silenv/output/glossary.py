@@ -116,10 +116,11 @@ CONFIG_FIELDS: tuple[Entry, ...] = (
                       "silenv.tracking.initialise) or auto-pose (fit the pose only)"),
     Entry("init_renders", "renders", "renders the automatic initialisation may spend (before the first frame, "
                                      "outside every frame's budget)"),
-    Entry("init_guess", "", "a learned first guess for init auto/auto-pose: it moves the grid's best "
-                            "orientations, of which the best two are then searched over the root: learned:FOLDER, a "
-                            "proposal network trained on the root's corrections (silenv train --algo proposal; null: "
-                            "the grid alone, each of its best searched)"),
+    Entry("init_guess", "", "a learned first guess for init auto/auto-pose: the grid is coarser (60-degree "
+                            "steps), the network moves its best orientations, of which the best four are then "
+                            "searched over the root: learned:FOLDER, a proposal network trained on the root's "
+                            "corrections (silenv train --algo proposal; null: the grid alone, each of its best "
+                            "searched)"),
     Entry("init_noise", "steps", "start pose offset (init truth or default), standard deviation in steps per "
                                  "DOF"),
     Entry("segmentation", "", "options of the video segmentation (video:FILE), e.g. {\"method\": \"knn\", "

@@ -11,10 +11,11 @@ frame's silhouettes, in stages, each a search the tracker's own optimiser could 
    about each rotational root DOF, all round in 30-degree steps about the vertical, a free joint's
    ``_rz``: 300 orientations), the best eight re-centred and refined over the root level, the best two of
    those (or of them and the start) carried through stages 3 and 4. Given a learned first guess (a
-   proposal network trained on the root's corrections, ``init_guess``), the start, then at its re-centred
-   scale the best eight, are moved by :data:`GUESS_ROUNDS` rounds of its proposals instead (each re-centred
-   and scored: about 70 renders where the search spends 300), and only the best two of those refined over
-   the root level;
+   proposal network trained on the root's corrections, ``init_guess``), the grid is coarser (60-degree
+   steps: 54 orientations, which the network's rounds close in from), and the start, then at its re-centred
+   scale the grid's best eight, are moved by :data:`GUESS_ROUNDS` rounds of its proposals instead (each
+   re-centred by one Gauss-Newton step and scored: about 25 renders where the search spends 300); the best
+   four of those are refined over the root level (150 renders each) and the best two carried on;
 3. **limbs**: the hierarchical greedy search over the first two levels of the tree (global pose, finger
    abductions and first flexions, or trunk and limb roots), then over every DOF, together with 4.;
 4. **shape**: the shape parameters join the search (global ``scale`` in the root level beside the
@@ -23,7 +24,9 @@ frame's silhouettes, in stages, each a search the tracker's own optimiser could 
    ``min_gain`` (a share);
 5. **restarts**: half the renders left after stage 2 go to stages 3-4 of the kept orientations (shared
    equally); the rest, and whatever those did not use, to restarts from the best fit shaken by a few
-   steps in every dimension and refined, the better kept.
+   steps in every dimension and refined (600 renders each), the better kept. Where that half would not
+   pay for two restarts (a third of the default renders), the kept orientations share every render left,
+   each searched until a round no longer gains, and restarts take only what they leave.
 
 Every stage counts its renders; the whole initialisation stops when ``renders`` are spent (the search
 running then finishes its batch: a few renders over). It runs before the first frame is tracked, so its
@@ -58,17 +61,24 @@ from silenv.tracking.loop import problem_from_pose_space
 from silenv.tracking.objective import Objective
 
 __all__ = ["Initialisation", "initialise", "rotation_grid", "silhouette_moments", "FirstGuess", "SHAPE_RANGE",
-           "GRID_DEG", "YAW_DEG", "GUESS_ROUNDS"]
+           "GRID_DEG", "YAW_DEG", "GUESS_ROUNDS", "GUESS_GRID_DEG", "GUESS_YAW_DEG"]
 
 SHAPE_RANGE = (0.7, 1.4)  # shape scales searched by default
 _SHAPE_STEP = 0.02
 _SHAKE_STEPS = 3.0  # spread of a restart, in steps per dimension
 _MAX_RESTARTS = 100
+_RESTART_RENDERS = 600  # renders of each restart's search
 GRID_DEG = (-60.0, -30.0, 0.0, 30.0, 60.0)  # root rotation offsets tried about each axis
 YAW_DEG = tuple(float(d) for d in range(-150, 181, 30))  # about the vertical (a free joint's _rz): all round
 _KEEP_ORIENTATIONS = 8  # grid orientations refined over the root level (or moved by a learned guess)
 _ROOT_RENDERS = 300  # renders of each refinement over the root level in stage 2
 GUESS_ROUNDS = 4  # rounds of a learned first guess, each re-centred (a few renders) and scored (one)
+# With a learned first guess, a coarser grid: a network trained on 10 steps (20 deg) of spread pulls in starts
+# up to half a 60-degree cell off, and the renders a finer grid would cost go to the searches after it.
+GUESS_GRID_DEG = (-60.0, 0.0, 60.0)
+GUESS_YAW_DEG = tuple(float(d) for d in range(-120, 181, 60))
+_GUESS_ROOT_SEARCHES = 4  # of the guessed poses, searched over the root level (the best two then carried on)
+_GUESS_ROOT_RENDERS = 150  # renders of each of those searches
 
 
 class FirstGuess(Protocol):
@@ -284,8 +294,9 @@ class _Fit:
               scale: bool) -> tuple[np.ndarray, float]:
         """Rounds of ``first_guess`` from joint vector ``x`` (its error ``error``): each takes the proposal's
         rotations and articulations, re-centres it (translation, and scale with ``scale``: what the silhouettes'
-        centroids and areas measure, which a network trained at one size does not: up to 3 Gauss-Newton steps of
-        one render per parameter and one) and scores it (one render); the best of them and ``x``, with its error."""
+        centroids and areas measure, which a network trained at one size does not: one Gauss-Newton step of one
+        render per parameter and one; the rounds after it go on from there) and scores it (one render); the best
+        of them and ``x``, with its error."""
         n = self.space.n_dof
         best, best_error = x, error
         for _ in range(rounds):
@@ -294,7 +305,7 @@ class _Fit:
             model = self.objective.silhouettes(x[:n])  # scored already: drawn again, not charged
             proposed = self.space.clip(first_guess(self.objective.target, model, x[:n]))
             proposed[translation] = x[translation]
-            x = self.joint(self.centre(proposed, translation, iterations=3, scale=scale))
+            x = self.joint(self.centre(proposed, translation, iterations=1, scale=scale))
             e = float(self.errors(x)[0])
             if e < best_error:
                 best, best_error = x, e
@@ -304,15 +315,17 @@ class _Fit:
                guess: tuple[FirstGuess, int] | None = None, scale: bool = False) -> list[tuple[np.ndarray, float]]:
         """The best few of a grid of global rotations, each re-centred and refined over the root level; or,
         given a learned ``guess`` (the proposal and its rounds; ``scale``: re-centre the scale too), each moved
-        by :meth:`guess` instead, the start pose too, a few renders each where a search spends hundreds, and
-        only the best :data:`_REFINED_ORIENTATIONS` of those refined over the root level.
+        by :meth:`guess` instead, the start pose too, a few renders each where a search spends hundreds (the
+        grid then coarser: :data:`GUESS_GRID_DEG`, :data:`GUESS_YAW_DEG`), and only the best
+        :data:`_GUESS_ROOT_SEARCHES` of those refined over the root level.
 
         A rotation about the root also moves the silhouette's centroid: each grid pose is shifted by one
         linear centroid step (the translation Jacobian of the start pose) before it is scored. Returns
         joint vectors with their errors, best first (the start among them).
         """
         space = self.space
-        grid = rotation_grid([YAW_DEG if space.names[i].endswith("_rz") else GRID_DEG for i in rotation])
+        steps, yaw = (GRID_DEG, YAW_DEG) if guess is None else (GUESS_GRID_DEG, GUESS_YAW_DEG)
+        grid = rotation_grid([yaw if space.names[i].endswith("_rz") else steps for i in rotation])
         candidates = np.repeat(pose[None], len(grid), axis=0)
         candidates[:, rotation] += grid
         candidates = space.clip(candidates)
@@ -337,8 +350,8 @@ class _Fit:
                 found.append(self.guess(x, float(self.errors(x)[0]), *guess, translation=translation, scale=scale))
         found.sort(key=lambda pair: pair[1])
         if guess is not None:
-            found = sorted((self.refine(x, self.problem.levels[0], _ROOT_RENDERS)
-                            for x, _ in found[:_REFINED_ORIENTATIONS]), key=lambda pair: pair[1])
+            found = sorted((self.refine(x, self.problem.levels[0], _GUESS_ROOT_RENDERS)
+                            for x, _ in found[:_GUESS_ROOT_SEARCHES]), key=lambda pair: pair[1])
         return found
 
     def _seen(self, probed: np.ndarray) -> np.ndarray:
@@ -488,7 +501,9 @@ def _initialise(renderer: Renderer, target: np.ndarray, pose: np.ndarray, fit_sh
     upper = np.concatenate(fit.problem.levels[:2])
     every = np.arange(fit.problem.n_dof)
     best, best_error = x, np.inf
-    share = fit.budget.left // (2 * len(candidates))  # half the renders left for these, half for restarts
+    left = fit.budget.left  # half for restarts where that pays for two of them, else all for these
+    reserve = left // 2 if left // 2 >= 2 * _RESTART_RENDERS else 0
+    share = (left - reserve) // len(candidates)
     for x, error in candidates:  # each refined in full: the abductions can change the order
         first = fit.renders
         while fit.renders - first < share:
@@ -505,7 +520,7 @@ def _initialise(renderer: Renderer, target: np.ndarray, pose: np.ndarray, fit_sh
             break
         mark = fit.renders
         shaken = fit.problem.clip(best + fit.rng.normal(0.0, _SHAKE_STEPS, best.size) * fit.problem.steps)
-        x, error = fit.refine(shaken, every, 600)
+        x, error = fit.refine(shaken, every, _RESTART_RENDERS)
         fit.record("restart", mark, error)
         if error < best_error:
             best, best_error = x, error
