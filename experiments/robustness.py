@@ -8,7 +8,7 @@ are also written to ``OUT/robustness.md``. About 1.5 minutes on 2 cores.
 
 - Initialisation: random start offsets (up to 4 cm, 30 deg about each axis, the hand's abductions up to
   8 deg; the body's translations five times larger) and world scales 10-15 % off the model's; the share
-  of starts whose fitted scale is within 3 %, and the median errors.
+  of starts whose fitted scale is within 3 %, the median errors and the median and mean IoU.
 - Loss recovery: a scripted motion with two brusque jumps injected (40-70 deg about the vertical,
   10-30 deg of tilt, 2-4 cm, or five times that for the body, from one frame to the next); per jump,
   whether the 3D joint error came back under 20 mm (hand) or 50 mm (body) before the next jump or the

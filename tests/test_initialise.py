@@ -196,11 +196,14 @@ def test_with_a_first_guess_the_grid_is_coarser_four_poses_are_searched_and_rest
     assert len(offsets) == 8
     assert np.isin(np.round(offsets[:, :2]), GUESS_GRID_DEG).all()
     assert np.isin(np.round(offsets[:, 2]), GUESS_YAW_DEG).all()
-    assert len(rotation_grid([GUESS_GRID_DEG, GUESS_GRID_DEG, GUESS_YAW_DEG])) == 54
     root = len(space.levels[0]) + 1  # and the global scale
     assert searched[:4] == [(root, 150)] * 4 and searched[4][0] > root
-    stages = [s["stage"] for s in fit.stages]
-    assert stages[:2] == ["centre", "orient"] and "restart" not in stages  # 1,200 renders left: none to spare
+    centre, orient, *rest = fit.stages
+    assert (centre["stage"], orient["stage"]) == ("centre", "orient")
+    # the coarse grid (a centroid shift and a score each), 9 poses' round, 4 root searches (each may end its batch)
+    assert orient["renders"] <= 2 * 54 + 4 + 9 * (1 + 5) + 4 * (150 + 4)
+    left = 2000 - centre["renders"] - orient["renders"]  # under 1,200: the kept orientations take them all
+    assert left < 1200 and sum(s["renders"] for s in rest if s["stage"] != "restart") >= left - 2
     assert 2000 <= fit.renders <= 2007
 
 

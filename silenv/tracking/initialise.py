@@ -23,10 +23,10 @@ frame's silhouettes, in stages, each a search the tracker's own optimiser could 
    over the first two levels, then over everything, and again until a round no longer lowers the error by
    ``min_gain`` (a share);
 5. **restarts**: half the renders left after stage 2 go to stages 3-4 of the kept orientations (shared
-   equally); the rest, and whatever those did not use, to restarts from the best fit shaken by a few
-   steps in every dimension and refined (600 renders each), the better kept. Where that half would not
-   pay for two restarts (a third of the default renders), the kept orientations share every render left,
-   each searched until a round no longer gains, and restarts take only what they leave.
+   equally; at least the first 1,200 renders left, or all of them, where fewer than 2,400 are left, as at a
+   third of the default budget: there half would not pay for two restarts); the rest, and whatever those
+   did not use, to restarts from the best fit shaken by a few steps in every dimension and refined (600
+   renders each), the better kept.
 
 Every stage counts its renders; the whole initialisation stops when ``renders`` are spent (the search
 running then finishes its batch: a few renders over). It runs before the first frame is tracked, so its
@@ -71,6 +71,7 @@ _RESTART_RENDERS = 600  # renders of each restart's search
 GRID_DEG = (-60.0, -30.0, 0.0, 30.0, 60.0)  # root rotation offsets tried about each axis
 YAW_DEG = tuple(float(d) for d in range(-150, 181, 30))  # about the vertical (a free joint's _rz): all round
 _KEEP_ORIENTATIONS = 8  # grid orientations refined over the root level (or moved by a learned guess)
+_REFINED_ORIENTATIONS = 2  # of those, refined over everything
 _ROOT_RENDERS = 300  # renders of each refinement over the root level in stage 2
 GUESS_ROUNDS = 4  # rounds of a learned first guess, each re-centred (a few renders) and scored (one)
 # With a learned first guess, a coarser grid: a network trained on 10 steps (20 deg) of spread pulls in starts
@@ -87,8 +88,6 @@ class FirstGuess(Protocol):
     pose (it is clipped to the bounds and scored)."""
 
     def __call__(self, target: np.ndarray, model: np.ndarray, pose: np.ndarray) -> np.ndarray: ...
-
-_REFINED_ORIENTATIONS = 2  # of those, refined over everything
 
 
 @dataclass
@@ -350,8 +349,8 @@ class _Fit:
                 found.append(self.guess(x, float(self.errors(x)[0]), *guess, translation=translation, scale=scale))
         found.sort(key=lambda pair: pair[1])
         if guess is not None:
-            found = sorted((self.refine(x, self.problem.levels[0], _GUESS_ROOT_RENDERS)
-                            for x, _ in found[:_GUESS_ROOT_SEARCHES]), key=lambda pair: pair[1])
+            found = sorted((self.refine(x, self.problem.levels[0], _GUESS_ROOT_RENDERS) if self.budget.left > 0
+                            else (x, e) for x, e in found[:_GUESS_ROOT_SEARCHES]), key=lambda pair: pair[1])
         return found
 
     def _seen(self, probed: np.ndarray) -> np.ndarray:
@@ -501,8 +500,8 @@ def _initialise(renderer: Renderer, target: np.ndarray, pose: np.ndarray, fit_sh
     upper = np.concatenate(fit.problem.levels[:2])
     every = np.arange(fit.problem.n_dof)
     best, best_error = x, np.inf
-    left = fit.budget.left  # half for restarts where that pays for two of them, else all for these
-    reserve = left // 2 if left // 2 >= 2 * _RESTART_RENDERS else 0
+    left = fit.budget.left  # these take the first 1,200 and half of any beyond 2,400; restarts the rest
+    reserve = int(np.clip(left - 2 * _RESTART_RENDERS, 0, left // 2))
     share = (left - reserve) // len(candidates)
     for x, error in candidates:  # each refined in full: the abductions can change the order
         first = fit.renders
