@@ -12,7 +12,6 @@ bookkeeping (about 20-50 microseconds per candidate, more than a render) is shar
 
 from __future__ import annotations
 
-import cma
 import numpy as np
 from silenv.optimizers.base import Optimizer, Problem, check_positive, check_whole, population_for
 from silenv.optimizers.registry import register
@@ -52,6 +51,8 @@ class CmaEs(Optimizer):
             "verbose": -9,
             "popsize": self._popsize(p.n_dof, self.renders_per_frame),
         }
+        import cma  # on first use: importing it takes about a second, which every CLI command would wait for
+
         self._es = cma.CMAEvolutionStrategy(np.zeros(p.n_dof), float(self.options["sigma"]), opts)
 
     def _ask(self) -> np.ndarray | None:
