@@ -41,6 +41,9 @@ def main() -> None:
     parser.add_argument("--sequences", type=int, default=10, help="sequences with two jumps each per scene for loss "
                         "recovery")
     args = parser.parse_args()
+    for name in ("starts", "sequences"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name} must be at least 1, got {getattr(args, name)}")
     out = Path(args.out)
     guesses = {}
     for scene in ("hand", "body"):
