@@ -323,8 +323,8 @@ class _Fit:
         joint vectors with their errors, best first (the start among them).
         """
         space = self.space
-        steps, yaw = (GRID_DEG, YAW_DEG) if guess is None else (GUESS_GRID_DEG, GUESS_YAW_DEG)
-        grid = rotation_grid([yaw if space.names[i].endswith("_rz") else steps for i in rotation])
+        tilt, yaw = (GRID_DEG, YAW_DEG) if guess is None else (GUESS_GRID_DEG, GUESS_YAW_DEG)
+        grid = rotation_grid([yaw if space.names[i].endswith("_rz") else tilt for i in rotation])
         candidates = np.repeat(pose[None], len(grid), axis=0)
         candidates[:, rotation] += grid
         candidates = space.clip(candidates)
@@ -500,7 +500,7 @@ def _initialise(renderer: Renderer, target: np.ndarray, pose: np.ndarray, fit_sh
     upper = np.concatenate(fit.problem.levels[:2])
     every = np.arange(fit.problem.n_dof)
     best, best_error = x, np.inf
-    left = fit.budget.left  # these take the first 1,200 and half of any beyond 2,400; restarts the rest
+    left = fit.budget.left  # these take all of the first 1,200, and half where over 2,400 are left; restarts the rest
     reserve = int(np.clip(left - 2 * _RESTART_RENDERS, 0, left // 2))
     share = (left - reserve) // len(candidates)
     for x, error in candidates:  # each refined in full: the abductions can change the order
