@@ -1,0 +1,115 @@
+"""Where the greedy search's body error lies, and why a correction network's per-DOF gains do not lower it.
+
+A research study (README, "Learned proposals": what makes the body harder). On body ``random`` motions (3
+cameras, 80x60, 60 frames, 60 renders per frame, seeds 10-19 by default):
+
+1. ``known``: the greedy search tracks with some DOFs known, put at their true value every frame and never
+   searched (its other DOFs searched as the tracker searches them: the same optimiser, its ask/tell, one render
+   per asked pose, the pose carried in scored first). Knowing nothing reproduces the tracker's figure; knowing the
+   root shows how much of the error is the root's.
+2. ``substitute``: the tracker's own estimates (``silenv.Tracker``) with one DOF, or one group, replaced by its
+   true value, and the mean keypoint error that gives. Where the search has made up for a wrong root with the
+   trunk and hips, correcting one of them alone moves the body further from the truth.
+
+Prints the mean keypoint error (mm) and IoU over the frames and seeds for each. Run:
+``.venv/bin/python experiments/body_compensation.py`` (about a minute, one core).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import silenv.optimizers as optimizers
+from silenv.optimizers.base import Problem
+
+import silenv
+from silenv.tracking.metrics import joint_errors_mm
+from silenv.tracking.objective import Objective
+
+GROUPS = {"nothing": [], "root translation": ["root_tx", "root_ty", "root_tz"],
+          "root rotation": ["root_rx", "root_ry", "root_rz"], "root": ["root_tx", "root_ty", "root_tz", "root_rx",
+                                                                       "root_ry", "root_rz"],
+          "root and trunk": ["root_tx", "root_ty", "root_tz", "root_rx", "root_ry", "root_rz", "trunk_flex",
+                             "trunk_lat", "trunk_rot"]}
+
+
+def track_knowing(renderer: silenv.Renderer, sequence: silenv.TargetSequence, known: list[int],
+                  renders: int, seed: int) -> tuple[np.ndarray, list[float]]:
+    """Greedy tracking of ``sequence`` with the DOFs ``known`` set to the truth each frame and not searched:
+    the estimates ``(frames, n_dof)`` and each frame's IoU."""
+    space = renderer.scene.pose_space
+    free = np.array([d for d in range(space.n_dof) if d not in known])
+    levels = tuple(np.searchsorted(free, [d for d in level if d in free]) for level in space.levels
+                   if any(d in free for d in level))
+    problem = Problem(space.lower[free], space.upper[free], space.steps[free], levels, tuple(space.names[d]
+                                                                                                 for d in free))
+    search = optimizers.make("hierarchical-greedy")
+    search.setup(problem, renders)
+    rng = np.random.default_rng(seed)
+    objective = Objective(renderer, "xor", renders)  # counts and caches renders as the tracker's does
+    pose, poses, ious = sequence.truth(0).copy(), [], []
+    carried = None
+    for frame in range(sequence.n_frames):
+        truth = sequence.truth(frame)
+        objective.set_target(sequence.target(frame), carry=carried)
+        pose[known] = truth[known]
+
+        def full(sub: np.ndarray) -> np.ndarray:
+            out = np.repeat(pose[None], len(sub), axis=0)
+            out[:, free] = sub
+            return out
+
+        search.start(pose[free], float(objective.evaluate(pose)), rng)  # carried in: no render, unless moved
+        while not objective.exhausted:
+            asked = search.ask()
+            if asked is None:
+                break
+            errors = objective.evaluate_affordable(full(asked))
+            if errors.size == 0:
+                break
+            search.tell(asked[: errors.size], errors)
+        pose[free] = search.best_x
+        carried = pose.copy()
+        poses.append(carried)
+        ious.append(objective.iou(pose))
+    return np.array(poses), ious
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seeds", type=int, default=10, help="random motions, seeds 10 up (default 10)")
+    parser.add_argument("--renders", type=int, default=60, help="renders per frame (default 60)")
+    args = parser.parse_args()
+    if args.seeds < 1 or args.renders < 56:
+        parser.error("--seeds must be at least 1 and --renders at least 56 (the greedy search's fewest for the body)")
+    renderer = silenv.make_renderer(silenv.load_scene("body", cameras=3), resolution=(80, 60), threads=1)
+    scene, space = renderer.scene, renderer.scene.pose_space
+    seeds = range(10, 10 + args.seeds)
+    sequences = [silenv.make_sequence("random", renderer, frames=60, seed=s) for s in seeds]
+    truths = [np.stack([q.truth(i) for i in range(q.n_frames)]) for q in sequences]
+
+    print(f"1. greedy search, {args.renders} renders per frame, with some DOFs known (seeds {seeds[0]}-{seeds[-1]})")
+    print("| known (true every frame, not searched) | keypoint error (mm) | IoU |\n| --- | --- | --- |")
+    for label, names in GROUPS.items():
+        known = [space.index(n) for n in names]
+        runs = [track_knowing(renderer, q, known, args.renders, s) for q, s in zip(sequences, seeds, strict=True)]
+        mm = np.mean([joint_errors_mm(scene, p, t).mean() for (p, _), t in zip(runs, truths, strict=True)])
+        print(f"| {label} | {mm:.1f} | {np.mean([np.mean(i) for _, i in runs]):.3f} |")
+
+    estimates = [silenv.Tracker(renderer, "hierarchical-greedy", args.renders, seed=s).run(q).poses
+                 for q, s in zip(sequences, seeds, strict=True)]
+    est, tru = np.concatenate(estimates), np.concatenate(truths)
+    base = joint_errors_mm(scene, est, tru).mean()
+    print(f"\n2. the tracker's estimates ({base:.1f} mm) with DOFs set to the truth")
+    print("| set to the truth | keypoint error (mm) | change |\n| --- | --- | --- |")
+    for label, names in [*((n, [n]) for n in space.names[:9]), *list(GROUPS.items())[1:]]:
+        moved = est.copy()
+        idx = [space.index(n) for n in names]
+        moved[:, idx] = tru[:, idx]
+        mm = joint_errors_mm(scene, moved, tru).mean()
+        print(f"| {label} | {mm:.1f} | {mm - base:+.1f} |")
+
+
+if __name__ == "__main__":
+    main()
