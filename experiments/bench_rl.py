@@ -46,6 +46,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=3, help="windows measured; the best is reported")
     parser.add_argument("--train-steps", type=int, default=2048, help="PPO steps for the training rate (0: skip)")
     args = parser.parse_args(argv)
+    for name, least in (("steps", 1), ("repeats", 1), ("train_steps", 0)):
+        if getattr(args, name) < least:
+            parser.error(f"--{name.replace('_', '-')} must be at least {least}, got {getattr(args, name)}")
     print("| setting | one env | make_vec sync, 2 envs | make_vec async, 2 envs | PPO training, one env |")
     print("| --- | --- | --- | --- | --- |")
     for label, settings in SETTINGS.items():

@@ -38,11 +38,17 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=3.0)
     parser.add_argument("--load", type=int, default=1, help="busy processes for the loaded measurement")
     args = parser.parse_args()
+    try:
+        batches = [int(b) for b in args.batches.split(",")]
+    except ValueError:
+        parser.error(f"--batches takes whole numbers separated by commas (e.g. 64,256), got {args.batches!r}")
+    if args.seconds <= 0 or args.load < 0:
+        parser.error(f"--seconds must be positive and --load at least 0, got {args.seconds} and {args.load}")
     renderer = silenv.make_renderer(silenv.load_scene(args.scene, cameras=args.cameras), resolution=args.resolution)
     renderer.warm_up()
     print(f"labelled pairs per second: {args.scene}, {args.cameras} cameras, {args.resolution}, "
           f"{renderer.threads if hasattr(renderer, 'threads') else 1} render threads")
-    for batch in (int(b) for b in args.batches.split(",")):
+    for batch in batches:
         idle = pairs_per_second(CorrectionStream(renderer, batch=batch, seed=0), args.seconds)
         with busy_processes(args.load):
             loaded = pairs_per_second(CorrectionStream(renderer, batch=batch, seed=0), args.seconds)

@@ -112,6 +112,8 @@ def main() -> None:
     ap.add_argument("--spread", type=float, default=4.0)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
+    if a.k < 1 or not a.spread > 0:
+        ap.error(f"--k must be at least 1 and --spread positive, got {a.k} and {a.spread}")
     run = silenv.build(silenv.RunConfig(**SETTINGS))
     renderer, sequence = run.model, run.sequence
     scene = renderer.scene

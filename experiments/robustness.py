@@ -186,6 +186,8 @@ def main() -> None:
     parser.add_argument("--out", default="runs/robustness", help="folder for robustness.md")
     parser.add_argument("--seeds", type=int, default=10, help="random starts / jump sequences per scene")
     args = parser.parse_args()
+    if args.seeds < 1:
+        parser.error(f"--seeds must be at least 1, got {args.seeds}")
     sections = [
         ("Initialisation from the first frame", initialisation_table(2 * args.seeds)),
         ("Loss recovery after injected jumps", recovery_table(args.seeds)),
