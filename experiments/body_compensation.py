@@ -1,18 +1,19 @@
-"""Where the greedy search's body error lies, and why a correction network's per-DOF gains do not lower it.
+"""Where the greedy search's body error lies, and why correcting some DOFs of its estimate does not lower it.
 
 A research study (README, "Learned proposals": what makes the body harder). On body ``random`` motions (3
 cameras, 80x60, 60 frames, 60 renders per frame, seeds 10-19 by default):
 
-1. ``known``: the greedy search tracks with some DOFs known, put at their true value every frame and never
-   searched (its other DOFs searched as the tracker searches them: the same optimiser, its ask/tell, one render
-   per asked pose, the pose carried in scored first). Knowing nothing reproduces the tracker's figure; knowing the
-   root shows how much of the error is the root's.
-2. ``substitute``: the tracker's own estimates (``silenv.Tracker``) with one DOF, or one group, replaced by its
-   true value, and the mean keypoint error that gives. Where the search has made up for a wrong root with the
-   trunk and hips, correcting one of them alone moves the body further from the truth.
+1. The greedy search tracks with some DOFs known: put at their true value every frame and never searched, the
+   other DOFs searched as the tracker searches them (the same optimiser through its ask/tell, renders counted
+   and cached by the tracker's :class:`~silenv.tracking.objective.Objective`; the pose carried in, moved to the
+   known values, is scored at no cost to the frame's budget, as the tracker scores the pose carried in).
+   Knowing nothing reproduces the tracker's figures exactly.
+2. The tracker's own estimates (``silenv.Tracker``) with one DOF, or a group, set to its true value. Where the
+   search has made up for a wrong root with the trunk and hips, correcting them, even exactly, moves the body
+   further from the truth and away from the silhouettes.
 
-Prints the mean keypoint error (mm) and IoU over the frames and seeds for each. Run:
-``.venv/bin/python experiments/body_compensation.py`` (about a minute, one core).
+Prints the mean joint (keypoint) error in mm and the mean IoU over the frames and seeds for each row. Run:
+``.venv/bin/python experiments/body_compensation.py`` (about 25 s, one core).
 """
 
 from __future__ import annotations
@@ -24,14 +25,14 @@ import silenv.optimizers as optimizers
 from silenv.optimizers.base import Problem
 
 import silenv
+from silenv.core.limits import MAX_RENDERS_PER_FRAME
 from silenv.tracking.metrics import joint_errors_mm
 from silenv.tracking.objective import Objective
 
-GROUPS = {"nothing": [], "root translation": ["root_tx", "root_ty", "root_tz"],
-          "root rotation": ["root_rx", "root_ry", "root_rz"], "root": ["root_tx", "root_ty", "root_tz", "root_rx",
-                                                                       "root_ry", "root_rz"],
-          "root and trunk": ["root_tx", "root_ty", "root_tz", "root_rx", "root_ry", "root_rz", "trunk_flex",
-                             "trunk_lat", "trunk_rot"]}
+TRANSLATION, ROTATION = ["root_tx", "root_ty", "root_tz"], ["root_rx", "root_ry", "root_rz"]
+TRUNK = ["trunk_flex", "trunk_lat", "trunk_rot"]
+GROUPS = {"nothing": [], "root translation": TRANSLATION, "root rotation": ROTATION, "root": TRANSLATION + ROTATION,
+          "root and trunk": TRANSLATION + ROTATION + TRUNK}
 
 
 def track_knowing(renderer: silenv.Renderer, sequence: silenv.TargetSequence, known: list[int],
@@ -42,8 +43,8 @@ def track_knowing(renderer: silenv.Renderer, sequence: silenv.TargetSequence, kn
     free = np.array([d for d in range(space.n_dof) if d not in known])
     levels = tuple(np.searchsorted(free, [d for d in level if d in free]) for level in space.levels
                    if any(d in free for d in level))
-    problem = Problem(space.lower[free], space.upper[free], space.steps[free], levels, tuple(space.names[d]
-                                                                                                 for d in free))
+    names = tuple(space.names[d] for d in free)
+    problem = Problem(space.lower[free], space.upper[free], space.steps[free], levels, names)
     search = optimizers.make("hierarchical-greedy")
     search.setup(problem, renders)
     rng = np.random.default_rng(seed)
@@ -53,14 +54,16 @@ def track_knowing(renderer: silenv.Renderer, sequence: silenv.TargetSequence, kn
     for frame in range(sequence.n_frames):
         truth = sequence.truth(frame)
         objective.set_target(sequence.target(frame), carry=carried)
+        moved = frame > 0 and not np.array_equal(pose[known], truth[known])
         pose[known] = truth[known]
+        objective.grant(int(moved))  # the carried pose, moved to the known values: scored at no cost
 
         def full(sub: np.ndarray) -> np.ndarray:
             out = np.repeat(pose[None], len(sub), axis=0)
             out[:, free] = sub
             return out
 
-        search.start(pose[free], float(objective.evaluate(pose)), rng)  # carried in: no render, unless moved
+        search.start(pose[free], float(objective.evaluate(pose)), rng)
         while not objective.exhausted:
             asked = search.ask()
             if asked is None:
@@ -81,16 +84,18 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=10, help="random motions, seeds 10 up (default 10)")
     parser.add_argument("--renders", type=int, default=60, help="renders per frame (default 60)")
     args = parser.parse_args()
-    if args.seeds < 1 or args.renders < 56:
-        parser.error("--seeds must be at least 1 and --renders at least 56 (the greedy search's fewest for the body)")
     renderer = silenv.make_renderer(silenv.load_scene("body", cameras=3), resolution=(80, 60), threads=1)
     scene, space = renderer.scene, renderer.scene.pose_space
+    fewest = 2 * space.n_dof  # one step up and one down for each DOF
+    if args.seeds < 1 or not fewest <= args.renders <= MAX_RENDERS_PER_FRAME:
+        parser.error(f"--seeds must be at least 1 and --renders from {fewest} (the greedy search's fewest for the "
+                     f"body) to {MAX_RENDERS_PER_FRAME:,}; got {args.seeds} and {args.renders}")
     seeds = range(10, 10 + args.seeds)
     sequences = [silenv.make_sequence("random", renderer, frames=60, seed=s) for s in seeds]
     truths = [np.stack([q.truth(i) for i in range(q.n_frames)]) for q in sequences]
 
     print(f"1. greedy search, {args.renders} renders per frame, with some DOFs known (seeds {seeds[0]}-{seeds[-1]})")
-    print("| known (true every frame, not searched) | keypoint error (mm) | IoU |\n| --- | --- | --- |")
+    print("| known (true every frame, not searched) | joint error (mm) | IoU |\n| --- | --- | --- |")
     for label, names in GROUPS.items():
         known = [space.index(n) for n in names]
         runs = [track_knowing(renderer, q, known, args.renders, s) for q, s in zip(sequences, seeds, strict=True)]
@@ -100,15 +105,23 @@ def main() -> None:
     estimates = [silenv.Tracker(renderer, "hierarchical-greedy", args.renders, seed=s).run(q).poses
                  for q, s in zip(sequences, seeds, strict=True)]
     est, tru = np.concatenate(estimates), np.concatenate(truths)
-    base = joint_errors_mm(scene, est, tru).mean()
-    print(f"\n2. the tracker's estimates ({base:.1f} mm) with DOFs set to the truth")
-    print("| set to the truth | keypoint error (mm) | change |\n| --- | --- | --- |")
-    for label, names in [*((n, [n]) for n in space.names[:9]), *list(GROUPS.items())[1:]]:
+    targets = np.concatenate([[q.target(i) for i in range(q.n_frames)] for q in sequences])
+
+    def figures(poses: np.ndarray) -> tuple[float, float]:
+        """Mean joint error (mm) and IoU of ``poses`` against the truths and the targets."""
+        images = renderer.render(poses)
+        ious = (images & targets).sum(axis=(1, 2, 3)) / np.maximum(1, (images | targets).sum(axis=(1, 2, 3)))
+        return float(joint_errors_mm(scene, poses, tru).mean()), float(ious.mean())
+
+    base, base_iou = figures(est)
+    print(f"\n2. the tracker's estimates ({base:.1f} mm, IoU {base_iou:.3f}) with DOFs set to the truth")
+    print("| set to the truth | joint error (mm) | change | IoU |\n| --- | --- | --- | --- |")
+    for label, names in [*((n, [n]) for n in GROUPS["root and trunk"]), *list(GROUPS.items())[1:]]:
         moved = est.copy()
         idx = [space.index(n) for n in names]
         moved[:, idx] = tru[:, idx]
-        mm = joint_errors_mm(scene, moved, tru).mean()
-        print(f"| {label} | {mm:.1f} | {mm - base:+.1f} |")
+        mm, iou = figures(moved)
+        print(f"| {label} | {mm:.1f} | {mm - base:+.1f} | {iou:.3f} |")
 
 
 if __name__ == "__main__":

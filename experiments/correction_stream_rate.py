@@ -11,6 +11,7 @@ per second (each pair is two poses rendered into every camera) against the targe
 from __future__ import annotations
 
 import argparse
+import math
 import time
 
 import silenv
@@ -41,9 +42,12 @@ def main() -> None:
     try:
         batches = [int(b) for b in args.batches.split(",")]
     except ValueError:
-        parser.error(f"--batches takes whole numbers separated by commas (e.g. 64,256), got {args.batches!r}")
-    if args.seconds <= 0 or args.load < 0:
-        parser.error(f"--seconds must be positive and --load at least 0, got {args.seconds} and {args.load}")
+        batches = []
+    if not batches or min(batches) < 1:
+        parser.error(f"--batches takes batch sizes of at least 1, comma-separated (e.g. 64,256), got {args.batches!r}")
+    if not 0 < args.seconds < math.inf or args.load < 0:
+        parser.error(f"--seconds must be a positive finite number and --load at least 0, got {args.seconds} and "
+                     f"{args.load}")
     renderer = silenv.make_renderer(silenv.load_scene(args.scene, cameras=args.cameras), resolution=args.resolution)
     renderer.warm_up()
     print(f"labelled pairs per second: {args.scene}, {args.cameras} cameras, {args.resolution}, "

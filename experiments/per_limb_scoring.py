@@ -23,6 +23,7 @@ mean XOR over the frames. Run: ``python experiments/per_limb_scoring.py`` (about
 from __future__ import annotations
 
 import argparse
+import math
 import os
 from pathlib import Path
 
@@ -112,8 +113,9 @@ def main() -> None:
     ap.add_argument("--spread", type=float, default=4.0)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
-    if a.k < 1 or not a.spread > 0:
-        ap.error(f"--k must be at least 1 and --spread positive, got {a.k} and {a.spread}")
+    if a.k < 1 or not 0 < a.spread < math.inf or a.seed < 0:
+        ap.error(f"--k must be at least 1, --spread a positive finite number and --seed at least 0, got {a.k}, "
+                 f"{a.spread} and {a.seed}")
     run = silenv.build(silenv.RunConfig(**SETTINGS))
     renderer, sequence = run.model, run.sequence
     scene = renderer.scene
