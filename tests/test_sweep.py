@@ -12,7 +12,7 @@ import pytest
 
 from silenv.cli import main
 from silenv.core.exceptions import InputError, OptionError, OutputError
-from silenv.experiments.sweep import load_sweep, read_results, run_folder, run_sweep, sweep_from_dict
+from silenv.experiments.sweep import load_sweep, read_results, results_table, run_folder, run_sweep, sweep_from_dict
 from silenv.experiments.sweep_report import plot_sweep
 from silenv.tracking.config import RunConfig
 
@@ -47,6 +47,28 @@ def test_a_grid_expands_to_every_combination_with_labels_and_settings():
     assert (config.scene, config.sequence, config.frames, config.seed) == ("hand", "flexion", 3, 0)
     assert sweep.runs[2].labels["motion"] == "scene=body, sequence=arm-raise"
     assert len({r.run_id for r in sweep.runs}) == 8  # each run its own identity
+
+
+def test_labels_the_grid_gives_a_method_or_a_motion_are_kept_to_name_them_and_written_in_the_table():
+    sweep = sweep_from_dict({**TINY, "grid": {
+        "method": [{"label": "greedy, paper", "optimizer": "hierarchical-greedy", "preset": "paper"},
+                   {"optimizer": "random-search"}],
+        "motion": TINY["grid"]["motion"], "renders_per_frame": [40]}})
+    named = [(r.labels["method"], r.labels["motion"], r.named) for r in sweep.runs[::2]]
+    assert named == [
+        ("greedy, paper", "hand flexion", {"method": "greedy, paper", "motion": "hand flexion"}),
+        ("greedy, paper", "scene=body, sequence=arm-raise", {"method": "greedy, paper"}),  # no label: no name
+        ("optimizer=random-search", "hand flexion", {"motion": "hand flexion"}),
+        ("optimizer=random-search", "scene=body, sequence=arm-raise", {}),
+    ]
+    # a labelled group that sets neither names neither; two labelled axes that set a method name it together
+    other = sweep_from_dict({**TINY, "grid": {"size": [{"label": "small", "resolution": "40x30"}],
+                                              "search": [{"label": "greedy", "optimizer": "hierarchical-greedy"}],
+                                              "tuning": [{"label": "paper", "preset": "paper"}]}})
+    assert other.runs[0].named == {"method": "greedy, paper"}
+    table = results_table(sweep, [{"run_id": r.run_id, "status": "done"} for r in sweep.runs[:3]])
+    assert [(row["label.method"], row["label.motion"]) for row in table] == [
+        ("greedy, paper", "hand flexion"), ("greedy, paper", "hand flexion"), ("greedy, paper", "")]
 
 
 @pytest.mark.parametrize("change, message", [
@@ -135,7 +157,8 @@ def test_plots_and_report_come_from_the_table(tmp_path, capsys):
     assert (plots / "accuracy_vs_renders_per_frame.png").stat().st_size > 10_000
     assert {p.name for p in plots.glob("angles_*.png")} == {"angles_0.png", "angles_1.png"}
     report = (plots / "report.md").read_text()
-    assert "| hand / flexion | random-search | 40 | " in report  # the method and the budget in columns of their own
+    # the method and the budget in columns of their own; a motion by its label in the sweep file, else its settings
+    assert "| hand flexion | random-search | 40 | " in report and "| body / arm-raise | random-search | 40 | " in report
     assert "![accuracy_vs_renders_per_frame](accuracy_vs_renders_per_frame.png)" in report
     assert "data:image/png;base64," in (plots / "report.html").read_text()
     with pytest.raises(SystemExit):
@@ -434,9 +457,9 @@ def test_plot_of_a_table_copied_alone_says_what_it_could_not_draw(two_seeds, tmp
     assert main(["plot", str(tmp_path / "alone" / "results.csv")]) == 0
     err = capsys.readouterr().err
     report = (tmp_path / "alone" / "report.md").read_text()
-    assert report.startswith("# hand / flexion, body / arm-raise: hierarchical-greedy, random-search\n")
+    assert report.startswith("# hand flexion, body / arm-raise: hierarchical-greedy, random-search\n")
     for said in ("title: sweep.json was not found next to this table",
-                 "angle plots of hand / flexion, body / arm-raise: they need the runs' metrics.csv under runs/",
+                 "angle plots of hand flexion, body / arm-raise: they need the runs' metrics.csv under runs/",
                  "run pages: no report.html under runs/ next to this table"):
         assert f"silenv plot: not shown: {said}" in err and said in report
     assert not list((tmp_path / "alone").glob("angles_*.png"))

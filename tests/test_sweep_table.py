@@ -61,6 +61,18 @@ def test_the_table_has_method_and_each_varied_setting_in_columns_fixed_figures_a
     assert table.attrs["runs"][0] == [("0", "handcma-es8020"), ("1", "handcma-es8021")]
 
 
+def test_the_sweep_files_labels_name_the_method_and_the_motion_and_a_table_without_them_names_the_settings(tmp_path):
+    rows = _rows(RUNS[:3])
+    for row in rows:
+        row["label.method"] = "random, wide" if row["config.optimizer"] == "random-search" else ""
+        row["label.motion"] = "7"  # a label that reads as a number stays text
+    table = summary_table(load_table(_write(tmp_path / "labelled", rows)))
+    assert [(m, n, b) for m, n, b, *_ in _cells(table)] == [
+        ("7", "random, wide", "80"), ("7", "cma-es", "40"), ("7", "random, wide", "40")]
+    plain = summary_table(load_table(_write(tmp_path / "plain", _rows(RUNS[:3]))))
+    assert [(m, n) for m, n, *_ in _cells(plain)][0] == ("hand / flexion", "random-search")
+
+
 def test_the_best_of_each_column_is_marked_per_motion_ties_both_higher_iou_and_budgets_unranked(tmp_path):
     table = summary_table(load_table(_write(tmp_path, _rows())))
     # the lowest joint error, the two highest IoUs as shown (1.00); renders used and the one-row motion: none

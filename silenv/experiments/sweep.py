@@ -17,16 +17,17 @@ shared data folder beside the repository (:func:`silenv.core.data.data_root`). R
 from the sweep file's folder. Every run gets the same frames, start poses and seeds for each value of
 the other axes, so optimisers are compared on equal terms.
 
-The sweep folder holds ``results.jsonl`` (one finished run per line, appended and flushed to disk as each
-run ends: the record a sweep resumes from), ``results.csv`` (the table: one row per run of the current
-grid, every axis label, setting and headline metric), ``runs/<run_dir>/`` (each run's ``metrics.csv``,
-``summary.json`` and ``report.html``; the folder is named by :func:`run_folder`) and ``sweep.json`` (the
-expanded grid). A run's identity is its ``run_id``, a hash of its settings; a sweep folder written before
-runs had readable folder names keeps its runs under ``runs/<run_id>/``. Run again into the same
-folder, a sweep runs only what is missing: a run killed mid-way is lost and run again, a finished one
-is never repeated. A run that fails (an optimiser refusing its budget, an error in a library) is recorded
-with ``status`` ``failed`` and its message, and the sweep goes on; ``retry_failed`` (``--retry-failed``)
-runs the failed ones again. One sweep at a time writes into a folder.
+The sweep folder holds ``results.jsonl`` (one finished run per line, appended and flushed to disk as each run
+ends: the record a sweep resumes from), ``results.csv`` (the table: one row per run of the current grid, every
+axis label, setting and headline metric, and ``label.method`` and ``label.motion``, the labels the grid gave the
+run's method and motion, which the report shows in place of the settings: see :class:`RunSpec`),
+``runs/<run_dir>/`` (each run's ``metrics.csv``, ``summary.json`` and ``report.html``; the folder is named by
+:func:`run_folder`) and ``sweep.json`` (the expanded grid). A run's identity is its ``run_id``, a hash of its
+settings; a sweep folder written before runs had readable folder names keeps its runs under ``runs/<run_id>/``.
+Run again into the same folder, a sweep runs only what is missing: a run killed mid-way is lost and run again, a
+finished one is never repeated. A run that fails (an optimiser refusing its budget, an error in a library) is
+recorded with ``status`` ``failed`` and its message, and the sweep goes on; ``retry_failed``
+(``--retry-failed``) runs the failed ones again. One sweep at a time writes into a folder.
 
 Runs execute on a local process pool (``workers``; each worker makes its own renderers, and numba's
 threads are shared out between workers) or on Ray (``ray="auto"`` for a running cluster, an address,
@@ -51,7 +52,7 @@ import time
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -97,15 +98,24 @@ _SHORT_HASH = 8  # hex digits of the run's id in its folder's name
 _NOT_IN_SLUG = re.compile(r"[^a-z0-9._-]+")
 
 
+# the settings whose grid values name the method, resp. the motion, of a run in the sweep's report
+METHOD_SETTINGS = ("optimizer", "preset", "optimizer_options")
+MOTION_SETTINGS = ("scene", "sequence")
+
+
 @dataclass(frozen=True)
 class RunSpec:
-    """One run of a sweep: its id (a hash of its settings), the label of each axis, its settings, and the name
-    of its folder under ``runs/`` (:func:`run_folder`)."""
+    """One run of a sweep: its id (a hash of its settings), the label of each axis, its settings, the name
+    of its folder under ``runs/`` (:func:`run_folder`) and ``named``: the labels the grid gave its method and
+    its motion (``{"method": ..., "motion": ...}``, each only where a grid value with a ``label`` sets one of
+    :data:`METHOD_SETTINGS`, resp. :data:`MOTION_SETTINGS`; several such axes' labels joined by ``, ``), which
+    the report shows in place of the settings."""
 
     run_id: str
     labels: dict[str, str]
     config: RunConfig
     run_dir: str
+    named: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -330,12 +340,16 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
     for combo in itertools.product(*grid.values(), seed_list):
         settings: dict[str, Any] = dict(base)
         labels: dict[str, str] = {}
+        named: dict[str, list[str]] = {"method": [], "motion": []}
         for axis, value in zip(axes, combo, strict=True):
             labels[axis] = _label(value)
             if axis in fields or axis == "seed":
                 settings[axis] = value
             else:
                 settings.update({k: v for k, v in value.items() if k != "label"})
+                for role, keys in (("method", METHOD_SETTINGS), ("motion", MOTION_SETTINGS)):
+                    if "label" in value and any(k in value for k in keys):
+                        named[role].append(str(value["label"]))
         try:
             config = RunConfig.from_dict(_anchor_paths(settings, folder))
         except SilenvError as exc:
@@ -344,7 +358,8 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
         if rid in seen:
             raise InputError(f"{where}: two values of the grid give the same run {labels}; remove the repetition")
         seen.add(rid)
-        runs.append(RunSpec(rid, labels, config, run_folder(config, rid)))
+        runs.append(RunSpec(rid, labels, config, run_folder(config, rid),
+                            {role: ", ".join(names) for role, names in named.items() if names}))
     runs = _unique_folders(runs)
     _check_runs(runs, where)
     return Sweep(str(data.get("name") or where), axes, runs)
@@ -502,6 +517,7 @@ def results_table(sweep: Sweep, rows: Iterable[dict[str, Any]]) -> list[dict[str
         flat: dict[str, Any] = {"run_id": spec.run_id, "run_dir": row.get("run_dir", spec.run_id),
                                 "status": row["status"], "message": row.get("message", "")}
         flat.update({f"axis.{a}": spec.labels[a] for a in sweep.axes})
+        flat.update({f"label.{role}": spec.named.get(role, "") for role in ("method", "motion")})
         flat.update({k: row.get("metrics", {}).get(k, "") for k in TABLE_METRICS})
         flat["seconds"] = row.get("seconds", "")
         flat["moving_dofs"] = ";".join(row.get("moving_dofs", []))

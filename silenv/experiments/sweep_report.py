@@ -91,7 +91,8 @@ def load_table(table: str | Path) -> pd.DataFrame:
     if path.is_dir():
         path = path / "results.csv"
     try:
-        frame = pd.read_csv(path, dtype={c: str for c in ("config.cameras", "config.noise", "config.preset")})
+        text = ("config.cameras", "config.noise", "config.preset", "label.method", "label.motion")
+        frame = pd.read_csv(path, dtype=dict.fromkeys(text, str))
     except FileNotFoundError:
         raise InputError(f"no sweep table at {path}; give a results.csv written by silenv compare") from None
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
@@ -112,6 +113,9 @@ def load_table(table: str | Path) -> pd.DataFrame:
     frame = frame[frame["status"] == "done"].copy()
     frame.attrs["failed"] = failed
     frame["case"] = frame["config.scene"].astype(str) + " / " + frame["config.sequence"].map(_short)
+    if "label.motion" in frame:  # the sweep file's own name for a motion (a table from before has none)
+        named = frame["label.motion"].map(_given)
+        frame["case"] = named.where(named != "", frame["case"])
     # a setting varies when it takes several values for one motion; one that only changes with the motion
     # (each motion's own cameras, say) describes the motion and is neither a line nor an x axis
     config = [c[len("config."):] for c in frame.columns if c.startswith("config.")]
@@ -125,14 +129,23 @@ def load_table(table: str | Path) -> pd.DataFrame:
     return frame
 
 
+def _given(value: Any) -> str:
+    """A label column's cell as text: ``""`` where the sweep file gave none (an empty cell reads as NaN)."""
+    return value if isinstance(value, str) else ""
+
+
 def _method(row: pd.Series, fields: list[str]) -> str:
-    parts = [_short(row["config.optimizer"])]
-    preset = row.get("config.preset")
-    if isinstance(preset, str) and preset not in ("", "null", "nan"):
-        parts.append(f"({preset})")
-    options = row.get("config.optimizer_options")
-    if "optimizer_options" in fields and isinstance(options, str) and options not in ("{}", ""):
-        parts.append(options)
+    """The run's method: the label the sweep file gave it, else its optimiser and preset (and options where they
+    vary); then the varying ``fields`` other than those."""
+    parts = [_given(row.get("label.method"))]
+    if not parts[0]:
+        parts = [_short(row["config.optimizer"])]
+        preset = row.get("config.preset")
+        if isinstance(preset, str) and preset not in ("", "null", "nan"):
+            parts.append(f"({preset})")
+        options = row.get("config.optimizer_options")
+        if "optimizer_options" in fields and isinstance(options, str) and options not in ("{}", ""):
+            parts.append(options)
     parts += [f"{f}={_short(row[f'config.{f}'])}" for f in fields if f not in _METHOD]
     return " ".join(parts)
 
