@@ -65,10 +65,22 @@ def test_labels_the_grid_gives_a_method_or_a_motion_are_kept_to_name_them_and_wr
     other = sweep_from_dict({**TINY, "grid": {"size": [{"label": "small", "resolution": "40x30"}],
                                               "search": [{"label": "greedy", "optimizer": "hierarchical-greedy"}],
                                               "tuning": [{"label": "paper", "preset": "paper"}]}})
-    assert other.runs[0].named == {"method": "greedy, paper"}
+    assert other.runs[0].named == {"method": "greedy + paper"}
     table = results_table(sweep, [{"run_id": r.run_id, "status": "done"} for r in sweep.runs[:3]])
     assert [(row["label.method"], row["label.motion"]) for row in table] == [
         ("greedy, paper", "hand flexion"), ("greedy, paper", "hand flexion"), ("greedy, paper", "")]
+
+
+@pytest.mark.parametrize("labels, message", [
+    (["greedy", "greedy"], "gives the label 'greedy' to two groups"),
+    (["", "b"], "a non-empty text; got ''"),
+    ([None, "b"], "a non-empty text; got None"),
+    ([["a"], "b"], "a non-empty text; got ['a']"),
+])
+def test_a_label_must_be_a_name_of_its_own(labels, message):
+    method = [{"label": labels[0], "optimizer": "hierarchical-greedy"}, {"label": labels[1], "optimizer": "cma-es"}]
+    with pytest.raises(InputError, match=re.escape(message)):
+        sweep_from_dict({**TINY, "grid": {"method": method}})
 
 
 @pytest.mark.parametrize("change, message", [
@@ -457,9 +469,9 @@ def test_plot_of_a_table_copied_alone_says_what_it_could_not_draw(two_seeds, tmp
     assert main(["plot", str(tmp_path / "alone" / "results.csv")]) == 0
     err = capsys.readouterr().err
     report = (tmp_path / "alone" / "report.md").read_text()
-    assert report.startswith("# hand flexion, body / arm-raise: hierarchical-greedy, random-search\n")
+    assert report.startswith("# hand flexion; body / arm-raise: hierarchical-greedy; random-search\n")
     for said in ("title: sweep.json was not found next to this table",
-                 "angle plots of hand flexion, body / arm-raise: they need the runs' metrics.csv under runs/",
+                 "angle plots of hand flexion; body / arm-raise: they need the runs' metrics.csv under runs/",
                  "run pages: no report.html under runs/ next to this table"):
         assert f"silenv plot: not shown: {said}" in err and said in report
     assert not list((tmp_path / "alone").glob("angles_*.png"))

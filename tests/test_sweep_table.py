@@ -73,6 +73,16 @@ def test_the_sweep_files_labels_name_the_method_and_the_motion_and_a_table_witho
     assert [(m, n) for m, n, *_ in _cells(plain)][0] == ("hand / flexion", "random-search")
 
 
+def test_a_label_that_stands_for_several_settings_is_followed_by_them_and_na_is_a_name(tmp_path):
+    rows = _rows(RUNS[:3])
+    for row in rows:  # one label over two optimisers (another axis varied them); a motion named NA
+        row["label.method"], row["label.motion"] = "tuned", "NA"
+    table = load_table(_write(tmp_path, rows))
+    assert sorted(set(table["method"])) == ["tuned (cma-es)", "tuned (random-search)"]
+    assert set(table["case"]) == {"NA"}
+    assert {m for _, m, *_ in _cells(summary_table(table))} == {"tuned (cma-es)", "tuned (random-search)"}
+
+
 def test_the_best_of_each_column_is_marked_per_motion_ties_both_higher_iou_and_budgets_unranked(tmp_path):
     table = summary_table(load_table(_write(tmp_path, _rows())))
     # the lowest joint error, the two highest IoUs as shown (1.00); renders used and the one-row motion: none
@@ -149,9 +159,9 @@ def test_a_table_copied_alone_gets_a_title_and_says_what_it_could_not_show(tmp_p
     err = capsys.readouterr().err
     report = (tmp_path / "copied" / "report.md").read_text()
     title = report.splitlines()[0]
-    assert title == "# hand / flexion, body / arm-raise: random-search, cma-es"
+    assert title == "# hand / flexion; body / arm-raise: random-search; cma-es"
     for said in ("sweep.json was not found next to this table",
-                 "angle plots of hand / flexion, body / arm-raise: they need the runs' metrics.csv under runs/, "
+                 "angle plots of hand / flexion; body / arm-raise: they need the runs' metrics.csv under runs/, "
                  "not found next to this table",
                  "run pages: no report.html under runs/ next to this table ("):
         assert f"silenv plot: not shown: title: {said}" in err or f"silenv plot: not shown: {said}" in err

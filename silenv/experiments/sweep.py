@@ -108,8 +108,8 @@ class RunSpec:
     """One run of a sweep: its id (a hash of its settings), the label of each axis, its settings, the name
     of its folder under ``runs/`` (:func:`run_folder`) and ``named``: the labels the grid gave its method and
     its motion (``{"method": ..., "motion": ...}``, each only where a grid value with a ``label`` sets one of
-    :data:`METHOD_SETTINGS`, resp. :data:`MOTION_SETTINGS`; several such axes' labels joined by ``, ``), which
-    the report shows in place of the settings."""
+    :data:`METHOD_SETTINGS`, resp. :data:`MOTION_SETTINGS`; several such axes' labels joined by `` + ``), which
+    the report shows in place of the settings (followed by them where one label stands for several)."""
 
     run_id: str
     labels: dict[str, str]
@@ -331,6 +331,15 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
             raise InputError(f"{where}: axis {axis!r} is not a run setting, so each of its values must be a group of "
                              f"settings such as {{scene: hand, sequence: flexion}}; the settings are: "
                              f"{', '.join(sorted(fields))}")
+        given = [v["label"] for v in values if isinstance(v, Mapping) and "label" in v]
+        bad = [g for g in given if not isinstance(g, (str, int, float)) or isinstance(g, bool) or not str(g).strip()]
+        if bad:
+            raise InputError(f"{where}: axis {axis!r}: a label is the name the report gives a group of settings, a "
+                             f"non-empty text; got {bad[0]!r}")
+        repeated = sorted({str(g) for g in given if [str(h) for h in given].count(str(g)) > 1})
+        if repeated:
+            raise InputError(f"{where}: axis {axis!r} gives the label {repeated[0]!r} to two groups of settings; give "
+                             "each its own (the report names them by it)")
     count = len(seed_list) * math.prod(len(v) for v in grid.values())  # Python integers: never wraps
     if count > MAX_RUNS:
         raise InputError(f"{where}: the grid makes {count:,} runs, more than {MAX_RUNS:,}; sweep fewer values at once")
@@ -359,7 +368,7 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
             raise InputError(f"{where}: two values of the grid give the same run {labels}; remove the repetition")
         seen.add(rid)
         runs.append(RunSpec(rid, labels, config, run_folder(config, rid),
-                            {role: ", ".join(names) for role, names in named.items() if names}))
+                            {role: " + ".join(names) for role, names in named.items() if names}))
     runs = _unique_folders(runs)
     _check_runs(runs, where)
     return Sweep(str(data.get("name") or where), axes, runs)

@@ -54,6 +54,7 @@ X_SETTINGS = {"renders_per_frame": "budget (renders per frame)", "cameras": "cam
               "realtime_hz": "real-time rate (Hz)"}
 _CASE = ("scene", "sequence")
 _METHOD = ("optimizer", "preset", "optimizer_options")
+_LABELS = ("label.method", "label.motion")  # the names a sweep file gave methods and motions (sweep.RunSpec.named)
 # accuracy figures plotted and tabled, with their titles; lower is better except IoU
 METRICS = {"mean_moving_dof_error_deg": "DOF error, moving DOFs (deg)", "mean_joint_error_mm": "joint error (mm)",
            "mean_iou": "IoU", "tracking_loss_rate": "frames lost (share)", "mean_renders_used": "renders used"}
@@ -85,14 +86,20 @@ def _short(value: Any) -> str:
 
 
 def load_table(table: str | Path) -> pd.DataFrame:
-    """The finished runs of a sweep table (a results.csv or its folder), with their motion as ``case`` and
-    their folder under ``runs/`` as ``run_dir`` (an older table's ``run_id``)."""
+    """The finished runs of a sweep table (a results.csv or its folder), with their motion as ``case``, their
+    method as ``method`` and their folder under ``runs/`` as ``run_dir`` (an older table's ``run_id``).
+
+    A motion is the label the sweep file gave it (``label.motion``), else ``scene / sequence``; a method its
+    label (``label.method``), else its optimiser with its preset in brackets. A label that stands for rows of
+    several motions, resp. methods (another axis varied what its group set) is followed by them in brackets."""
     path = Path(table)
     if path.is_dir():
         path = path / "results.csv"
     try:
-        text = ("config.cameras", "config.noise", "config.preset", "label.method", "label.motion")
-        frame = pd.read_csv(path, dtype=dict.fromkeys(text, str))
+        frame = pd.read_csv(path, dtype=dict.fromkeys(("config.cameras", "config.noise", "config.preset"), str))
+        labels = [c for c in _LABELS if c in frame.columns]
+        if labels:  # read as written: a label such as NA or None is a name, not a missing value
+            frame[labels] = pd.read_csv(path, usecols=labels, dtype=str, keep_default_na=False)
     except FileNotFoundError:
         raise InputError(f"no sweep table at {path}; give a results.csv written by silenv compare") from None
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
@@ -113,9 +120,9 @@ def load_table(table: str | Path) -> pd.DataFrame:
     frame = frame[frame["status"] == "done"].copy()
     frame.attrs["failed"] = failed
     frame["case"] = frame["config.scene"].astype(str) + " / " + frame["config.sequence"].map(_short)
-    if "label.motion" in frame:  # the sweep file's own name for a motion (a table from before has none)
-        named = frame["label.motion"].map(_given)
-        frame["case"] = named.where(named != "", frame["case"])
+    # the sweep file's own names for methods and motions (a table from before has none)
+    frame["method"] = _named(frame.get("label.method"), frame.apply(_settings_name, axis=1))
+    frame["case"] = _named(frame.get("label.motion"), frame["case"])
     # a setting varies when it takes several values for one motion; one that only changes with the motion
     # (each motion's own cameras, say) describes the motion and is neither a line nor an x axis
     config = [c[len("config."):] for c in frame.columns if c.startswith("config.")]
@@ -129,23 +136,32 @@ def load_table(table: str | Path) -> pd.DataFrame:
     return frame
 
 
-def _given(value: Any) -> str:
-    """A label column's cell as text: ``""`` where the sweep file gave none (an empty cell reads as NaN)."""
-    return value if isinstance(value, str) else ""
+def _named(labels: pd.Series | None, settings: pd.Series) -> pd.Series:
+    """Each row's name: its label where the sweep file gave one (``labels``), followed by its ``settings`` in
+    brackets where one label stands for rows of several settings (another axis varies what the labelled group
+    set), else its ``settings``."""
+    if labels is None:
+        return settings
+    given = labels.fillna("").astype(str)
+    spans = settings.groupby(given).transform("nunique")
+    named = given.where(spans == 1, given + " (" + settings + ")")
+    return named.where(given != "", settings)
+
+
+def _settings_name(row: pd.Series) -> str:
+    """A run's method by its settings: its optimiser, and its preset in brackets."""
+    preset = row.get("config.preset")
+    given = isinstance(preset, str) and preset not in ("", "null", "nan")
+    return _short(row["config.optimizer"]) + (f" ({preset})" if given else "")
 
 
 def _method(row: pd.Series, fields: list[str]) -> str:
-    """The run's method: the label the sweep file gave it, else its optimiser and preset (and options where they
-    vary); then the varying ``fields`` other than those."""
-    parts = [_given(row.get("label.method"))]
-    if not parts[0]:
-        parts = [_short(row["config.optimizer"])]
-        preset = row.get("config.preset")
-        if isinstance(preset, str) and preset not in ("", "null", "nan"):
-            parts.append(f"({preset})")
-        options = row.get("config.optimizer_options")
-        if "optimizer_options" in fields and isinstance(options, str) and options not in ("{}", ""):
-            parts.append(options)
+    """The run's method (:func:`load_table`'s ``method``), its options where ``fields`` names them, then the other
+    ``fields``' values."""
+    parts = [str(row["method"])]
+    options = row.get("config.optimizer_options")
+    if "optimizer_options" in fields and isinstance(options, str) and options not in ("{}", ""):
+        parts.append(options)
     parts += [f"{f}={_short(row[f'config.{f}'])}" for f in fields if f not in _METHOD]
     return " ".join(parts)
 
@@ -291,7 +307,8 @@ def summary_table(frame: pd.DataFrame) -> pd.DataFrame:
     """The sweep's table from a table of :func:`load_table`: per motion, one row per method at each value of
     the varied settings, with the mean ± sample standard deviation of each metric over seeds and the seed count.
 
-    The columns are ``motion``, ``method`` (the optimiser, its preset in brackets), one per varied setting
+    The columns are ``motion``, ``method`` (:func:`load_table`'s: a label, or the optimiser with its preset in
+    brackets), one per varied setting
     (``renders per frame``, ``cameras``, ...), one per metric under its title, and ``seeds``. A mean has
     :data:`SIGNIFICANT` significant figures and its spread the same decimals. Motions keep the table's order;
     within one, rows run from the best headline metric (joint error, else the moving DOFs' error, else IoU)
@@ -570,10 +587,10 @@ def _title(frame: pd.DataFrame) -> tuple[str, str | None]:
 
     def listed(values: pd.Series) -> str:
         names = list(dict.fromkeys(values.astype(str)))
-        return ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+        return "; ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")  # (labels hold commas)
 
     why = "was not found" if not sweep_json.exists() else "could not be read"
-    return (f"{listed(frame['case'])}: {listed(frame['config.optimizer'].map(_short))}",
+    return (f"{listed(frame['case'])}: {listed(frame['method'])}",
             f"title: sweep.json {why} next to this table ({path}), so the sweep's name is not known; the title "
             "names the table's motions and optimisers")
 
@@ -639,7 +656,7 @@ def plot_sweep(table: str | Path, out: str | Path | None = None, title: str | No
             written[f"angles_{n}"] = path
         else:
             undrawn.setdefault(why, []).append(case)
-    written.notes += [f"angle plots of {', '.join(cases)}: {why}" for why, cases in undrawn.items()]
+    written.notes += [f"angle plots of {'; '.join(cases)}: {why}" for why, cases in undrawn.items()]
     summary = summary_table(frame)
     links, links_note = _run_links(summary, frame.attrs["folder"], folder)
     written.notes += [links_note] if links_note else []
