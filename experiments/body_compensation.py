@@ -26,6 +26,7 @@ from silenv.optimizers.base import Problem
 
 import silenv
 from silenv.core.limits import MAX_RENDERS_PER_FRAME
+from silenv.rendering.counts import iou
 from silenv.tracking.metrics import joint_errors_mm
 from silenv.tracking.objective import Objective
 
@@ -109,9 +110,7 @@ def main() -> None:
 
     def figures(poses: np.ndarray) -> tuple[float, float]:
         """Mean joint error (mm) and IoU of ``poses`` against the truths and the targets."""
-        images = renderer.render(poses)
-        ious = (images & targets).sum(axis=(1, 2, 3)) / np.maximum(1, (images | targets).sum(axis=(1, 2, 3)))
-        return float(joint_errors_mm(scene, poses, tru).mean()), float(ious.mean())
+        return float(joint_errors_mm(scene, poses, tru).mean()), float(iou(renderer.render(poses), targets).mean())
 
     base, base_iou = figures(est)
     print(f"\n2. the tracker's estimates ({base:.1f} mm, IoU {base_iou:.3f}) with DOFs set to the truth")
@@ -120,8 +119,8 @@ def main() -> None:
         moved = est.copy()
         idx = [space.index(n) for n in names]
         moved[:, idx] = tru[:, idx]
-        mm, iou = figures(moved)
-        print(f"| {label} | {mm:.1f} | {mm - base:+.1f} | {iou:.3f} |")
+        mm, moved_iou = figures(moved)
+        print(f"| {label} | {mm:.1f} | {mm - base:+.1f} | {moved_iou:.3f} |")
 
 
 if __name__ == "__main__":
