@@ -50,6 +50,7 @@ import socket
 import threading
 import time
 import warnings
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
@@ -98,9 +99,8 @@ _SHORT_HASH = 8  # hex digits of the run's id in its folder's name
 _NOT_IN_SLUG = re.compile(r"[^a-z0-9._-]+")
 
 
-# the settings whose grid values name the method, resp. the motion, of a run in the sweep's report
-METHOD_SETTINGS = ("optimizer", "preset", "optimizer_options")
-MOTION_SETTINGS = ("scene", "sequence")
+# what a labelled grid value names in the sweep's report, by the settings it sets: a run's method or its motion
+NAMED_BY = {"method": ("optimizer", "preset", "optimizer_options"), "motion": ("scene", "sequence")}
 
 
 @dataclass(frozen=True)
@@ -108,7 +108,7 @@ class RunSpec:
     """One run of a sweep: its id (a hash of its settings), the label of each axis, its settings, the name
     of its folder under ``runs/`` (:func:`run_folder`) and ``named``: the labels the grid gave its method and
     its motion (``{"method": ..., "motion": ...}``, each only where a grid value with a ``label`` sets one of
-    :data:`METHOD_SETTINGS`, resp. :data:`MOTION_SETTINGS`; several such axes' labels joined by `` + ``), which
+    that role's settings in :data:`NAMED_BY`; several such axes' labels joined by `` + ``), which
     the report shows in place of the settings (followed by them where one label stands for several)."""
 
     run_id: str
@@ -336,7 +336,7 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
         if bad:
             raise InputError(f"{where}: axis {axis!r}: a label is the name the report gives a group of settings, a "
                              f"non-empty text; got {bad[0]!r}")
-        repeated = sorted({str(g) for g in given if [str(h) for h in given].count(str(g)) > 1})
+        repeated = sorted(text for text, n in Counter(map(str, given)).items() if n > 1)
         if repeated:
             raise InputError(f"{where}: axis {axis!r} gives the label {repeated[0]!r} to two groups of settings; give "
                              "each its own (the report names them by it)")
@@ -349,14 +349,14 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
     for combo in itertools.product(*grid.values(), seed_list):
         settings: dict[str, Any] = dict(base)
         labels: dict[str, str] = {}
-        named: dict[str, list[str]] = {"method": [], "motion": []}
+        named: dict[str, list[str]] = {role: [] for role in NAMED_BY}
         for axis, value in zip(axes, combo, strict=True):
             labels[axis] = _label(value)
             if axis in fields or axis == "seed":
                 settings[axis] = value
             else:
                 settings.update({k: v for k, v in value.items() if k != "label"})
-                for role, keys in (("method", METHOD_SETTINGS), ("motion", MOTION_SETTINGS)):
+                for role, keys in NAMED_BY.items():
                     if "label" in value and any(k in value for k in keys):
                         named[role].append(str(value["label"]))
         try:
@@ -526,7 +526,7 @@ def results_table(sweep: Sweep, rows: Iterable[dict[str, Any]]) -> list[dict[str
         flat: dict[str, Any] = {"run_id": spec.run_id, "run_dir": row.get("run_dir", spec.run_id),
                                 "status": row["status"], "message": row.get("message", "")}
         flat.update({f"axis.{a}": spec.labels[a] for a in sweep.axes})
-        flat.update({f"label.{role}": spec.named.get(role, "") for role in ("method", "motion")})
+        flat.update({f"label.{role}": spec.named.get(role, "") for role in NAMED_BY})
         flat.update({k: row.get("metrics", {}).get(k, "") for k in TABLE_METRICS})
         flat["seconds"] = row.get("seconds", "")
         flat["moving_dofs"] = ";".join(row.get("moving_dofs", []))

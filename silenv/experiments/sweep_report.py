@@ -36,7 +36,7 @@ import numpy as np
 import pandas as pd
 
 from silenv.core.exceptions import InputError, OutputError
-from silenv.experiments.sweep import TABLE_METRICS, short_label
+from silenv.experiments.sweep import NAMED_BY, TABLE_METRICS, short_label
 from silenv.experiments.sweep_overlays import write_overlays
 from silenv.output.files import atomic_path, write_text_atomic
 from silenv.output.report_html import png_uri
@@ -52,9 +52,8 @@ __all__ = ["plot_sweep", "summary_table", "pareto_table", "load_table", "markdow
 X_SETTINGS = {"renders_per_frame": "budget (renders per frame)", "cameras": "cameras", "speed": "motion speed",
               "noise": "segmentation noise", "fps": "frame rate (Hz)", "init_noise": "start offset (steps)",
               "realtime_hz": "real-time rate (Hz)"}
-_CASE = ("scene", "sequence")
-_METHOD = ("optimizer", "preset", "optimizer_options")
-_LABELS = ("label.method", "label.motion")  # the names a sweep file gave methods and motions (sweep.RunSpec.named)
+_CASE, _METHOD = NAMED_BY["motion"], NAMED_BY["method"]
+_LABELS = tuple(f"label.{role}" for role in NAMED_BY)  # the names a sweep file gave methods and motions
 # accuracy figures plotted and tabled, with their titles; lower is better except IoU
 METRICS = {"mean_moving_dof_error_deg": "DOF error, moving DOFs (deg)", "mean_joint_error_mm": "joint error (mm)",
            "mean_iou": "IoU", "tracking_loss_rate": "frames lost (share)", "mean_renders_used": "renders used"}
