@@ -75,13 +75,15 @@ def test_a_users_optimizers_and_scenes_in_the_working_folder_do_not_shadow_silen
 
 def test_the_wheel_ships_the_licence_the_type_hints_scenes_and_extras(tmp_path):
     """What a user installing from PyPI gets: the MIT licence file, py.typed (type checkers read silenv's hints),
-    the scenes, the shipped networks, both installed subpackages, classifiers and the extras including ``all``."""
+    the scenes, the shipped networks, both installed subpackages, classifiers and the extras including ``all``; and
+    setuptools finds every importable folder among the packages (it warns of those it would ignore)."""
     import zipfile
 
     # built as pip builds it for a user: in an isolated environment with pyproject's setuptools (a fresh venv's own
     # setuptools can be older than the licence-files metadata needs)
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w",
-                    str(tmp_path), str(ROOT)], check=True, capture_output=True, timeout=300)
+    built = subprocess.run([sys.executable, "-m", "pip", "wheel", "--verbose", "--no-deps", "-w",
+                            str(tmp_path), str(ROOT)], check=True, capture_output=True, text=True, timeout=300)
+    assert "absent from the `packages` configuration" not in built.stdout + built.stderr
     (wheel,) = tmp_path.glob("silenv-*.whl")
     with zipfile.ZipFile(wheel) as archive:
         names = set(archive.namelist())
