@@ -475,3 +475,64 @@ def test_plot_of_a_table_copied_alone_says_what_it_could_not_draw(two_seeds, tmp
                  "run pages: no report.html under runs/ next to this table"):
         assert f"silenv plot: not shown: {said}" in err and said in report
     assert not list((tmp_path / "alone").glob("angles_*.png"))
+
+
+def test_a_run_whose_network_was_trained_again_runs_again_and_only_it(tmp_path):
+    """Training a network again into its folder changes what a sweep's ``learned:`` runs would give: resumed, the
+    sweep repeats those runs (saying which files changed) and no other, and the table keeps one row per run."""
+    import warnings
+
+    from silenv.core.exceptions import SilenvWarning
+    from silenv.learning.proposal import train_proposal
+
+    def train(seed: int) -> None:
+        train_proposal(tmp_path / "net", cameras=1, resolution="40x30", steps=2, batch=8, eval_pairs=8, seed=seed,
+                       threads=1, progress=False, overwrite=True)
+
+    train(0)
+    data = {"name": "retrained", "base": {"frames": 2, "resolution": "40x30", "cameras": 1, "scene": "hand",
+                                          "sequence": "flexion", "renders_per_frame": 45},
+            "grid": {"optimizer": ["learned:net", "hierarchical-greedy"]}, "seeds": 1}
+    sweep = sweep_from_dict(data, tmp_path)
+    out = tmp_path / "out"
+    first: list[dict] = []
+    run_sweep(sweep, out, workers=1, progress=False, after_each=first.append)
+    assert len(first) == 2 and all(r["status"] == "done" for r in first)
+    learned = next(r for r in first if r["config"]["optimizer"].startswith("learned:"))
+    assert learned["inputs"] and "inputs" not in next(r for r in first if r is not learned)
+    again: list[dict] = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SilenvWarning)  # nothing changed: no warning, nothing run
+        run_sweep(sweep_from_dict(data, tmp_path), out, workers=1, progress=False, after_each=again.append)
+    assert again == []
+    train(1)
+    with pytest.warns(SilenvWarning, match=r"1 recorded run\(s\) read files that have changed.*proposal"):
+        table = run_sweep(sweep_from_dict(data, tmp_path), out, workers=1, progress=False, after_each=again.append)
+    assert [r["run_id"] for r in again] == [learned["run_id"]] and again[0]["inputs"] != learned["inputs"]
+    assert sorted(r["run_id"] for r in _table(table)) == sorted(r["run_id"] for r in first)
+    rerun: list[dict] = []
+    run_sweep(sweep_from_dict(data, tmp_path), out, workers=1, progress=False, after_each=rerun.append)
+    assert rerun == []  # the new record is current
+
+
+def test_the_files_a_run_reads_are_its_network_recording_and_real_input(tmp_path):
+    from silenv.experiments.sweep import input_digest, run_inputs
+
+    masks = tmp_path / "masks"
+    masks.mkdir()
+    for name in ("b.png", "a.png"):
+        (masks / name).write_bytes(name.encode())
+    bvh = tmp_path / "walk.bvh"
+    bvh.write_text("HIERARCHY")
+    assert run_inputs(RunConfig(sequence=f"masks:{masks}")) == [masks / "a.png", masks / "b.png"]
+    assert run_inputs(RunConfig(scene="body", sequence=f"bvh:{bvh}")) == [bvh]
+    assert run_inputs(RunConfig(optimizer=f"learned:{tmp_path / 'net'}")) == [tmp_path / "net" / "proposal.json",
+                                                                             tmp_path / "net" / "proposal.pt"]
+    assert run_inputs(RunConfig(optimizer=f"sb3:{tmp_path / 'p'}")) == [tmp_path / "p" / "policy.json",
+                                                                       tmp_path / "p" / "model.zip"]
+    assert run_inputs(RunConfig()) == [] and input_digest(RunConfig()) is None
+    config = RunConfig(scene="body", sequence=f"bvh:{bvh}")
+    before = input_digest(config)
+    assert input_digest(config) == before
+    bvh.write_text("HIERARCHY\n")
+    assert input_digest(config) != before

@@ -25,9 +25,11 @@ run's method and motion, which the report shows in place of the settings: see :c
 :func:`run_folder`) and ``sweep.json`` (the expanded grid). A run's identity is its ``run_id``, a hash of its
 settings; a sweep folder written before runs had readable folder names keeps its runs under ``runs/<run_id>/``.
 Run again into the same folder, a sweep runs only what is missing: a run killed mid-way is lost and run again, a
-finished one is never repeated. A run that fails (an optimiser refusing its budget, an error in a library) is
-recorded with ``status`` ``failed`` and its message, and the sweep goes on; ``retry_failed``
-(``--retry-failed``) runs the failed ones again. One sweep at a time writes into a folder.
+finished one is repeated only where a file it read has changed since (:func:`run_inputs`: a network or policy
+trained again into its folder, an edited scene, recording or real input; each row keeps their digest). A run
+that fails (an optimiser refusing its budget, an error in a library) is recorded with ``status`` ``failed`` and
+its message, and the sweep goes on; ``retry_failed`` (``--retry-failed``) runs the failed ones again. One sweep
+at a time writes into a folder.
 
 Runs execute on a local process pool (``workers``; each worker makes its own renderers, and numba's
 threads are shared out between workers) or on Ray (``ray="auto"`` for a running cluster, an address,
@@ -77,7 +79,7 @@ from silenv.tracking.config import GUESS_SETTINGS, RunConfig, guess_plugin, run_
 from silenv.tracking.tracker import RunView, tracker_plugin
 
 __all__ = ["Sweep", "RunSpec", "load_sweep", "run_sweep", "read_results", "results_table", "run_one",
-           "run_folder", "TABLE_METRICS"]
+           "run_folder", "run_inputs", "input_digest", "TABLE_METRICS"]
 
 # the headline metrics of a run kept in the table, in this order (see silenv.output.glossary.SUMMARY_KEYS)
 TABLE_METRICS = (
@@ -206,6 +208,55 @@ def _label(value: Any) -> str:
 # settings added since the sweep format settled, which count in a run's identity only when set: runs of a sweep
 # written before them keep their ids, so the sweep resumes instead of running again
 _LATER_SETTINGS = ("init_guess", "recovery_guess")
+
+
+def run_inputs(config: RunConfig) -> list[Path]:
+    """The files a run reads besides its settings, whose contents make its results: the network's or policy's
+    files of a tracker plug-in or a learned guess (their ``inputs``), a scene or calibration file, a recording,
+    real input (a folder of masks: each file in it). A scene named from the package (``hand``, ``body``) is not
+    one: it changes only with silenv's version."""
+    files: list[Path] = []
+    plugin = tracker_plugin(config.optimizer)
+    if plugin is not None and callable(inputs := getattr(plugin, "inputs", None)):
+        files += inputs(config.optimizer)
+    for name in GUESS_SETTINGS:
+        guess, _, argument = guess_plugin(getattr(config, name))
+        if guess is not None and callable(inputs := getattr(guess, "inputs", None)):
+            files += inputs(argument)
+    for setting in (config.scene, config.cameras):
+        if isinstance(setting, str) and Path(setting).suffix and Path(setting).is_file():
+            files.append(Path(setting))
+    source = recording(config.sequence) or real_input(config.sequence)
+    if source is not None:
+        path = Path(source[1])
+        files += sorted(f for f in path.rglob("*") if f.is_file()) if path.is_dir() else [path]
+    return files
+
+
+def input_digest(config: RunConfig, known: dict[Path, str] | None = None) -> str | None:
+    """A hash of the contents of :func:`run_inputs` (a file that is missing counts as such); None for a run that
+    reads none. ``known`` caches each file's hash for the runs of one sweep."""
+    files = run_inputs(config)
+    if not files:
+        return None
+    known = {} if known is None else known
+    digest = hashlib.sha1()
+    for path in files:
+        if path not in known:
+            known[path] = _file_hash(path)
+        digest.update(known[path].encode())
+    return digest.hexdigest()[:16]
+
+
+def _file_hash(path: Path) -> str:
+    try:
+        with path.open("rb") as fh:
+            digest = hashlib.sha1()
+            while chunk := fh.read(1 << 20):
+                digest.update(chunk)
+            return digest.hexdigest()
+    except OSError:
+        return "absent"
 
 
 def run_id(config: RunConfig) -> str:
@@ -431,7 +482,8 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
 
 # --- one run ------------------------------------------------------------------------------------------
 def run_one(spec: dict[str, Any], folder: str) -> dict[str, Any]:
-    """Run one sweep run (``spec``: run_id, run_dir, labels, config as data) and write its files into
+    """Run one sweep run (``spec``: run_id, run_dir, labels, config as data, and the digest of the files it
+    reads, ``inputs``) and write its files into
     ``folder/runs/<run_dir>``.
 
     Returns its row for ``results.jsonl``. Made for worker processes: it builds its own renderers.
@@ -439,6 +491,8 @@ def run_one(spec: dict[str, Any], folder: str) -> dict[str, Any]:
 
     row: dict[str, Any] = {"run_id": spec["run_id"], "run_dir": spec["run_dir"], "labels": spec["labels"],
                            "config": spec["config"]}
+    if spec.get("inputs") is not None:  # the digest of the files it reads (input_digest)
+        row["inputs"] = spec["inputs"]
     t0 = time.perf_counter()
     try:
         run = build(RunConfig.from_dict(spec["config"]))
@@ -701,10 +755,19 @@ def _run_sweep(sweep: Sweep, folder: Path, workers: int, ray: str | None, progre
          "runs": [{"run_id": s.run_id, "run_dir": s.run_dir, "labels": s.labels, "config": s.config.to_dict()}
                   for s in sweep.runs]},
         indent=1))
-    rows = read_results(folder)
+    hashes: dict[Path, str] = {}  # each file's, once
+    digests = {s.run_id: input_digest(s.config, hashes) for s in sweep.runs}
+    recorded = read_results(folder)
+    rows = [r for r in recorded if r.get("inputs") == digests.get(r["run_id"])]
+    changed = sorted({r["run_id"] for r in recorded if r["run_id"] in digests} - {r["run_id"] for r in rows})
+    if changed:
+        files = sorted({str(f) for s in sweep.runs if s.run_id in changed for f in run_inputs(s.config)})
+        warnings.warn(f"sweep {sweep.name}: {len(changed)} recorded run(s) read files that have changed since they "
+                      f"ran ({', '.join(files[:3])}{', ...' if len(files) > 3 else ''}): they run again",
+                      SilenvWarning, stacklevel=3)
     done = {r["run_id"] for r in rows if r.get("status") == "done" or not retry_failed}
-    tasks = [{"run_id": s.run_id, "run_dir": s.run_dir, "labels": s.labels, "config": s.config.to_dict()}
-             for s in sweep.runs if s.run_id not in done]
+    tasks = [{"run_id": s.run_id, "run_dir": s.run_dir, "labels": s.labels, "config": s.config.to_dict(),
+              "inputs": digests[s.run_id]} for s in sweep.runs if s.run_id not in done]
     workers = min(workers, max(1, len(tasks)))
     if not ray:  # runs that set their renderer's threads must fit beside each other
         for spec in sweep.runs:

@@ -86,6 +86,13 @@ class PolicyTracker(BaseTracker):
         return folder
 
     @staticmethod
+    def inputs(optimizer: str) -> list[Path]:
+        """The files the policy is loaded from (``policy.json``, ``model.zip``): a sweep runs a recorded run
+        again when they have changed."""
+        folder = Path(PolicyTracker.split(optimizer)[0])
+        return [folder / "policy.json", folder / "model.zip"]
+
+    @staticmethod
     def check(optimizer: str, seen: RunView | None = None) -> None:
         """OptionError for a setting that names no folder, or a policy trained on another scene, cameras or
         resolution than ``seen``'s; InputError where it holds no policy (``policy.json``) or one that cannot be

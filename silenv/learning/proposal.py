@@ -51,7 +51,7 @@ from silenv.tracking.tracker import RunView
 
 __all__ = ["ProposalNet", "ProposalModel", "ProposalResult", "PROPOSAL_FILES", "train_proposal", "load_proposal",
            "check_proposal_folder", "LearnedGuess", "shipped_networks", "network_folder", "SHIPPED", "held_out_pairs",
-           "batch_on_dofs", "evaluate_proposal", "free_cores", "check_proposal_fits"]
+           "batch_on_dofs", "evaluate_proposal", "free_cores", "check_proposal_fits", "network_files"]
 
 PROPOSAL_FILES = ("proposal.pt", "proposal.json", "learning_curve.csv", "learning_curve.png")
 SHIPPED = Path(__file__).parent / "networks"  # the networks that come with the package, one folder each
@@ -160,6 +160,13 @@ def network_folder(folder: str | Path) -> Path:
     return path
 
 
+def network_files(folder: str | Path) -> list[Path]:
+    """The files the network a ``learned:`` setting names is loaded from (:func:`network_folder`; present or not),
+    for the sweeps that repeat a run when they change."""
+    path = network_folder(folder)
+    return [path / "proposal.json", path / "proposal.pt"]
+
+
 def check_proposal_folder(folder: str | Path) -> Path:
     """The ``proposal.json`` of the network in ``folder`` (or shipped under that name); InputError where there is
     none."""
@@ -192,6 +199,11 @@ class LearnedGuess:
     def shipped() -> list[str]:
         """The names of the networks that ship with the package (:func:`shipped_networks`)."""
         return shipped_networks()
+
+    @staticmethod
+    def inputs(folder: str) -> list[Path]:
+        """The network's files (:func:`network_files`), whose contents a sweep's runs depend on."""
+        return network_files(folder)
 
 
 _VIEW_KEYS = {"scene": "scene", "cameras": "cameras", "resolution": "resolution", "dof_names": "DOFs"}

@@ -35,7 +35,13 @@ import silenv.optimizers as optimizers
 from silenv.core.exceptions import OptionError
 from silenv.input.sequences import TargetSequence
 from silenv.learning.policies import OptimizerPolicy
-from silenv.learning.proposal import ProposalModel, check_proposal_fits, load_proposal, shipped_networks
+from silenv.learning.proposal import (
+    ProposalModel,
+    check_proposal_fits,
+    load_proposal,
+    network_files,
+    shipped_networks,
+)
 from silenv.rendering import Renderer
 from silenv.tracking.loop import FrameSearch
 from silenv.tracking.objective import Objective
@@ -98,6 +104,12 @@ class ProposalTracker(BaseTracker):
     env_door = "play it with silenv.learning.proposal_tracking.ProposalPolicy(env)"
     split = staticmethod(_split)
     shipped = staticmethod(shipped_networks)  # names a setting may give instead of a folder
+
+    @staticmethod
+    def inputs(optimizer: str) -> list[Path]:
+        """The network's files (:func:`~silenv.learning.proposal.network_files`): a sweep runs a recorded run
+        again when they have changed."""
+        return network_files(parse_learned(optimizer)[0])
 
     @staticmethod
     def check(optimizer: str, seen: RunView | None = None) -> None:

@@ -225,6 +225,9 @@ class TrackerPlugin(Protocol):
         another view than ``seen``'s (a sweep's runs; None: not known yet), before any run."""
         ...
 
+    # optional: ``inputs(optimizer) -> list[Path]``, the files a run loads (a network's weights); a sweep runs a
+    # recorded run again when their contents have changed (silenv.experiments.sweep.run_inputs)
+
 
 class Tracker(BaseTracker):
     """Track sequences rendered like ``renderer``'s with an optimiser (a name or an Optimizer).
