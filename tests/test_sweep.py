@@ -516,23 +516,60 @@ def test_a_run_whose_network_was_trained_again_runs_again_and_only_it(tmp_path):
 
 
 def test_the_files_a_run_reads_are_its_network_recording_and_real_input(tmp_path):
+    """What a sweep counts as a run's files and when their digest changes: contents and names, not hidden files."""
     from silenv.experiments.sweep import input_digest, run_inputs
 
     masks = tmp_path / "masks"
-    masks.mkdir()
-    for name in ("b.png", "a.png"):
+    (masks / "side").mkdir(parents=True)
+    for name in ("b.png", "a.png", "side/c.png"):
         (masks / name).write_bytes(name.encode())
     bvh = tmp_path / "walk.bvh"
     bvh.write_text("HIERARCHY")
-    assert run_inputs(RunConfig(sequence=f"masks:{masks}")) == [masks / "a.png", masks / "b.png"]
+    video = RunConfig(sequence=f"masks:{masks}")
+    assert run_inputs(video) == [masks / "a.png", masks / "b.png", masks / "side" / "c.png"]
     assert run_inputs(RunConfig(scene="body", sequence=f"bvh:{bvh}")) == [bvh]
     assert run_inputs(RunConfig(optimizer=f"learned:{tmp_path / 'net'}")) == [tmp_path / "net" / "proposal.json",
                                                                              tmp_path / "net" / "proposal.pt"]
     assert run_inputs(RunConfig(optimizer=f"sb3:{tmp_path / 'p'}")) == [tmp_path / "p" / "policy.json",
                                                                        tmp_path / "p" / "model.zip"]
     assert run_inputs(RunConfig()) == [] and input_digest(RunConfig()) is None
+    assert run_inputs(RunConfig(sequence="video:0")) == []  # a live camera
+    before = input_digest(video)
+    (masks / ".DS_Store").write_text("a file manager's")
+    assert input_digest(video) == before
+    (masks / "a.png").rename(masks / "z.png")  # the same contents under other names: other frames
+    assert input_digest(video) != before
     config = RunConfig(scene="body", sequence=f"bvh:{bvh}")
     before = input_digest(config)
     assert input_digest(config) == before
     bvh.write_text("HIERARCHY\n")
     assert input_digest(config) != before
+
+
+def test_a_run_is_current_only_while_its_last_record_read_the_files_it_reads_now(tmp_path, monkeypatch):
+    """Changed, run again and failed, then changed back: the last record (the failure) is what the folder and table
+    hold, so the run runs again rather than the first record coming back; a sweep naming no mask folder is refused."""
+    import silenv.experiments.sweep as sweep_module
+    from silenv.core.exceptions import SilenvWarning
+
+    bvh = tmp_path / "walk.bvh"
+    bvh.write_text("one")
+    statuses = iter(["done", "failed", "done"])
+    monkeypatch.setattr(sweep_module, "run_one", lambda spec, folder: {
+        "run_id": spec["run_id"], "run_dir": spec["run_dir"], "labels": spec["labels"], "config": spec["config"],
+        "inputs": spec["inputs"], "status": next(statuses), "message": ""})
+    data = {"name": "files", "base": {"scene": "body", "sequence": f"bvh:{bvh}"}, "grid": {"cameras": [1]}}
+    ran: list[dict] = []
+    run_sweep(sweep_from_dict(data), tmp_path / "out", workers=1, progress=False, after_each=ran.append)
+    bvh.write_text("two")
+    with pytest.warns(SilenvWarning, match="walk.bvh"):
+        run_sweep(sweep_from_dict(data), tmp_path / "out", workers=1, progress=False, after_each=ran.append)
+    bvh.write_text("one")
+    with pytest.warns(SilenvWarning):
+        table = run_sweep(sweep_from_dict(data), tmp_path / "out", workers=1, progress=False, after_each=ran.append)
+    assert [r["status"] for r in ran] == ["done", "failed", "done"]
+    assert ran[0]["inputs"] == ran[2]["inputs"] != ran[1]["inputs"]
+    assert [r["status"] for r in _table(table)] == ["done"]
+    assert results_table(sweep_from_dict(data), read_results(tmp_path / "out"))[0]["status"] == "done"
+    with pytest.raises(InputError, match="masks folder"):
+        sweep_from_dict({"grid": {"sequence": ["masks:"]}})

@@ -72,6 +72,7 @@ from silenv.core.threads import THREADS_ENV, available_cores, share_cores
 from silenv.core.workers import WorkerPool
 from silenv.input.real import real_input
 from silenv.input.sequences import recording
+from silenv.input.stored import folder_entries
 from silenv.output.files import atomic_path, to_json, write_text_atomic
 from silenv.output.report import write_report
 from silenv.tracking.build import build
@@ -79,7 +80,7 @@ from silenv.tracking.config import GUESS_SETTINGS, RunConfig, guess_plugin, run_
 from silenv.tracking.tracker import RunView, tracker_plugin
 
 __all__ = ["Sweep", "RunSpec", "load_sweep", "run_sweep", "read_results", "results_table", "run_one",
-           "run_folder", "run_inputs", "input_digest", "TABLE_METRICS"]
+           "run_folder", "run_inputs", "input_digest", "current_rows", "TABLE_METRICS"]
 
 # the headline metrics of a run kept in the table, in this order (see silenv.output.glossary.SUMMARY_KEYS)
 TABLE_METRICS = (
@@ -111,13 +112,15 @@ class RunSpec:
     of its folder under ``runs/`` (:func:`run_folder`) and ``named``: the labels the grid gave its method and
     its motion (``{"method": ..., "motion": ...}``, each only where a grid value with a ``label`` sets one of
     that role's settings in :data:`NAMED_BY`; several such axes' labels joined by `` + ``), which
-    the report shows in place of the settings (followed by them where one label stands for several)."""
+    the report shows in place of the settings (followed by them where one label stands for several); ``inputs``:
+    the digest of the files it reads as they are now (:func:`input_digest`; None: it reads none)."""
 
     run_id: str
     labels: dict[str, str]
     config: RunConfig
     run_dir: str
     named: dict[str, str] = field(default_factory=dict)
+    inputs: str | None = None
 
 
 @dataclass(frozen=True)
@@ -210,11 +213,13 @@ def _label(value: Any) -> str:
 _LATER_SETTINGS = ("init_guess", "recovery_guess")
 
 
-def run_inputs(config: RunConfig) -> list[Path]:
+def run_inputs(config: RunConfig, known: dict[Any, Any] | None = None) -> list[Path]:
     """The files a run reads besides its settings, whose contents make its results: the network's or policy's
     files of a tracker plug-in or a learned guess (their ``inputs``), a scene or calibration file, a recording,
-    real input (a folder of masks: each file in it). A scene named from the package (``hand``, ``body``) is not
-    one: it changes only with silenv's version."""
+    real input (a folder of masks: the files in it and in its camera folders, hidden ones left out; not a live
+    camera). A scene named from the package (``hand``, ``body``) is not one: it changes only with silenv's
+    version; nor are the files a scene file names in turn (a description's MJCF, its meshes). ``known`` caches
+    folder listings for the runs of one sweep."""
     files: list[Path] = []
     plugin = tracker_plugin(config.optimizer)
     if plugin is not None and callable(inputs := getattr(plugin, "inputs", None)):
@@ -224,39 +229,58 @@ def run_inputs(config: RunConfig) -> list[Path]:
         if guess is not None and callable(inputs := getattr(guess, "inputs", None)):
             files += inputs(argument)
     for setting in (config.scene, config.cameras):
-        if isinstance(setting, str) and Path(setting).suffix and Path(setting).is_file():
+        if isinstance(setting, str) and setting.strip() and Path(setting).is_file():
             files.append(Path(setting))
     source = recording(config.sequence) or real_input(config.sequence)
-    if source is not None:
+    if source is not None and source[1].strip() and not (source[0] == "video" and source[1].isdigit()):
         path = Path(source[1])
-        files += sorted(f for f in path.rglob("*") if f.is_file()) if path.is_dir() else [path]
+        if not path.is_dir():
+            files.append(path)
+        else:
+            known = {} if known is None else known
+            if ("folder", path) not in known:
+                known["folder", path] = _folder_files(path)
+            files += known["folder", path]
     return files
 
 
-def input_digest(config: RunConfig, known: dict[Path, str] | None = None) -> str | None:
-    """A hash of the contents of :func:`run_inputs` (a file that is missing counts as such); None for a run that
-    reads none. ``known`` caches each file's hash for the runs of one sweep."""
-    files = run_inputs(config)
+def _folder_files(folder: Path) -> list[Path]:
+    """The files of a mask folder and of its camera folders (one level down), hidden ones left out; [] where it
+    cannot be listed (the run then fails on its own, saying why)."""
+    try:
+        entries = folder_entries(folder)
+        return [f for e in entries for f in ([e] if e.is_file() else folder_entries(e) if e.is_dir() else [])
+                if f.is_file()]
+    except SilenvError:
+        return []
+
+
+def input_digest(config: RunConfig, known: dict[Any, Any] | None = None) -> str | None:
+    """A hash of the names and contents of :func:`run_inputs` (a file that cannot be read counts as such); None
+    for a run that reads none. ``known`` caches each file's hash and each folder's listing for the runs of one
+    sweep."""
+    known = {} if known is None else known
+    files = run_inputs(config, known)
     if not files:
         return None
-    known = {} if known is None else known
     digest = hashlib.sha1()
     for path in files:
         if path not in known:
             known[path] = _file_hash(path)
-        digest.update(known[path].encode())
+        digest.update(f"{path.name}\0{known[path]}\0".encode())
     return digest.hexdigest()[:16]
 
 
 def _file_hash(path: Path) -> str:
+    """The SHA-1 of a file's contents, or why it cannot be read (so that a file appearing or mended counts)."""
     try:
         with path.open("rb") as fh:
             digest = hashlib.sha1()
             while chunk := fh.read(1 << 20):
                 digest.update(chunk)
             return digest.hexdigest()
-    except OSError:
-        return "absent"
+    except OSError as exc:
+        return f"unreadable: {exc.strerror or type(exc).__name__}"
 
 
 def run_id(config: RunConfig) -> str:
@@ -422,6 +446,8 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
                             {role: " + ".join(names) for role, names in named.items() if names}))
     runs = _unique_folders(runs)
     _check_runs(runs, where)
+    known: dict[Any, Any] = {}  # the files' hashes and folders' listings, once for every run
+    runs = [replace(spec, inputs=input_digest(spec.config, known)) for spec in runs]
     return Sweep(str(data.get("name") or where), axes, runs)
 
 
@@ -473,8 +499,8 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
         if source is not None and not Path(source[1]).is_file():
             raise InputError(f"{where}: the run {spec.labels}: the recording {source[1] or '(none)'} is not a file")
         real = real_input(config.sequence)
-        if real is not None and not real[1].isdigit() and not (Path(real[1]).is_dir() if real[0] == "masks"
-                                                               else Path(real[1]).is_file()):
+        if real is not None and not real[1].isdigit() and not (real[1].strip() and (
+                Path(real[1]).is_dir() if real[0] == "masks" else Path(real[1]).is_file())):
             what = "folder" if real[0] == "masks" else "file"
             raise InputError(f"{where}: the run {spec.labels}: the {real[0]} {what} {real[1] or '(none)'} does not "
                              "exist")
@@ -567,10 +593,19 @@ def _append(path: Path, row: dict[str, Any]) -> None:
         os.fsync(fh.fileno())
 
 
+def current_rows(sweep: Sweep, rows: Iterable[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Each run's last record among ``rows`` by run id, where the files it read then are those it would read now
+    (the digests are the same; a run that reads none has none); a run whose files have changed since has none."""
+    latest = {r["run_id"]: r for r in rows}
+    return {s.run_id: latest[s.run_id] for s in sweep.runs
+            if s.run_id in latest and latest[s.run_id].get("inputs") == s.inputs}
+
+
 def results_table(sweep: Sweep, rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
     """One flat row per run of ``sweep`` that is recorded, in grid order: its id and folder under ``runs/``,
-    status, axis labels, metrics, settings."""
-    by_id = {r["run_id"]: r for r in rows}
+    status, axis labels, metrics, settings (a run's last record, where it read the files it reads now:
+    :func:`current_rows`)."""
+    by_id = current_rows(sweep, rows)
     table = []
     for spec in sweep.runs:
         row = by_id.get(spec.run_id)
@@ -755,19 +790,18 @@ def _run_sweep(sweep: Sweep, folder: Path, workers: int, ray: str | None, progre
          "runs": [{"run_id": s.run_id, "run_dir": s.run_dir, "labels": s.labels, "config": s.config.to_dict()}
                   for s in sweep.runs]},
         indent=1))
-    hashes: dict[Path, str] = {}  # each file's, once
-    digests = {s.run_id: input_digest(s.config, hashes) for s in sweep.runs}
-    recorded = read_results(folder)
-    rows = [r for r in recorded if r.get("inputs") == digests.get(r["run_id"])]
-    changed = sorted({r["run_id"] for r in recorded if r["run_id"] in digests} - {r["run_id"] for r in rows})
+    rows = read_results(folder)
+    latest = current_rows(sweep, rows)
+    recorded = {r["run_id"] for r in rows}
+    changed = [s for s in sweep.runs if s.run_id in recorded and s.run_id not in latest]
     if changed:
-        files = sorted({str(f) for s in sweep.runs if s.run_id in changed for f in run_inputs(s.config)})
+        files = sorted({str(f) for s in changed for f in run_inputs(s.config)})
         warnings.warn(f"sweep {sweep.name}: {len(changed)} recorded run(s) read files that have changed since they "
-                      f"ran ({', '.join(files[:3])}{', ...' if len(files) > 3 else ''}): they run again",
-                      SilenvWarning, stacklevel=3)
-    done = {r["run_id"] for r in rows if r.get("status") == "done" or not retry_failed}
+                      f"ran, or were recorded before silenv kept the files' digest: they run again (the files they "
+                      f"read: {', '.join(files[:3])}{', ...' if len(files) > 3 else ''})", SilenvWarning, stacklevel=3)
+    done = {rid for rid, r in latest.items() if r.get("status") == "done" or not retry_failed}
     tasks = [{"run_id": s.run_id, "run_dir": s.run_dir, "labels": s.labels, "config": s.config.to_dict(),
-              "inputs": digests[s.run_id]} for s in sweep.runs if s.run_id not in done]
+              "inputs": s.inputs} for s in sweep.runs if s.run_id not in done]
     workers = min(workers, max(1, len(tasks)))
     if not ray:  # runs that set their renderer's threads must fit beside each other
         for spec in sweep.runs:

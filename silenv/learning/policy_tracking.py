@@ -89,7 +89,7 @@ class PolicyTracker(BaseTracker):
     def inputs(optimizer: str) -> list[Path]:
         """The files the policy is loaded from (``policy.json``, ``model.zip``): a sweep runs a recorded run
         again when they have changed."""
-        folder = Path(PolicyTracker.split(optimizer)[0])
+        folder = Path(PolicyTracker._named_folder(optimizer))
         return [folder / "policy.json", folder / "model.zip"]
 
     @staticmethod

@@ -51,7 +51,8 @@ __all__ = ["RunConfig", "INIT_MODES", "GUESS_SETTINGS", "as_config", "guess_plug
 # default pose, or silenv.tracking.initialise from the first frame (pose and shape, or the pose only)
 INIT_MODES = ("truth", "default", "auto", "auto-pose")
 # entry point group of first-guess plug-ins, KIND = "module:Class": Class(renderer, argument) is a FirstGuess; an
-# optional static check(argument) refuses a bad argument before any run, shipped() lists names it takes for folders
+# optional static check(argument) refuses a bad argument before any run, shipped() lists names it takes for folders,
+# inputs(argument) the files it loads (a sweep runs a recorded run again when they change)
 INIT_GUESSES = "silenv.init_guesses"
 GUESS_SETTINGS = ("init_guess", "recovery_guess")  # the run settings that name one, KIND:FOLDER
 
