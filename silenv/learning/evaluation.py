@@ -25,7 +25,9 @@ from silenv.tracking.tracker import TrackingResult
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
 
-__all__ = ["load_policy", "read_policy_settings", "evaluate", "evaluate_model", "describe_spaces"]
+__all__ = ["load_policy", "read_policy_settings", "evaluate", "evaluate_model", "describe_spaces", "POLICY_FILES"]
+
+POLICY_FILES = ("policy.json", "model.zip")  # what a policy is loaded from: its settings, the SB3 model
 
 
 def read_policy_settings(policy_dir: str | Path) -> dict[str, Any]:

@@ -24,7 +24,7 @@ import numpy as np
 
 from silenv.core.exceptions import InputError, OptionError
 from silenv.input.sequences import TargetSequence
-from silenv.learning.evaluation import describe_spaces, load_policy, read_policy_settings
+from silenv.learning.evaluation import POLICY_FILES, describe_spaces, load_policy, read_policy_settings
 from silenv.learning.wrappers import make_training_env
 from silenv.model.scene import load_scene
 from silenv.rendering import Renderer
@@ -90,7 +90,7 @@ class PolicyTracker(BaseTracker):
         """The files the policy is loaded from (``policy.json``, ``model.zip``): a sweep runs a recorded run
         again when they have changed."""
         folder = Path(PolicyTracker._named_folder(optimizer))
-        return [folder / "policy.json", folder / "model.zip"]
+        return [folder / name for name in POLICY_FILES]
 
     @staticmethod
     def check(optimizer: str, seen: RunView | None = None) -> None:

@@ -49,11 +49,12 @@ from silenv.output.files import atomic_path, prepare_run_folder, to_json, write_
 from silenv.rendering import Renderer, backend_takes, make_renderer, resolve_backend
 from silenv.tracking.tracker import RunView
 
-__all__ = ["ProposalNet", "ProposalModel", "ProposalResult", "PROPOSAL_FILES", "train_proposal", "load_proposal",
-           "check_proposal_folder", "LearnedGuess", "shipped_networks", "network_folder", "SHIPPED", "held_out_pairs",
-           "batch_on_dofs", "evaluate_proposal", "free_cores", "check_proposal_fits", "network_files"]
+__all__ = ["ProposalNet", "ProposalModel", "ProposalResult", "PROPOSAL_FILES", "NETWORK_FILES", "train_proposal",
+           "load_proposal", "check_proposal_folder", "LearnedGuess", "shipped_networks", "network_folder", "SHIPPED",
+           "held_out_pairs", "batch_on_dofs", "evaluate_proposal", "free_cores", "check_proposal_fits", "network_files"]
 
-PROPOSAL_FILES = ("proposal.pt", "proposal.json", "learning_curve.csv", "learning_curve.png")
+NETWORK_FILES = ("proposal.json", "proposal.pt")  # what a network is loaded from: its description, its weights
+PROPOSAL_FILES = (*NETWORK_FILES, "learning_curve.csv", "learning_curve.png")
 SHIPPED = Path(__file__).parent / "networks"  # the networks that come with the package, one folder each
 _CURVE_WINDOW = 50  # steps in the learning curve's moving mean
 _EVAL_FRAMES = 200  # frames of each held-back random motion the evaluation draws poses from
@@ -164,7 +165,7 @@ def network_files(folder: str | Path) -> list[Path]:
     """The files the network a ``learned:`` setting names is loaded from (:func:`network_folder`; present or not),
     for the sweeps that repeat a run when they change."""
     path = network_folder(folder)
-    return [path / "proposal.json", path / "proposal.pt"]
+    return [path / name for name in NETWORK_FILES]
 
 
 def check_proposal_folder(folder: str | Path) -> Path:

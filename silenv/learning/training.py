@@ -49,7 +49,7 @@ from silenv.core.threads import share_cores
 from silenv.learning.algorithms import REPLAY_BUFFER, Algorithm, algorithm, versions
 from silenv.learning.cloning import CLONE_ROUNDS, CLONEABLE, check_rounds, clone_expert
 from silenv.learning.envs import make_env, tracking_env, training_env_kwargs, vec_env
-from silenv.learning.evaluation import evaluate_model
+from silenv.learning.evaluation import POLICY_FILES, evaluate_model
 from silenv.output.files import atomic_path, prepare_run_folder, to_json, write_text_atomic
 
 if TYPE_CHECKING:  # torch and SB3 load on first use: the command line builds its parser without them
@@ -60,9 +60,8 @@ __all__ = ["TRAIN_FILES", "TrainResult", "train"]
 
 
 # what a training writes into its folder (overwrite removes exactly these first)
-TRAIN_FILES = ("model.zip", "policy.json", "evaluation.json", "learning_curve.csv", "learning_curve.png")
+TRAIN_FILES = (*POLICY_FILES, "evaluation.json", "learning_curve.csv", "learning_curve.png")
 _TRAIN_FOLDERS = ("monitor", "tb")
-_KEPT_UNTIL_REPLACED = ("model.zip", "policy.json")
 _EVAL_SEED_OFFSET = 1000
 _CLONE_SEED_OFFSET = 2000
 _CLONED_LOG_STD = -2.0  # a cloned policy's initial action noise (log of the standard deviation)
@@ -99,12 +98,12 @@ def _prepare_folder(out: str | Path, overwrite: bool) -> Path:
         present = sorted(p.name for p in path.iterdir()
                          if p.name in TRAIN_FILES or p.name in _TRAIN_FOLDERS or ".tmp-" in p.name)
     if present and not overwrite:
-        what = "a policy" if {"policy.json", "model.zip"} & set(present) else "a training's files"
+        what = "a policy" if set(POLICY_FILES) & set(present) else "a training's files"
         raise OutputError(f"{_FLAG} {path} already holds {what} ({', '.join(present)}); give another folder, or "
                           "overwrite (--overwrite) to replace it")
     prepare_run_folder(path, overwrite=overwrite, flag=_FLAG)  # a file, no permission, a tracking run in it
     for name in present:
-        if name in _KEPT_UNTIL_REPLACED:
+        if name in POLICY_FILES:  # kept until the new policy replaces them
             continue
         if (path / name).is_dir():
             shutil.rmtree(path / name)
