@@ -506,7 +506,7 @@ def test_a_run_whose_network_was_trained_again_runs_again_and_only_it(tmp_path):
         run_sweep(sweep_from_dict(data, tmp_path), out, workers=1, progress=False, after_each=again.append)
     assert again == []
     train(1)
-    with pytest.warns(SilenvWarning, match=r"1 recorded run\(s\) read files that have changed.*proposal"):
+    with pytest.warns(SilenvWarning, match=r"of the recorded runs, 1 read files that have changed since they ran: they run again.*proposal"):
         table = run_sweep(sweep_from_dict(data, tmp_path), out, workers=1, progress=False, after_each=again.append)
     assert [r["run_id"] for r in again] == [learned["run_id"]] and again[0]["inputs"] != learned["inputs"]
     assert sorted(r["run_id"] for r in _table(table)) == sorted(r["run_id"] for r in first)
@@ -573,3 +573,65 @@ def test_a_run_is_current_only_while_its_last_record_read_the_files_it_reads_now
     assert results_table(sweep_from_dict(data), read_results(tmp_path / "out"))[0]["status"] == "done"
     with pytest.raises(InputError, match="masks folder"):
         sweep_from_dict({"grid": {"sequence": ["masks:"]}})
+
+
+def test_a_link_pointed_at_another_network_is_the_same_run_with_other_files(tmp_path):
+    """``learned:latest`` where ``latest`` links to one training and then another: the sweep resumes (the run's
+    setting keeps the link, not its target) and runs that run again, as for a network trained into the folder."""
+    from silenv.core.exceptions import SilenvWarning
+    from silenv.learning.proposal import train_proposal
+
+    for seed, name in enumerate(("first", "second")):
+        train_proposal(tmp_path / name, cameras=1, resolution="40x30", steps=2, batch=8, eval_pairs=8, seed=seed,
+                       threads=1, progress=False)
+    (tmp_path / "latest").symlink_to("first")
+    data = {"base": {"frames": 2, "resolution": "40x30", "cameras": 1, "scene": "hand", "sequence": "flexion",
+                     "renders_per_frame": 45}, "grid": {"optimizer": ["learned:latest"]}}
+    ran: list[dict] = []
+    run_sweep(sweep_from_dict(data, tmp_path), tmp_path / "out", workers=1, progress=False, after_each=ran.append)
+    assert ran[0]["config"]["optimizer"] == f"learned:{tmp_path / 'latest'}"
+    (tmp_path / "latest").unlink()
+    (tmp_path / "latest").symlink_to("second")
+    with pytest.warns(SilenvWarning, match="1 read files that have changed"):
+        run_sweep(sweep_from_dict(data, tmp_path), tmp_path / "out", workers=1, progress=False, after_each=ran.append)
+    assert len(ran) == 2 and ran[0]["run_id"] == ran[1]["run_id"] and ran[0]["inputs"] != ran[1]["inputs"]
+
+
+def test_files_a_sweep_cannot_use_are_refused_before_any_run(tmp_path):
+    """A calibration or scene file that is not there, a network without its weights, a pipe where a network's
+    weights belong: refused when the sweep loads (not hanging on the pipe), saying which file and what to do, so
+    no record is lost."""
+    base = {"frames": 2, "resolution": "40x30", "scene": "hand", "sequence": "flexion"}
+    with pytest.raises(InputError, match=r"calibration file .*calib.yaml does not exist .*sweep file's folder"):
+        sweep_from_dict({"base": {**base, "cameras": "calib.yaml"}, "grid": {"frames": [2]}}, tmp_path)
+    with pytest.raises(InputError, match=r"scene file .*mine.xml does not exist"):
+        sweep_from_dict({"base": base, "grid": {"scene": ["mine.xml"]}}, tmp_path)
+    net = tmp_path / "net"
+    net.mkdir()
+    (net / "proposal.json").write_text("{}")
+    with pytest.raises(InputError, match=r"holds proposal.json but not the network's weights .*--overwrite"):
+        sweep_from_dict({"base": {**base, "cameras": 1}, "grid": {"optimizer": ["learned:net"]}}, tmp_path)
+    os.mkfifo(net / "proposal.pt")  # (hashing it would block)
+    with pytest.raises(InputError, match=r"not the network's weights \(proposal.pt\)"):
+        sweep_from_dict({"base": {**base, "cameras": 1}, "grid": {"optimizer": ["learned:net"]}}, tmp_path)
+
+
+def test_a_sweep_whose_every_run_failed_leaves_no_report_of_older_results(tmp_path, capsys):
+    """Every run failed: ``silenv plot`` says there is nothing to plot (no traceback), and ``silenv compare``
+    removes a report an earlier sweep into the folder wrote, rather than leaving its results on show."""
+    sweep_file = tmp_path / "s.yaml"
+    sweep_file.write_text("base: {frames: 2, resolution: 40x30, cameras: 1, scene: hand, sequence: flexion}\n"
+                          "grid: {renders_per_frame: [60]}\n")
+    out = tmp_path / "out"
+    assert main(["compare", str(sweep_file), "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    assert (out / "report.md").is_file()
+    sweep_file.write_text(sweep_file.read_text().replace("[60]", "[60, 20]"))  # a greedy search cannot take 20
+    rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    (out / "results.jsonl").write_text("".join(json.dumps({**r, "status": "failed", "message": "x"}) + "\n"
+                                               for r in rows))
+    assert main(["compare", str(sweep_file), "--out", str(out), "--workers", "1", "--quiet"]) == 2
+    assert not (out / "report.md").exists() and not (out / "report.html").exists()
+    assert "no run finished" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as stop:
+        main(["plot", str(out / "results.csv")])
+    assert stop.value.code == 2 and "holds no finished run to plot (2 failed" in capsys.readouterr().err

@@ -141,6 +141,12 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if not args.no_plots and len(failed) < len(rows):
         written = plot_sweep(table, title=sweep.name)
         print(f"wrote {written['markdown']}; open {written['html']} in a browser")
+    elif not args.no_plots:  # no run finished: a report of an earlier sweep into the folder would show old results
+        stale = [p for p in (out / "report.md", out / "report.html") if p.is_file()]
+        for page in stale:
+            page.unlink()
+        if stale:
+            print(f"removed {', '.join(map(str, stale))}: no run finished, so the earlier report no longer holds")
     if failed:  # the sweep did not do all it was asked: a failing exit, so that scripts notice
         print(f"silenv compare: {len(failed)} of {len(rows)} runs failed (status and message in results.csv; "
               f"--retry-failed runs them again); the first: {failed[0]['message']}", file=sys.stderr)
@@ -298,7 +304,8 @@ def build_parser() -> argparse.ArgumentParser:
                    description="Run every combination of a sweep file's grid (optimisers, scenes, sequences, "
                                "cameras, budgets, noise, seeds; see silenv.experiments.sweep) and write results.csv, "
                                "one folder per run, plots and report.md/report.html. Run again into the same --out, "
-                               "it runs only what is missing.")
+                               "it runs only what is missing, and again the runs whose files (a network, a policy, a "
+                               "recording, real input, a scene or calibration file) have changed since they ran.")
     p.add_argument("config", help="the sweep file (YAML or JSON)")
     p.add_argument("--out", help="the sweep's folder (default: runs/compare/<the file's name>)")
     p.add_argument("--workers", type=int, default=None,

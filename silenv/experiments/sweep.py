@@ -72,11 +72,11 @@ from silenv.core.threads import THREADS_ENV, available_cores, share_cores
 from silenv.core.workers import WorkerPool
 from silenv.input.real import real_input
 from silenv.input.sequences import recording
-from silenv.input.stored import folder_entries
+from silenv.input.stored import calibration_file, folder_entries, image_files
 from silenv.output.files import atomic_path, to_json, write_text_atomic
 from silenv.output.report import write_report
 from silenv.tracking.build import build
-from silenv.tracking.config import GUESS_SETTINGS, RunConfig, guess_plugin, run_view
+from silenv.tracking.config import GUESS_SETTINGS, RunConfig, guess_plugin, names_file, run_view
 from silenv.tracking.tracker import RunView, tracker_plugin
 
 __all__ = ["Sweep", "RunSpec", "load_sweep", "run_sweep", "read_results", "results_table", "run_one",
@@ -163,25 +163,26 @@ def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
     """Relative paths taken from the sweep file's folder: a recording's and real input's (not a camera index),
     and a tracker plug-in's folder (``sb3:``, ``learned:``) and a learned guess's (``init_guess``,
     ``recovery_guess``: ``KIND:FOLDER``) always, but for the name of a network the plug-in ships with no folder
-    of that name there; a scene's and cameras' file when it exists there (else they are names)."""
+    of that name there; a scene's and cameras' file (:func:`~silenv.tracking.config.names_file`; else they are
+    names). Links are kept, not followed (``os.path.abspath``): the run is the same, the files' contents differ."""
     out = dict(settings)
     for name in ("scene", "cameras"):
         value = out.get(name)
-        if isinstance(value, str) and not Path(value).is_absolute() and (folder / value).is_file():
-            out[name] = str((folder / value).resolve())
+        if isinstance(value, str) and names_file(value) and not Path(value).is_absolute():
+            out[name] = os.path.abspath(folder / value)
     optimizer = out.get("optimizer")
     if isinstance(optimizer, str) and (plugin := tracker_plugin(optimizer)) is not None:
         named, rest = plugin.split(optimizer)
         if _is_relative_folder(named, folder, plugin):
-            out["optimizer"] = f"{optimizer.partition(':')[0]}:{(folder / named).resolve()}{rest}"
+            out["optimizer"] = f"{optimizer.partition(':')[0]}:{os.path.abspath(folder / named)}{rest}"
     for name in GUESS_SETTINGS:
         plugin, kind, path = guess_plugin(value if isinstance(value := out.get(name), str) else None)
         if plugin is not None and _is_relative_folder(path, folder, plugin):
-            out[name] = f"{kind}:{(folder / path).resolve()}"
+            out[name] = f"{kind}:{os.path.abspath(folder / path)}"
     sequence = out.get("sequence")
     source = (recording(sequence) or real_input(sequence)) if isinstance(sequence, str) else None
     if source is not None and source[1] and not Path(source[1]).is_absolute() and not source[1].isdigit():
-        out["sequence"] = f"{source[0]}:{(folder / source[1]).resolve()}"
+        out["sequence"] = f"{source[0]}:{os.path.abspath(folder / source[1])}"
     return out
 
 
@@ -245,12 +246,12 @@ def run_inputs(config: RunConfig, known: dict[Any, Any] | None = None) -> list[P
 
 
 def _folder_files(folder: Path) -> list[Path]:
-    """The files of a mask folder and of its camera folders (one level down), hidden ones left out; [] where it
-    cannot be listed (the run then fails on its own, saying why)."""
+    """What the mask reader reads of a folder: the images and the calibration file in it and in each camera
+    folder (one level down), hidden ones left out; [] where it cannot be listed (the run then fails on its own,
+    saying why)."""
     try:
-        entries = folder_entries(folder)
-        return [f for e in entries for f in ([e] if e.is_file() else folder_entries(e) if e.is_dir() else [])
-                if f.is_file()]
+        folders = [folder, *(d for d in folder_entries(folder) if d.is_dir())]
+        return [f for d in folders for f in (*image_files(d), *filter(None, [calibration_file(d)]))]
     except SilenvError:
         return []
 
@@ -272,7 +273,13 @@ def input_digest(config: RunConfig, known: dict[Any, Any] | None = None) -> str 
 
 
 def _file_hash(path: Path) -> str:
-    """The SHA-1 of a file's contents, or why it cannot be read (so that a file appearing or mended counts)."""
+    """The SHA-1 of a file's contents; ``absent`` for a file that does not exist (the run then fails, saying so).
+    InputError for one that cannot be read or is not a regular file (a pipe would block): the sweep stops before
+    any run, keeping what it recorded."""
+    if not path.exists():
+        return "absent"
+    if not path.is_file():
+        raise InputError(f"{path} is not a regular file, and a run reads it; give a file")
     try:
         with path.open("rb") as fh:
             digest = hashlib.sha1()
@@ -280,7 +287,8 @@ def _file_hash(path: Path) -> str:
                 digest.update(chunk)
             return digest.hexdigest()
     except OSError as exc:
-        return f"unreadable: {exc.strerror or type(exc).__name__}"
+        raise InputError(f"cannot read {path} ({exc.strerror or type(exc).__name__}), and a run reads it; make it "
+                         "readable") from None
 
 
 def run_id(config: RunConfig) -> str:
@@ -447,7 +455,10 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
     runs = _unique_folders(runs)
     _check_runs(runs, where)
     known: dict[Any, Any] = {}  # the files' hashes and folders' listings, once for every run
-    runs = [replace(spec, inputs=input_digest(spec.config, known)) for spec in runs]
+    try:
+        runs = [replace(spec, inputs=input_digest(spec.config, known)) for spec in runs]
+    except InputError as exc:
+        raise InputError(f"{where}: {exc}") from None
     return Sweep(str(data.get("name") or where), axes, runs)
 
 
@@ -495,6 +506,12 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
                     except SilenvError as exc:
                         raise type(exc)(f"{where}: the run {spec.labels}: {name}: {exc}") from None
                     checked.add(key)
+        for name in ("scene", "cameras"):
+            value = getattr(config, name)
+            if names_file(value) and not Path(value).is_file():
+                what = "scene" if name == "scene" else "calibration"
+                raise InputError(f"{where}: the run {spec.labels}: the {what} file {value} does not exist (a relative "
+                                 "path is taken from the sweep file's folder)")
         source = recording(config.sequence)
         if source is not None and not Path(source[1]).is_file():
             raise InputError(f"{where}: the run {spec.labels}: the recording {source[1] or '(none)'} is not a file")
@@ -792,13 +809,16 @@ def _run_sweep(sweep: Sweep, folder: Path, workers: int, ray: str | None, progre
         indent=1))
     rows = read_results(folder)
     latest = current_rows(sweep, rows)
-    recorded = {r["run_id"] for r in rows}
-    changed = [s for s in sweep.runs if s.run_id in recorded and s.run_id not in latest]
-    if changed:
-        files = sorted({str(f) for s in changed for f in run_inputs(s.config)})
-        warnings.warn(f"sweep {sweep.name}: {len(changed)} recorded run(s) read files that have changed since they "
-                      f"ran, or were recorded before silenv kept the files' digest: they run again (the files they "
-                      f"read: {', '.join(files[:3])}{', ...' if len(files) > 3 else ''})", SilenvWarning, stacklevel=3)
+    last = {r["run_id"]: r for r in rows}
+    stale = [s for s in sweep.runs if s.run_id in last and s.run_id not in latest]
+    if stale:
+        undigested = sum("inputs" not in last[s.run_id] for s in stale)
+        files = sorted({str(f) for s in stale for f in run_inputs(s.config)})
+        why = [f"{len(stale) - undigested} read files that have changed since they ran"] * (undigested < len(stale)) \
+            + [f"{undigested} were recorded before silenv kept a digest of the files they read"] * bool(undigested)
+        listed = ", ".join(files[:3]) + (f" and {len(files) - 3} more" if len(files) > 3 else "")
+        warnings.warn(f"sweep {sweep.name}: of the recorded runs, {'; '.join(why)}: they run again (the files they "
+                      f"read: {listed})", SilenvWarning, stacklevel=3)
     done = {rid for rid, r in latest.items() if r.get("status") == "done" or not retry_failed}
     tasks = [{"run_id": s.run_id, "run_dir": s.run_dir, "labels": s.labels, "config": s.config.to_dict(),
               "inputs": s.inputs} for s in sweep.runs if s.run_id not in done]

@@ -120,7 +120,8 @@ def load_table(table: str | Path) -> pd.DataFrame:
     frame.attrs["failed"] = failed
     frame["case"] = frame["config.scene"].astype(str) + " / " + frame["config.sequence"].map(_short)
     # the sweep file's own names for methods and motions (a table from before has none)
-    frame["method"] = _named(frame.get("label.method"), frame.apply(_settings_name, axis=1))
+    by_settings = pd.Series([_settings_name(row) for _, row in frame.iterrows()], index=frame.index, dtype=object)
+    frame["method"] = _named(frame.get("label.method"), by_settings)  # (text even where no run finished)
     frame["case"] = _named(frame.get("label.motion"), frame["case"])
     # a setting varies when it takes several values for one motion; one that only changes with the motion
     # (each motion's own cameras, say) describes the motion and is neither a line nor an x axis

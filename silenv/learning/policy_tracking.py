@@ -101,6 +101,9 @@ class PolicyTracker(BaseTracker):
         if not (Path(folder) / "policy.json").is_file():
             raise InputError(f"{folder} holds no trained policy (policy.json); train one with silenv train --out "
                              f"{folder}")
+        if not (Path(folder) / "model.zip").is_file():
+            raise InputError(f"{folder} has policy.json but no model.zip; train again with silenv train --out {folder} "
+                             "--overwrite")
         settings = read_policy_settings(folder)
         if seen is not None:
             _refuse_other_views(Path(folder), settings, seen)

@@ -175,6 +175,9 @@ def check_proposal_folder(folder: str | Path) -> Path:
     if not path.is_file():
         raise InputError(f"{folder} holds no proposal network (no proposal.json); train one with silenv train "
                          f"--algo proposal --out {folder}, or name a shipped one ({', '.join(shipped_networks())})")
+    if not (path.parent / "proposal.pt").is_file():
+        raise InputError(f"{folder} holds proposal.json but not the network's weights (proposal.pt); train again with "
+                         f"silenv train --algo proposal --out {folder} --overwrite")
     return path
 
 

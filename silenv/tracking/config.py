@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,7 +45,7 @@ from silenv.tracking.measures import available_errors
 from silenv.tracking.recovery import LossRecovery
 from silenv.tracking.tracker import RunView, tracker_plugin_kinds
 
-__all__ = ["RunConfig", "INIT_MODES", "GUESS_SETTINGS", "as_config", "guess_plugin", "learned_guess",
+__all__ = ["RunConfig", "INIT_MODES", "GUESS_SETTINGS", "as_config", "guess_plugin", "learned_guess", "names_file",
            "run_view"]
 
 # how a run finds its start pose: the true first pose (synthetic input; else the default), the scene's
@@ -58,6 +59,18 @@ GUESS_SETTINGS = ("init_guess", "recovery_guess")  # the run settings that name 
 
 
 _DEFAULT_FRAMES = 60  # RunConfig's frames: a synthetic motion's length
+
+
+def names_file(value: object) -> bool:
+    """Whether a ``scene`` or ``cameras`` setting names a file (a path, or a name with a scene's or calibration's
+    suffix) rather than a built-in scene or camera names."""
+    return isinstance(value, str) and ("/" in value or value.endswith((".json", ".xml", ".yaml", ".yml")))
+
+
+def _absolute(path: str) -> str:
+    """``path`` made absolute from the working folder, ``..`` taken out but links kept: a link re-pointed (at a
+    network trained again, say) is the same setting, its files' contents what changes (a sweep's ``inputs``)."""
+    return os.path.abspath(path)
 
 
 def _names_guess(setting: object) -> bool:
@@ -153,17 +166,16 @@ class RunConfig:
                                       f"{SHAPE_RANGE[0]:g} to {SHAPE_RANGE[1]:g}, got {value!r}")
         for name in ("scene", "cameras"):  # a file given by a relative path: stored absolute, to repeat from anywhere
             value = getattr(self, name)
-            if isinstance(value, str) and ("/" in value or value.endswith((".json", ".xml", ".yaml", ".yml"))) \
-                    and Path(value).is_file():
-                object.__setattr__(self, name, str(Path(value).resolve()))
+            if names_file(value):
+                object.__setattr__(self, name, _absolute(value))
         for name in ("optimizer", *GUESS_SETTINGS):
             value = getattr(self, name)
             kind, named, path = value.partition(":") if isinstance(value, str) else ("", "", "")
             if named and path.strip() and Path(path).exists():  # a plugin's folder (sb3:FOLDER), stored absolute too
-                object.__setattr__(self, name, f"{kind}:{Path(path).resolve()}")
+                object.__setattr__(self, name, f"{kind}:{_absolute(path)}")
         source = recording(self.sequence) or real_input(self.sequence)
-        if source is not None and source[1] and Path(source[1]).exists():  # stored absolute, like files above
-            object.__setattr__(self, "sequence", f"{source[0]}:{Path(source[1]).resolve()}")
+        if source is not None and source[1].strip() and not (source[0] == "video" and source[1].isdigit()):
+            object.__setattr__(self, "sequence", f"{source[0]}:{_absolute(source[1])}")  # absolute, like files above
         if self.segmentation and not (source is not None and source[0] == "video"):
             fail("segmentation", "empty unless the sequence is a video (video:FILE)")
         cameras = self.cameras
