@@ -506,7 +506,8 @@ def test_a_run_whose_network_was_trained_again_runs_again_and_only_it(tmp_path):
         run_sweep(sweep_from_dict(data, tmp_path), out, workers=1, progress=False, after_each=again.append)
     assert again == []
     train(1)
-    with pytest.warns(SilenvWarning, match=r"of the recorded runs, 1 read files that have changed since they ran: they run again.*proposal"):
+    changed = r"of the recorded runs, 1 read files that have changed since they ran: they run again.*proposal"
+    with pytest.warns(SilenvWarning, match=changed):
         table = run_sweep(sweep_from_dict(data, tmp_path), out, workers=1, progress=False, after_each=again.append)
     assert [r["run_id"] for r in again] == [learned["run_id"]] and again[0]["inputs"] != learned["inputs"]
     assert sorted(r["run_id"] for r in _table(table)) == sorted(r["run_id"] for r in first)
@@ -571,7 +572,7 @@ def test_a_run_is_current_only_while_its_last_record_read_the_files_it_reads_now
     assert ran[0]["inputs"] == ran[2]["inputs"] != ran[1]["inputs"]
     assert [r["status"] for r in _table(table)] == ["done"]
     assert results_table(sweep_from_dict(data), read_results(tmp_path / "out"))[0]["status"] == "done"
-    with pytest.raises(InputError, match="masks folder"):
+    with pytest.raises(InputError, match=r"sequence 'masks:' names no folder; give masks:FOLDER"):
         sweep_from_dict({"grid": {"sequence": ["masks:"]}})
 
 
@@ -631,7 +632,8 @@ def test_a_sweep_whose_every_run_failed_leaves_no_report_of_older_results(tmp_pa
                                                for r in rows))
     assert main(["compare", str(sweep_file), "--out", str(out), "--workers", "1", "--quiet"]) == 2
     assert not (out / "report.md").exists() and not (out / "report.html").exists()
-    assert "no run finished" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "no run finished" in printed and "ran 1 of the 2 runs (1 recorded already)" in printed
     with pytest.raises(SystemExit) as stop:
         main(["plot", str(out / "results.csv")])
     assert stop.value.code == 2 and "holds no finished run to plot (2 failed" in capsys.readouterr().err

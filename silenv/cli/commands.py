@@ -133,9 +133,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / "compare" / Path(args.config).stem
     runs = len(sweep.runs)
     print(f"{sweep.name}: {runs} run{'s' * (runs != 1)} ({' x '.join(sweep.axes)}) into {out}")
+    ran: list[dict[str, Any]] = []
     table = run_sweep(sweep, out, workers=args.workers, ray=args.ray, progress=not args.quiet,
-                      retry_failed=args.retry_failed)
-    print(f"wrote {table}")
+                      retry_failed=args.retry_failed, after_each=ran.append)
+    print(f"ran {len(ran)} of the {runs} run{'s' * (runs != 1)} ({runs - len(ran)} recorded already); wrote {table}")
     rows = results_table(sweep, read_results(out))
     failed = [r for r in rows if r["status"] == "failed"]
     if not args.no_plots and len(failed) < len(rows):

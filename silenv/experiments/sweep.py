@@ -519,8 +519,10 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
         if real is not None and not real[1].isdigit() and not (real[1].strip() and (
                 Path(real[1]).is_dir() if real[0] == "masks" else Path(real[1]).is_file())):
             what = "folder" if real[0] == "masks" else "file"
-            raise InputError(f"{where}: the run {spec.labels}: the {real[0]} {what} {real[1] or '(none)'} does not "
-                             "exist")
+            if not real[1].strip():
+                raise InputError(f"{where}: the run {spec.labels}: sequence {config.sequence!r} names no {what}; give "
+                                 f"{real[0]}:{what.upper()}")
+            raise InputError(f"{where}: the run {spec.labels}: the {real[0]} {what} {real[1]} does not exist")
 
 
 # --- one run ------------------------------------------------------------------------------------------
