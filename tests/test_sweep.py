@@ -637,3 +637,21 @@ def test_a_sweep_whose_every_run_failed_leaves_no_report_of_older_results(tmp_pa
     with pytest.raises(SystemExit) as stop:
         main(["plot", str(out / "results.csv")])
     assert stop.value.code == 2 and "holds no finished run to plot (2 failed" in capsys.readouterr().err
+
+
+def test_paths_follow_links_in_their_folders_but_not_in_their_last_part(tmp_path):
+    """As the system reads ``link/../net`` (the link followed, then up), and ``latest`` kept as given (re-pointed,
+    it is the same setting); a camera's name may hold a ``/`` (MuJoCo's attached models), a scene path always."""
+    from silenv.tracking.config import absolute_path, names_file
+
+    (tmp_path / "real" / "proj").mkdir(parents=True)
+    (tmp_path / "real" / "net").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "real" / "proj")
+    (tmp_path / "latest").symlink_to(tmp_path / "real" / "net")
+    assert absolute_path(tmp_path / "link" / ".." / "net") == str(tmp_path / "real" / "net")
+    assert absolute_path(tmp_path / "latest") == str(tmp_path / "latest")
+    assert RunConfig(optimizer=f"learned:{tmp_path / 'link' / '..' / 'net'}").optimizer == \
+        f"learned:{tmp_path / 'real' / 'net'}"
+    assert RunConfig(cameras="rig/front").cameras == "rig/front"
+    assert names_file("scene", "models/arm") and names_file("cameras", "calib/cams.yaml")
+    assert not names_file("cameras", "rig/front") and not names_file("scene", "hand")

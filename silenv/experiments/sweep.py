@@ -76,7 +76,7 @@ from silenv.input.stored import calibration_file, folder_entries, image_files
 from silenv.output.files import atomic_path, to_json, write_text_atomic
 from silenv.output.report import write_report
 from silenv.tracking.build import build
-from silenv.tracking.config import GUESS_SETTINGS, RunConfig, guess_plugin, names_file, run_view
+from silenv.tracking.config import GUESS_SETTINGS, RunConfig, absolute_path, guess_plugin, names_file, run_view
 from silenv.tracking.tracker import RunView, tracker_plugin
 
 __all__ = ["Sweep", "RunSpec", "load_sweep", "run_sweep", "read_results", "results_table", "run_one",
@@ -164,25 +164,26 @@ def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
     and a tracker plug-in's folder (``sb3:``, ``learned:``) and a learned guess's (``init_guess``,
     ``recovery_guess``: ``KIND:FOLDER``) always, but for the name of a network the plug-in ships with no folder
     of that name there; a scene's and cameras' file (:func:`~silenv.tracking.config.names_file`; else they are
-    names). Links are kept, not followed (``os.path.abspath``): the run is the same, the files' contents differ."""
+    names). A link in a path's last part is kept (:func:`~silenv.tracking.config.absolute_path`): re-pointed, the
+    run is the same and its files' contents differ."""
     out = dict(settings)
     for name in ("scene", "cameras"):
         value = out.get(name)
-        if isinstance(value, str) and names_file(value) and not Path(value).is_absolute():
-            out[name] = os.path.abspath(folder / value)
+        if isinstance(value, str) and names_file(name, value) and not Path(value).is_absolute():
+            out[name] = absolute_path(folder / value)
     optimizer = out.get("optimizer")
     if isinstance(optimizer, str) and (plugin := tracker_plugin(optimizer)) is not None:
         named, rest = plugin.split(optimizer)
         if _is_relative_folder(named, folder, plugin):
-            out["optimizer"] = f"{optimizer.partition(':')[0]}:{os.path.abspath(folder / named)}{rest}"
+            out["optimizer"] = f"{optimizer.partition(':')[0]}:{absolute_path(folder / named)}{rest}"
     for name in GUESS_SETTINGS:
         plugin, kind, path = guess_plugin(value if isinstance(value := out.get(name), str) else None)
         if plugin is not None and _is_relative_folder(path, folder, plugin):
-            out[name] = f"{kind}:{os.path.abspath(folder / path)}"
+            out[name] = f"{kind}:{absolute_path(folder / path)}"
     sequence = out.get("sequence")
     source = (recording(sequence) or real_input(sequence)) if isinstance(sequence, str) else None
-    if source is not None and source[1] and not Path(source[1]).is_absolute() and not source[1].isdigit():
-        out["sequence"] = f"{source[0]}:{os.path.abspath(folder / source[1])}"
+    if source is not None and source[1].strip() and not Path(source[1]).is_absolute() and not source[1].isdigit():
+        out["sequence"] = f"{source[0]}:{absolute_path(folder / source[1])}"
     return out
 
 
@@ -257,9 +258,9 @@ def _folder_files(folder: Path) -> list[Path]:
 
 
 def input_digest(config: RunConfig, known: dict[Any, Any] | None = None) -> str | None:
-    """A hash of the names and contents of :func:`run_inputs` (a file that cannot be read counts as such); None
-    for a run that reads none. ``known`` caches each file's hash and each folder's listing for the runs of one
-    sweep."""
+    """A hash of the names and contents of :func:`run_inputs` (a file that is not there counts as such; one that
+    cannot be read is refused: :func:`_file_hash`); None for a run that reads none. ``known`` caches each file's
+    hash and each folder's listing for the runs of one sweep."""
     known = {} if known is None else known
     files = run_inputs(config, known)
     if not files:
@@ -508,13 +509,15 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
                     checked.add(key)
         for name in ("scene", "cameras"):
             value = getattr(config, name)
-            if names_file(value) and not Path(value).is_file():
+            if names_file(name, value) and not Path(value).is_file():
                 what = "scene" if name == "scene" else "calibration"
                 raise InputError(f"{where}: the run {spec.labels}: the {what} file {value} does not exist (a relative "
                                  "path is taken from the sweep file's folder)")
         source = recording(config.sequence)
         if source is not None and not Path(source[1]).is_file():
-            raise InputError(f"{where}: the run {spec.labels}: the recording {source[1] or '(none)'} is not a file")
+            problem = f"the recording {source[1]} is not a file" if source[1].strip() else \
+                f"sequence {config.sequence!r} names no file; give {source[0]}:FILE"
+            raise InputError(f"{where}: the run {spec.labels}: {problem}")
         real = real_input(config.sequence)
         if real is not None and not real[1].isdigit() and not (real[1].strip() and (
                 Path(real[1]).is_dir() if real[0] == "masks" else Path(real[1]).is_file())):
@@ -817,7 +820,8 @@ def _run_sweep(sweep: Sweep, folder: Path, workers: int, ray: str | None, progre
         undigested = sum("inputs" not in last[s.run_id] for s in stale)
         files = sorted({str(f) for s in stale for f in run_inputs(s.config)})
         why = [f"{len(stale) - undigested} read files that have changed since they ran"] * (undigested < len(stale)) \
-            + [f"{undigested} were recorded before silenv kept a digest of the files they read"] * bool(undigested)
+            + [f"{undigested} have no digest of the files they read on record (an older silenv's record, or they "
+               "read none then)"] * bool(undigested)
         listed = ", ".join(files[:3]) + (f" and {len(files) - 3} more" if len(files) > 3 else "")
         warnings.warn(f"sweep {sweep.name}: of the recorded runs, {'; '.join(why)}: they run again (the files they "
                       f"read: {listed})", SilenvWarning, stacklevel=3)

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +45,7 @@ from silenv.tracking.recovery import LossRecovery
 from silenv.tracking.tracker import RunView, tracker_plugin_kinds
 
 __all__ = ["RunConfig", "INIT_MODES", "GUESS_SETTINGS", "as_config", "guess_plugin", "learned_guess", "names_file",
+           "absolute_path",
            "run_view"]
 
 # how a run finds its start pose: the true first pose (synthetic input; else the default), the scene's
@@ -61,16 +61,20 @@ GUESS_SETTINGS = ("init_guess", "recovery_guess")  # the run settings that name 
 _DEFAULT_FRAMES = 60  # RunConfig's frames: a synthetic motion's length
 
 
-def names_file(value: object) -> bool:
-    """Whether a ``scene`` or ``cameras`` setting names a file (a path, or a name with a scene's or calibration's
-    suffix) rather than a built-in scene or camera names."""
-    return isinstance(value, str) and ("/" in value or value.endswith((".json", ".xml", ".yaml", ".yml")))
+def names_file(setting: str, value: object) -> bool:
+    """Whether the ``scene`` or ``cameras`` setting's ``value`` names a file rather than a built-in scene or camera
+    names: one with a scene's or calibration's suffix, or a scene given by a path (a camera's name may hold a
+    ``/``, as MuJoCo's attached models name theirs)."""
+    return isinstance(value, str) and (value.endswith((".json", ".xml", ".yaml", ".yml"))
+                                       or setting == "scene" and "/" in value)
 
 
-def _absolute(path: str) -> str:
-    """``path`` made absolute from the working folder, ``..`` taken out but links kept: a link re-pointed (at a
-    network trained again, say) is the same setting, its files' contents what changes (a sweep's ``inputs``)."""
-    return os.path.abspath(path)
+def absolute_path(path: str | Path) -> str:
+    """``path`` made absolute from the working folder, its folders' links followed (as the system follows them
+    before a ``..``) but not a link in its last part: a link re-pointed (at a network trained again, say) is the
+    same setting, and its files' contents are what changes (a sweep's ``inputs``)."""
+    given = Path(path).absolute()
+    return str(given.parent.resolve() / given.name) if given.name else str(given)
 
 
 def _names_guess(setting: object) -> bool:
@@ -166,16 +170,16 @@ class RunConfig:
                                       f"{SHAPE_RANGE[0]:g} to {SHAPE_RANGE[1]:g}, got {value!r}")
         for name in ("scene", "cameras"):  # a file given by a relative path: stored absolute, to repeat from anywhere
             value = getattr(self, name)
-            if names_file(value):
-                object.__setattr__(self, name, _absolute(value))
+            if names_file(name, value):
+                object.__setattr__(self, name, absolute_path(value))
         for name in ("optimizer", *GUESS_SETTINGS):
             value = getattr(self, name)
             kind, named, path = value.partition(":") if isinstance(value, str) else ("", "", "")
             if named and path.strip() and Path(path).exists():  # a plugin's folder (sb3:FOLDER), stored absolute too
-                object.__setattr__(self, name, f"{kind}:{_absolute(path)}")
+                object.__setattr__(self, name, f"{kind}:{absolute_path(path)}")
         source = recording(self.sequence) or real_input(self.sequence)
         if source is not None and source[1].strip() and not (source[0] == "video" and source[1].isdigit()):
-            object.__setattr__(self, "sequence", f"{source[0]}:{_absolute(source[1])}")  # absolute, like files above
+            object.__setattr__(self, "sequence", f"{source[0]}:{absolute_path(source[1])}")  # absolute, as above
         if self.segmentation and not (source is not None and source[0] == "video"):
             fail("segmentation", "empty unless the sequence is a video (video:FILE)")
         cameras = self.cameras
