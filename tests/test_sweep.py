@@ -239,6 +239,7 @@ def test_one_sweep_at_a_time_into_a_folder_and_never_into_a_file_or_a_tracking_r
     ("grid:\n  optimizer: [no-such-optimizer]\n", "unknown optimiser 'no-such-optimizer'"),
     ("grid:\n  sequence: ['leap:missing.json']\n", "missing.json is not a file"),
     ("grid:\n  optimizer: ['sb3:nowhere']\n", "holds no trained policy"),
+    ("grid:\n  sequence: [flexon]\n", "unknown sequence 'flexon' for scene 'hand'; available: abduction, flexion"),
     ("grid:\n  seed_like: [{fps: 10}]\n  renders_per_frame: " + str(list(range(60, 161))) + "\nseeds: 100\n",
      "more than 10,000"),
 ])

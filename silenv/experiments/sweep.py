@@ -71,8 +71,9 @@ from silenv.core.exceptions import InputError, OptionError, OutputError, SilenvE
 from silenv.core.threads import THREADS_ENV, available_cores, share_cores
 from silenv.core.workers import WorkerPool
 from silenv.input.real import real_input
-from silenv.input.sequences import recording
+from silenv.input.sequences import BUILTIN, available_sequences, recording
 from silenv.input.stored import calibration_file, folder_entries, image_files
+from silenv.model.scene import load_scene
 from silenv.output.files import atomic_path, to_json, write_text_atomic
 from silenv.output.report import write_report
 from silenv.tracking.build import build
@@ -469,6 +470,7 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
     scene, cameras and resolution, where these are known before the run (:func:`run_view`)."""
     checked: set[str] = set()
     views: dict[str, RunView | None] = {}
+    motions: dict[str, list[str] | None] = {}  # each scene's synthetic motions (None: it does not load)
 
     def seen_by(config: RunConfig) -> tuple[str, RunView | None]:
         """The run's view (worked out once per scene, cameras, resolution and input) and its key."""
@@ -513,6 +515,17 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
                 what = "scene" if name == "scene" else "calibration"
                 raise InputError(f"{where}: the run {spec.labels}: the {what} file {value} does not exist (a relative "
                                  "path is taken from the sweep file's folder)")
+        if recording(config.sequence) is None and real_input(config.sequence) is None \
+                and config.sequence not in BUILTIN:
+            if config.scene not in motions:
+                try:
+                    motions[config.scene] = available_sequences(load_scene(config.scene))
+                except SilenvError:  # a scene that does not load: the run says why
+                    motions[config.scene] = None
+            known = motions[config.scene]
+            if known is not None and config.sequence not in known:
+                raise OptionError(f"{where}: the run {spec.labels}: unknown sequence {config.sequence!r} for scene "
+                                  f"{config.scene!r}; available: {', '.join(known)}")
         source = recording(config.sequence)
         if source is not None and not Path(source[1]).is_file():
             problem = f"the recording {source[1]} is not a file" if source[1].strip() else \
