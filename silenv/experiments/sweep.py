@@ -231,9 +231,10 @@ def run_inputs(config: RunConfig, known: dict[Any, Any] | None = None) -> list[P
         guess, _, argument = guess_plugin(getattr(config, name))
         if guess is not None and callable(inputs := getattr(guess, "inputs", None)):
             files += inputs(argument)
-    for setting in (config.scene, config.cameras):
-        if isinstance(setting, str) and setting.strip() and Path(setting).is_file():
-            files.append(Path(setting))
+    for name in ("scene", "cameras"):
+        value = getattr(config, name)
+        if names_file(name, value) and Path(value).is_file():
+            files.append(Path(value))
     source = recording(config.sequence) or real_input(config.sequence)
     if source is not None and source[1].strip() and not (source[0] == "video" and source[1].isdigit()):
         path = Path(source[1])
@@ -544,8 +545,7 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
 # --- one run ------------------------------------------------------------------------------------------
 def run_one(spec: dict[str, Any], folder: str) -> dict[str, Any]:
     """Run one sweep run (``spec``: run_id, run_dir, labels, config as data, and the digest of the files it
-    reads, ``inputs``) and write its files into
-    ``folder/runs/<run_dir>``.
+    reads, ``inputs``) and write its files into ``folder/runs/<run_dir>``.
 
     Returns its row for ``results.jsonl``. Made for worker processes: it builds its own renderers.
     """

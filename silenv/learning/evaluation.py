@@ -25,7 +25,8 @@ from silenv.tracking.tracker import TrackingResult
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
 
-__all__ = ["load_policy", "read_policy_settings", "evaluate", "evaluate_model", "describe_spaces", "POLICY_FILES"]
+__all__ = ["load_policy", "read_policy_settings", "policy_model_file", "evaluate", "evaluate_model", "describe_spaces",
+           "POLICY_FILES"]
 
 POLICY_FILES = ("policy.json", "model.zip")  # what a policy is loaded from: its settings, the SB3 model
 
@@ -52,15 +53,22 @@ def read_policy_settings(policy_dir: str | Path) -> dict[str, Any]:
     return settings
 
 
+def policy_model_file(policy_dir: str | Path) -> Path:
+    """The ``model.zip`` beside a policy's ``policy.json``; InputError where there is none."""
+    path = Path(policy_dir) / "model.zip"
+    if not path.is_file():
+        raise InputError(f"{policy_dir} has policy.json but no model.zip; train again with silenv train --out "
+                         f"{policy_dir} --overwrite")
+    return path
+
+
 def load_policy(policy_dir: str | Path) -> tuple[BaseAlgorithm, dict[str, Any]]:
     """The SB3 model saved in ``policy_dir`` by :func:`train`, and its ``policy.json``."""
     folder = Path(policy_dir)
     settings = read_policy_settings(folder)
     algo = settings["algo"]
     _, cls = algorithm(algo)
-    model_path = folder / "model.zip"
-    if not model_path.is_file():
-        raise InputError(f"{folder} has policy.json but no model.zip; train again with silenv train --overwrite")
+    model_path = policy_model_file(folder)
     try:
         return cls.load(model_path), settings
     except Exception as exc:  # noqa: BLE001  a damaged zip, or a model of another algorithm than policy.json says

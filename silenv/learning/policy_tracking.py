@@ -24,7 +24,13 @@ import numpy as np
 
 from silenv.core.exceptions import InputError, OptionError
 from silenv.input.sequences import TargetSequence
-from silenv.learning.evaluation import POLICY_FILES, describe_spaces, load_policy, read_policy_settings
+from silenv.learning.evaluation import (
+    POLICY_FILES,
+    describe_spaces,
+    load_policy,
+    policy_model_file,
+    read_policy_settings,
+)
 from silenv.learning.wrappers import make_training_env
 from silenv.model.scene import load_scene
 from silenv.rendering import Renderer
@@ -101,9 +107,7 @@ class PolicyTracker(BaseTracker):
         if not (Path(folder) / "policy.json").is_file():
             raise InputError(f"{folder} holds no trained policy (policy.json); train one with silenv train --out "
                              f"{folder}")
-        if not (Path(folder) / "model.zip").is_file():
-            raise InputError(f"{folder} has policy.json but no model.zip; train again with silenv train --out {folder} "
-                             "--overwrite")
+        policy_model_file(folder)
         settings = read_policy_settings(folder)
         if seen is not None:
             _refuse_other_views(Path(folder), settings, seen)

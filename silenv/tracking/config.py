@@ -45,8 +45,7 @@ from silenv.tracking.recovery import LossRecovery
 from silenv.tracking.tracker import RunView, tracker_plugin_kinds
 
 __all__ = ["RunConfig", "INIT_MODES", "GUESS_SETTINGS", "as_config", "guess_plugin", "learned_guess", "names_file",
-           "absolute_path",
-           "run_view"]
+           "absolute_path", "run_view"]
 
 # how a run finds its start pose: the true first pose (synthetic input; else the default), the scene's
 # default pose, or silenv.tracking.initialise from the first frame (pose and shape, or the pose only)
