@@ -7,10 +7,13 @@ cameras, 80x60, 60 frames, 60 renders per frame, seeds 10-19 by default):
    other DOFs searched as the tracker searches them (the same optimiser through its ask/tell, renders counted
    and cached by the tracker's :class:`~silenv.tracking.objective.Objective`; the pose carried in, moved to the
    known values, is scored at no cost to the frame's budget, as the tracker scores the pose carried in).
-   Knowing nothing reproduces the tracker's figures exactly.
+   Knowing nothing reproduces the tracker's figures exactly. Rows "within S steps" put the known DOFs at the
+   truth plus Gaussian noise of spread S steps, drawn afresh each frame (seeded): how exact a first guess of
+   them must be to help.
 2. The tracker's own estimates (``silenv.Tracker``) with one DOF, or a group, set to its true value. Where the
    search has made up for a wrong root with the trunk and hips, correcting them, even exactly, moves the body
    further from the truth and away from the silhouettes.
+3. The tracker's drift: its joint error by ten-frame span, and the DOFs it gets most wrong.
 
 Prints the mean joint (keypoint) error in mm and the mean IoU over the frames and seeds for each row. Run:
 ``.venv/bin/python experiments/body_compensation.py`` (about 25 s, one core).
@@ -34,12 +37,14 @@ TRANSLATION, ROTATION = ["root_tx", "root_ty", "root_tz"], ["root_rx", "root_ry"
 TRUNK = ["trunk_flex", "trunk_lat", "trunk_rot"]
 GROUPS = {"nothing": [], "root translation": TRANSLATION, "root rotation": ROTATION, "root": TRANSLATION + ROTATION,
           "root and trunk": TRANSLATION + ROTATION + TRUNK}
+NOISY = [("root translation", 0.5), ("root and trunk", 0.25), ("root and trunk", 0.5), ("root and trunk", 1.0)]
 
 
 def track_knowing(renderer: silenv.Renderer, sequence: silenv.TargetSequence, known: list[int],
-                  renders: int, seed: int) -> tuple[np.ndarray, list[float]]:
-    """Greedy tracking of ``sequence`` with the DOFs ``known`` set to the truth each frame and not searched:
-    the estimates ``(frames, n_dof)`` and each frame's IoU."""
+                  renders: int, seed: int, noise: float = 0.0) -> tuple[np.ndarray, list[float]]:
+    """Greedy tracking of ``sequence`` with the DOFs ``known`` set to the truth (plus Gaussian noise of spread
+    ``noise`` steps, afresh each frame) each frame and not searched: the estimates ``(frames, n_dof)`` and
+    each frame's IoU."""
     space = renderer.scene.pose_space
     free = np.array([d for d in range(space.n_dof) if d not in known])
     levels = tuple(np.searchsorted(free, [d for d in level if d in free]) for level in space.levels
@@ -48,12 +53,14 @@ def track_knowing(renderer: silenv.Renderer, sequence: silenv.TargetSequence, kn
     problem = Problem(space.lower[free], space.upper[free], space.steps[free], levels, names)
     search = optimizers.make("hierarchical-greedy")
     search.setup(problem, renders)
-    rng = np.random.default_rng(seed)
+    rng, noise_rng = np.random.default_rng(seed), np.random.default_rng([seed, 1])
     objective = Objective(renderer, "xor", renders)  # counts and caches renders as the tracker's does
     pose, poses, ious = sequence.truth(0).copy(), [], []
     carried = None
     for frame in range(sequence.n_frames):
-        truth = sequence.truth(frame)
+        truth = sequence.truth(frame).copy()
+        truth[known] += noise * space.steps[known] * noise_rng.standard_normal(len(known))
+        truth = space.clip(truth)
         objective.set_target(sequence.target(frame), carry=carried)
         moved = frame > 0 and not np.array_equal(pose[known], truth[known])
         pose[known] = truth[known]
@@ -97,9 +104,12 @@ def main() -> None:
 
     print(f"1. greedy search, {args.renders} renders per frame, with some DOFs known (seeds {seeds[0]}-{seeds[-1]})")
     print("| known (true every frame, not searched) | joint error (mm) | IoU |\n| --- | --- | --- |")
-    for label, names in GROUPS.items():
+    rows = [(label, names, 0.0) for label, names in GROUPS.items()]
+    rows += [(f"{label}, within {noise:g} steps", GROUPS[label], noise) for label, noise in NOISY]
+    for label, names, noise in rows:
         known = [space.index(n) for n in names]
-        runs = [track_knowing(renderer, q, known, args.renders, s) for q, s in zip(sequences, seeds, strict=True)]
+        runs = [track_knowing(renderer, q, known, args.renders, s, noise)
+                for q, s in zip(sequences, seeds, strict=True)]
         mm = np.mean([joint_errors_mm(scene, p, t).mean() for (p, _), t in zip(runs, truths, strict=True)])
         print(f"| {label} | {mm:.1f} | {np.mean([np.mean(i) for _, i in runs]):.3f} |")
 
@@ -121,6 +131,13 @@ def main() -> None:
         moved[:, idx] = tru[:, idx]
         mm, moved_iou = figures(moved)
         print(f"| {label} | {mm:.1f} | {mm - base:+.1f} | {moved_iou:.3f} |")
+
+    by_frame = np.stack([joint_errors_mm(scene, p, t) for p, t in zip(estimates, truths, strict=True)]).mean(axis=0)
+    spans = ", ".join(f"{by_frame[i:i + 10].mean():.1f}" for i in range(0, len(by_frame), 10))
+    print(f"\n3. the tracker's drift: joint error (mm) by ten frames, {spans}")
+    off = np.degrees(np.abs(est - tru)).mean(axis=0)
+    rotations = [d for d in np.argsort(-off) if not space.names[d].startswith("root_t")][:6]
+    print("   most wrong (mean deg): " + ", ".join(f"{space.names[d]} {off[d]:.1f}" for d in rotations))
 
 
 if __name__ == "__main__":

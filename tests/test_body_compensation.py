@@ -1,0 +1,48 @@
+"""The body-compensation study's tracker with known DOFs (experiments/body_compensation.py): knowing nothing is
+the tracker itself, known DOFs hold the truth, and noisy ones are seeded."""
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import silenv
+
+SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "body_compensation.py"
+
+
+@pytest.fixture(scope="module")
+def study():
+    spec = importlib.util.spec_from_file_location("body_compensation", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def setup(body3):
+    renderer = silenv.make_renderer(body3, resolution=(80, 60), threads=1)
+    return renderer, silenv.make_sequence("random", renderer, frames=6, seed=10)
+
+
+def test_knowing_nothing_gives_the_trackers_poses(study, setup):
+    renderer, sequence = setup
+    poses, ious = study.track_knowing(renderer, sequence, [], 60, seed=10)
+    tracked = silenv.Tracker(renderer, "hierarchical-greedy", 60, seed=10).run(sequence)
+    np.testing.assert_array_equal(poses, tracked.poses)
+    assert len(ious) == 6 and all(0.0 < i <= 1.0 for i in ious)
+
+
+def test_known_dofs_hold_the_truth_or_seeded_noise_around_it(study, setup):
+    renderer, sequence = setup
+    space = renderer.scene.pose_space
+    known = [space.index(n) for n in study.TRANSLATION]
+    truths = np.stack([sequence.truth(i) for i in range(sequence.n_frames)])
+    exact, _ = study.track_knowing(renderer, sequence, known, 60, seed=10)
+    np.testing.assert_allclose(exact[:, known], truths[:, known])
+    noisy, _ = study.track_knowing(renderer, sequence, known, 60, seed=10, noise=0.5)
+    again, _ = study.track_knowing(renderer, sequence, known, 60, seed=10, noise=0.5)
+    np.testing.assert_array_equal(noisy, again)
+    off = (noisy[:, known] - truths[:, known]) / space.steps[known]
+    assert 0.1 < np.abs(off).mean() < 1.5  # about 0.4 steps (a half-step spread's mean absolute value)
