@@ -3,6 +3,7 @@ predictions, a folder of another scene, cameras or resolution is refused, and ``
 ``silenv track`` within the budget, the same with the same seed."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,7 +11,13 @@ from doors import assert_same_through_both_doors
 
 import silenv
 from silenv.core.exceptions import InputError, OptionError
-from silenv.learning.proposal import held_out_pairs, load_proposal, train_proposal
+from silenv.learning.proposal import (
+    check_proposal_folder,
+    held_out_pairs,
+    load_proposal,
+    network_folder,
+    train_proposal,
+)
 from silenv.learning.proposal_tracking import DEFAULT_SEARCH, ProposalTracker, parse_learned
 
 
@@ -91,6 +98,21 @@ def test_a_folder_of_other_cameras_resolution_or_scene_is_refused_naming_both(on
         load_proposal(one_dof.out, body)
     with pytest.raises(InputError, match="holds no proposal network"):
         load_proposal(tmp_path, hand2)
+
+
+def test_a_local_folder_named_like_a_shipped_network_says_it_hides_it(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "hand").mkdir()
+    hint = (r"a folder named hand that exists is taken before the shipped network of that name: rename the folder, "
+            r"or name the shipped one by its path, learned:.*networks/hand$")
+    with pytest.raises(InputError, match=r"^hand holds no proposal network .*; " + hint):
+        check_proposal_folder("hand")
+    with pytest.raises(InputError, match="; " + hint):  # as a run's settings hold it
+        check_proposal_folder(tmp_path / "hand")
+    with pytest.raises(InputError) as missing:
+        check_proposal_folder("elsewhere/hand")  # no such folder: nothing is hidden
+    assert "taken before" not in str(missing.value)
+    assert network_folder("elsewhere/hand") == Path("elsewhere/hand")  # only the bare name is the shipped one
 
 
 def test_the_refining_search_is_named_after_an_at_sign(tmp_path):

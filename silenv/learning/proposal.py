@@ -173,8 +173,13 @@ def check_proposal_folder(folder: str | Path) -> Path:
     none."""
     path = network_folder(folder) / "proposal.json"
     if not path.is_file():
+        shadowed, name = "", Path(folder).name
+        if name in shipped_networks() and Path(folder).is_dir():  # (run settings hold such a folder absolute)
+            shadowed = (f"; a folder named {name} that exists is taken before the shipped network of that name: "
+                        f"rename the folder, or name the shipped one by its path, learned:{SHIPPED / name}")
         raise InputError(f"{folder} holds no proposal network (no proposal.json); train one with silenv train "
-                         f"--algo proposal --out {folder}, or name a shipped one ({', '.join(shipped_networks())})")
+                         f"--algo proposal --out {folder}, or name a shipped one ({', '.join(shipped_networks())})"
+                         f"{shadowed}")
     if not (path.parent / "proposal.pt").is_file():
         raise InputError(f"{folder} holds proposal.json but not the network's weights (proposal.pt); train again with "
                          f"silenv train --algo proposal --out {folder} --overwrite")
