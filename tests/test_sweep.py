@@ -8,6 +8,8 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+import cv2
+import numpy as np
 import pytest
 
 from silenv.cli import main
@@ -87,7 +89,7 @@ def test_a_label_must_be_a_name_of_its_own(labels, message):
     ({"grid": {"optimizer": []}}, "non-empty list"),
     ({"grid": {"motion": ["flexion"]}}, "axis 'motion' is not a run setting"),
     ({"grid": {"optimizer": ["no-such"]}}, "unknown optimiser 'no-such'"),
-    ({"grid": {"renders_per_frame": [0]}}, "the run {'renders_per_frame': '0', 'seed': '0'} is not valid"),
+    ({"grid": {"renders_per_frame": [0]}}, "the run (renders_per_frame 0, seed 0) is not valid"),
     ({"seeds": 0}, "'seeds' must be a count of at least 1"),
     ({"grid": {"seed": [1, 2]}}, "give seeds with 'seeds'"),
     ({"base": {"frames": 2}, "grid": {"frames": [2, 2]}}, "give the same run"),
@@ -273,6 +275,7 @@ def test_a_sweep_of_one_seed_reports_means_without_a_spread(tmp_path):
 
 def test_real_input_paths_in_a_sweep_file_are_taken_from_its_folder(tmp_path):
     (tmp_path / "masks").mkdir()
+    cv2.imwrite(str(tmp_path / "masks" / "0.png"), np.full((12, 16), 255, np.uint8))
     sweep = sweep_from_dict({"grid": {"sequence": ["masks:masks"]}}, folder=tmp_path)
     assert {run.config.sequence for run in sweep.runs} == {f"masks:{(tmp_path / 'masks').resolve()}"}
 
@@ -575,6 +578,19 @@ def test_a_run_is_current_only_while_its_last_record_read_the_files_it_reads_now
     assert results_table(sweep_from_dict(data), read_results(tmp_path / "out"))[0]["status"] == "done"
     with pytest.raises(InputError, match=r"sequence 'masks:' names no folder; give masks:FOLDER"):
         sweep_from_dict({"grid": {"sequence": ["masks:"]}})
+
+
+def test_a_mask_folder_the_reader_finds_no_images_in_is_refused_when_the_sweep_loads(tmp_path):
+    empty = tmp_path / "masks"
+    (empty / "cam0").mkdir(parents=True)
+    (empty / "notes.txt").write_text("no images")
+    data = {"grid": {"optimizer": ["random-search"], "sequence": ["masks:masks"]}, "seeds": [3]}
+    with pytest.raises(InputError, match=r"the run \(optimizer random-search, sequence masks:masks, seed 3\): camera "
+                                         r"folder\(s\) cam0 of .*masks hold no images"):
+        sweep_from_dict(data, folder=tmp_path)
+    (empty / "cam0").rmdir()
+    with pytest.raises(InputError, match=r"masks holds no images \(.png, .jpg, .jpeg\) and no camera sub-folders"):
+        sweep_from_dict(data, folder=tmp_path)
 
 
 def test_a_link_pointed_at_another_network_is_the_same_run_with_other_files(tmp_path):

@@ -70,6 +70,7 @@ from silenv.core.data import data_root
 from silenv.core.exceptions import InputError, OptionError, OutputError, SilenvError, SilenvWarning, WorkerError
 from silenv.core.threads import THREADS_ENV, available_cores, share_cores
 from silenv.core.workers import WorkerPool
+from silenv.input.masks import MaskFolderSequence
 from silenv.input.real import real_input
 from silenv.input.sequences import BUILTIN, available_sequences, recording
 from silenv.input.stored import calibration_file, folder_entries, image_files
@@ -149,6 +150,11 @@ def _expand(value: Any, folder: Path, where: str) -> Any:
     if isinstance(value, list):
         return [_expand(v, folder, where) for v in value]
     return value
+
+
+def _run_words(labels: Mapping[str, str]) -> str:
+    """A run in messages, by its axes' labels: ``optimizer hierarchical-greedy, sequence flexon, seed 1``."""
+    return ", ".join(f"{axis} {label}" for axis, label in labels.items())
 
 
 def _is_relative_folder(text: str, folder: Path, plugin: object) -> bool:
@@ -448,10 +454,10 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
         try:
             config = RunConfig.from_dict(_anchor_paths(settings, folder))
         except SilenvError as exc:
-            raise OptionError(f"{where}: the run {labels} is not valid: {exc}") from None
+            raise OptionError(f"{where}: the run ({_run_words(labels)}) is not valid: {exc}") from None
         rid = run_id(config)
         if rid in seen:
-            raise InputError(f"{where}: two values of the grid give the same run {labels}; remove the repetition")
+            raise InputError(f"{where}: two values of the grid give the same run ({_run_words(labels)}); remove the repetition")
         seen.add(rid)
         runs.append(RunSpec(rid, labels, config, run_folder(config, rid),
                             {role: " + ".join(names) for role, names in named.items() if names}))
@@ -467,11 +473,13 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
 
 def _check_runs(runs: list[RunSpec], where: str) -> None:
     """What can be checked of the runs without running them: optimisers and their options, that the files they
-    read exist, and that a network a run names (``learned:``, ``sb3:``, a learned guess) was trained on the run's
-    scene, cameras and resolution, where these are known before the run (:func:`run_view`)."""
+    read exist and a mask folder holds images the reader can find, and that a network a run names (``learned:``,
+    ``sb3:``, a learned guess) was trained on the run's scene, cameras and resolution, where these are known
+    before the run (:func:`run_view`)."""
     checked: set[str] = set()
     views: dict[str, RunView | None] = {}
     motions: dict[str, list[str] | None] = {}  # each scene's synthetic motions (None: it does not load)
+    masks_read: set[str] = set()  # mask folders whose layout was read
 
     def seen_by(config: RunConfig) -> tuple[str, RunView | None]:
         """The run's view (worked out once per scene, cameras, resolution and input) and its key."""
@@ -481,7 +489,7 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
         return key, views[key]
 
     for spec in runs:
-        config = spec.config
+        config, the_run = spec.config, f"{where}: the run ({_run_words(spec.labels)})"
         plugin = tracker_plugin(config.optimizer)
         if plugin is not None:
             seen_key, seen = seen_by(config)
@@ -490,14 +498,14 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
                 try:
                     plugin.check(config.optimizer, seen)
                 except SilenvError as exc:
-                    raise type(exc)(f"{where}: the run {spec.labels}: {exc}") from None
+                    raise type(exc)(f"{the_run}: {exc}") from None
         else:
             key = json.dumps([config.optimizer, config.preset, config.optimizer_options], sort_keys=True)
             if key not in checked:
                 try:
                     optimizers.make(config.optimizer, config.preset, **config.optimizer_options).close()
                 except SilenvError as exc:
-                    raise OptionError(f"{where}: the run {spec.labels}: {exc}") from None
+                    raise OptionError(f"{the_run}: {exc}") from None
         checked.add(key)
         for name in GUESS_SETTINGS:
             guess, _, argument = guess_plugin(getattr(config, name))
@@ -508,13 +516,13 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
                     try:
                         guess.check(argument, seen)
                     except SilenvError as exc:
-                        raise type(exc)(f"{where}: the run {spec.labels}: {name}: {exc}") from None
+                        raise type(exc)(f"{the_run}: {name}: {exc}") from None
                     checked.add(key)
         for name in ("scene", "cameras"):
             value = getattr(config, name)
             if names_file(name, value) and not Path(value).is_file():
                 what = "scene" if name == "scene" else "calibration"
-                raise InputError(f"{where}: the run {spec.labels}: the {what} file {value} does not exist (a relative "
+                raise InputError(f"{the_run}: the {what} file {value} does not exist (a relative "
                                  "path is taken from the sweep file's folder)")
         if recording(config.sequence) is None and real_input(config.sequence) is None \
                 and config.sequence not in BUILTIN:
@@ -525,21 +533,27 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
                     motions[config.scene] = None
             known = motions[config.scene]
             if known is not None and config.sequence not in known:
-                raise OptionError(f"{where}: the run {spec.labels}: unknown sequence {config.sequence!r} for scene "
+                raise OptionError(f"{the_run}: unknown sequence {config.sequence!r} for scene "
                                   f"{config.scene!r}; available: {', '.join(known)}")
         source = recording(config.sequence)
         if source is not None and not Path(source[1]).is_file():
             problem = f"the recording {source[1]} is not a file" if source[1].strip() else \
                 f"sequence {config.sequence!r} names no file; give {source[0]}:FILE"
-            raise InputError(f"{where}: the run {spec.labels}: {problem}")
+            raise InputError(f"{the_run}: {problem}")
         real = real_input(config.sequence)
         if real is not None and not real[1].isdigit() and not (real[1].strip() and (
                 Path(real[1]).is_dir() if real[0] == "masks" else Path(real[1]).is_file())):
             what = "folder" if real[0] == "masks" else "file"
             if not real[1].strip():
-                raise InputError(f"{where}: the run {spec.labels}: sequence {config.sequence!r} names no {what}; give "
+                raise InputError(f"{the_run}: sequence {config.sequence!r} names no {what}; give "
                                  f"{real[0]}:{what.upper()}")
-            raise InputError(f"{where}: the run {spec.labels}: the {real[0]} {what} {real[1]} does not exist")
+            raise InputError(f"{the_run}: the {real[0]} {what} {real[1]} does not exist")
+        if real is not None and real[0] == "masks" and real[1] not in masks_read:
+            try:
+                MaskFolderSequence.camera_folders(Path(real[1]))  # an empty or unreadable folder: before any run
+            except InputError as exc:
+                raise InputError(f"{the_run}: {exc}") from None
+            masks_read.add(real[1])
 
 
 # --- one run ------------------------------------------------------------------------------------------

@@ -56,7 +56,7 @@ class MaskFolderSequence(StoredTargets):
         width, height = check_input_settings(width, height, frames, start, step)
         fps = check_fps(fps)
         self.folder = Path(folder)
-        camera_dirs = self._camera_folders(self.folder)
+        camera_dirs = self.camera_folders(self.folder)
         files = [image_files(d) for d in camera_dirs]
         counts = {len(f) for f in files}
         if len(counts) > 1:
@@ -83,7 +83,9 @@ class MaskFolderSequence(StoredTargets):
         self.rig = self._rig(camera_dirs, width, height)
 
     @staticmethod
-    def _camera_folders(folder: Path) -> list[Path]:
+    def camera_folders(folder: Path) -> list[Path]:
+        """The folders of ``folder``'s cameras (itself, or its sub-folders), read without any image: InputError
+        naming what is wrong where the layout cannot be read (see the module), for checks before a run."""
         layout = "give a folder of PNG/JPEG masks, or of one sub-folder of them per camera"
         if not folder.exists():
             raise InputError(f"mask folder {folder} does not exist; {layout}")
