@@ -639,21 +639,25 @@ def test_a_sweep_whose_every_run_failed_leaves_no_report_of_older_results(tmp_pa
     removes a report an earlier sweep into the folder wrote, rather than leaving its results on show."""
     sweep_file = tmp_path / "s.yaml"
     sweep_file.write_text("base: {frames: 2, resolution: 40x30, cameras: 1, scene: hand, sequence: flexion}\n"
-                          "grid: {renders_per_frame: [60]}\n")
+                          "grid: {renders_per_frame: [60, 80]}\n")
     out = tmp_path / "out"
     assert main(["compare", str(sweep_file), "--out", str(out), "--workers", "1", "--quiet"]) == 0
-    assert (out / "report.md").is_file()
-    sweep_file.write_text(sweep_file.read_text().replace("[60]", "[60, 20]"))  # a greedy search cannot take 20
+    report = {"report.md", "report.html", "accuracy_vs_renders_per_frame.png", "accuracy_vs_speed.png", "angles_0.png"}
+    assert report <= {p.name for p in out.iterdir()}
+    (out / "overlays").mkdir(exist_ok=True)
+    (out / "overlays" / "row-0.html").write_text("an earlier sweep's overlay page")
+    sweep_file.write_text(sweep_file.read_text().replace("[60, 80]", "[60, 80, 20]"))  # a greedy search cannot take 20
     rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
     (out / "results.jsonl").write_text("".join(json.dumps({**r, "status": "failed", "message": "x"}) + "\n"
                                                for r in rows))
     assert main(["compare", str(sweep_file), "--out", str(out), "--workers", "1", "--quiet"]) == 2
-    assert not (out / "report.md").exists() and not (out / "report.html").exists()
+    assert not report & {p.name for p in out.iterdir()} and not (out / "overlays").exists()
     printed = capsys.readouterr().out
-    assert "no run finished" in printed and "ran 1 of the 2 runs (1 recorded already)" in printed
+    assert "removed the earlier report (" in printed and "and 3 more): no run finished" in printed
+    assert "ran 1 of the 3 runs (2 recorded already)" in printed
     with pytest.raises(SystemExit) as stop:
         main(["plot", str(out / "results.csv")])
-    assert stop.value.code == 2 and "holds no finished run to plot (2 failed" in capsys.readouterr().err
+    assert stop.value.code == 2 and "holds no finished run to plot (3 failed" in capsys.readouterr().err
 
 
 def test_paths_follow_links_in_their_folders_but_not_in_their_last_part(tmp_path):

@@ -32,7 +32,7 @@ from silenv.core.exceptions import InputError, OptionError, OutputError, SilenvE
 from silenv.core.version import __version__
 from silenv.experiments.bench import format_markdown, format_report, run_benchmark
 from silenv.experiments.sweep import check_workers, load_sweep, read_results, results_table, run_sweep
-from silenv.experiments.sweep_report import plot_sweep
+from silenv.experiments.sweep_report import plot_sweep, remove_report
 from silenv.model.pose_space import PoseSpace
 from silenv.model.scene import available_scenes
 from silenv.output import glossary
@@ -143,11 +143,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         written = plot_sweep(table, title=sweep.name)
         print(f"wrote {written['markdown']}; open {written['html']} in a browser")
     elif not args.no_plots:  # no run finished: a report of an earlier sweep into the folder would show old results
-        stale = [p for p in (out / "report.md", out / "report.html") if p.is_file()]
-        for page in stale:
-            page.unlink()
+        stale = remove_report(out)
         if stale:
-            print(f"removed {', '.join(map(str, stale))}: no run finished, so the earlier report no longer holds")
+            shown = ", ".join(map(str, stale[:3])) + (f" and {len(stale) - 3} more" if len(stale) > 3 else "")
+            print(f"removed the earlier report ({shown}): no run finished, so it no longer holds")
     if failed:  # the sweep did not do all it was asked: a failing exit, so that scripts notice
         print(f"silenv compare: {len(failed)} of {len(rows)} runs failed (status and message in results.csv; "
               f"--retry-failed runs them again); the first: {failed[0]['message']}", file=sys.stderr)

@@ -457,7 +457,8 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
             raise OptionError(f"{where}: the run ({_run_words(labels)}) is not valid: {exc}") from None
         rid = run_id(config)
         if rid in seen:
-            raise InputError(f"{where}: two values of the grid give the same run ({_run_words(labels)}); remove the repetition")
+            raise InputError(f"{where}: two values of the grid give the same run ({_run_words(labels)}); remove the "
+                             "repetition")
         seen.add(rid)
         runs.append(RunSpec(rid, labels, config, run_folder(config, rid),
                             {role: " + ".join(names) for role, names in named.items() if names}))

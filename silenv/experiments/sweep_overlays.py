@@ -30,7 +30,7 @@ from silenv.core.exceptions import InputError
 from silenv.output.compare_runs import DIFFERENT_MOTIONS, overlay_page
 from silenv.output.interactive import PLOTLY_FILE, RUN_COLOURS, write_plotly_js
 
-__all__ = ["Overlays", "write_overlays", "OVERLAYS"]
+__all__ = ["Overlays", "write_overlays", "clear_overlays", "OVERLAYS"]
 
 OVERLAYS = "overlays"  # the folder, beside the report, that holds the pages
 _BY = "silenv's sweep report"
@@ -94,14 +94,17 @@ class _Writer:
         return notes
 
 
-def _clear(folder: Path) -> None:
-    """Remove the pages (and plotly.js) of an earlier report, which this one may not write again."""
+def clear_overlays(folder: Path) -> list[Path]:
+    """Remove the pages (and plotly.js) of an earlier report from its ``overlays`` ``folder`` (and the folder,
+    left empty), which a new report may not write again: the files removed."""
     if not folder.is_dir():
-        return
-    for stale in [*folder.glob("*.html"), folder / PLOTLY_FILE]:
-        stale.unlink(missing_ok=True)
+        return []
+    stale = [p for p in [*folder.glob("*.html"), folder / PLOTLY_FILE] if p.is_file()]
+    for path in stale:
+        path.unlink()
     if not any(folder.iterdir()):
         folder.rmdir()
+    return stale
 
 
 def write_overlays(frame: pd.DataFrame, table: pd.DataFrame, settings: Sequence[tuple[str, str]], report: Path,
@@ -114,7 +117,7 @@ def write_overlays(frame: pd.DataFrame, table: pd.DataFrame, settings: Sequence[
     pairs); ``settings``: the varied settings that are not the method, as (name, title) (``config.<name>``
     columns of ``frame``); ``text``: a setting's value (and a seed) as the pages' list shows it.
     """
-    _clear(report / OVERLAYS)
+    clear_overlays(report / OVERLAYS)
     runs_root: Path = frame.attrs["folder"] / "runs"
     found = {d for d in frame["run_dir"].astype(str) if (runs_root / d / "metrics.csv").is_file()}
     if not found:

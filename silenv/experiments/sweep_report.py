@@ -37,7 +37,7 @@ import pandas as pd
 
 from silenv.core.exceptions import InputError, OutputError
 from silenv.experiments.sweep import NAMED_BY, TABLE_METRICS, short_label
-from silenv.experiments.sweep_overlays import write_overlays
+from silenv.experiments.sweep_overlays import OVERLAYS, clear_overlays, write_overlays
 from silenv.output.files import atomic_path, write_text_atomic
 from silenv.output.report_html import png_uri
 
@@ -45,8 +45,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
-__all__ = ["plot_sweep", "summary_table", "pareto_table", "load_table", "markdown_table", "ReportFiles",
-           "SIGNIFICANT"]
+__all__ = ["plot_sweep", "remove_report", "summary_table", "pareto_table", "load_table", "markdown_table",
+           "ReportFiles", "SIGNIFICANT"]
 
 # settings a plot may put on its x axis, with the axis title
 X_SETTINGS = {"renders_per_frame": "budget (renders per frame)", "cameras": "cameras", "speed": "motion speed",
@@ -613,6 +613,22 @@ def _speed_note(frame: pd.DataFrame) -> str | None:
     return f"accuracy_vs_speed.png (accuracy against frames per second): {why}"
 
 
+def _figures(folder: Path) -> list[Path]:
+    """The figures :func:`plot_sweep` writes that a table may not have (by the settings it varies, its motions)."""
+    return [*folder.glob("accuracy_vs_*.png"), *folder.glob("angles_*.png")]
+
+
+def remove_report(folder: str | Path) -> list[Path]:
+    """Remove what :func:`plot_sweep` wrote into ``folder`` (``report.md``, ``report.html``, the figures and the
+    overlay pages), as ``silenv compare`` does when no run of a sweep finished, so that nothing there shows an
+    earlier sweep's results as this one's: the files removed."""
+    folder = Path(folder)
+    removed = [p for p in (folder / "report.md", folder / "report.html") if p.is_file()] + _figures(folder)
+    for path in removed:
+        path.unlink()
+    return removed + clear_overlays(folder / OVERLAYS)
+
+
 def plot_sweep(table: str | Path, out: str | Path | None = None, title: str | None = None) -> ReportFiles:
     """Write the sweep's plots, ``report.md`` and ``report.html`` into ``out`` (default: the table's folder).
 
@@ -636,7 +652,7 @@ def plot_sweep(table: str | Path, out: str | Path | None = None, title: str | No
     if title is None:
         title, note = _title(frame)
         written.notes += [note] if note else []
-    for stale in [*folder.glob("accuracy_vs_*.png"), *folder.glob("angles_*.png")]:
+    for stale in _figures(folder):
         stale.unlink()  # figures of an earlier table that this one may not have
     for x in X_SETTINGS:
         if x in frame.attrs["varying"]:
