@@ -86,3 +86,41 @@ def test_a_copy_has_its_own_model_with_the_same_geometry_and_shape():
     twin.set_shape(scale=1.3)
     assert scene.shape.values["scale"] == 1.0
     np.testing.assert_array_equal(fast.render(pose), before)  # the original is untouched by the copy's change
+
+
+TETRAHEDRON = "v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nv 0 0 0.1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"
+
+
+def test_scene_files_are_what_mujoco_reads_includes_meshes_and_textures(tmp_path):
+    """A sweep reruns a run when a scene's files change: the description, its MJCF, the MJCF's includes (from the
+    main file's folder) and its assets (from the compiler's meshdir/texturedir), checked against MuJoCo's loading."""
+    import json
+
+    import cv2
+    import mujoco
+
+    from silenv.model.scene import scene_files
+
+    model = tmp_path / "model"
+    for folder in ("parts", "assets/meshes", "assets/textures"):
+        (model / folder).mkdir(parents=True)
+    (model / "assets" / "meshes" / "tet.obj").write_text(TETRAHEDRON)
+    cv2.imwrite(str(model / "assets" / "textures" / "grid.png"), np.zeros((4, 4, 3), np.uint8))
+    (model / "parts" / "assets.xml").write_text(
+        '<mujoco><asset><mesh name="tet" file="tet.obj"/><texture name="grid" type="2d" file="grid.png"/></asset>'
+        '</mujoco>')
+    main = model / "main.xml"
+    main.write_text('<mujoco><compiler meshdir="assets/meshes" texturedir="assets/textures"/>'
+                    '<include file="parts/assets.xml"/>'
+                    '<worldbody><body name="b"><joint name="j" type="hinge"/><geom type="mesh" mesh="tet"/></body>'
+                    '</worldbody></mujoco>')
+    mujoco.MjModel.from_xml_path(str(main))  # the files are where MuJoCo looks for them
+    reads = [main, model / "parts" / "assets.xml", model / "assets" / "meshes" / "tet.obj",
+             model / "assets" / "textures" / "grid.png"]
+    assert scene_files(main) == reads
+    description = tmp_path / "arm.json"
+    description.write_text(json.dumps({"mjcf": "model/main.xml"}))
+    assert scene_files(description) == [description, *reads]
+    assert scene_files("hand") == []  # the package's: changes only with silenv's version
+    (model / "broken.xml").write_text("<mujoco><include file=")
+    assert scene_files(model / "broken.xml") == [model / "broken.xml"]  # loading it says what is wrong

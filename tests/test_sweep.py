@@ -5,6 +5,7 @@ import json
 import os
 import re
 import shutil
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -548,6 +549,14 @@ def test_the_files_a_run_reads_are_its_network_recording_and_real_input(tmp_path
     before = input_digest(config)
     assert input_digest(config) == before
     bvh.write_text("HIERARCHY\n")
+    assert input_digest(config) != before
+    scene = tmp_path / "my_hand.json"
+    shutil.copy(resources.files("silenv.scenes") / "hand.xml", tmp_path / "my_hand.xml")
+    scene.write_text('{"mjcf": "my_hand.xml"}')
+    config = RunConfig(scene=str(scene))
+    assert run_inputs(config) == [scene, tmp_path / "my_hand.xml"]  # the description and the MJCF it names
+    before = input_digest(config)
+    (tmp_path / "my_hand.xml").write_text((tmp_path / "my_hand.xml").read_text() + "\n")
     assert input_digest(config) != before
 
 

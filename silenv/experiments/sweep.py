@@ -74,7 +74,7 @@ from silenv.input.masks import MaskFolderSequence
 from silenv.input.real import real_input
 from silenv.input.sequences import BUILTIN, available_sequences, recording
 from silenv.input.stored import calibration_file, folder_entries, image_files
-from silenv.model.scene import load_scene
+from silenv.model.scene import load_scene, scene_files
 from silenv.output.files import atomic_path, to_json, write_text_atomic
 from silenv.output.report import write_report
 from silenv.tracking.build import build
@@ -226,9 +226,10 @@ def run_inputs(config: RunConfig, known: dict[Any, Any] | None = None) -> list[P
     """The files a run reads besides its settings, whose contents make its results: the network's or policy's
     files of a tracker plug-in or a learned guess (their ``inputs``), a scene or calibration file, a recording,
     real input (a folder of masks: the files in it and in its camera folders, hidden ones left out; not a live
-    camera). A scene named from the package (``hand``, ``body``) is not one: it changes only with silenv's
-    version; nor are the files a scene file names in turn (a description's MJCF, its meshes). ``known`` caches
-    folder listings for the runs of one sweep."""
+    camera). A scene file counts with the files it names in turn (a description's MJCF, an MJCF's includes,
+    meshes and textures: :func:`~silenv.model.scene.scene_files`); a scene named from the package (``hand``,
+    ``body``) does not: it changes only with silenv's version. ``known`` caches folder listings for the runs of
+    one sweep."""
     files: list[Path] = []
     plugin = tracker_plugin(config.optimizer)
     if plugin is not None and callable(inputs := getattr(plugin, "inputs", None)):
@@ -237,10 +238,10 @@ def run_inputs(config: RunConfig, known: dict[Any, Any] | None = None) -> list[P
         guess, _, argument = guess_plugin(getattr(config, name))
         if guess is not None and callable(inputs := getattr(guess, "inputs", None)):
             files += inputs(argument)
-    for name in ("scene", "cameras"):
-        value = getattr(config, name)
-        if names_file(name, value) and Path(value).is_file():
-            files.append(Path(value))
+    if names_file("scene", config.scene):
+        files += scene_files(config.scene)
+    if names_file("cameras", config.cameras) and Path(config.cameras).is_file():
+        files.append(Path(config.cameras))
     source = recording(config.sequence) or real_input(config.sequence)
     if source is not None and source[1].strip() and not (source[0] == "video" and source[1].isdigit()):
         path = Path(source[1])

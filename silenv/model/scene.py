@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import json
+import xml.etree.ElementTree as ElementTree
 from collections.abc import Mapping, Sequence
 from importlib import resources
 from pathlib import Path
@@ -28,7 +29,8 @@ from silenv.model.kinematics import Kinematics
 from silenv.model.pose_space import PoseSpace
 from silenv.model.shape import ShapeParameters
 
-__all__ = ["Scene", "load_scene", "check_scene_name", "available_scenes", "scripted_motions", "SceneError"]
+__all__ = ["Scene", "load_scene", "check_scene_name", "available_scenes", "scripted_motions", "scene_files",
+           "SceneError"]
 
 _CALIBRATION_SUFFIXES = {".yaml", ".yml", ".xml", ".json", ".gz"}
 _SILHOUETTE_GROUPS = (0, 1, 2)
@@ -257,6 +259,59 @@ def _load_description(path: Path) -> dict[str, Any]:
         return json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise SceneError(f"scene description {path} is not valid JSON: {exc}") from exc
+
+
+_ASSET_DIRS = {"mesh": "meshdir", "hfield": "meshdir", "skin": "meshdir", "texture": "texturedir"}
+_FILE_ATTRIBUTES = ("file", "fileright", "fileleft", "fileup", "filedown", "filefront", "fileback")
+
+
+def scene_files(scene: str | Path) -> list[Path]:
+    """The files a scene setting loads, for sweeps that run a recorded run again when they change: a description
+    ``.json``, the MJCF it names and that MJCF's files; an MJCF's own. [] for a built-in scene's name (it changes
+    only with silenv's version). See :func:`mjcf_files` for what an MJCF reads."""
+    path = Path(scene)
+    if not path.is_file():
+        return []
+    if path.suffix.lower() == ".json":
+        try:
+            mjcf = _mjcf_of(_load_description(path), path)
+        except (SceneError, OSError):
+            return [path]  # the run says what is wrong with it
+        return [path, *mjcf_files(path.parent / mjcf)]
+    return mjcf_files(path)
+
+
+def mjcf_files(path: Path) -> list[Path]:
+    """An MJCF file and those it reads in turn: its ``<include>``s (relative to the main file's folder, as MuJoCo
+    takes them), and the files of its meshes, height fields, skins and textures (in the compiler's ``meshdir``,
+    ``texturedir`` or ``assetdir``, which are relative to the main file's folder unless absolute). One that
+    does not parse as XML is itself alone (loading it says why); files that are not there are listed all the
+    same (the run then fails, saying so)."""
+    root_dir = path.parent
+    files, pending, trees = [path], [path], []
+    while pending:  # the main file and its includes, however deep
+        try:
+            tree = ElementTree.parse(pending.pop())
+        except (ElementTree.ParseError, OSError):
+            continue
+        trees.append(tree)
+        for include in tree.iter("include"):
+            found = root_dir / include.attrib.get("file", "")
+            if include.attrib.get("file") and found not in files:
+                files.append(found)
+                pending.append(found)
+    dirs = {"meshdir": root_dir, "texturedir": root_dir}
+    for compiler in (c for tree in trees for c in tree.iter("compiler")):
+        if "assetdir" in compiler.attrib:
+            dirs = dict.fromkeys(dirs, root_dir / compiler.attrib["assetdir"])
+        dirs.update({key: root_dir / compiler.attrib[key] for key in dirs if key in compiler.attrib})
+    for element in (e for tree in trees for e in tree.iter() if e.tag in _ASSET_DIRS):
+        for attribute in _FILE_ATTRIBUTES:
+            if element.attrib.get(attribute):
+                found = dirs[_ASSET_DIRS[element.tag]] / element.attrib[attribute]
+                if found not in files:
+                    files.append(found)
+    return files
 
 
 def check_scene_name(scene: str | Path) -> None:
