@@ -16,7 +16,7 @@ cameras, 80x60, 60 frames, 60 renders per frame, seeds 10-19 by default):
 3. The tracker's drift: its joint error by ten-frame span, and the DOFs it gets most wrong.
 
 Prints the mean joint (keypoint) error in mm and the mean IoU over the frames and seeds for each row. Run:
-``.venv/bin/python experiments/body_compensation.py`` (about 25 s, one core).
+``.venv/bin/python experiments/body_compensation.py`` (about 45 s, one core).
 """
 
 from __future__ import annotations

@@ -103,8 +103,8 @@ def test_a_folder_of_other_cameras_resolution_or_scene_is_refused_naming_both(on
 def test_a_local_folder_named_like_a_shipped_network_says_it_hides_it(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "hand").mkdir()
-    hint = (r"a folder named hand that exists is taken before the shipped network of that name: rename the folder, "
-            r"or name the shipped one by its path, learned:.*networks/hand$")
+    hint = (r"if you meant the shipped network hand, a folder of that name where the setting is read is taken before "
+            r"it: rename the folder, or name the shipped one by its path, learned:.*networks/hand$")
     with pytest.raises(InputError, match=r"^hand holds no proposal network .*; " + hint):
         check_proposal_folder("hand")
     with pytest.raises(InputError, match="; " + hint):  # as a run's settings hold it
@@ -112,6 +112,9 @@ def test_a_local_folder_named_like_a_shipped_network_says_it_hides_it(tmp_path, 
     with pytest.raises(InputError) as missing:
         check_proposal_folder("elsewhere/hand")  # no such folder: nothing is hidden
     assert "taken before" not in str(missing.value)
+    (tmp_path / "runs" / "hand").mkdir(parents=True)
+    with pytest.raises(InputError, match="; " + hint):  # a path, not the bare name: the hint holds all the same
+        check_proposal_folder("runs/hand")
     assert network_folder("elsewhere/hand") == Path("elsewhere/hand")  # only the bare name is the shipped one
 
 

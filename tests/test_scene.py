@@ -89,11 +89,34 @@ def test_a_copy_has_its_own_model_with_the_same_geometry_and_shape():
 
 
 TETRAHEDRON = "v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nv 0 0 0.1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"
+BODY = '<worldbody><body name="b"><joint name="j" type="hinge"/><geom type="mesh" mesh="m"/></body></worldbody>'
+MESH = '<asset><mesh name="m" file="{}"/></asset>'
+
+# layouts of an MJCF (main.xml) and the files it names: each file exists only where MuJoCo reads it
+LAYOUTS = {
+    "compiler folders, assets in an include": {
+        "main.xml": f'<mujoco><compiler meshdir="assets/meshes" texturedir="assets/textures"/>'
+                    f'<include file="parts/assets.xml"/>{BODY}</mujoco>',
+        "parts/assets.xml": '<mujoco><asset><mesh name="m" file="tet.obj"/><texture name="grid" type="2d" '
+                            'file="grid.png"/></asset></mujoco>',
+        "assets/meshes/tet.obj": TETRAHEDRON, "assets/textures/grid.png": "png"},
+    "a nested include and a mesh found from the folder of the file naming them": {
+        "main.xml": f'<mujoco><include file="sub/b.xml"/>{BODY}</mujoco>',
+        "sub/b.xml": '<mujoco><include file="c.xml"/></mujoco>',
+        "sub/c.xml": f'<mujoco>{MESH.format("m.obj")}</mujoco>', "sub/m.obj": TETRAHEDRON},
+    "the last compiler wins, includes in place": {
+        "main.xml": f'<mujoco><include file="base.xml"/><compiler meshdir="y"/>{MESH.format("m.obj")}{BODY}</mujoco>',
+        "base.xml": '<mujoco><compiler meshdir="x"/></mujoco>', "y/m.obj": TETRAHEDRON},
+    "strippath keeps the file's name": {
+        "main.xml": f'<mujoco><compiler meshdir="meshes" strippath="true"/>{MESH.format("a/m.obj")}{BODY}</mujoco>',
+        "meshes/m.obj": TETRAHEDRON},
+}
 
 
-def test_scene_files_are_what_mujoco_reads_includes_meshes_and_textures(tmp_path):
-    """A sweep reruns a run when a scene's files change: the description, its MJCF, the MJCF's includes (from the
-    main file's folder) and its assets (from the compiler's meshdir/texturedir), checked against MuJoCo's loading."""
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_scene_files_list_what_mujoco_reads(tmp_path, layout):
+    """A sweep reruns a run when a scene's files change: every file MuJoCo reads for an MJCF is listed (each placed
+    only where MuJoCo reads it, and loading checks it is there), the description and its MJCF first."""
     import json
 
     import cv2
@@ -101,26 +124,29 @@ def test_scene_files_are_what_mujoco_reads_includes_meshes_and_textures(tmp_path
 
     from silenv.model.scene import scene_files
 
-    model = tmp_path / "model"
-    for folder in ("parts", "assets/meshes", "assets/textures"):
-        (model / folder).mkdir(parents=True)
-    (model / "assets" / "meshes" / "tet.obj").write_text(TETRAHEDRON)
-    cv2.imwrite(str(model / "assets" / "textures" / "grid.png"), np.zeros((4, 4, 3), np.uint8))
-    (model / "parts" / "assets.xml").write_text(
-        '<mujoco><asset><mesh name="tet" file="tet.obj"/><texture name="grid" type="2d" file="grid.png"/></asset>'
-        '</mujoco>')
-    main = model / "main.xml"
-    main.write_text('<mujoco><compiler meshdir="assets/meshes" texturedir="assets/textures"/>'
-                    '<include file="parts/assets.xml"/>'
-                    '<worldbody><body name="b"><joint name="j" type="hinge"/><geom type="mesh" mesh="tet"/></body>'
-                    '</worldbody></mujoco>')
-    mujoco.MjModel.from_xml_path(str(main))  # the files are where MuJoCo looks for them
-    reads = [main, model / "parts" / "assets.xml", model / "assets" / "meshes" / "tet.obj",
-             model / "assets" / "textures" / "grid.png"]
-    assert scene_files(main) == reads
+    for name, text in LAYOUTS[layout].items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        if name.endswith(".png"):
+            cv2.imwrite(str(tmp_path / name), np.zeros((4, 4, 3), np.uint8))
+        else:
+            (tmp_path / name).write_text(text)
+    main = tmp_path / "main.xml"
+    mujoco.MjModel.from_xml_path(str(main))  # each file is where MuJoCo looks for it
+    listed = scene_files(main)
+    assert listed[0] == main and {tmp_path / name for name in LAYOUTS[layout]} <= set(listed)
+    assert len(listed) == len(set(listed))
     description = tmp_path / "arm.json"
-    description.write_text(json.dumps({"mjcf": "model/main.xml"}))
-    assert scene_files(description) == [description, *reads]
+    description.write_text(json.dumps({"mjcf": "main.xml"}))
+    assert scene_files(description) == [description, *listed]
+
+
+def test_scene_files_of_names_and_broken_files(tmp_path):
+    from silenv.model.scene import scene_files
+
     assert scene_files("hand") == []  # the package's: changes only with silenv's version
-    (model / "broken.xml").write_text("<mujoco><include file=")
-    assert scene_files(model / "broken.xml") == [model / "broken.xml"]  # loading it says what is wrong
+    (tmp_path / "broken.xml").write_text("<mujoco><include file=")
+    assert scene_files(tmp_path / "broken.xml") == [tmp_path / "broken.xml"]  # loading it says what is wrong
+    (tmp_path / "latin.json").write_bytes(b'{"mjcf": "caf\xe9.xml"}')
+    assert scene_files(tmp_path / "latin.json") == [tmp_path / "latin.json"]
+    with pytest.raises(SceneError, match=r"latin.json is not UTF-8 text .*; save it as UTF-8 JSON"):
+        silenv.load_scene(tmp_path / "latin.json")

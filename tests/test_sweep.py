@@ -511,7 +511,8 @@ def test_a_run_whose_network_was_trained_again_runs_again_and_only_it(tmp_path):
         run_sweep(sweep_from_dict(data, tmp_path), out, workers=1, progress=False, after_each=again.append)
     assert again == []
     train(1)
-    changed = r"of the recorded runs, 1 read files that have changed since they ran: they run again.*proposal"
+    changed = (r"of the recorded runs, 1 read files that have changed since they ran \(or that silenv counts now and "
+               r"did not then\): they run again.*proposal")
     with pytest.warns(SilenvWarning, match=changed):
         table = run_sweep(sweep_from_dict(data, tmp_path), out, workers=1, progress=False, after_each=again.append)
     assert [r["run_id"] for r in again] == [learned["run_id"]] and again[0]["inputs"] != learned["inputs"]

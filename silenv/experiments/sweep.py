@@ -228,8 +228,8 @@ def run_inputs(config: RunConfig, known: dict[Any, Any] | None = None) -> list[P
     real input (a folder of masks: the files in it and in its camera folders, hidden ones left out; not a live
     camera). A scene file counts with the files it names in turn (a description's MJCF, an MJCF's includes,
     meshes and textures: :func:`~silenv.model.scene.scene_files`); a scene named from the package (``hand``,
-    ``body``) does not: it changes only with silenv's version. ``known`` caches folder listings for the runs of
-    one sweep."""
+    ``body``) does not: it changes only with silenv's version. ``known`` caches folder listings and scene files
+    for the runs of one sweep."""
     files: list[Path] = []
     plugin = tracker_plugin(config.optimizer)
     if plugin is not None and callable(inputs := getattr(plugin, "inputs", None)):
@@ -238,8 +238,11 @@ def run_inputs(config: RunConfig, known: dict[Any, Any] | None = None) -> list[P
         guess, _, argument = guess_plugin(getattr(config, name))
         if guess is not None and callable(inputs := getattr(guess, "inputs", None)):
             files += inputs(argument)
+    known = {} if known is None else known
     if names_file("scene", config.scene):
-        files += scene_files(config.scene)
+        if ("scene", config.scene) not in known:
+            known["scene", config.scene] = scene_files(config.scene)
+        files += known["scene", config.scene]
     if names_file("cameras", config.cameras) and Path(config.cameras).is_file():
         files.append(Path(config.cameras))
     source = recording(config.sequence) or real_input(config.sequence)
@@ -248,7 +251,6 @@ def run_inputs(config: RunConfig, known: dict[Any, Any] | None = None) -> list[P
         if not path.is_dir():
             files.append(path)
         else:
-            known = {} if known is None else known
             if ("folder", path) not in known:
                 known["folder", path] = _folder_files(path)
             files += known["folder", path]
@@ -847,8 +849,10 @@ def _run_sweep(sweep: Sweep, folder: Path, workers: int, ray: str | None, progre
     stale = [s for s in sweep.runs if s.run_id in last and s.run_id not in latest]
     if stale:
         undigested = sum("inputs" not in last[s.run_id] for s in stale)
-        files = sorted({str(f) for s in stale for f in run_inputs(s.config)})
-        why = [f"{len(stale) - undigested} read files that have changed since they ran"] * (undigested < len(stale)) \
+        known: dict[Any, Any] = {}
+        files = sorted({str(f) for s in stale for f in run_inputs(s.config, known)})
+        why = [f"{len(stale) - undigested} read files that have changed since they ran (or that silenv counts now "
+               "and did not then)"] * (undigested < len(stale)) \
             + [f"{undigested} have no digest of the files they read on record (an older silenv's record, or they "
                "read none then)"] * bool(undigested)
         listed = ", ".join(files[:3]) + (f" and {len(files) - 3} more" if len(files) > 3 else "")

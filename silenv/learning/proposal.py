@@ -175,8 +175,9 @@ def check_proposal_folder(folder: str | Path) -> Path:
     if not path.is_file():
         shadowed, name = "", Path(folder).name
         if name in shipped_networks() and Path(folder).is_dir():  # (run settings hold such a folder absolute)
-            shadowed = (f"; a folder named {name} that exists is taken before the shipped network of that name: "
-                        f"rename the folder, or name the shipped one by its path, learned:{SHIPPED / name}")
+            shadowed = (f"; if you meant the shipped network {name}, a folder of that name where the setting is read "
+                        f"is taken before it: rename the folder, or name the shipped one by its path, "
+                        f"learned:{SHIPPED / name}")
         raise InputError(f"{folder} holds no proposal network (no proposal.json); train one with silenv train "
                          f"--algo proposal --out {folder}, or name a shipped one ({', '.join(shipped_networks())})"
                          f"{shadowed}")

@@ -259,9 +259,13 @@ def _load_description(path: Path) -> dict[str, Any]:
         return json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise SceneError(f"scene description {path} is not valid JSON: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise SceneError(f"scene description {path} is not UTF-8 text ({exc.reason} at byte {exc.start}); save it "
+                         "as UTF-8 JSON") from exc
 
 
-_ASSET_DIRS = {"mesh": "meshdir", "hfield": "meshdir", "skin": "meshdir", "texture": "texturedir"}
+_ASSET_DIRS = {"mesh": "meshdir", "hfield": "meshdir", "skin": "meshdir", "flexcomp": "meshdir",
+               "texture": "texturedir"}
 _FILE_ATTRIBUTES = ("file", "fileright", "fileleft", "fileup", "filedown", "filefront", "fileback")
 
 
@@ -274,44 +278,65 @@ def scene_files(scene: str | Path) -> list[Path]:
         return []
     if path.suffix.lower() == ".json":
         try:
-            mjcf = _mjcf_of(_load_description(path), path)
-        except (SceneError, OSError):
+            mjcf = (path.parent / _mjcf_of(_load_description(path), path)).resolve()  # as load_scene takes it
+        except (SceneError, OSError, ValueError):
             return [path]  # the run says what is wrong with it
-        return [path, *mjcf_files(path.parent / mjcf)]
+        return [path, *mjcf_files(mjcf)]
     return mjcf_files(path)
 
 
 def mjcf_files(path: Path) -> list[Path]:
-    """An MJCF file and those it reads in turn: its ``<include>``s (relative to the main file's folder, as MuJoCo
-    takes them), and the files of its meshes, height fields, skins and textures (in the compiler's ``meshdir``,
-    ``texturedir`` or ``assetdir``, which are relative to the main file's folder unless absolute). One that
-    does not parse as XML is itself alone (loading it says why); files that are not there are listed all the
-    same (the run then fails, saying so)."""
+    """An MJCF file and the files MuJoCo may read for it: its ``<include>``s, however deep, and the files of its
+    meshes, height fields, skins, flexcomps and textures, and of the models it attaches (``<model file>``, with
+    their own files in turn).
+
+    Each is listed where MuJoCo looks for it, in its order: from the main file's folder (an asset through the
+    compiler's ``meshdir`` or ``texturedir``, else ``assetdir``; the last ``<compiler>`` of the document, includes
+    expanded in place, sets each; ``strippath`` keeps only the file's name), then the name alone from the folder
+    of the file that names it. Both places are listed (a file in neither counts as absent), so a file that
+    appears in the first place later counts too. A file that does not parse as XML stands alone (loading it says
+    why)."""
     root_dir = path.parent
-    files, pending, trees = [path], [path], []
-    while pending:  # the main file and its includes, however deep
+    files: dict[Path, None] = {path: None}  # (ordered, and a set: big models name thousands of meshes)
+    named: list[tuple[str, str, Path]] = []  # (tag, file, folder of the file naming it), in document order
+    compilers: list[dict[str, str]] = []
+    children: list[Path] = []
+
+    def candidates(name: str, folder: Path, under: Path) -> list[Path]:
+        first = root_dir / under / name
+        return [first] if Path(name).is_absolute() or folder == root_dir else [first, folder / name]
+
+    def walk(file: Path, depth: int) -> None:
         try:
-            tree = ElementTree.parse(pending.pop())
-        except (ElementTree.ParseError, OSError):
+            root = ElementTree.parse(file).getroot()
+        except (ElementTree.ParseError, OSError, ValueError):
+            return
+        for element in root.iter():
+            if element.tag == "compiler":
+                compilers.append(dict(element.attrib))
+            elif element.tag == "include" and element.attrib.get("file") and depth < 32:
+                for found in candidates(element.attrib["file"], file.parent, Path()):
+                    if found not in files:
+                        files[found] = None
+                        walk(found, depth + 1)
+            elif element.tag in (*_ASSET_DIRS, "model"):
+                named.extend((element.tag, element.attrib[a], file.parent) for a in _FILE_ATTRIBUTES
+                             if element.attrib.get(a))
+
+    walk(path, 0)
+    settings = {key: value for compiler in compilers for key, value in compiler.items()}  # the last one wins
+    strip = settings.get("strippath", "false").lower() == "true"
+    for tag, name, folder in named:
+        if tag == "model":
+            for found in candidates(name, folder, Path()):
+                children.append(found)
             continue
-        trees.append(tree)
-        for include in tree.iter("include"):
-            found = root_dir / include.attrib.get("file", "")
-            if include.attrib.get("file") and found not in files:
-                files.append(found)
-                pending.append(found)
-    dirs = {"meshdir": root_dir, "texturedir": root_dir}
-    for compiler in (c for tree in trees for c in tree.iter("compiler")):
-        if "assetdir" in compiler.attrib:
-            dirs = dict.fromkeys(dirs, root_dir / compiler.attrib["assetdir"])
-        dirs.update({key: root_dir / compiler.attrib[key] for key in dirs if key in compiler.attrib})
-    for element in (e for tree in trees for e in tree.iter() if e.tag in _ASSET_DIRS):
-        for attribute in _FILE_ATTRIBUTES:
-            if element.attrib.get(attribute):
-                found = dirs[_ASSET_DIRS[element.tag]] / element.attrib[attribute]
-                if found not in files:
-                    files.append(found)
-    return files
+        under = Path(settings.get(_ASSET_DIRS[tag], settings.get("assetdir", "")))
+        files.update(dict.fromkeys(candidates(Path(name).name if strip else name, folder, under)))
+    for child in children:  # an attached model: its own folder and compiler
+        if child not in files:
+            files.update(dict.fromkeys(mjcf_files(child) if child.is_file() else [child]))
+    return list(files)
 
 
 def check_scene_name(scene: str | Path) -> None:
