@@ -243,8 +243,9 @@ def run_inputs(config: RunConfig, known: dict[Any, Any] | None = None) -> list[P
         if ("scene", config.scene) not in known:
             known["scene", config.scene] = scene_files(config.scene)
         files += known["scene", config.scene]
-    if names_file("cameras", config.cameras) and Path(config.cameras).is_file():
-        files.append(Path(config.cameras))
+    cameras = config.cameras
+    if isinstance(cameras, str) and names_file("cameras", cameras) and Path(cameras).is_file():
+        files.append(Path(cameras))
     source = recording(config.sequence) or real_input(config.sequence)
     if source is not None and source[1].strip() and not (source[0] == "video" and source[1].isdigit()):
         path = Path(source[1])
@@ -849,8 +850,8 @@ def _run_sweep(sweep: Sweep, folder: Path, workers: int, ray: str | None, progre
     stale = [s for s in sweep.runs if s.run_id in last and s.run_id not in latest]
     if stale:
         undigested = sum("inputs" not in last[s.run_id] for s in stale)
-        known: dict[Any, Any] = {}
-        files = sorted({str(f) for s in stale for f in run_inputs(s.config, known)})
+        listings: dict[Any, Any] = {}
+        files = sorted({str(f) for s in stale for f in run_inputs(s.config, listings)})
         why = [f"{len(stale) - undigested} read files that have changed since they ran (or that silenv counts now "
                "and did not then)"] * (undigested < len(stale)) \
             + [f"{undigested} have no digest of the files they read on record (an older silenv's record, or they "
