@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 import silenv
+from silenv.core.exceptions import SilenvWarning
 from silenv.model.cameras import CalibrationError
 from silenv.model.scene import SceneError
 
@@ -107,6 +108,8 @@ LAYOUTS = {
     "the last compiler wins, includes in place": {
         "main.xml": f'<mujoco><include file="base.xml"/><compiler meshdir="y"/>{MESH.format("m.obj")}{BODY}</mujoco>',
         "base.xml": '<mujoco><compiler meshdir="x"/></mujoco>', "y/m.obj": TETRAHEDRON},
+    "a comment with -- in it (MuJoCo takes it)": {
+        "main.xml": f'<mujoco><!-- v2 -- longer link -->{MESH.format("m.obj")}{BODY}</mujoco>', "m.obj": TETRAHEDRON},
     "strippath keeps the file's name": {
         "main.xml": f'<mujoco><compiler meshdir="meshes" strippath="true"/>{MESH.format("a/m.obj")}{BODY}</mujoco>',
         "meshes/m.obj": TETRAHEDRON},
@@ -145,8 +148,39 @@ def test_scene_files_of_names_and_broken_files(tmp_path):
 
     assert scene_files("hand") == []  # the package's: changes only with silenv's version
     (tmp_path / "broken.xml").write_text("<mujoco><include file=")
-    assert scene_files(tmp_path / "broken.xml") == [tmp_path / "broken.xml"]  # loading it says what is wrong
+    with pytest.warns(SilenvWarning, match=r"cannot list the files .*broken.xml names .*: a sweep will not notice"):
+        assert scene_files(tmp_path / "broken.xml") == [tmp_path / "broken.xml"]  # loading it says what is wrong
     (tmp_path / "latin.json").write_bytes(b'{"mjcf": "caf\xe9.xml"}')
     assert scene_files(tmp_path / "latin.json") == [tmp_path / "latin.json"]
     with pytest.raises(SceneError, match=r"latin.json is not UTF-8 text .*; save it as UTF-8 JSON"):
         silenv.load_scene(tmp_path / "latin.json")
+
+
+def test_scene_files_take_the_place_mujoco_reads_and_keep_a_linked_mjcf(tmp_path):
+    """A file where MuJoCo would look second does not count while the first place holds one; a description's
+    MJCF that is a link is read next to the link, as a bare MJCF path is."""
+    import json
+
+    import mujoco
+
+    from silenv.model.scene import scene_files
+
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "part.xml").write_text(f'<mujoco>{MESH.format("m.obj")}</mujoco>')
+    main = tmp_path / "main.xml"
+    main.write_text(f'<mujoco><include file="sub/part.xml"/>{BODY}</mujoco>')
+    (tmp_path / "m.obj").write_text(TETRAHEDRON)
+    assert scene_files(main) == [main, tmp_path / "sub" / "part.xml", tmp_path / "m.obj"]
+    (tmp_path / "sub" / "m.obj").write_text(TETRAHEDRON)  # hidden by the first place: never read
+    assert scene_files(main)[-1] == tmp_path / "m.obj"
+    (tmp_path / "m.obj").unlink()
+    mujoco.MjModel.from_xml_path(str(main))  # now read from the naming file's folder
+    assert scene_files(main)[-1] == tmp_path / "sub" / "m.obj"
+
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "main.xml").write_text(main.read_text())
+    (tmp_path / "linked.xml").symlink_to(elsewhere / "main.xml")
+    (tmp_path / "arm.json").write_text(json.dumps({"mjcf": "linked.xml"}))
+    assert silenv.load_scene(tmp_path / "arm.json").pose_space.n_dof == 1  # its include is found next to the link
+    assert scene_files(tmp_path / "arm.json")[1:3] == [tmp_path / "linked.xml", tmp_path / "sub" / "part.xml"]

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import copy
 import json
+import re
+import warnings
 import xml.etree.ElementTree as ElementTree
 from collections.abc import Mapping, Sequence
 from importlib import resources
@@ -23,7 +25,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from silenv.core.exceptions import CalibrationError, SceneError
+from silenv.core.exceptions import CalibrationError, SceneError, SilenvWarning
 from silenv.model.cameras import Camera, CameraRig, rig_from_mjcf
 from silenv.model.kinematics import Kinematics
 from silenv.model.pose_space import PoseSpace
@@ -266,6 +268,7 @@ def _load_description(path: Path) -> dict[str, Any]:
 
 _ASSET_DIRS = {"mesh": "meshdir", "hfield": "meshdir", "skin": "meshdir", "flexcomp": "meshdir",
                "texture": "texturedir"}
+_COMMENT = re.compile(r"<!--.*?-->", re.DOTALL)
 _FILE_ATTRIBUTES = ("file", "fileright", "fileleft", "fileup", "filedown", "filefront", "fileback")
 
 
@@ -278,7 +281,7 @@ def scene_files(scene: str | Path) -> list[Path]:
         return []
     if path.suffix.lower() == ".json":
         try:
-            mjcf = (path.parent / _mjcf_of(_load_description(path), path)).resolve()  # as load_scene takes it
+            mjcf = path.parent.resolve() / _mjcf_of(_load_description(path), path)  # as load_scene takes it
         except (SceneError, OSError, ValueError):
             return [path]  # the run says what is wrong with it
         return [path, *mjcf_files(mjcf)]
@@ -286,56 +289,59 @@ def scene_files(scene: str | Path) -> list[Path]:
 
 
 def mjcf_files(path: Path) -> list[Path]:
-    """An MJCF file and the files MuJoCo may read for it: its ``<include>``s, however deep, and the files of its
+    """An MJCF file and the files MuJoCo reads for it: its ``<include>``s, however deep, and the files of its
     meshes, height fields, skins, flexcomps and textures, and of the models it attaches (``<model file>``, with
     their own files in turn).
 
-    Each is listed where MuJoCo looks for it, in its order: from the main file's folder (an asset through the
-    compiler's ``meshdir`` or ``texturedir``, else ``assetdir``; the last ``<compiler>`` of the document, includes
-    expanded in place, sets each; ``strippath`` keeps only the file's name), then the name alone from the folder
-    of the file that names it. Both places are listed (a file in neither counts as absent), so a file that
-    appears in the first place later counts too. A file that does not parse as XML stands alone (loading it says
-    why)."""
+    Each is where MuJoCo finds it: from the main file's folder (an asset through the compiler's ``meshdir`` or
+    ``texturedir``, else ``assetdir``; the last ``<compiler>`` of the document, includes expanded in place, sets
+    each; ``strippath`` keeps only the file's name), else the name alone from the folder of the file that names
+    it; a file in neither place is listed at the first (it counts as absent). XML comments are dropped before
+    parsing (MuJoCo's parser takes ``--`` in them); a file that still does not parse is listed alone, with a
+    SilenvWarning that edits to the files it names go unnoticed."""
     root_dir = path.parent
     files: dict[Path, None] = {path: None}  # (ordered, and a set: big models name thousands of meshes)
     named: list[tuple[str, str, Path]] = []  # (tag, file, folder of the file naming it), in document order
     compilers: list[dict[str, str]] = []
-    children: list[Path] = []
 
-    def candidates(name: str, folder: Path, under: Path) -> list[Path]:
+    def located(name: str, folder: Path, under: Path) -> Path:
         first = root_dir / under / name
-        return [first] if Path(name).is_absolute() or folder == root_dir else [first, folder / name]
+        if first.exists() or Path(name).is_absolute() or folder == root_dir or not (folder / name).exists():
+            return first
+        return folder / name
 
-    def walk(file: Path, depth: int) -> None:
+    def walk(file: Path) -> None:
         try:
-            root = ElementTree.parse(file).getroot()
-        except (ElementTree.ParseError, OSError, ValueError):
+            root = ElementTree.fromstring(_COMMENT.sub("", file.read_text(errors="replace")))
+        except OSError:
+            return  # (not there: listed, as absent)
+        except (ElementTree.ParseError, ValueError) as exc:
+            warnings.warn(f"cannot list the files {file} names ({exc}): a sweep will not notice edits to its "
+                          "includes and meshes", SilenvWarning, stacklevel=4)
             return
         for element in root.iter():
             if element.tag == "compiler":
                 compilers.append(dict(element.attrib))
-            elif element.tag == "include" and element.attrib.get("file") and depth < 32:
-                for found in candidates(element.attrib["file"], file.parent, Path()):
-                    if found not in files:
-                        files[found] = None
-                        walk(found, depth + 1)
+            elif element.tag == "include" and element.attrib.get("file"):
+                found = located(element.attrib["file"], file.parent, Path())
+                if found not in files:
+                    files[found] = None
+                    walk(found)
             elif element.tag in (*_ASSET_DIRS, "model"):
                 named.extend((element.tag, element.attrib[a], file.parent) for a in _FILE_ATTRIBUTES
                              if element.attrib.get(a))
 
-    walk(path, 0)
+    walk(path)
     settings = {key: value for compiler in compilers for key, value in compiler.items()}  # the last one wins
     strip = settings.get("strippath", "false").lower() == "true"
     for tag, name, folder in named:
-        if tag == "model":
-            for found in candidates(name, folder, Path()):
-                children.append(found)
+        if tag == "model":  # an attached model: its own folder and compiler
+            child = located(name, folder, Path())
+            if child not in files:
+                files.update(dict.fromkeys(mjcf_files(child) if child.is_file() else [child]))
             continue
         under = Path(settings.get(_ASSET_DIRS[tag], settings.get("assetdir", "")))
-        files.update(dict.fromkeys(candidates(Path(name).name if strip else name, folder, under)))
-    for child in children:  # an attached model: its own folder and compiler
-        if child not in files:
-            files.update(dict.fromkeys(mjcf_files(child) if child.is_file() else [child]))
+        files[located(Path(name).name if strip else name, folder, under)] = None
     return list(files)
 
 
@@ -360,7 +366,7 @@ def load_scene(scene: str | Path = "hand",
     path = Path(text)
     if path.suffix.lower() == ".json" and path.is_file():
         desc = _load_description(path)
-        mjcf = (path.parent / _mjcf_of(desc, path)).resolve()
+        mjcf = path.parent.resolve() / _mjcf_of(desc, path)  # a link there is kept: MuJoCo reads next to it
         loaded = Scene(_load_mjcf(mjcf), desc.get("name", path.stem), desc, mjcf)
     elif path.suffix.lower() == ".xml" or path.is_file():
         loaded = Scene(_load_mjcf(path), path.stem, None, path)
