@@ -598,7 +598,15 @@ def test_a_mask_folder_the_reader_finds_no_images_in_is_refused_when_the_sweep_l
     with pytest.raises(InputError, match=r"the run \(optimizer random-search, sequence masks:masks, seed 3\): camera "
                                          r"folder\(s\) cam0 of .*masks hold no images"):
         sweep_from_dict(data, folder=tmp_path)
-    (empty / "cam0").rmdir()
+    for name in ("0.png", "1.png"):
+        cv2.imwrite(str(empty / "cam0" / name), np.zeros((12, 16), np.uint8))
+    (empty / "cam1").mkdir()
+    cv2.imwrite(str(empty / "cam1" / "0.png"), np.zeros((12, 16), np.uint8))
+    with pytest.raises(InputError, match=r"seed 3\): the camera folders of .*masks hold different numbers of images "
+                                         r"\(cam0 2, cam1 1\)"):
+        sweep_from_dict(data, folder=tmp_path)
+    shutil.rmtree(empty / "cam0")
+    shutil.rmtree(empty / "cam1")
     with pytest.raises(InputError, match=r"masks holds no images \(.png, .jpg, .jpeg\) and no camera sub-folders"):
         sweep_from_dict(data, folder=tmp_path)
 
@@ -633,6 +641,11 @@ def test_files_a_sweep_cannot_use_are_refused_before_any_run(tmp_path):
     with pytest.raises(InputError, match=r"calibration file .*calib.yaml does not exist .*sweep file's folder"):
         sweep_from_dict({"base": {**base, "cameras": "calib.yaml"}, "grid": {"frames": [2]}}, tmp_path)
     with pytest.raises(InputError, match=r"scene file .*mine.xml does not exist"):
+        sweep_from_dict({"base": base, "grid": {"scene": ["mine.xml"]}}, tmp_path)
+    (tmp_path / "mine.xml").write_text('<mujoco><asset><mesh name="m" file="gone.obj"/></asset><worldbody><body>'
+                                       '<joint type="hinge"/><geom type="mesh" mesh="m"/></body></worldbody></mujoco>')
+    with pytest.raises(InputError, match=r"the run \(scene mine.xml, seed 0\): could not load MJCF .*mine.xml: .*"
+                                         r"gone.obj.*; check that the files it names \(includes, meshes, textures\)"):
         sweep_from_dict({"base": base, "grid": {"scene": ["mine.xml"]}}, tmp_path)
     net = tmp_path / "net"
     net.mkdir()

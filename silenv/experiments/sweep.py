@@ -74,7 +74,7 @@ from silenv.input.masks import MaskFolderSequence
 from silenv.input.real import real_input
 from silenv.input.sequences import BUILTIN, available_sequences, recording
 from silenv.input.stored import calibration_file, folder_entries, image_files
-from silenv.model.scene import load_scene, scene_files
+from silenv.model.scene import SceneError, load_scene, scene_files
 from silenv.output.files import atomic_path, to_json, write_text_atomic
 from silenv.output.report import write_report
 from silenv.tracking.build import build
@@ -529,6 +529,11 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
                 what = "scene" if name == "scene" else "calibration"
                 raise InputError(f"{the_run}: the {what} file {value} does not exist (a relative "
                                  "path is taken from the sweep file's folder)")
+        if names_file("scene", config.scene) and config.scene not in motions:
+            try:  # a scene file that does not load (a mesh or include gone): refused, no record lost
+                motions[config.scene] = available_sequences(load_scene(config.scene))
+            except SceneError as exc:
+                raise InputError(f"{the_run}: {exc}") from None
         if recording(config.sequence) is None and real_input(config.sequence) is None \
                 and config.sequence not in BUILTIN:
             if config.scene not in motions:

@@ -57,13 +57,8 @@ class MaskFolderSequence(StoredTargets):
         fps = check_fps(fps)
         self.folder = Path(folder)
         camera_dirs = self.camera_folders(self.folder)
-        files = [image_files(d) for d in camera_dirs]
-        counts = {len(f) for f in files}
-        if len(counts) > 1:
-            listed = ", ".join(f"{d.name} {len(f)}" for d, f in zip(camera_dirs, files, strict=True))
-            raise InputError(f"the camera folders of {self.folder} hold different numbers of images ({listed}); "
-                             "every camera needs one image per frame")
-        available = len(range(start, counts.pop(), step))
+        files = [image_files(d) for d in camera_dirs]  # (as many for each camera: camera_folders checks)
+        available = len(range(start, len(files[0]), step))
         if available == 0:
             raise OptionError(f"start={start} is past the last image of {self.folder} ({len(files[0])} images, "
                               f"indices 0 to {len(files[0]) - 1})")
@@ -84,8 +79,9 @@ class MaskFolderSequence(StoredTargets):
 
     @staticmethod
     def camera_folders(folder: Path) -> list[Path]:
-        """The folders of ``folder``'s cameras (itself, or its sub-folders), read without any image: InputError
-        naming what is wrong where the layout cannot be read (see the module), for checks before a run."""
+        """The folders of ``folder``'s cameras (itself, or its sub-folders), each with as many images, read
+        without any image: InputError naming what is wrong where the layout cannot be read (see the module), for
+        checks before a run."""
         layout = "give a folder of PNG/JPEG masks, or of one sub-folder of them per camera"
         if not folder.exists():
             raise InputError(f"mask folder {folder} does not exist; {layout}")
@@ -102,11 +98,16 @@ class MaskFolderSequence(StoredTargets):
         if not subdirs:
             raise InputError(f"{folder} holds no images ({', '.join(IMAGE_SUFFIXES)}) and no camera sub-folders; "
                              f"{layout}")
-        empty = [d.name for d in subdirs if not image_files(d)]
+        counts = [len(image_files(d)) for d in subdirs]
+        empty = [d.name for d, n in zip(subdirs, counts, strict=True) if not n]
         if empty:
             raise InputError(f"camera folder(s) {', '.join(empty)} of {folder} hold no images "
                              f"({', '.join(IMAGE_SUFFIXES)}); every sub-folder is a camera: add its masks or move "
                              "it out")
+        if len(set(counts)) > 1:
+            listed = ", ".join(f"{d.name} {n}" for d, n in zip(subdirs, counts, strict=True))
+            raise InputError(f"the camera folders of {folder} hold different numbers of images ({listed}); "
+                             "every camera needs one image per frame")
         stray = calibration_file(folder)
         if stray is not None:
             raise InputError(f"{stray} is not read when {folder} has one sub-folder per camera: put each camera's "

@@ -245,7 +245,12 @@ def _load_mjcf(path: Path) -> mujoco.MjModel:
     try:
         return mujoco.MjModel.from_xml_path(str(path))
     except ValueError as exc:
-        raise SceneError(f"could not load MJCF {path}: {exc}. Check that it is valid MuJoCo XML.") from exc
+        detail = " ".join(str(exc).split())  # (MuJoCo's messages hold line breaks)
+        hint = ("check that the files it names (includes, meshes, textures) are there: MuJoCo looks from the "
+                "MJCF's folder (through the compiler's meshdir, texturedir or assetdir), then from the folder of "
+                "the file naming one, and reports the last place it tried" if "Error opening file" in detail
+                else "check that it is valid MuJoCo XML")
+        raise SceneError(f"could not load MJCF {path}: {detail}; {hint}") from exc
 
 
 def _mjcf_of(description: Mapping[str, Any], path: Path) -> str:
