@@ -12,6 +12,7 @@ from doors import assert_same_through_both_doors
 import silenv
 from silenv.core.exceptions import InputError, OptionError
 from silenv.learning.proposal import (
+    SHIPPED,
     check_proposal_folder,
     held_out_pairs,
     load_proposal,
@@ -104,7 +105,7 @@ def test_a_local_folder_named_like_a_shipped_network_says_it_hides_it(tmp_path, 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "hand").mkdir()
     hint = (r"if you meant the shipped network hand, a folder of that name where the setting is read is taken before "
-            r"it: rename the folder, or name the shipped one by its path, learned:.*networks/hand$")
+            r"it: rename it, or name the shipped one by its path, learned:.*networks/hand$")
     with pytest.raises(InputError, match=r"^hand holds no proposal network .*; " + hint):
         check_proposal_folder("hand")
     with pytest.raises(InputError, match="; " + hint):  # as a run's settings hold it
@@ -115,6 +116,16 @@ def test_a_local_folder_named_like_a_shipped_network_says_it_hides_it(tmp_path, 
     (tmp_path / "runs" / "hand").mkdir(parents=True)
     with pytest.raises(InputError, match="; " + hint):  # a path, not the bare name: the hint holds all the same
         check_proposal_folder("runs/hand")
+    (tmp_path / "hand" / "proposal.json").write_text("{}")
+    with pytest.raises(InputError, match=r"not the network's weights .*--overwrite; " + hint):
+        check_proposal_folder("hand")
+    (tmp_path / "hand" / "proposal.json").unlink()
+    (tmp_path / "hand").rmdir()
+    (tmp_path / "hand").write_text("a file")
+    with pytest.raises(InputError, match="a file of that name where the setting is read is taken before it"):
+        check_proposal_folder("hand")
+    (tmp_path / "hand").unlink()
+    assert check_proposal_folder("hand").parent == SHIPPED / "hand"  # nothing hides it: the shipped one
     assert network_folder("elsewhere/hand") == Path("elsewhere/hand")  # only the bare name is the shipped one
 
 

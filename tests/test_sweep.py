@@ -699,3 +699,25 @@ def test_paths_follow_links_in_their_folders_but_not_in_their_last_part(tmp_path
     assert RunConfig(cameras="rig/front").cameras == "rig/front"
     assert names_file("scene", "models/arm") and names_file("cameras", "calib/cams.yaml")
     assert not names_file("cameras", "rig/front") and not names_file("scene", "hand")
+
+
+def test_a_shipped_network_hidden_by_a_folder_in_the_working_folder_is_refused(tmp_path, monkeypatch):
+    """A sweep's ``learned:hand`` with no folder ``hand`` beside the sweep file is the shipped network; one in the
+    working folder would be taken instead, so the sweep refuses to load rather than run another network."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "sweeps").mkdir()
+    base = {"frames": 2, "resolution": "80x60", "cameras": 2, "scene": "hand", "sequence": "flexion"}
+    data = {"base": base, "grid": {"optimizer": ["learned:hand"]}}
+    assert sweep_from_dict(data, tmp_path / "sweeps").runs[0].config.optimizer == "learned:hand"
+    (tmp_path / "hand").mkdir()
+    with pytest.raises(OptionError, match=r"optimizer names the shipped network hand, but the working folder holds "
+                                          r".*hand, which a run would take instead: run the sweep from another folder"):
+        sweep_from_dict(data, tmp_path / "sweeps")
+    (tmp_path / "hand-recovery").mkdir()
+    guess = {"base": {**base, "recovery": True, "recovery_guess": "learned:hand-recovery"}, "grid": {"frames": [2]}}
+    with pytest.raises(OptionError, match=r"recovery_guess names the shipped network hand-recovery, but"):
+        sweep_from_dict(guess, tmp_path / "sweeps")
+    from silenv.learning.proposal import SHIPPED
+
+    (tmp_path / "sweeps" / "hand").symlink_to(SHIPPED / "hand")  # beside the sweep file: taken from there
+    assert sweep_from_dict(data, tmp_path / "sweeps").runs[0].config.optimizer.endswith("sweeps/hand")

@@ -166,6 +166,16 @@ def _is_relative_folder(text: str, folder: Path, plugin: object) -> bool:
     return not (callable(shipped) and text in shipped() and not (folder / text).exists())
 
 
+def _refuse_hidden_name(text: str, plugin: object, setting: str) -> None:
+    """InputError where a setting names a network the plug-in ships (no folder of that name beside the sweep
+    file) while the working folder holds one of that name, which the run would take instead."""
+    shipped = getattr(plugin, "shipped", None)
+    if callable(shipped) and text in shipped() and Path(text).exists():
+        raise InputError(f"{setting} names the shipped network {text}, but the working folder holds "
+                         f"{Path(text).absolute()}, which a run would take instead: run the sweep from another "
+                         f"folder, or rename that one (a folder {text} beside the sweep file is taken from there)")
+
+
 def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
     """Relative paths taken from the sweep file's folder: a recording's and real input's (not a camera index),
     and a tracker plug-in's folder (``sb3:``, ``learned:``) and a learned guess's (``init_guess``,
@@ -183,10 +193,14 @@ def _anchor_paths(settings: dict[str, Any], folder: Path) -> dict[str, Any]:
         named, rest = plugin.split(optimizer)
         if _is_relative_folder(named, folder, plugin):
             out["optimizer"] = f"{optimizer.partition(':')[0]}:{absolute_path(folder / named)}{rest}"
+        else:
+            _refuse_hidden_name(named, plugin, "optimizer")
     for name in GUESS_SETTINGS:
         plugin, kind, path = guess_plugin(value if isinstance(value := out.get(name), str) else None)
         if plugin is not None and _is_relative_folder(path, folder, plugin):
             out[name] = f"{kind}:{absolute_path(folder / path)}"
+        elif plugin is not None:
+            _refuse_hidden_name(path, plugin, name)
     sequence = out.get("sequence")
     source = (recording(sequence) or real_input(sequence)) if isinstance(sequence, str) else None
     if source is not None and source[1].strip() and not Path(source[1]).is_absolute() and not source[1].isdigit():

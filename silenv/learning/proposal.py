@@ -168,22 +168,27 @@ def network_files(folder: str | Path) -> list[Path]:
     return [path / name for name in NETWORK_FILES]
 
 
+def _hidden_hint(folder: str | Path) -> str:
+    """Where ``folder`` exists and is named like a shipped network, what to write to use that one instead."""
+    name = Path(folder).name
+    if name not in shipped_networks() or not Path(folder).exists() or network_folder(folder) == SHIPPED / name:
+        return ""  # (run settings hold such a folder absolute: only its last part tells)
+    return (f"; if you meant the shipped network {name}, a {'folder' if Path(folder).is_dir() else 'file'} of that "
+            f"name where the setting is read is taken before it: rename it, or name the shipped one by its path, "
+            f"learned:{SHIPPED / name}")
+
+
 def check_proposal_folder(folder: str | Path) -> Path:
     """The ``proposal.json`` of the network in ``folder`` (or shipped under that name); InputError where there is
     none."""
     path = network_folder(folder) / "proposal.json"
     if not path.is_file():
-        shadowed, name = "", Path(folder).name
-        if name in shipped_networks() and Path(folder).is_dir():  # (run settings hold such a folder absolute)
-            shadowed = (f"; if you meant the shipped network {name}, a folder of that name where the setting is read "
-                        f"is taken before it: rename the folder, or name the shipped one by its path, "
-                        f"learned:{SHIPPED / name}")
         raise InputError(f"{folder} holds no proposal network (no proposal.json); train one with silenv train "
                          f"--algo proposal --out {folder}, or name a shipped one ({', '.join(shipped_networks())})"
-                         f"{shadowed}")
+                         f"{_hidden_hint(folder)}")
     if not (path.parent / "proposal.pt").is_file():
         raise InputError(f"{folder} holds proposal.json but not the network's weights (proposal.pt); train again with "
-                         f"silenv train --algo proposal --out {folder} --overwrite")
+                         f"silenv train --algo proposal --out {folder} --overwrite{_hidden_hint(folder)}")
     return path
 
 
@@ -239,7 +244,8 @@ def _refuse_other_views(folder: Path, settings: dict[str, Any], seen: RunView) -
     for key, what in _VIEW_KEYS.items():
         if settings[key] != given[key]:
             raise OptionError(f"the proposal network in {folder} was trained on {what} {settings[key]}; this run has "
-                              f"{given[key]}: track with the {what} it was trained on, or train another")
+                              f"{given[key]}: track with the {what} it was trained on, or train another"
+                              f"{_hidden_hint(folder)}")
 
 
 def check_proposal_fits(folder: str | Path, seen: RunView | None) -> None:
