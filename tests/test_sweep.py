@@ -673,8 +673,8 @@ def test_a_sweep_whose_every_run_failed_leaves_no_report_of_older_results(tmp_pa
     rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
     (out / "results.jsonl").write_text("".join(json.dumps({**r, "status": "failed", "message": "x"}) + "\n"
                                                for r in rows))
-    assert main(["compare", str(sweep_file), "--out", str(out), "--workers", "1", "--quiet"]) == 2
-    assert not report & {p.name for p in out.iterdir()} and not (out / "overlays").exists()
+    assert main(["compare", str(sweep_file), "--out", str(out), "--workers", "1", "--quiet", "--no-plots"]) == 2
+    assert not report & {p.name for p in out.iterdir()} and not (out / "overlays").exists()  # --no-plots too
     printed = capsys.readouterr().out
     assert "removed the earlier report (" in printed and "and 3 more): no run finished" in printed
     assert "ran 1 of the 3 runs (2 recorded already)" in printed
@@ -721,3 +721,20 @@ def test_a_shipped_network_hidden_by_a_folder_in_the_working_folder_is_refused(t
 
     (tmp_path / "sweeps" / "hand").symlink_to(SHIPPED / "hand")  # beside the sweep file: taken from there
     assert sweep_from_dict(data, tmp_path / "sweeps").runs[0].config.optimizer.endswith("sweeps/hand")
+
+
+def test_a_run_that_fails_leaves_no_folder_of_an_earlier_run(tmp_path):
+    """Run again (its files changed) and failed: its folder, which held the earlier run's report and figures, is
+    removed, so nothing under runs/ shows results its record no longer gives."""
+    from silenv.experiments.sweep import run_one
+
+    bvh = tmp_path / "walk.bvh"
+    bvh.write_text("not a BVH file")
+    config = RunConfig(scene="body", sequence=f"bvh:{bvh}")
+    earlier = tmp_path / "out" / "runs" / "greedy-body-walk-seed0-0123abcd"
+    earlier.mkdir(parents=True)
+    (earlier / "summary.json").write_text('{"iou_mean": 0.9}')
+    row = run_one({"run_id": "0123abcd" * 2, "run_dir": earlier.name, "labels": {"seed": "0"},
+                   "config": config.to_dict()}, str(tmp_path / "out"))
+    assert row["status"] == "failed" and row["message"]
+    assert not earlier.exists()

@@ -142,7 +142,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if not args.no_plots and len(failed) < len(rows):
         written = plot_sweep(table, title=sweep.name)
         print(f"wrote {written['markdown']}; open {written['html']} in a browser")
-    elif not args.no_plots:  # no run finished: a report of an earlier sweep into the folder would show old results
+    elif len(failed) == len(rows):  # no run finished: a report of an earlier sweep there would show old results
         stale = remove_report(out)
         if stale:
             shown = ", ".join(map(str, stale[:3])) + (f" and {len(stale) - 3} more" if len(stale) > 3 else "")

@@ -583,7 +583,8 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
 # --- one run ------------------------------------------------------------------------------------------
 def run_one(spec: dict[str, Any], folder: str) -> dict[str, Any]:
     """Run one sweep run (``spec``: run_id, run_dir, labels, config as data, and the digest of the files it
-    reads, ``inputs``) and write its files into ``folder/runs/<run_dir>``.
+    reads, ``inputs``) and write its files into ``folder/runs/<run_dir>``; a run that fails removes that folder
+    (it held an earlier run's results, which its record no longer gives).
 
     Returns its row for ``results.jsonl``. Made for worker processes: it builds its own renderers.
     """
@@ -599,6 +600,7 @@ def run_one(spec: dict[str, Any], folder: str) -> dict[str, Any]:
     except Exception as exc:  # noqa: BLE001  one run's failure (a user's setting, a library's bug) is its row
         message = str(exc) if isinstance(exc, SilenvError) else f"{type(exc).__name__}: {exc}"
         row.update(status="failed", message=message, seconds=time.perf_counter() - t0)
+        shutil.rmtree(Path(folder) / "runs" / spec["run_dir"], ignore_errors=True)  # an earlier record's files
         return row
     if result.interrupted:  # Ctrl-C or SIGTERM: the run is not finished and is not recorded
         raise KeyboardInterrupt
