@@ -184,3 +184,13 @@ def test_scene_files_take_the_place_mujoco_reads_and_keep_a_linked_mjcf(tmp_path
     (tmp_path / "arm.json").write_text(json.dumps({"mjcf": "linked.xml"}))
     assert silenv.load_scene(tmp_path / "arm.json").pose_space.n_dof == 1  # its include is found next to the link
     assert scene_files(tmp_path / "arm.json")[1:3] == [tmp_path / "linked.xml", tmp_path / "sub" / "part.xml"]
+
+
+def test_a_file_named_like_a_built_in_scene_says_it_hides_it(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "hand").write_text("junk")
+    with pytest.raises(SceneError, match=r"could not load MJCF hand: .* \(a file named hand where the scene is read "
+                                         r"is taken before the built-in scene hand: rename the file"):
+        silenv.load_scene("hand")
+    (tmp_path / "hand").unlink()
+    assert silenv.load_scene("hand").name == "hand"

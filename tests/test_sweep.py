@@ -90,7 +90,7 @@ def test_a_label_must_be_a_name_of_its_own(labels, message):
     ({"grid": {"optimizer": []}}, "non-empty list"),
     ({"grid": {"motion": ["flexion"]}}, "axis 'motion' is not a run setting"),
     ({"grid": {"optimizer": ["no-such"]}}, "unknown optimiser 'no-such'"),
-    ({"grid": {"renders_per_frame": [0]}}, "the run (renders_per_frame 0, seed 0) is not valid"),
+    ({"grid": {"renders_per_frame": [0]}}, "the run (renders_per_frame 0; seed 0) is not valid"),
     ({"seeds": 0}, "'seeds' must be a count of at least 1"),
     ({"grid": {"seed": [1, 2]}}, "give seeds with 'seeds'"),
     ({"base": {"frames": 2}, "grid": {"frames": [2, 2]}}, "give the same run"),
@@ -595,7 +595,7 @@ def test_a_mask_folder_the_reader_finds_no_images_in_is_refused_when_the_sweep_l
     (empty / "cam0").mkdir(parents=True)
     (empty / "notes.txt").write_text("no images")
     data = {"grid": {"optimizer": ["random-search"], "sequence": ["masks:masks"]}, "seeds": [3]}
-    with pytest.raises(InputError, match=r"the run \(optimizer random-search, sequence masks:masks, seed 3\): camera "
+    with pytest.raises(InputError, match=r"the run \(optimizer random-search; sequence masks:masks; seed 3\): camera "
                                          r"folder\(s\) cam0 of .*masks hold no images"):
         sweep_from_dict(data, folder=tmp_path)
     for name in ("0.png", "1.png"):
@@ -644,7 +644,7 @@ def test_files_a_sweep_cannot_use_are_refused_before_any_run(tmp_path):
         sweep_from_dict({"base": base, "grid": {"scene": ["mine.xml"]}}, tmp_path)
     (tmp_path / "mine.xml").write_text('<mujoco><asset><mesh name="m" file="gone.obj"/></asset><worldbody><body>'
                                        '<joint type="hinge"/><geom type="mesh" mesh="m"/></body></worldbody></mujoco>')
-    with pytest.raises(InputError, match=r"the run \(scene mine.xml, seed 0\): could not load MJCF .*mine.xml: .*"
+    with pytest.raises(InputError, match=r"the run \(scene mine.xml; seed 0\): could not load MJCF .*mine.xml: .*"
                                          r"gone.obj.*; check that the files it names \(includes, meshes, textures\)"):
         sweep_from_dict({"base": base, "grid": {"scene": ["mine.xml"]}}, tmp_path)
     net = tmp_path / "net"
@@ -675,7 +675,9 @@ def test_a_sweep_whose_every_run_failed_leaves_no_report_of_older_results(tmp_pa
                                                for r in rows))
     assert main(["compare", str(sweep_file), "--out", str(out), "--workers", "1", "--quiet", "--no-plots"]) == 2
     assert not report & {p.name for p in out.iterdir()} and not (out / "overlays").exists()  # --no-plots too
-    printed = capsys.readouterr().out
+    captured = capsys.readouterr()
+    printed = captured.out
+    assert "3 of 3 runs failed" in captured.err and "the first, renders_per_frame 60; seed 0: x" in captured.err
     assert "removed the earlier report (" in printed and "and 3 more): no run finished" in printed
     assert "ran 1 of the 3 runs (2 recorded already)" in printed
     with pytest.raises(SystemExit) as stop:

@@ -148,8 +148,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             shown = ", ".join(map(str, stale[:3])) + (f" and {len(stale) - 3} more" if len(stale) > 3 else "")
             print(f"removed the earlier report ({shown}): no run finished, so it no longer holds")
     if failed:  # the sweep did not do all it was asked: a failing exit, so that scripts notice
+        first = "; ".join(f"{k.removeprefix('axis.')} {v}" for k, v in failed[0].items() if k.startswith("axis."))
         print(f"silenv compare: {len(failed)} of {len(rows)} runs failed (status and message in results.csv; "
-              f"--retry-failed runs them again); the first: {failed[0]['message']}", file=sys.stderr)
+              f"--retry-failed runs them again); the first, {first}: {failed[0]['message']}", file=sys.stderr)
         return 2 if len(failed) == len(rows) else 1
     return 0
 

@@ -153,8 +153,8 @@ def _expand(value: Any, folder: Path, where: str) -> Any:
 
 
 def _run_words(labels: Mapping[str, str]) -> str:
-    """A run in messages, by its axes' labels: ``optimizer hierarchical-greedy, sequence flexon, seed 1``."""
-    return ", ".join(f"{axis} {label}" for axis, label in labels.items())
+    """A run in messages, by its axes' labels: ``optimizer hierarchical-greedy; sequence flexon; seed 1``."""
+    return "; ".join(f"{axis} {label}" for axis, label in labels.items())
 
 
 def _is_relative_folder(text: str, folder: Path, plugin: object) -> bool:

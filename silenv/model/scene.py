@@ -374,7 +374,13 @@ def load_scene(scene: str | Path = "hand",
         mjcf = path.parent.resolve() / _mjcf_of(desc, path)  # a link there is kept: MuJoCo reads next to it
         loaded = Scene(_load_mjcf(mjcf), desc.get("name", path.stem), desc, mjcf)
     elif path.suffix.lower() == ".xml" or path.is_file():
-        loaded = Scene(_load_mjcf(path), path.stem, None, path)
+        try:
+            loaded = Scene(_load_mjcf(path), path.stem, None, path)
+        except SceneError as exc:
+            if text not in available_scenes():
+                raise
+            raise SceneError(f"{exc} (a file named {text} where the scene is read is taken before the built-in "
+                             f"scene {text}: rename the file, or run from another folder)") from None
     else:
         check_scene_name(text)
         desc_path = _scenes_dir() / f"{text}.json"
