@@ -376,6 +376,8 @@ def test_a_run_folder_name_is_a_bounded_slug_of_its_settings():
     config = RunConfig(scene=hand, optimizer="pso", preset="forth", renders_per_frame=1600,
                        sequence="bvh:/nowhere/CMU 13_26 Walk, Fast!.bvh", seed=3)
     assert run_folder(config, "0123456789abcdef") == "pso-forth-1600-hand-bvh-cmu-13_26-walk-fast-seed3-01234567"
+    described = RunConfig(scene=hand.replace(".xml", ".json"), sequence="flexion")  # a description: its name too
+    assert run_folder(described, "0123456789abcdef") == "hierarchical-greedy-150-hand-flexion-seed0-01234567"
     long = RunConfig(optimizer="nevergrad:" + "TwoPoints" * 20, sequence="bvh:/x/" + "Walk" * 50 + ".bvh", seed=12)
     name = run_folder(long, "fedcba9876543210")
     assert _FOLDER.fullmatch(name) and name.startswith("nevergrad-twopointstwopo-150-hand-bvh-walkwalk")

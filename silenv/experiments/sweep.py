@@ -339,7 +339,7 @@ def run_folder(config: RunConfig, rid: str) -> str:
     80 characters. The first 8 hex digits of the run's id (``rid``) tell apart runs that differ only in
     settings the name leaves out (cameras, noise, ...).
     """
-    scene = Path(config.scene).stem if config.scene.endswith(".xml") else config.scene
+    scene = Path(config.scene).stem if config.scene.lower().endswith((".xml", ".json")) else config.scene
     parts = [short_label(config.optimizer), config.preset or "", str(config.renders_per_frame), scene,
              short_label(config.sequence)]
     head = "-".join(filter(None, (_slug(p, _PART_CHARS) for p in parts)))
