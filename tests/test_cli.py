@@ -86,3 +86,14 @@ def test_submodules_are_attributes_of_the_package():
     import silenv
 
     assert silenv.model.scene.load_scene is silenv.load_scene and silenv.tracking.measures.make_error
+
+
+def test_an_unknown_flag_is_refused_by_its_command_naming_the_flag_meant(capsys):
+    """The command's usage, not the top level's, and the flag of a run setting spelt as in sweep files."""
+    for argv, meant in [(["track", "--renders-per-frame", "50"], " (did you mean --budget?)"),
+                        (["track", "--framez", "5"], " (did you mean --frames?)"), (["track", "--zzzz"], "")]:
+        with pytest.raises(SystemExit) as stop:
+            main(argv)
+        err = capsys.readouterr().err
+        assert stop.value.code == 2 and err.startswith("usage: silenv track")
+        assert err.rstrip().endswith(f"silenv track: error: unrecognized arguments: {' '.join(argv[1:])}{meant}")

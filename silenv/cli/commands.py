@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import difflib
 import functools
 import json
 import signal
@@ -26,7 +27,7 @@ from silenv.cli.args import (
     seed_arg,
     whole_numbers,
 )
-from silenv.cli.flags import TRACK_FIELDS, add_run_flags, naming_flags, track_config
+from silenv.cli.flags import TRACK_FIELDS, TRACK_FLAGS, add_run_flags, naming_flags, track_config
 from silenv.cli.train import add_train_parser
 from silenv.core.exceptions import InputError, OptionError, OutputError, SilenvError, SilenvWarning, UsageError
 from silenv.core.version import __version__
@@ -358,6 +359,25 @@ _INTERRUPTED_EXIT = 130  # 128 + SIGINT, as shells report a process stopped by C
 _TERMINATED_EXIT = 143  # 128 + SIGTERM
 
 
+def _command_parser(parser: argparse.ArgumentParser, command: str) -> argparse.ArgumentParser:
+    """The parser of ``command`` (``track``, ``compare``, ...) under the top-level ``parser``."""
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return commands.choices[command]
+
+
+def _close_flags(unknown: Sequence[str], options: Sequence[str]) -> list[str]:
+    """The command's flags that ``unknown`` arguments may have meant: a run setting's own flag
+    (``--renders-per-frame``: ``--budget``), else the closest spelling."""
+    by_setting = {flag.field: name for name, flag in TRACK_FLAGS.items() if name in options}
+    close: dict[str, None] = {}
+    for text in (u.partition("=")[0] for u in unknown if u.startswith("--")):
+        setting = text[2:].replace("-", "_")
+        matches = [by_setting[setting]] if setting in by_setting else \
+            difflib.get_close_matches(text, options, n=1, cutoff=0.6)
+        close.update(dict.fromkeys(matches))
+    return list(close)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status.
 
@@ -366,7 +386,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     shows its traceback.
     """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    if unknown:  # said by the command's own parser, so its usage (not the top level's) is shown
+        command = _command_parser(parser, args.command)
+        close = _close_flags(unknown, [o for a in command._actions for o in a.option_strings if o.startswith("--")])
+        command.error(f"unrecognized arguments: {' '.join(unknown)}"
+                      + (f" (did you mean {', '.join(close)}?)" if close else ""))
     _announce_compilation(args)
     warnings.showwarning = _show_warning
     terminated = False
