@@ -91,9 +91,16 @@ def test_submodules_are_attributes_of_the_package():
 def test_an_unknown_flag_is_refused_by_its_command_naming_the_flag_meant(capsys):
     """The command's usage, not the top level's, and the flag of a run setting spelt as in sweep files."""
     for argv, meant in [(["track", "--renders-per-frame", "50"], " (did you mean --budget?)"),
-                        (["track", "--framez", "5"], " (did you mean --frames?)"), (["track", "--zzzz"], "")]:
+                        (["track", "--framez", "5"], " (did you mean --frames?)"), (["track", "--zzzz"], ""),
+                        (["track", "--version"], " (--version goes before the command: silenv --version)")]:
         with pytest.raises(SystemExit) as stop:
             main(argv)
         err = capsys.readouterr().err
         assert stop.value.code == 2 and err.startswith("usage: silenv track")
         assert err.rstrip().endswith(f"silenv track: error: unrecognized arguments: {' '.join(argv[1:])}{meant}")
+
+    with pytest.raises(SystemExit):
+        main(["--bogus", "track"])  # before the command: the top level's usage and message
+    err = capsys.readouterr().err
+    assert err.startswith("usage: silenv [-h]")
+    assert err.rstrip().endswith("silenv: error: unrecognized arguments: --bogus")

@@ -110,6 +110,10 @@ LAYOUTS = {
         "base.xml": '<mujoco><compiler meshdir="x"/></mujoco>', "y/m.obj": TETRAHEDRON},
     "a comment with -- in it (MuJoCo takes it)": {
         "main.xml": f'<mujoco><!-- v2 -- longer link -->{MESH.format("m.obj")}{BODY}</mujoco>', "m.obj": TETRAHEDRON},
+    "-- in a comment and <!-- in CDATA": {
+        "main.xml": f'<mujoco><!-- v2 -- longer --><![CDATA[ <!-- ]]><include file="c.xml"/><![CDATA[ --> ]]>'
+                    f'{BODY}</mujoco>',
+        "c.xml": f'<mujoco>{MESH.format("m.obj")}</mujoco>', "m.obj": TETRAHEDRON},
     "strippath keeps the file's name": {
         "main.xml": f'<mujoco><compiler meshdir="meshes" strippath="true"/>{MESH.format("a/m.obj")}{BODY}</mujoco>',
         "meshes/m.obj": TETRAHEDRON},

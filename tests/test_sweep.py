@@ -742,3 +742,13 @@ def test_a_run_that_fails_leaves_no_folder_of_an_earlier_run(tmp_path):
                    "config": config.to_dict()}, str(tmp_path / "out"))
     assert row["status"] == "failed" and row["message"]
     assert not earlier.exists()
+
+
+def test_a_scene_description_of_the_wrong_kind_is_refused_when_the_sweep_loads(tmp_path):
+    """An entry of the wrong type in a description (``image_size: 5``) names the run, rather than a traceback."""
+    shutil.copy(resources.files("silenv.scenes") / "hand.xml", tmp_path / "arm.xml")
+    description = json.loads((resources.files("silenv.scenes") / "hand.json").read_text())
+    (tmp_path / "arm.json").write_text(json.dumps({**description, "mjcf": "arm.xml", "image_size": 5}))
+    with pytest.raises(InputError, match=r"the run \(scene arm.json; seed 0\): the scene .*arm.json does not load: "
+                                         r"TypeError: "):
+        sweep_from_dict({"base": {"sequence": "static"}, "grid": {"scene": ["arm.json"]}}, tmp_path)

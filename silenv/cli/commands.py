@@ -373,7 +373,7 @@ def _close_flags(unknown: Sequence[str], options: Sequence[str]) -> list[str]:
     for text in (u.partition("=")[0] for u in unknown if u.startswith("--")):
         setting = text[2:].replace("-", "_")
         matches = [by_setting[setting]] if setting in by_setting else \
-            difflib.get_close_matches(text, options, n=1, cutoff=0.6)
+            difflib.get_close_matches(text, options, n=1, cutoff=0.75)
         close.update(dict.fromkeys(matches))
     return list(close)
 
@@ -387,11 +387,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     parser = build_parser()
     args, unknown = parser.parse_known_args(argv)
-    if unknown:  # said by the command's own parser, so its usage (not the top level's) is shown
-        command = _command_parser(parser, args.command)
+    if unknown:
+        given = list(sys.argv[1:] if argv is None else argv)
+        first = given.index(unknown[0]) if unknown[0] in given else len(given)
+        if first < given.index(args.command):  # before the command: the top level's mistake
+            parser.error(f"unrecognized arguments: {' '.join(unknown)}")
+        command = _command_parser(parser, args.command)  # its usage, not the top level's
+        top = [o for a in parser._actions for o in a.option_strings if o.startswith("--")]
+        misplaced = [u for u in unknown if u in top]
         close = _close_flags(unknown, [o for a in command._actions for o in a.option_strings if o.startswith("--")])
-        command.error(f"unrecognized arguments: {' '.join(unknown)}"
-                      + (f" (did you mean {', '.join(close)}?)" if close else ""))
+        hint = (f" ({', '.join(misplaced)} goes before the command: silenv {misplaced[0]})" if misplaced
+                else f" (did you mean {', '.join(close)}?)" if close else "")
+        command.error(f"unrecognized arguments: {' '.join(unknown)}{hint}")
     _announce_compilation(args)
     warnings.showwarning = _show_warning
     terminated = False

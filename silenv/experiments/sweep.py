@@ -74,7 +74,7 @@ from silenv.input.masks import MaskFolderSequence
 from silenv.input.real import real_input
 from silenv.input.sequences import BUILTIN, available_sequences, recording
 from silenv.input.stored import calibration_file, folder_entries, image_files
-from silenv.model.scene import SceneError, load_scene, scene_files
+from silenv.model.scene import load_scene, scene_files
 from silenv.output.files import atomic_path, to_json, write_text_atomic
 from silenv.output.report import write_report
 from silenv.tracking.build import build
@@ -546,8 +546,11 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
         if names_file("scene", config.scene) and config.scene not in motions:
             try:  # a scene file that does not load (a mesh or include gone): refused, no record lost
                 motions[config.scene] = available_sequences(load_scene(config.scene))
-            except SceneError as exc:
+            except SilenvError as exc:
                 raise InputError(f"{the_run}: {exc}") from None
+            except (TypeError, ValueError, KeyError) as exc:  # a description's entry of the wrong kind
+                raise InputError(f"{the_run}: the scene {config.scene} does not load: {type(exc).__name__}: "
+                                 f"{exc}") from None
         if recording(config.sequence) is None and real_input(config.sequence) is None \
                 and config.sequence not in BUILTIN:
             if config.scene not in motions:
@@ -600,7 +603,9 @@ def run_one(spec: dict[str, Any], folder: str) -> dict[str, Any]:
     except Exception as exc:  # noqa: BLE001  one run's failure (a user's setting, a library's bug) is its row
         message = str(exc) if isinstance(exc, SilenvError) else f"{type(exc).__name__}: {exc}"
         row.update(status="failed", message=message, seconds=time.perf_counter() - t0)
-        shutil.rmtree(Path(folder) / "runs" / spec["run_dir"], ignore_errors=True)  # an earlier record's files
+        name = str(spec["run_dir"])
+        if name and Path(name).name == name and name not in (".", ".."):  # (one folder under runs/, no other)
+            shutil.rmtree(Path(folder) / "runs" / name, ignore_errors=True)  # an earlier record's files
         return row
     if result.interrupted:  # Ctrl-C or SIGTERM: the run is not finished and is not recorded
         raise KeyboardInterrupt

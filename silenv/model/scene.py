@@ -273,7 +273,7 @@ def _load_description(path: Path) -> dict[str, Any]:
 
 _ASSET_DIRS = {"mesh": "meshdir", "hfield": "meshdir", "skin": "meshdir", "flexcomp": "meshdir",
                "texture": "texturedir"}
-_COMMENT = re.compile(r"<!--.*?-->", re.DOTALL)
+_COMMENT = re.compile(rb"(<!\[CDATA\[.*?\]\]>)|<!--.*?-->", re.DOTALL)  # comments, CDATA kept as it is
 _FILE_ATTRIBUTES = ("file", "fileright", "fileleft", "fileup", "filedown", "filefront", "fileback")
 
 
@@ -301,9 +301,9 @@ def mjcf_files(path: Path) -> list[Path]:
     Each is where MuJoCo finds it: from the main file's folder (an asset through the compiler's ``meshdir`` or
     ``texturedir``, else ``assetdir``; the last ``<compiler>`` of the document, includes expanded in place, sets
     each; ``strippath`` keeps only the file's name), else the name alone from the folder of the file that names
-    it; a file in neither place is listed at the first (it counts as absent). XML comments are dropped before
-    parsing (MuJoCo's parser takes ``--`` in them); a file that still does not parse is listed alone, with a
-    SilenvWarning that edits to the files it names go unnoticed."""
+    it; a file in neither place is listed at the first (it counts as absent). A file that does not parse as XML
+    is parsed again without its comments (MuJoCo's parser takes ``--`` in them); one that still does not is
+    listed alone, with a SilenvWarning that edits to the files it names go unnoticed."""
     root_dir = path.parent
     files: dict[Path, None] = {path: None}  # (ordered, and a set: big models name thousands of meshes)
     named: list[tuple[str, str, Path]] = []  # (tag, file, folder of the file naming it), in document order
@@ -317,13 +317,18 @@ def mjcf_files(path: Path) -> list[Path]:
 
     def walk(file: Path) -> None:
         try:
-            root = ElementTree.fromstring(_COMMENT.sub("", file.read_text(errors="replace")))
+            data = file.read_bytes()  # (bytes: the XML declaration says how the text is encoded)
         except OSError:
             return  # (not there: listed, as absent)
-        except (ElementTree.ParseError, ValueError) as exc:
-            warnings.warn(f"cannot list the files {file} names ({exc}): a sweep will not notice edits to its "
-                          "includes and meshes", SilenvWarning, stacklevel=4)
-            return
+        try:
+            root = ElementTree.fromstring(data)
+        except (ElementTree.ParseError, ValueError):
+            try:  # what MuJoCo's parser takes and ElementTree does not: "--" inside a comment
+                root = ElementTree.fromstring(_COMMENT.sub(lambda m: m.group(1) or b"", data))
+            except (ElementTree.ParseError, ValueError) as exc:
+                warnings.warn(f"cannot list the files {file} names ({exc}): a sweep will not notice edits to its "
+                              "includes and meshes", SilenvWarning, stacklevel=2)
+                return
         for element in root.iter():
             if element.tag == "compiler":
                 compilers.append(dict(element.attrib))
