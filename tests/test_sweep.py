@@ -514,14 +514,20 @@ def test_a_run_whose_network_was_trained_again_runs_again_and_only_it(tmp_path):
     assert again == []
     train(1)
     changed = (r"of the recorded runs, 1 read files that have changed since they ran \(or that silenv counts now and "
-               r"did not then\): they run again.*proposal")
+               r"did not then\): they run again \(changed: \S*/net/proposal.json, \S*/net/proposal.pt\)$")
     with pytest.warns(SilenvWarning, match=changed):
         table = run_sweep(sweep_from_dict(data, tmp_path), out, workers=1, progress=False, after_each=again.append)
     assert [r["run_id"] for r in again] == [learned["run_id"]] and again[0]["inputs"] != learned["inputs"]
+    kept = json.loads((out / "inputs" / f"{learned['inputs']}.json").read_text())  # what the old digest stood for
+    assert sorted(Path(p).name for p in kept) == ["proposal.json", "proposal.pt"] and all(kept.values())
     assert sorted(r["run_id"] for r in _table(table)) == sorted(r["run_id"] for r in first)
     rerun: list[dict] = []
     run_sweep(sweep_from_dict(data, tmp_path), out, workers=1, progress=False, after_each=rerun.append)
     assert rerun == []  # the new record is current
+    train(2)
+    shutil.rmtree(out / "inputs")  # as a folder recorded by an older silenv: what changed is not known
+    with pytest.warns(SilenvWarning, match=r"they run again \(the files they read: \S*/net/proposal.json, "):
+        run_sweep(sweep_from_dict(data, tmp_path), out, workers=1, progress=False)
 
 
 def test_the_files_a_run_reads_are_its_network_recording_and_real_input(tmp_path):

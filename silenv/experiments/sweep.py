@@ -132,6 +132,8 @@ class Sweep:
     name: str
     axes: list[str]
     runs: list[RunSpec]
+    # each file's hash as the sweep loaded it (its runs' inputs), to say which ones changed since a run ran
+    hashes: dict[str, str] = field(default_factory=dict, repr=False, compare=False)
 
 
 def _expand(value: Any, folder: Path, where: str) -> Any:
@@ -231,6 +233,7 @@ def _label(value: Any) -> str:
     return "null" if value is None else str(value)
 
 
+INPUTS = "inputs"  # the sweep folder's folder of the files each input digest stands for (<digest>.json)
 # settings added since the sweep format settled, which count in a run's identity only when set: runs of a sweep
 # written before them keep their ids, so the sweep resumes instead of running again
 _LATER_SETTINGS = ("init_guess", "recovery_guess")
@@ -487,7 +490,8 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
         runs = [replace(spec, inputs=input_digest(spec.config, known)) for spec in runs]
     except InputError as exc:
         raise InputError(f"{where}: {exc}") from None
-    return Sweep(str(data.get("name") or where), axes, runs)
+    hashes = {str(key): value for key, value in known.items() if isinstance(key, Path)}
+    return Sweep(str(data.get("name") or where), axes, runs, hashes)
 
 
 def _check_runs(runs: list[RunSpec], where: str) -> None:
@@ -852,6 +856,35 @@ def run_sweep(sweep: Sweep, folder: str | Path, workers: int | None = None, ray:
         return _run_sweep(sweep, folder, workers, ray, progress, after_each, retry_failed)
 
 
+def _input_lists(sweep: Sweep, listings: dict[Any, Any]) -> dict[str, dict[str, str]]:
+    """Each input digest of the sweep's runs, with the files it stands for and their hashes (as it loaded)."""
+    out: dict[str, dict[str, str]] = {}
+    for spec in sweep.runs:
+        if spec.inputs is not None and spec.inputs not in out:
+            out[spec.inputs] = {str(p): sweep.hashes.get(str(p), "") for p in run_inputs(spec.config, listings)}
+    return out
+
+
+def _changed_inputs(sweep: Sweep, stale: list[RunSpec], last: dict[str, dict[str, Any]],
+                    folder: Path) -> list[str] | None:
+    """The files whose hash differs between a stale run's record and now (added or gone ones too), from the
+    lists kept under ``INPUTS``; None where a record's list is not there (recorded by an older silenv)."""
+    listings: dict[Any, Any] = {}
+    changed: set[str] = set()
+    for spec in stale:
+        digest = last[spec.run_id].get("inputs")
+        path = folder / INPUTS / f"{digest}.json"
+        if not isinstance(digest, str) or not re.fullmatch(r"[0-9a-f]+", digest) or not path.is_file():
+            return None
+        try:
+            before = json.loads(path.read_text())
+        except (OSError, ValueError):
+            return None
+        now = {str(p): sweep.hashes.get(str(p), "") for p in run_inputs(spec.config, listings)}
+        changed |= {p for p in before.keys() | now.keys() if before.get(p) != now.get(p)}
+    return sorted(changed)
+
+
 def _run_sweep(sweep: Sweep, folder: Path, workers: int, ray: str | None, progress: bool,
                after_each: Callable[[dict[str, Any]], None] | None, retry_failed: bool) -> Path:
     previous = folder / "sweep.json"
@@ -874,17 +907,25 @@ def _run_sweep(sweep: Sweep, folder: Path, workers: int, ray: str | None, progre
     latest = current_rows(sweep, rows)
     last = {r["run_id"]: r for r in rows}
     stale = [s for s in sweep.runs if s.run_id in last and s.run_id not in latest]
+    listings: dict[Any, Any] = {}
     if stale:
         undigested = sum("inputs" not in last[s.run_id] for s in stale)
-        listings: dict[Any, Any] = {}
-        files = sorted({str(f) for s in stale for f in run_inputs(s.config, listings)})
         why = [f"{len(stale) - undigested} read files that have changed since they ran (or that silenv counts now "
                "and did not then)"] * (undigested < len(stale)) \
             + [f"{undigested} have no digest of the files they read on record (an older silenv's record, or they "
                "read none then)"] * bool(undigested)
+        changed = _changed_inputs(sweep, stale, last, folder)
+        files = changed if changed is not None else \
+            sorted({str(f) for s in stale for f in run_inputs(s.config, listings)})
         listed = ", ".join(files[:3]) + (f" and {len(files) - 3} more" if len(files) > 3 else "")
-        warnings.warn(f"sweep {sweep.name}: of the recorded runs, {'; '.join(why)}: they run again (the files they "
-                      f"read: {listed})", SilenvWarning, stacklevel=3)
+        what = "changed: " if changed is not None else "the files they read: "
+        warnings.warn(f"sweep {sweep.name}: of the recorded runs, {'; '.join(why)}: they run again ({what}"
+                      f"{listed})", SilenvWarning, stacklevel=3)
+    for digest, files_read in _input_lists(sweep, listings).items():  # what each digest stands for, kept
+        path = folder / INPUTS / f"{digest}.json"
+        if not path.exists():
+            path.parent.mkdir(exist_ok=True)
+            write_text_atomic(path, json.dumps(files_read, indent=1))
     done = {rid for rid, r in latest.items() if r.get("status") == "done" or not retry_failed}
     tasks = [{"run_id": s.run_id, "run_dir": s.run_dir, "labels": s.labels, "config": s.config.to_dict(),
               "inputs": s.inputs} for s in sweep.runs if s.run_id not in done]
