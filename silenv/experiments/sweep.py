@@ -132,8 +132,9 @@ class Sweep:
     name: str
     axes: list[str]
     runs: list[RunSpec]
-    # each file's hash as the sweep loaded it (its runs' inputs), to say which ones changed since a run ran
-    hashes: dict[str, str] = field(default_factory=dict, repr=False, compare=False)
+    # the files (and their hashes) each of its runs' input digests stands for, as it loaded: kept in its folder
+    # (INPUTS) to say which ones changed when a run's record no longer holds
+    input_files: dict[str, dict[str, str]] = field(default_factory=dict, repr=False, compare=False)
 
 
 def _expand(value: Any, folder: Path, where: str) -> Any:
@@ -291,7 +292,11 @@ def input_digest(config: RunConfig, known: dict[Any, Any] | None = None) -> str 
     cannot be read is refused: :func:`_file_hash`); None for a run that reads none. ``known`` caches each file's
     hash and each folder's listing for the runs of one sweep."""
     known = {} if known is None else known
-    files = run_inputs(config, known)
+    return _digest(run_inputs(config, known), known)
+
+
+def _digest(files: list[Path], known: dict[Any, Any]) -> str | None:
+    """:func:`input_digest` of the files a run reads, their hashes cached in ``known``."""
     if not files:
         return None
     digest = hashlib.sha1()
@@ -486,12 +491,17 @@ def sweep_from_dict(data: Any, folder: Path = Path("."), where: str = "sweep") -
     runs = _unique_folders(runs)
     _check_runs(runs, where)
     known: dict[Any, Any] = {}  # the files' hashes and folders' listings, once for every run
+    input_files: dict[str, dict[str, str]] = {}
     try:
-        runs = [replace(spec, inputs=input_digest(spec.config, known)) for spec in runs]
+        for n, spec in enumerate(runs):
+            files = run_inputs(spec.config, known)
+            digest = _digest(files, known)
+            runs[n] = replace(spec, inputs=digest)
+            if digest is not None and digest not in input_files:
+                input_files[digest] = {str(path): known[path] for path in files}
     except InputError as exc:
         raise InputError(f"{where}: {exc}") from None
-    hashes = {str(key): value for key, value in known.items() if isinstance(key, Path)}
-    return Sweep(str(data.get("name") or where), axes, runs, hashes)
+    return Sweep(str(data.get("name") or where), axes, runs, input_files)
 
 
 def _check_runs(runs: list[RunSpec], where: str) -> None:
@@ -547,21 +557,19 @@ def _check_runs(runs: list[RunSpec], where: str) -> None:
                 what = "scene" if name == "scene" else "calibration"
                 raise InputError(f"{the_run}: the {what} file {value} does not exist (a relative "
                                  "path is taken from the sweep file's folder)")
-        if names_file("scene", config.scene) and config.scene not in motions:
+        synthetic = recording(config.sequence) is None and real_input(config.sequence) is None \
+            and config.sequence not in BUILTIN
+        if (synthetic or names_file("scene", config.scene)) and config.scene not in motions:
             try:  # a scene file that does not load (a mesh or include gone): refused, no record lost
                 motions[config.scene] = available_sequences(load_scene(config.scene))
             except SilenvError as exc:
-                raise InputError(f"{the_run}: {exc}") from None
+                if names_file("scene", config.scene):
+                    raise InputError(f"{the_run}: {exc}") from None
+                motions[config.scene] = None  # a scene name that does not load: the run says why
             except (TypeError, ValueError, KeyError) as exc:  # a description's entry of the wrong kind
                 raise InputError(f"{the_run}: the scene {config.scene} does not load: {type(exc).__name__}: "
                                  f"{exc}") from None
-        if recording(config.sequence) is None and real_input(config.sequence) is None \
-                and config.sequence not in BUILTIN:
-            if config.scene not in motions:
-                try:
-                    motions[config.scene] = available_sequences(load_scene(config.scene))
-                except SilenvError:  # a scene that does not load: the run says why
-                    motions[config.scene] = None
+        if synthetic:
             known = motions[config.scene]
             if known is not None and config.sequence not in known:
                 raise OptionError(f"{the_run}: unknown sequence {config.sequence!r} for scene "
@@ -856,20 +864,10 @@ def run_sweep(sweep: Sweep, folder: str | Path, workers: int | None = None, ray:
         return _run_sweep(sweep, folder, workers, ray, progress, after_each, retry_failed)
 
 
-def _input_lists(sweep: Sweep, listings: dict[Any, Any]) -> dict[str, dict[str, str]]:
-    """Each input digest of the sweep's runs, with the files it stands for and their hashes (as it loaded)."""
-    out: dict[str, dict[str, str]] = {}
-    for spec in sweep.runs:
-        if spec.inputs is not None and spec.inputs not in out:
-            out[spec.inputs] = {str(p): sweep.hashes.get(str(p), "") for p in run_inputs(spec.config, listings)}
-    return out
-
-
 def _changed_inputs(sweep: Sweep, stale: list[RunSpec], last: dict[str, dict[str, Any]],
                     folder: Path) -> list[str] | None:
     """The files whose hash differs between a stale run's record and now (added or gone ones too), from the
     lists kept under ``INPUTS``; None where a record's list is not there (recorded by an older silenv)."""
-    listings: dict[Any, Any] = {}
     changed: set[str] = set()
     for spec in stale:
         digest = last[spec.run_id].get("inputs")
@@ -880,7 +878,7 @@ def _changed_inputs(sweep: Sweep, stale: list[RunSpec], last: dict[str, dict[str
             before = json.loads(path.read_text())
         except (OSError, ValueError):
             return None
-        now = {str(p): sweep.hashes.get(str(p), "") for p in run_inputs(spec.config, listings)}
+        now = sweep.input_files.get(spec.inputs or "", {})
         changed |= {p for p in before.keys() | now.keys() if before.get(p) != now.get(p)}
     return sorted(changed)
 
@@ -907,7 +905,6 @@ def _run_sweep(sweep: Sweep, folder: Path, workers: int, ray: str | None, progre
     latest = current_rows(sweep, rows)
     last = {r["run_id"]: r for r in rows}
     stale = [s for s in sweep.runs if s.run_id in last and s.run_id not in latest]
-    listings: dict[Any, Any] = {}
     if stale:
         undigested = sum("inputs" not in last[s.run_id] for s in stale)
         why = [f"{len(stale) - undigested} read files that have changed since they ran (or that silenv counts now "
@@ -915,13 +912,13 @@ def _run_sweep(sweep: Sweep, folder: Path, workers: int, ray: str | None, progre
             + [f"{undigested} have no digest of the files they read on record (an older silenv's record, or they "
                "read none then)"] * bool(undigested)
         changed = _changed_inputs(sweep, stale, last, folder)
-        files = changed if changed is not None else \
-            sorted({str(f) for s in stale for f in run_inputs(s.config, listings)})
+        read = sorted({f for s in stale for f in sweep.input_files.get(s.inputs or "", {})})
+        files = changed if changed is not None else read
         listed = ", ".join(files[:3]) + (f" and {len(files) - 3} more" if len(files) > 3 else "")
         what = "changed: " if changed is not None else "the files they read: "
         warnings.warn(f"sweep {sweep.name}: of the recorded runs, {'; '.join(why)}: they run again ({what}"
                       f"{listed})", SilenvWarning, stacklevel=3)
-    for digest, files_read in _input_lists(sweep, listings).items():  # what each digest stands for, kept
+    for digest, files_read in sweep.input_files.items():  # what each digest stands for, kept
         path = folder / INPUTS / f"{digest}.json"
         if not path.exists():
             path.parent.mkdir(exist_ok=True)
