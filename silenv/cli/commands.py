@@ -13,7 +13,7 @@ import threading
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -365,6 +365,26 @@ def _command_parser(parser: argparse.ArgumentParser, command: str) -> argparse.A
     return commands.choices[command]
 
 
+def _long_flags(parser: argparse.ArgumentParser) -> list[str]:
+    return [o for a in parser._actions for o in a.option_strings if o.startswith("--")]
+
+
+def _refuse_unknown(parser: argparse.ArgumentParser, name: str, unknown: Sequence[str],
+                    given: Sequence[str]) -> NoReturn:
+    """Exit with 2 for arguments that neither the top level nor command ``name`` takes: said by the command's
+    own parser (its usage, not the top level's) with the flag meant, or by the top level's where they came before
+    the command."""
+    first = given.index(unknown[0]) if unknown[0] in given else len(given)
+    if first < given.index(name):  # before the command: the top level's mistake
+        parser.error(f"unrecognized arguments: {' '.join(unknown)}")
+    command = _command_parser(parser, name)
+    misplaced = [u for u in unknown if u in _long_flags(parser)]
+    close = _close_flags(unknown, _long_flags(command))
+    hint = (f" ({', '.join(misplaced)} goes before the command: silenv {misplaced[0]})" if misplaced
+            else f" (did you mean {', '.join(close)}?)" if close else "")
+    command.error(f"unrecognized arguments: {' '.join(unknown)}{hint}")
+
+
 def _close_flags(unknown: Sequence[str], options: Sequence[str]) -> list[str]:
     """The command's flags that ``unknown`` arguments may have meant: a run setting's own flag
     (``--renders-per-frame``: ``--budget``), else the closest spelling."""
@@ -388,17 +408,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args, unknown = parser.parse_known_args(argv)
     if unknown:
-        given = list(sys.argv[1:] if argv is None else argv)
-        first = given.index(unknown[0]) if unknown[0] in given else len(given)
-        if first < given.index(args.command):  # before the command: the top level's mistake
-            parser.error(f"unrecognized arguments: {' '.join(unknown)}")
-        command = _command_parser(parser, args.command)  # its usage, not the top level's
-        top = [o for a in parser._actions for o in a.option_strings if o.startswith("--")]
-        misplaced = [u for u in unknown if u in top]
-        close = _close_flags(unknown, [o for a in command._actions for o in a.option_strings if o.startswith("--")])
-        hint = (f" ({', '.join(misplaced)} goes before the command: silenv {misplaced[0]})" if misplaced
-                else f" (did you mean {', '.join(close)}?)" if close else "")
-        command.error(f"unrecognized arguments: {' '.join(unknown)}{hint}")
+        _refuse_unknown(parser, args.command, unknown, list(sys.argv[1:] if argv is None else argv))
     _announce_compilation(args)
     warnings.showwarning = _show_warning
     terminated = False
