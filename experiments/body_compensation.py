@@ -14,14 +14,22 @@ cameras, 80x60, 60 frames, 60 renders per frame, seeds 10-19 by default):
    search has made up for a wrong root with the trunk and hips, correcting them, even exactly, moves the body
    further from the truth and away from the silhouettes.
 3. The tracker's drift: its joint error by ten-frame span, and the DOFs it gets most wrong.
+4. First guesses as soft anchors instead: every DOF searched, the search ranking poses by their pixel error plus
+   ``weight * sum(((x - guess) / spread) ** 2)`` over the anchored DOFs (a Gaussian prior of that spread, in
+   pixels), so the silhouettes can overrule a guess. The guess of the root and trunk is the truth plus
+   Gaussian noise of spread S steps (S the prior's spread too), drawn afresh each frame or drifting slowly
+   (each frame's noise 0.9 of the last's plus fresh noise, as a network's error follows its images); the last
+   rows anchor every DOF at the default pose with the spread of random motions (seeds 1,000,000 up; the
+   motions' own statistics, which no real input shares).
 
 Prints the mean joint (keypoint) error in mm and the mean IoU over the frames and seeds for each row. Run:
-``.venv/bin/python experiments/body_compensation.py`` (about 45 s, one core).
+``.venv/bin/python experiments/body_compensation.py`` (about 2 minutes, one core).
 """
 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 
 import numpy as np
 import silenv.optimizers as optimizers
@@ -29,6 +37,7 @@ from silenv.optimizers.base import Problem
 
 import silenv
 from silenv.core.limits import MAX_RENDERS_PER_FRAME
+from silenv.input.sequences import random_trajectory
 from silenv.rendering.counts import iou
 from silenv.tracking.metrics import joint_errors_mm
 from silenv.tracking.objective import Objective
@@ -38,13 +47,37 @@ TRUNK = ["trunk_flex", "trunk_lat", "trunk_rot"]
 GROUPS = {"nothing": [], "root translation": TRANSLATION, "root rotation": ROTATION, "root": TRANSLATION + ROTATION,
           "root and trunk": TRANSLATION + ROTATION + TRUNK}
 NOISY = [("root translation", 0.5), ("root and trunk", 0.25), ("root and trunk", 0.5), ("root and trunk", 1.0)]
+SOFT = [(0.5, 0.0), (1.0, 0.0), (1.0, 0.9), (2.0, 0.0), (2.0, 0.9)]  # (spread S in steps, the noise's carry-over)
+WEIGHTS = (1.0, 3.0)  # pixels per squared spread
+Anchor = Callable[[int], tuple[np.ndarray, np.ndarray]]  # frame -> (guess, spread) per DOF; spread inf: none
+
+
+def noisy_anchor(sequence: silenv.TargetSequence, space: silenv.PoseSpace, dofs: list[int], spread: float,
+                 carry: float, seed: int) -> Anchor:
+    """Guesses of ``dofs`` at the truth plus Gaussian noise of ``spread`` steps (each frame's noise ``carry`` of
+    the last's plus fresh noise, scaled to keep the spread), the prior's spread ``spread`` steps; seeded."""
+    rng = np.random.default_rng([seed, 2])
+    z = rng.standard_normal(len(dofs))
+
+    def anchor(frame: int) -> tuple[np.ndarray, np.ndarray]:
+        nonlocal z
+        if frame:
+            z = carry * z + np.sqrt(1.0 - carry * carry) * rng.standard_normal(len(dofs))
+        guess, sd = sequence.truth(frame).copy(), np.full(space.n_dof, np.inf)
+        guess[dofs] += spread * space.steps[dofs] * z
+        sd[dofs] = spread * space.steps[dofs]
+        return guess, sd
+
+    return anchor
 
 
 def track_knowing(renderer: silenv.Renderer, sequence: silenv.TargetSequence, known: list[int],
-                  renders: int, seed: int, noise: float = 0.0) -> tuple[np.ndarray, list[float]]:
+                  renders: int, seed: int, noise: float = 0.0, anchor: Anchor | None = None,
+                  weight: float = 0.0) -> tuple[np.ndarray, list[float]]:
     """Greedy tracking of ``sequence`` with the DOFs ``known`` set to the truth (plus Gaussian noise of spread
     ``noise`` steps, afresh each frame) each frame and not searched: the estimates ``(frames, n_dof)`` and
-    each frame's IoU."""
+    each frame's IoU. With ``anchor`` the search ranks poses by their error plus ``weight`` times the sum of
+    squared distances from the frame's guess in units of its spread (see the module docstring, part 4)."""
     space = renderer.scene.pose_space
     free = np.array([d for d in range(space.n_dof) if d not in known])
     levels = tuple(np.searchsorted(free, [d for d in level if d in free]) for level in space.levels
@@ -66,12 +99,17 @@ def track_knowing(renderer: silenv.Renderer, sequence: silenv.TargetSequence, kn
         pose[known] = truth[known]
         objective.grant(int(moved))  # the carried pose, moved to the known values: scored at no cost
 
+        guess, sd = anchor(frame) if anchor is not None else (pose, np.full(space.n_dof, np.inf))
+
         def full(sub: np.ndarray) -> np.ndarray:
             out = np.repeat(pose[None], len(sub), axis=0)
             out[:, free] = sub
             return out
 
-        search.start(pose[free], float(objective.evaluate(pose)), rng)
+        def prior(x: np.ndarray, guess: np.ndarray = guess, sd: np.ndarray = sd) -> np.ndarray:
+            return weight * (((x - guess) / sd) ** 2).sum(axis=1)
+
+        search.start(pose[free], float(objective.evaluate(pose) + prior(pose[None])[0]), rng)
         while not objective.exhausted:
             asked = search.ask()
             if asked is None:
@@ -79,7 +117,7 @@ def track_knowing(renderer: silenv.Renderer, sequence: silenv.TargetSequence, kn
             errors = objective.evaluate_affordable(full(asked))
             if errors.size == 0:
                 break
-            search.tell(asked[: errors.size], errors)
+            search.tell(asked[: errors.size], errors + prior(full(asked[: errors.size])))
         pose[free] = search.best_x
         carried = pose.copy()
         poses.append(carried)
@@ -138,6 +176,22 @@ def main() -> None:
     off = np.degrees(np.abs(est - tru)).mean(axis=0)
     rotations = [d for d in np.argsort(-off) if not space.names[d].startswith("root_t")][:6]
     print("   most wrong (mean deg): " + ", ".join(f"{space.names[d]} {off[d]:.1f}" for d in rotations))
+
+    print("\n4. soft anchors: pixels plus weight * sum(((x - guess) / spread) ** 2), every DOF searched")
+    print("| guess | weight | joint error (mm) | IoU |\n| --- | --- | --- | --- |")
+    trunk = [space.index(n) for n in GROUPS["root and trunk"]]
+    motions = np.concatenate([random_trajectory(scene, 60, seed=s) for s in range(1_000_000, 1_000_020)])
+    spread = np.abs(motions - space.default).mean(axis=0) / np.sqrt(2 / np.pi)  # a Gaussian's from its mean |x|
+    default = (space.default, np.where(spread > 0, spread, np.inf))
+    anchors = [(f"root and trunk within {s:g} steps" + (f", noise carried {c:g}" if c else ""),
+                lambda q, seed, s=s, c=c: noisy_anchor(q, space, trunk, s, c, seed)) for s, c in SOFT]
+    anchors.append(("every DOF at the default pose, random motions' spread", lambda q, seed: lambda f: default))
+    for label, make in anchors:
+        for w in WEIGHTS:
+            runs = [track_knowing(renderer, q, [], args.renders, s, anchor=make(q, s), weight=w)
+                    for q, s in zip(sequences, seeds, strict=True)]
+            mm = np.mean([joint_errors_mm(scene, p, t).mean() for (p, _), t in zip(runs, truths, strict=True)])
+            print(f"| {label} | {w:g} | {mm:.1f} | {np.mean([np.mean(i) for _, i in runs]):.3f} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -46,3 +46,38 @@ def test_known_dofs_hold_the_truth_or_seeded_noise_around_it(study, setup):
     np.testing.assert_array_equal(noisy, again)
     off = (noisy[:, known] - truths[:, known]) / space.steps[known]
     assert 0.1 < np.abs(off).mean() < 1.5  # about 0.4 steps (a half-step spread's mean absolute value)
+
+
+def test_anchors_are_seeded_guesses_around_the_truth_with_their_spread(study, setup):
+    renderer, sequence = setup
+    space = renderer.scene.pose_space
+    dofs = [space.index(n) for n in study.TRANSLATION]
+    first = study.noisy_anchor(sequence, space, dofs, 2.0, 0.9, seed=3)
+    again = study.noisy_anchor(sequence, space, dofs, 2.0, 0.9, seed=3)
+    for frame in range(sequence.n_frames):
+        (guess, sd), (guess2, _) = first(frame), again(frame)
+        np.testing.assert_array_equal(guess, guess2)
+        others = np.setdiff1d(np.arange(space.n_dof), dofs)
+        np.testing.assert_array_equal(guess[others], sequence.truth(frame)[others])
+        assert not np.allclose(guess[dofs], sequence.truth(frame)[dofs])
+        np.testing.assert_allclose(sd[dofs], 2.0 * space.steps[dofs])
+        assert np.isinf(sd[others]).all()
+
+
+def test_a_weightless_anchor_changes_nothing_and_a_heavy_one_holds_its_dofs(study, setup):
+    renderer, sequence = setup
+    space = renderer.scene.pose_space
+    dofs = [space.index(n) for n in study.TRANSLATION]
+
+    def anchor():  # drawn afresh for each run: the guesses depend on the frames asked for, in order
+        return study.noisy_anchor(sequence, space, dofs, 1.0, 0.0, seed=10)
+
+    plain, _ = study.track_knowing(renderer, sequence, [], 60, seed=10)
+    weightless, _ = study.track_knowing(renderer, sequence, [], 60, seed=10, anchor=anchor(), weight=0.0)
+    np.testing.assert_array_equal(weightless, plain)
+    held, _ = study.track_knowing(renderer, sequence, [], 60, seed=10, anchor=anchor(), weight=1e6)
+    guesses = anchor()
+    guesses = np.stack([guesses(frame)[0] for frame in range(sequence.n_frames)])
+    off = np.abs(held[:, dofs] - guesses[:, dofs]) / space.steps[dofs]
+    free_off = np.abs(plain[:, dofs] - guesses[:, dofs]) / space.steps[dofs]
+    assert off.max() < 0.75 < free_off.max()  # each anchored DOF brought within the search's last step of it
