@@ -1,23 +1,16 @@
 """The body-compensation study's tracker with known DOFs (experiments/body_compensation.py): knowing nothing is
 the tracker itself, known DOFs hold the truth, and noisy ones are seeded."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
+from experiment_scripts import load_experiment
 
 import silenv
-
-SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "body_compensation.py"
 
 
 @pytest.fixture(scope="module")
 def study():
-    spec = importlib.util.spec_from_file_location("body_compensation", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_experiment("body_compensation")
 
 
 @pytest.fixture(scope="module")
