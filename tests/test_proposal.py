@@ -10,7 +10,8 @@ import pytest
 from doors import assert_same_through_both_doors
 
 import silenv
-from silenv.core.exceptions import InputError, OptionError
+from silenv.core.exceptions import InputError, OptionError, OutputError
+from silenv.learning.corrections import CorrectionStream
 from silenv.learning.proposal import (
     SHIPPED,
     check_proposal_folder,
@@ -434,3 +435,46 @@ def test_a_sweep_takes_other_plug_in_folders_from_its_file_even_when_missing(tmp
     sweep = {"name": "missing", "base": {"frames": 2}, "grid": {"optimizer": ["sb3:policy"]}}
     with pytest.raises(InputError, match=str(tmp_path.resolve() / "policy")):  # named where the file says
         sweep_from_dict(sweep, tmp_path)
+
+
+def test_a_batch_or_held_out_set_too_big_for_memory_is_refused_before_any_folder(tmp_path):
+    for options, what, fix in (({"batch": 20_000_000}, "a batch of 20,000,000 pairs", "train with a smaller batch"),
+                               ({"eval_pairs": 10_000_000}, "10,000,000 held-out pairs", r"hold out fewer pairs")):
+        with pytest.raises(OptionError, match=rf"{what} would take [\d,.]+ GiB, above silenv's limit .*; {fix}"):
+            train_proposal(tmp_path / "big", cameras=1, resolution="40x30", steps=1, progress=False, **options)
+    assert not (tmp_path / "big").exists()
+
+
+def test_a_folder_holding_an_rl_policy_is_refused_even_with_overwrite(tmp_path):
+    out = tmp_path / "ppo"
+    out.mkdir()
+    for name in ("policy.json", "model.zip", "learning_curve.csv"):
+        (out / name).write_text("")
+    for overwrite in (False, True):
+        with pytest.raises(OutputError, match=r"holds an RL policy \(model.zip, policy.json\); give another folder"):
+            train_proposal(out, cameras=1, resolution="40x30", steps=1, progress=False, overwrite=overwrite)
+    (out / "policy.json").unlink()
+    (out / "model.zip").unlink()
+    with pytest.raises(OutputError, match=r"already holds a training's files \(learning_curve.csv\)"):
+        train_proposal(out, cameras=1, resolution="40x30", steps=1, progress=False)
+
+
+def test_a_training_stopped_in_a_folder_it_made_leaves_no_folder(tmp_path, monkeypatch):
+    def interrupted(self):
+        raise KeyboardInterrupt  # Ctrl-C while it draws a batch
+
+    monkeypatch.setattr(CorrectionStream, "next_batch", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train_proposal(tmp_path / "new", cameras=1, resolution="40x30", steps=2, progress=False)
+    assert not (tmp_path / "new").exists()
+
+
+def test_rl_flags_are_refused_with_algo_proposal(tmp_path, capsys):
+    from silenv.cli import main
+
+    with pytest.raises(SystemExit) as stop:
+        main(["train", "--algo", "proposal", "--envs", "3", "--image", "crop", "--out", str(tmp_path / "x")])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert "--envs, --image set an RL training; --algo proposal takes --cameras, --resolution and --options" in err
+    assert not (tmp_path / "x").exists()

@@ -178,3 +178,14 @@ def test_a_sweep_json_beside_the_table_names_the_report_and_nothing_is_said_abou
     written = plot_sweep(table)
     assert written["markdown"].read_text().startswith("# budgets\n")
     assert not [n for n in written.notes if "sweep.json" in n]
+
+
+def test_a_setting_left_unset_on_some_runs_reads_none_not_nan(tmp_path):
+    rows = [{"run_id": f"r{seed}{guess[:3]}", "status": "done", "config.scene": "hand", "config.sequence": "random",
+             "config.optimizer": "hierarchical-greedy", "config.seed": seed, "config.recovery_guess": guess,
+             "mean_iou": 0.9, "mean_joint_error_mm": 5.0}
+            for seed in (0, 1) for guess in ("learned:hand-recovery", "")]  # "": unset, an empty cell
+    pd.DataFrame(rows).to_csv(tmp_path / "results.csv", index=False)
+    table = summary_table(load_table(tmp_path / "results.csv"))
+    assert list(table["recovery_guess"]) == ["learned:hand-recovery", "none"]
+    assert "nan" not in markdown_table(table)

@@ -19,7 +19,7 @@ from gymnasium import spaces
 
 import silenv.learning.training
 from silenv.cli.train import add_train_parser
-from silenv.core.exceptions import InputError, OptionError, OutputError, SilenvError
+from silenv.core.exceptions import InputError, OptionError, OutputError, SilenvError, SilenvWarning
 from silenv.core.threads import available_cores, share_cores
 from silenv.learning.evaluation import evaluate, load_policy
 from silenv.learning.features import SilhouetteExtractor
@@ -347,3 +347,36 @@ def test_options_the_algorithm_refuses_leave_no_folder(tmp_path):
             train(tmp_path / "o", "ppo", steps=64, env_kwargs=ENV, progress=False, eval_episodes=0,
                   algo_kwargs=options)
         assert not (tmp_path / "o").exists()
+
+
+def test_a_rollout_too_big_for_memory_is_refused_before_any_folder(tmp_path):
+    with pytest.raises(OptionError, match=r"a rollout of 200,000,000 steps x 1 env\(s\) would take [\d,.]+ GiB, "
+                                          r"above silenv's limit .*; give a smaller n_steps in --options"):
+        train(tmp_path / "big", "ppo", steps=64, env_kwargs=ENV, progress=False, algo_kwargs={"n_steps": 200_000_000})
+    assert not (tmp_path / "big").exists()
+
+
+def test_a_folder_holding_a_proposal_network_is_refused_even_with_overwrite(tmp_path):
+    out = tmp_path / "net"
+    out.mkdir()
+    (out / "proposal.json").write_text("{}")
+    for overwrite in (False, True):
+        with pytest.raises(OutputError, match=r"holds a proposal network \(proposal.json\); give another folder"):
+            train(out, "ppo", steps=64, env_kwargs=ENV, progress=False, eval_episodes=0, algo_kwargs=PPO,
+                  overwrite=overwrite)
+    assert sorted(p.name for p in out.iterdir()) == ["proposal.json"]
+
+
+def test_stopped_during_its_evaluation_a_training_keeps_its_policy_and_says_so(tmp_path, monkeypatch, capsys):
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt  # Ctrl-C while the policy is evaluated
+
+    monkeypatch.setattr(silenv.learning.training, "evaluate_model", interrupted)
+    out = tmp_path / "stopped"
+    with pytest.warns(SilenvWarning, match=r"the policy is written \(.*model.zip, .*policy.json\); its "
+                                                  r"evaluation was stopped, so no evaluation.json"):
+        with pytest.raises(KeyboardInterrupt):
+            train(out, "ppo", steps=64, env_kwargs=ENV, progress=True, eval_episodes=1, algo_kwargs=PPO)
+    assert "evaluating the policy on 1 held-back episode(s)" in capsys.readouterr().err
+    assert not (out / "evaluation.json").exists()
+    load_policy(out)

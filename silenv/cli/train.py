@@ -25,6 +25,8 @@ class _Help(argparse.ArgumentDefaultsHelpFormatter):
 
 
 _FLAG_SETTINGS = {"scene": "--scene", "image": "--image", "downsample": "--downsample", "seed": "--seed"}
+# the RL trainings' own flags and their defaults, refused with --algo proposal when set otherwise
+_RL_DEFAULTS = {"envs": 1, "image": "full", "downsample": 1, "eval_episodes": 3}
 _DEFAULT_STEPS = {"rl": 20000, "proposal": 2000}  # env steps for the RL algorithms; batches for proposal
 _PROPOSAL_OPTIONS = ("batch", "spread", "scales", "learning_rate", "iterations", "motion", "dofs", "root_steps",
                      "eval_pairs", "threads", "backend")
@@ -39,6 +41,10 @@ def _cmd_proposal(args: argparse.Namespace) -> int:
     if args.clone_pairs or args.clone_rounds is not None:
         raise OptionError("--clone-pairs and --clone-rounds warm-start an RL policy (ppo, a2c); --algo proposal "
                           "learns the correction itself")
+    rl_only = [f"--{name.replace('_', '-')}" for name, value in _RL_DEFAULTS.items() if getattr(args, name) != value]
+    if rl_only:
+        raise OptionError(f"{', '.join(rl_only)} set an RL training; --algo proposal takes --cameras, --resolution "
+                          "and --options (its held-out pairs: eval_pairs)")
     unknown = sorted(set(args.options) - set(_PROPOSAL_OPTIONS))
     if unknown:
         raise OptionError(f"--options {unknown} not taken by --algo proposal; it takes {', '.join(_PROPOSAL_OPTIONS)}")
@@ -112,11 +118,13 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="the cameras (default: the env's, 1; proposal: 2)")
     p.add_argument("--resolution", default=None, help="WIDTHxHEIGHT (default: the env's; proposal: 80x60)")
     p.add_argument("--out", required=True, help="folder to write; refused if it holds a training, unless --overwrite")
-    p.add_argument("--envs", type=int, default=1, help="envs stepped in parallel (more than 1: one process each)")
+    p.add_argument("--envs", type=int, default=_RL_DEFAULTS["envs"],
+                   help="envs stepped in parallel (more than 1: one process each)")
     p.add_argument("--seed", type=int, default=0, help="seed of the agent and of env worker 0 (worker k: seed + k)")
-    p.add_argument("--image", choices=["full", "difference", "crop"], default="full",
+    p.add_argument("--image", choices=["full", "difference", "crop"], default=_RL_DEFAULTS["image"],
                    help="what the agent sees: both silhouettes, their difference, or crops around the object")
-    p.add_argument("--downsample", type=int, default=1, help="shrink the images by this factor")
+    p.add_argument("--downsample", type=int, default=_RL_DEFAULTS["downsample"],
+                   help="shrink the images by this factor")
     p.add_argument("--env", type=json_object, default={},
                    help="more env settings as JSON: run settings (cameras, resolution, sequence, frames, "
                         "renders_per_frame, noise, ...), discrete, curriculum, max_steps, max_episode_steps")
@@ -128,7 +136,8 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
                         "this many env steps (DAgger, silenv.learning.cloning; 0: none)")
     p.add_argument("--clone-rounds", type=int, default=None,
                    help=f"DAgger rounds of --clone-pairs (default {CLONE_ROUNDS})")
-    p.add_argument("--eval-episodes", type=int, default=3, help="held-back episodes to evaluate on (0: none)")
+    p.add_argument("--eval-episodes", type=int, default=_RL_DEFAULTS["eval_episodes"],
+                   help="held-back episodes to evaluate on (0: none)")
     p.add_argument("--overwrite", action="store_true", help="replace the training already in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)

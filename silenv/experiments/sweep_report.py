@@ -81,6 +81,10 @@ class ReportFiles(dict[str, Path]):
 
 
 def _short(value: Any) -> str:
+    """A setting as text (:func:`~silenv.experiments.sweep.short_label`); one left unset, an empty cell that
+    pandas reads as NaN, as ``none``."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "none"
     return short_label(str(value))
 
 

@@ -40,6 +40,7 @@ from tqdm.auto import tqdm
 
 from silenv.core.checks import is_finite_number, whole
 from silenv.core.exceptions import InputError, OptionError, OutputError
+from silenv.core.limits import check_memory
 from silenv.core.threads import available_cores
 from silenv.core.version import __version__
 from silenv.input.sequences import DEFAULT_FPS, random_trajectory
@@ -55,6 +56,8 @@ __all__ = ["ProposalNet", "ProposalModel", "ProposalResult", "PROPOSAL_FILES", "
 
 NETWORK_FILES = ("proposal.json", "proposal.pt")  # what a network is loaded from: its description, its weights
 PROPOSAL_FILES = (*NETWORK_FILES, "learning_curve.csv", "learning_curve.png")
+# an RL training's policy (silenv.learning.evaluation.POLICY_FILES, not imported: it would import SB3 here)
+_POLICY_FILES = ("policy.json", "model.zip")
 SHIPPED = Path(__file__).parent / "networks"  # the networks that come with the package, one folder each
 _CURVE_WINDOW = 50  # steps in the learning curve's moving mean
 _EVAL_FRAMES = 200  # frames of each held-back random motion the evaluation draws poses from
@@ -356,10 +359,21 @@ def _prepare_folder(out: str | Path, overwrite: bool) -> Path:
     path = Path(out)
     if str(out).strip() and path.is_dir() and os.access(path, os.R_OK | os.X_OK):
         present = sorted(p.name for p in path.iterdir() if p.name in PROPOSAL_FILES)
+        policy = sorted(p.name for p in path.iterdir() if p.name in _POLICY_FILES)
+        if policy:  # --overwrite replaces a network, not an RL policy: the folder would then hold both
+            raise OutputError(f"--out {path} holds an RL policy ({', '.join(policy)}); give another folder for the "
+                              "proposal network")
         if present and not overwrite:
-            raise OutputError(f"--out {path} already holds a proposal network ({', '.join(present)}); give another "
+            what = "a proposal network" if "proposal.json" in present else "a training's files"
+            raise OutputError(f"--out {path} already holds {what} ({', '.join(present)}); give another "
                               "folder, or --overwrite to replace it")
     return prepare_run_folder(out, overwrite=overwrite)
+
+
+def _remove_if_empty(folder: Path, existed: bool) -> None:
+    """Remove ``folder`` where this training created it and left nothing in it (stopped or failed)."""
+    if not existed and folder.is_dir() and not any(folder.iterdir()):
+        folder.rmdir()
 
 
 def _learning_curve(losses: list[float], csv_path: Path, png_path: Path, title: str) -> None:
@@ -424,7 +438,12 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
         if unknown or not dofs:
             raise OptionError(f"dofs must name DOFs of scene {scene!r} ({', '.join(space.names)}); got {list(dofs)}")
         picked = [list(space.names).index(d) for d in dofs]
+    n_cam, height, width = renderer.image_shape
+    per_pair = 2.0 * n_cam * height * width * (1 + 4)  # two silhouettes, and their float32 copies for the network
+    check_memory(f"a batch of {batch:,} pairs", 2.0 * batch * per_pair, "train with a smaller batch")
+    check_memory(f"{eval_pairs:,} held-out pairs", 2.0 * eval_pairs * per_pair, "hold out fewer pairs (eval_pairs)")
     stream = CorrectionStream(renderer, motion=motion, batch=batch, spread=spread, scales=scales, seed=seed)
+    existed = Path(out).is_dir()
     folder = _prepare_folder(out, overwrite)
     torch_threads = torch.get_num_threads()
     torch.manual_seed(seed)
@@ -473,6 +492,9 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
         net.eval()
         held_out = held_out_pairs(renderer, eval_pairs, spread, picked, scales=scales)
         evaluation = evaluate_proposal(proposal, held_out, iterations, picked)
+    except BaseException:
+        _remove_if_empty(folder, existed)
+        raise
     finally:
         torch.set_num_threads(torch_threads)
     settings.update(training_seconds=seconds, pairs_per_second=steps * batch / seconds,

@@ -30,9 +30,12 @@ rollouts (``n_steps`` x envs), so they may train for more steps than asked: ``po
 from __future__ import annotations
 
 import importlib.util
+import inspect
 import os
 import shutil
+import sys
 import time
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,8 +45,8 @@ import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
-from silenv.core.checks import mapping, whole
-from silenv.core.exceptions import OptionError, OutputError
+from silenv.core.checks import is_number, mapping, whole
+from silenv.core.exceptions import OptionError, OutputError, SilenvWarning
 from silenv.core.limits import check_memory, check_workers
 from silenv.core.threads import share_cores
 from silenv.learning.algorithms import REPLAY_BUFFER, Algorithm, algorithm, versions
@@ -61,6 +64,7 @@ __all__ = ["TRAIN_FILES", "TrainResult", "train"]
 
 # what a training writes into its folder (overwrite removes exactly these first)
 TRAIN_FILES = (*POLICY_FILES, "evaluation.json", "learning_curve.csv", "learning_curve.png")
+_NETWORK_FILES = ("proposal.json", "proposal.pt")  # a proposal network's (silenv.learning.proposal.NETWORK_FILES)
 _TRAIN_FOLDERS = ("monitor", "tb")
 _EVAL_SEED_OFFSET = 1000
 _CLONE_SEED_OFFSET = 2000
@@ -94,9 +98,14 @@ def _prepare_folder(out: str | Path, overwrite: bool) -> Path:
         raise OutputError(f"{_FLAG} is empty; give a folder")
     path = Path(out)
     present: list[str] = []
+    network: list[str] = []
     if path.is_dir() and os.access(path, os.R_OK | os.X_OK):
         present = sorted(p.name for p in path.iterdir()
                          if p.name in TRAIN_FILES or p.name in _TRAIN_FOLDERS or ".tmp-" in p.name)
+        network = sorted(p.name for p in path.iterdir() if p.name in _NETWORK_FILES)
+    if network:  # --overwrite replaces a policy, not a proposal network: the folder would then hold both
+        raise OutputError(f"{_FLAG} {path} holds a proposal network ({', '.join(network)}); give another folder for "
+                          "the policy")
     if present and not overwrite:
         what = "a policy" if set(POLICY_FILES) & set(present) else "a training's files"
         raise OutputError(f"{_FLAG} {path} already holds {what} ({', '.join(present)}); give another folder, or "
@@ -210,12 +219,19 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
             raise OptionError(f"algo_kwargs: {reserved!r} is set by silenv train, leave it out")
     probe = make_env(kwargs, seed)  # the settings checked here, not in a worker
     run_settings = tracking_env(probe).config.to_dict()
+    spaces = list(cast("gym.spaces.Dict", probe.observation_space).spaces.values())
+    per_step = sum(int(np.prod(space.shape or ())) * np.dtype(space.dtype).itemsize for space in spaces)
     if algo in REPLAY_BUFFER:
         buffer = int(options.get("buffer_size", steps))
-        spaces = cast("gym.spaces.Dict", probe.observation_space).spaces.values()
-        per_step = sum(int(np.prod(space.shape or ())) * np.dtype(space.dtype).itemsize for space in spaces)
         check_memory(f"a replay buffer of {buffer:,} transitions", 2.0 * buffer * per_step,
                      "train fewer --steps, or give a smaller buffer_size in --options")
+    else:  # on-policy: a rollout buffer of n_steps per env, its observations stored as float32
+        rollout = options.get("n_steps", inspect.signature(cls).parameters.get("n_steps"))
+        rollout = rollout.default if isinstance(rollout, inspect.Parameter) else rollout
+        floats = sum(int(np.prod(space.shape or ())) for space in spaces)
+        if is_number(rollout) and rollout > 0:
+            check_memory(f"a rollout of {int(rollout):,} steps x {n_envs} env(s)",
+                         2.0 * 4 * rollout * n_envs * floats, "give a smaller n_steps in --options")
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm  # torch loads here, after the checks
 
     from silenv.learning.features import SilhouetteExtractor
@@ -285,7 +301,15 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
     write_text_atomic(files["policy"], _dumps(settings))
     evaluation = None
     if eval_episodes:
-        evaluation = evaluate_model(model, settings, eval_episodes, seed + _EVAL_SEED_OFFSET, {})
+        if progress:  # no bar: the episodes' length is the motion's, and SB3 plays them
+            print(f"silenv train: evaluating the policy on {eval_episodes} held-back episode(s) and the wait "
+                  "baseline", file=sys.stderr, flush=True)
+        try:
+            evaluation = evaluate_model(model, settings, eval_episodes, seed + _EVAL_SEED_OFFSET, {})
+        except KeyboardInterrupt:
+            warnings.warn(f"the policy is written ({files['model']}, {files['policy']}); its evaluation was "
+                          "stopped, so no evaluation.json", SilenvWarning, stacklevel=2)
+            raise
         files["evaluation"] = folder / "evaluation.json"
         write_text_atomic(files["evaluation"], _dumps(evaluation))
     return TrainResult(folder, model, files, settings, evaluation)
