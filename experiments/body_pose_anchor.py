@@ -20,9 +20,10 @@ beside other work; most of it training; ``--save FILE`` keeps the weights, ``--l
 from __future__ import annotations
 
 import argparse
-import sys
+import importlib.util
 import time
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import torch
@@ -32,8 +33,19 @@ import silenv
 from silenv.input.sequences import random_trajectory
 from silenv.tracking.metrics import joint_errors_mm
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from body_compensation import GROUPS, Anchor, track_knowing  # noqa: E402  (a sibling script)
+
+def _sibling(name: str) -> ModuleType:
+    """The experiment script ``name`` beside this one, loaded by its path (nothing added to ``sys.path``)."""
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).resolve().parent / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+_COMPENSATION = _sibling("body_compensation")  # its anchored greedy tracking
+GROUPS, track_knowing = _COMPENSATION.GROUPS, _COMPENSATION.track_knowing
+Anchor = _COMPENSATION.Anchor
 
 TRAIN_SEEDS, HELD_OUT_SEEDS = 2_000_000, 3_000_000
 MOMENTS = 6  # per silhouette: area, centroid x and y, spread x and y, covariance

@@ -74,3 +74,21 @@ def test_a_weightless_anchor_changes_nothing_and_a_heavy_one_holds_its_dofs(stud
     off = np.abs(held[:, dofs] - guesses[:, dofs]) / space.steps[dofs]
     free_off = np.abs(plain[:, dofs] - guesses[:, dofs]) / space.steps[dofs]
     assert off.max() < 0.75 < free_off.max()  # each anchored DOF brought within the search's last step of it
+
+
+def test_carried_noise_follows_the_last_frame_and_fresh_noise_does_not(study, setup):
+    renderer, _ = setup
+    space = renderer.scene.pose_space
+
+    class Still:  # a motion that stands at the default pose: the guesses' offsets are the noise alone
+        def truth(self, frame):
+            return space.default.copy()
+
+    def lag_one(carry):
+        anchor = study.noisy_anchor(Still(), space, [0], 1.0, carry, seed=5)
+        z = np.array([anchor(f)[0][0] - space.default[0] for f in range(400)]) / space.steps[0]
+        return np.corrcoef(z[:-1], z[1:])[0, 1], z.std()
+
+    (carried, spread), (fresh, fresh_spread) = lag_one(0.9), lag_one(0.0)
+    assert carried > 0.8 and abs(fresh) < 0.15
+    assert 0.6 < spread < 1.4 and 0.8 < fresh_spread < 1.2  # the spread kept: about 1 step either way

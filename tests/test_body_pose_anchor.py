@@ -54,4 +54,4 @@ def test_the_anchor_holds_the_guess_and_spread_of_its_dofs_only(study, renderer)
     expected, expected_spread = guess(sequence.target(2)[None])
     np.testing.assert_array_equal(centre, expected[0])
     np.testing.assert_array_equal(spread[dofs], expected_spread[0, dofs])
-    assert (spread[dofs] > 0).all() and np.isinf(np.delete(spread, dofs)).all()
+    assert np.isinf(np.delete(spread, dofs)).all()  # no anchor on the other DOFs

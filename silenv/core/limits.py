@@ -1,7 +1,8 @@
 """Documented limits that keep a run from hanging or exhausting memory, checked before the work starts.
 
 - Memory: what a run would hold (a sequence's trajectory and cached target images, a benchmark's poses
-  and images) is estimated before it is allocated and refused above :func:`memory_limit`, 8 GiB unless
+  and images, a training's replay buffer, rollout, cloned pairs, proposal batch and held-out pairs) is
+  estimated before it is allocated and refused above :func:`memory_limit`, 8 GiB unless
   the environment variable ``SILENV_MEMORY_LIMIT_GB`` says otherwise.
 - Budget: at most :data:`MAX_RENDERS_PER_FRAME` renders per frame (a few seconds of rendering per frame
   on a laptop); more could never be spent in reasonable time.

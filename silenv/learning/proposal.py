@@ -14,7 +14,7 @@ the truth other than through the silhouettes: a DOF the cameras cannot see is no
   loss of every step and the held-out evaluation; written last, so a folder without it holds no network;
 - ``learning_curve.csv`` and ``learning_curve.png``: the loss per step and its moving mean.
 
-Nothing is written before the training ends: one stopped (Ctrl-C) or failed leaves a folder it made empty, and a
+Nothing is written before the training ends: one stopped (Ctrl-C) or failed removes the folder it made, and leaves a
 network it was to overwrite as it was.
 
 The held-out evaluation perturbs poses of ``random`` motions with the evaluation seeds 0, 1, ... (the stream
@@ -45,8 +45,9 @@ from silenv.core.threads import available_cores
 from silenv.core.version import __version__
 from silenv.input.sequences import DEFAULT_FPS, random_trajectory
 from silenv.learning.corrections import CorrectionBatch, CorrectionStream, check_scales, perturbation, spread_per_dof
+from silenv.learning.evaluation import POLICY_FILES
 from silenv.model.scene import load_scene
-from silenv.output.files import atomic_path, prepare_run_folder, to_json, write_text_atomic
+from silenv.output.files import atomic_path, prepare_run_folder, remove_if_made_empty, to_json, write_text_atomic
 from silenv.rendering import Renderer, backend_takes, make_renderer, resolve_backend
 from silenv.tracking.tracker import RunView
 
@@ -56,8 +57,6 @@ __all__ = ["ProposalNet", "ProposalModel", "ProposalResult", "PROPOSAL_FILES", "
 
 NETWORK_FILES = ("proposal.json", "proposal.pt")  # what a network is loaded from: its description, its weights
 PROPOSAL_FILES = (*NETWORK_FILES, "learning_curve.csv", "learning_curve.png")
-# an RL training's policy (silenv.learning.evaluation.POLICY_FILES, not imported: it would import SB3 here)
-_POLICY_FILES = ("policy.json", "model.zip")
 SHIPPED = Path(__file__).parent / "networks"  # the networks that come with the package, one folder each
 _CURVE_WINDOW = 50  # steps in the learning curve's moving mean
 _EVAL_FRAMES = 200  # frames of each held-back random motion the evaluation draws poses from
@@ -354,12 +353,13 @@ def free_cores(most: int = 2) -> int:
 
 def _prepare_folder(out: str | Path, overwrite: bool) -> Path:
     """``out``, created; refused if it holds a proposal network, unless ``overwrite`` (its files are then replaced as
-    the new network is written). The rest (an empty name, a file, no permission, a tracking run in it) is
-    :func:`~silenv.output.files.prepare_run_folder`'s, as for the RL trainings."""
+    the new network is written), and if it holds an RL policy even with ``overwrite``. The rest (an empty name, a
+    file, no permission, a tracking run in it) is :func:`~silenv.output.files.prepare_run_folder`'s, as for the RL
+    trainings."""
     path = Path(out)
     if str(out).strip() and path.is_dir() and os.access(path, os.R_OK | os.X_OK):
         present = sorted(p.name for p in path.iterdir() if p.name in PROPOSAL_FILES)
-        policy = sorted(p.name for p in path.iterdir() if p.name in _POLICY_FILES)
+        policy = sorted(p.name for p in path.iterdir() if p.name in POLICY_FILES)
         if policy:  # --overwrite replaces a network, not an RL policy: the folder would then hold both
             raise OutputError(f"--out {path} holds an RL policy ({', '.join(policy)}); give another folder for the "
                               "proposal network")
@@ -368,12 +368,6 @@ def _prepare_folder(out: str | Path, overwrite: bool) -> Path:
             raise OutputError(f"--out {path} already holds {what} ({', '.join(present)}); give another "
                               "folder, or --overwrite to replace it")
     return prepare_run_folder(out, overwrite=overwrite)
-
-
-def _remove_if_empty(folder: Path, existed: bool) -> None:
-    """Remove ``folder`` where this training created it and left nothing in it (stopped or failed)."""
-    if not existed and folder.is_dir() and not any(folder.iterdir()):
-        folder.rmdir()
 
 
 def _learning_curve(losses: list[float], csv_path: Path, png_path: Path, title: str) -> None:
@@ -443,7 +437,7 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
     check_memory(f"a batch of {batch:,} pairs", 2.0 * batch * per_pair, "train with a smaller batch")
     check_memory(f"{eval_pairs:,} held-out pairs", 2.0 * eval_pairs * per_pair, "hold out fewer pairs (eval_pairs)")
     stream = CorrectionStream(renderer, motion=motion, batch=batch, spread=spread, scales=scales, seed=seed)
-    existed = Path(out).is_dir()
+    existed = Path(out).exists()
     folder = _prepare_folder(out, overwrite)
     torch_threads = torch.get_num_threads()
     torch.manual_seed(seed)
@@ -493,7 +487,7 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
         held_out = held_out_pairs(renderer, eval_pairs, spread, picked, scales=scales)
         evaluation = evaluate_proposal(proposal, held_out, iterations, picked)
     except BaseException:
-        _remove_if_empty(folder, existed)
+        remove_if_made_empty(folder, existed)
         raise
     finally:
         torch.set_num_threads(torch_threads)

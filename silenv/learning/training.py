@@ -29,9 +29,11 @@ rollouts (``n_steps`` x envs), so they may train for more steps than asked: ``po
 
 from __future__ import annotations
 
+import importlib.metadata
 import importlib.util
 import inspect
 import os
+import re
 import shutil
 import sys
 import time
@@ -45,7 +47,7 @@ import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
-from silenv.core.checks import is_number, mapping, whole
+from silenv.core.checks import is_finite_number, mapping, whole
 from silenv.core.exceptions import OptionError, OutputError, SilenvWarning
 from silenv.core.limits import check_memory, check_workers
 from silenv.core.threads import share_cores
@@ -53,7 +55,7 @@ from silenv.learning.algorithms import REPLAY_BUFFER, Algorithm, algorithm, vers
 from silenv.learning.cloning import CLONE_ROUNDS, CLONEABLE, check_rounds, clone_expert
 from silenv.learning.envs import make_env, tracking_env, training_env_kwargs, vec_env
 from silenv.learning.evaluation import POLICY_FILES, evaluate_model
-from silenv.output.files import atomic_path, prepare_run_folder, to_json, write_text_atomic
+from silenv.output.files import atomic_path, prepare_run_folder, remove_if_made_empty, to_json, write_text_atomic
 
 if TYPE_CHECKING:  # torch and SB3 load on first use: the command line builds its parser without them
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -90,7 +92,8 @@ class TrainResult:
 
 # --- the algorithm, the env -------------------------------------------------------------------------------
 def _prepare_folder(out: str | Path, overwrite: bool) -> Path:
-    """``out``, created or (with ``overwrite``) emptied of a previous training's files; refused if it holds one.
+    """``out``, created or (with ``overwrite``) emptied of a previous training's files; refused if it holds one, and
+    if it holds a proposal network even with ``overwrite``.
 
     The previous policy itself (``model.zip``, ``policy.json``) stays until the new one is written over it, so
     a training that fails or is stopped leaves the old policy usable."""
@@ -219,19 +222,11 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
             raise OptionError(f"algo_kwargs: {reserved!r} is set by silenv train, leave it out")
     probe = make_env(kwargs, seed)  # the settings checked here, not in a worker
     run_settings = tracking_env(probe).config.to_dict()
-    spaces = list(cast("gym.spaces.Dict", probe.observation_space).spaces.values())
-    per_step = sum(int(np.prod(space.shape or ())) * np.dtype(space.dtype).itemsize for space in spaces)
-    if algo in REPLAY_BUFFER:
-        buffer = int(options.get("buffer_size", steps))
-        check_memory(f"a replay buffer of {buffer:,} transitions", 2.0 * buffer * per_step,
-                     "train fewer --steps, or give a smaller buffer_size in --options")
-    else:  # on-policy: a rollout buffer of n_steps per env, its observations stored as float32
-        rollout = options.get("n_steps", inspect.signature(cls).parameters.get("n_steps"))
-        rollout = rollout.default if isinstance(rollout, inspect.Parameter) else rollout
-        floats = sum(int(np.prod(space.shape or ())) for space in spaces)
-        if is_number(rollout) and rollout > 0:
-            check_memory(f"a rollout of {int(rollout):,} steps x {n_envs} env(s)",
-                         2.0 * 4 * rollout * n_envs * floats, "give a smaller n_steps in --options")
+    try:
+        _check_buffer_memory(algo, cls, probe, options, steps, n_envs)
+    except OptionError:
+        probe.close()
+        raise
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm  # torch loads here, after the checks
 
     from silenv.learning.features import SilhouetteExtractor
@@ -277,8 +272,7 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
     except BaseException:  # stopped (Ctrl-C, SIGTERM) or failed: a training that did not end keeps nothing
         for name in _TRAIN_FOLDERS:
             shutil.rmtree(folder / name, ignore_errors=True)
-        if new_folder and not any(folder.iterdir()):
-            folder.rmdir()
+        remove_if_made_empty(folder, not new_folder)
         raise
 
     files = {"model": folder / "model.zip", "policy": folder / "policy.json", "monitor": monitor_dir,
@@ -313,6 +307,31 @@ def train(out: str | Path, algo: str = "ppo", steps: int = 20000, env_kwargs: Ma
         files["evaluation"] = folder / "evaluation.json"
         write_text_atomic(files["evaluation"], _dumps(evaluation))
     return TrainResult(folder, model, files, settings, evaluation)
+
+
+def _check_buffer_memory(algo: str, cls: type, probe: gym.Env, options: Mapping[str, Any], steps: int,
+                         n_envs: int) -> None:
+    """OptionError where the algorithm's buffer of observations would not fit: an off-policy replay buffer of
+    ``buffer_size`` (default ``steps``) transitions, or an on-policy rollout of ``n_steps`` per env (stored in the
+    observations' own dtype since SB3 2.7.1, as float32 before). Values that are not finite numbers are left to
+    the algorithm's own refusal (:func:`_check_options`)."""
+    spaces = list(cast("gym.spaces.Dict", probe.observation_space).spaces.values())
+    per_step = sum(int(np.prod(space.shape or ())) * np.dtype(space.dtype).itemsize for space in spaces)
+    if algo in REPLAY_BUFFER:
+        buffer = options.get("buffer_size", steps)
+        if is_finite_number(buffer) and buffer > 0:
+            check_memory(f"a replay buffer of {int(buffer):,} transitions", 2.0 * buffer * per_step,
+                         "train fewer --steps, or give a smaller buffer_size in --options")
+        return
+    rollout = options.get("n_steps", inspect.signature(cls).parameters.get("n_steps"))
+    rollout = rollout.default if isinstance(rollout, inspect.Parameter) else rollout
+    if not (is_finite_number(rollout) and rollout > 0):
+        return
+    release = tuple(int(part) for part in re.findall(r"\d+", importlib.metadata.version("stable-baselines3"))[:3])
+    if release < (2, 7, 1):
+        per_step = 4 * sum(int(np.prod(space.shape or ())) for space in spaces)
+    check_memory(f"a rollout of {int(rollout):,} steps x {n_envs} env(s)", 2.0 * rollout * n_envs * per_step,
+                 "give a smaller n_steps in --options")  # 2: the buffer and the flattened copy SB3 trains on
 
 
 def _check_options(cls: type, spec: Algorithm, probe: gym.Env, seed: int, options: Mapping[str, Any],

@@ -79,6 +79,13 @@ def prepare_run_folder(path: str | Path, overwrite: bool = False, flag: str = "-
     return path
 
 
+def remove_if_made_empty(folder: Path, existed: bool) -> None:
+    """Remove ``folder`` where it did not exist before (``existed``) and is empty: what a stopped or failed
+    training made and left nothing in."""
+    if not existed and folder.is_dir() and not any(folder.iterdir()):
+        folder.rmdir()
+
+
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """A temporary path to write ``path``'s content to; renamed over ``path`` once the block succeeds.
