@@ -358,8 +358,8 @@ def _prepare_folder(out: str | Path, overwrite: bool) -> Path:
     trainings."""
     path = Path(out)
     if str(out).strip() and path.is_dir() and os.access(path, os.R_OK | os.X_OK):
-        present = sorted(p.name for p in path.iterdir() if p.name in PROPOSAL_FILES)
-        policy = sorted(p.name for p in path.iterdir() if p.name in POLICY_FILES)
+        names = sorted(p.name for p in path.iterdir())
+        present, policy = [n for n in names if n in PROPOSAL_FILES], [n for n in names if n in POLICY_FILES]
         if policy:  # --overwrite replaces a network, not an RL policy: the folder would then hold both
             raise OutputError(f"--out {path} holds an RL policy ({', '.join(policy)}); give another folder for the "
                               "proposal network")

@@ -103,9 +103,9 @@ def _prepare_folder(out: str | Path, overwrite: bool) -> Path:
     present: list[str] = []
     network: list[str] = []
     if path.is_dir() and os.access(path, os.R_OK | os.X_OK):
-        present = sorted(p.name for p in path.iterdir()
-                         if p.name in TRAIN_FILES or p.name in _TRAIN_FOLDERS or ".tmp-" in p.name)
-        network = sorted(p.name for p in path.iterdir() if p.name in _NETWORK_FILES)
+        names = sorted(p.name for p in path.iterdir())
+        present = [n for n in names if n in TRAIN_FILES or n in _TRAIN_FOLDERS or ".tmp-" in n]
+        network = [n for n in names if n in _NETWORK_FILES]
     if network:  # --overwrite replaces a policy, not a proposal network: the folder would then hold both
         raise OutputError(f"{_FLAG} {path} holds a proposal network ({', '.join(network)}); give another folder for "
                           "the policy")
