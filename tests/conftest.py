@@ -3,6 +3,7 @@
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as silenv.learning sets it; test modules import torch first
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

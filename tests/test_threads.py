@@ -4,6 +4,9 @@ Nothing here is timed: these check what runs where, not how fast (``silenv bench
 """
 
 import json
+import os
+import subprocess
+import sys
 import threading
 
 import numpy as np
@@ -115,3 +118,13 @@ def test_a_sweep_gives_each_worker_its_share_of_the_cores(tmp_path):
     if available_cores() < 4:
         with pytest.raises(OptionError, match="2 workers .--workers. x 2 threads each"):
             run_sweep(too_many, tmp_path / "many", workers=2, progress=False)
+
+
+@pytest.mark.parametrize("given, expected", [(None, "PASSIVE"), ("ACTIVE", "ACTIVE")])
+def test_the_learning_layer_makes_openmp_threads_wait_without_spinning_unless_told(given, expected):
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    if given:
+        env["OMP_WAIT_POLICY"] = given
+    code = "import os, silenv.learning, torch; print(os.environ['OMP_WAIT_POLICY'])"
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == expected

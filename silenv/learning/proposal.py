@@ -41,7 +41,7 @@ from tqdm.auto import tqdm
 from silenv.core.checks import is_finite_number, whole
 from silenv.core.exceptions import InputError, OptionError, OutputError
 from silenv.core.limits import check_memory
-from silenv.core.threads import available_cores
+from silenv.core.threads import default_threads
 from silenv.core.version import __version__
 from silenv.input.sequences import DEFAULT_FPS, random_trajectory
 from silenv.learning.corrections import CorrectionBatch, CorrectionStream, check_scales, perturbation, spread_per_dof
@@ -53,7 +53,7 @@ from silenv.tracking.tracker import RunView
 
 __all__ = ["ProposalNet", "ProposalModel", "ProposalResult", "PROPOSAL_FILES", "NETWORK_FILES", "train_proposal",
            "load_proposal", "check_proposal_folder", "LearnedGuess", "shipped_networks", "network_folder", "SHIPPED",
-           "held_out_pairs", "batch_on_dofs", "evaluate_proposal", "free_cores", "check_proposal_fits", "network_files"]
+           "held_out_pairs", "batch_on_dofs", "evaluate_proposal", "check_proposal_fits", "network_files"]
 
 NETWORK_FILES = ("proposal.json", "proposal.pt")  # what a network is loaded from: its description, its weights
 PROPOSAL_FILES = (*NETWORK_FILES, "learning_curve.csv", "learning_curve.png")
@@ -343,14 +343,6 @@ class ProposalResult:
         return dict(self.settings["evaluation"])
 
 
-def free_cores(most: int = 2) -> int:
-    """The cores this process may use that the last minute's load left free: from 1 to ``most``.
-
-    PyTorch's threads spin while they wait; beside busy processes two threads train several times slower than one.
-    """
-    return int(max(1, min(most, available_cores() - round(os.getloadavg()[0]))))
-
-
 def _prepare_folder(out: str | Path, overwrite: bool) -> Path:
     """``out``, created; refused if it holds a proposal network, unless ``overwrite`` (its files are then replaced as
     the new network is written), and if it holds an RL policy even with ``overwrite``. The rest (an empty name, a
@@ -407,7 +399,8 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
     that many batches perturb the root level of the parameter tree alone (a curriculum down the tree, as the greedy
     search descends it): trained on every DOF from the start, the network barely learns the root's rotations,
     which it confuses with many small moves of the limbs (README "Learned proposals"). ``threads``: PyTorch's and
-    the renderer's threads (default: the cores the load leaves free, 1 or 2: :func:`free_cores`). The learning
+    the renderer's threads (default: :func:`~silenv.core.threads.default_threads`, the cores this process may use;
+    their waits do not spin, :mod:`silenv.learning`). The learning
     rate decays by cosine to a tenth over the steps.
     """
     steps, batch, iterations = whole(steps, "steps", 1), whole(batch, "batch", 1), whole(iterations, "iterations", 1)
@@ -421,7 +414,7 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
                           "other")
     if not is_finite_number(learning_rate) or learning_rate <= 0:
         raise OptionError(f"learning_rate must be a positive number, got {learning_rate!r}")
-    n_threads = free_cores() if threads is None else whole(threads, "threads", 1)
+    n_threads = default_threads() if threads is None else whole(threads, "threads", 1)
     world = load_scene(scene, cameras=cameras)
     takes_threads = backend_takes(resolve_backend(world, backend), "threads")
     renderer = make_renderer(world, backend, resolution, **({"threads": n_threads} if takes_threads else {}))
