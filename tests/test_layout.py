@@ -91,7 +91,7 @@ def test_the_wheel_ships_the_licence_the_type_hints_scenes_and_extras(tmp_path):
     assert "silenv/py.typed" in names
     assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names)
     assert {"silenv/scenes/hand.xml", "silenv/optimizers/hybrid.py", "silenv/rendering/_raster.py"} <= names
-    shipped = {f"silenv/learning/networks/{n}/proposal.{e}" for n in ("hand", "hand-recovery", "body-recovery")
+    shipped = {f"silenv/learning/networks/{n}/proposal.{e}" for n in ("hand", "body", "hand-recovery", "body-recovery")
                for e in ("pt", "json")}
     assert {n for n in names if n.startswith("silenv/learning/networks/")} == shipped
     assert not any(n.startswith(("optimizers/", "scenes/", "tests/")) for n in names)

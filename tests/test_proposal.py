@@ -77,7 +77,7 @@ def test_bad_root_steps_are_refused(tmp_path, change, message):
 
 
 def test_a_folder_holding_a_network_is_refused_unless_overwritten(one_dof):
-    with pytest.raises(silenv.OutputError, match="already holds a proposal network"):
+    with pytest.raises(silenv.OutputError, match="already holds a network"):
         train_proposal(one_dof.out, cameras=1, resolution="40x30", steps=1, progress=False)
 
 
@@ -425,7 +425,7 @@ def test_a_shipped_network_is_named_in_run_settings_and_sweeps(tmp_path):
              "grid": {"recovery_guess": ["learned:hand-recovery"]}}
     assert sweep_from_dict(sweep, tmp_path).runs[0].config.recovery_guess == "learned:hand-recovery"
     with pytest.raises(InputError, match=r"recovery_guess: .*nowhere holds no proposal network .*or name a shipped "
-                                         r"one \(body-recovery, hand, hand-recovery\)"):
+                                         r"one \(body, body-recovery, hand, hand-recovery\)"):
         sweep_from_dict({**sweep, "grid": {"recovery_guess": ["learned:nowhere"]}}, tmp_path)
 
 

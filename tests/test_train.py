@@ -386,9 +386,3 @@ def test_a_rollout_that_is_not_a_finite_number_is_refused_by_the_algorithm_in_on
     with pytest.raises(OptionError, match=r"algo_kwargs \['n_steps'\] not accepted by PPO"):
         train(tmp_path / "inf", "ppo", steps=64, env_kwargs=ENV, progress=False, algo_kwargs={"n_steps": float("inf")})
     assert not (tmp_path / "inf").exists()
-
-
-def test_the_two_trainings_name_each_others_files_alike():
-    from silenv.learning.proposal import NETWORK_FILES
-
-    assert silenv.learning.training._NETWORK_FILES == NETWORK_FILES

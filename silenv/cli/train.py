@@ -25,47 +25,64 @@ class _Help(argparse.ArgumentDefaultsHelpFormatter):
 
 
 _FLAG_SETTINGS = {"scene": "--scene", "image": "--image", "downsample": "--downsample", "seed": "--seed"}
-# the RL trainings' own flags and their defaults, refused with --algo proposal when set otherwise
+# the RL trainings' own flags and their defaults, refused with --algo proposal or pose when set otherwise
 _RL_DEFAULTS = {"envs": 1, "image": "full", "downsample": 1, "eval_episodes": 3}
-_DEFAULT_STEPS = {"rl": 20000, "proposal": 2000}  # env steps for the RL algorithms; batches for proposal
-_PROPOSAL_OPTIONS = ("batch", "spread", "scales", "learning_rate", "iterations", "motion", "dofs", "root_steps",
-                     "eval_pairs", "threads", "backend")
+_DEFAULT_STEPS = {"rl": 20000, "proposal": 2000, "pose": 2500}  # env steps for the RL algorithms; batches else
+_NETWORK_OPTIONS = {"proposal": ("batch", "spread", "scales", "learning_rate", "iterations", "motion", "dofs",
+                                 "root_steps", "eval_pairs", "threads", "backend"),
+                    "pose": ("batch", "motions", "levels", "weight", "learning_rate", "threads", "backend")}
+NETWORKS = tuple(_NETWORK_OPTIONS)
 
 
-def _cmd_proposal(args: argparse.Namespace) -> int:
-    """``silenv train --algo proposal``: train the proposal network, save it, print its held-out evaluation."""
-    from silenv.learning.proposal import train_proposal  # torch loads here
+def _cmd_network(args: argparse.Namespace) -> int:
+    """``silenv train --algo proposal|pose``: train the network, save it, print its held-out evaluation."""
+    from silenv.learning.anchor import train_anchor  # torch loads here
+    from silenv.learning.proposal import train_proposal
 
+    algo, options = args.algo, _NETWORK_OPTIONS[args.algo]
     if args.env:
-        raise OptionError("--env sets the RL env; --algo proposal takes --cameras, --resolution and --options")
+        raise OptionError(f"--env sets the RL env; --algo {algo} takes --cameras, --resolution and --options")
     if args.clone_pairs or args.clone_rounds is not None:
-        raise OptionError("--clone-pairs and --clone-rounds warm-start an RL policy (ppo, a2c); --algo proposal "
-                          "learns the correction itself")
+        raise OptionError(f"--clone-pairs and --clone-rounds warm-start an RL policy (ppo, a2c); --algo {algo} "
+                          "learns from the engine's labels itself")
     rl_only = [f"--{name.replace('_', '-')}" for name, value in _RL_DEFAULTS.items() if getattr(args, name) != value]
     if rl_only:
-        raise OptionError(f"{', '.join(rl_only)} set an RL training; --algo proposal takes --cameras, --resolution "
-                          "and --options (its held-out pairs: eval_pairs)")
-    unknown = sorted(set(args.options) - set(_PROPOSAL_OPTIONS))
+        raise OptionError(f"{', '.join(rl_only)} set an RL training; --algo {algo} takes --cameras, --resolution "
+                          f"and --options ({', '.join(options)})")
+    unknown = sorted(set(args.options) - set(options))
     if unknown:
-        raise OptionError(f"--options {unknown} not taken by --algo proposal; it takes {', '.join(_PROPOSAL_OPTIONS)}")
-    steps = _DEFAULT_STEPS["proposal"] if args.steps is None else args.steps
-    result = train_proposal(args.out, args.scene, 2 if args.cameras is None else args.cameras,
-                            args.resolution or "80x60", steps, seed=args.seed,
-                            progress=not args.quiet, overwrite=args.overwrite, **args.options)
-    s, ev = result.settings, result.evaluation
-    print(f"trained the proposal network for {s['training']['steps']} steps of {s['training']['batch']} pairs in "
-          f"{s['training_seconds']:.1f} s, {s['pairs_per_second']:.0f} pairs/s ({s['training']['threads']} threads)")
+        raise OptionError(f"--options {unknown} not taken by --algo {algo}; it takes {', '.join(options)}")
+    steps = _DEFAULT_STEPS[algo] if args.steps is None else args.steps
+    trainer = train_proposal if algo == "proposal" else train_anchor
+    result = trainer(args.out, args.scene, 2 if args.cameras is None else args.cameras, args.resolution or "80x60",
+                     steps, seed=args.seed, progress=not args.quiet, overwrite=args.overwrite, **args.options)
+    s, t = result.settings, result.settings["training"]
+    ev: dict[str, Any] = result.evaluation
+    if algo == "proposal":
+        print(f"trained the proposal network for {t['steps']} steps of {t['batch']} pairs in "
+              f"{s['training_seconds']:.1f} s, {s['pairs_per_second']:.0f} pairs/s ({t['threads']} threads)")
+    else:
+        print(f"trained the pose network for {t['steps']} steps of {t['batch']} poses of {t['motions']} random "
+              f"motions in {s['training_seconds']:.1f} s, {s['data_seconds']:.1f} s of it rendering "
+              f"({t['threads']} threads)")
     print("wrote " + ", ".join(str(p) for p in result.files.values()))
-    print(f"held-out evaluation, {ev['pairs']} pairs of held-back random motions, mean absolute correction error "
-          f"(DOF steps): before {ev['before']:.3f}, after 1 iteration {ev['after_1']:.3f}, after "
-          f"{ev['iterations']} {ev['after_k']:.3f}")
+    if algo == "proposal":
+        print(f"held-out evaluation, {ev['pairs']} pairs of held-back random motions, mean absolute correction "
+              f"error (DOF steps): before {ev['before']:.3f}, after 1 iteration {ev['after_1']:.3f}, after "
+              f"{ev['iterations']} {ev['after_k']:.3f}")
+    else:
+        print(f"held-out evaluation, {ev['motions']} held-back random motions of {ev['frames']} frames, mean "
+              f"absolute error of the anchored DOFs ({', '.join(s['anchor']['dofs'])}): "
+              f"{ev['anchored_error_steps']:.2f} steps, where the motions spread "
+              f"{ev['anchored_motion_spread_steps']:.2f} about the default pose; per DOF: " + ", ".join(
+                  f"{n} {ev['error_steps'][n]:.2f}" for n in s["anchor"]["dofs"]))
     return 0
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
     """``silenv train``: train, save, evaluate, and print where it wrote and the evaluation."""
-    if args.algo == "proposal":
-        return _cmd_proposal(args)
+    if args.algo in NETWORKS:
+        return _cmd_network(args)
     for key, flag in _FLAG_SETTINGS.items():
         if key in args.env:
             raise OptionError(f"--env: give {key!r} with {flag}, not in --env")
@@ -108,15 +125,16 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
                     "small silhouettes, silenv.learning.features) and write model.zip, policy.json, the learning "
                     "curve (CSV, PNG, TensorBoard when installed) and evaluation.json: the policy and a 'wait' "
                     "baseline on held-back sequences. recurrentppo and tqc need sb3-contrib.")
-    p.add_argument("--algo", choices=[*ALGORITHMS, "proposal"], default="ppo",
-                   help="the algorithm; proposal: the proposal network (silenv.learning.proposal)")
+    p.add_argument("--algo", choices=[*ALGORITHMS, *NETWORKS], default="ppo",
+                   help="the algorithm; proposal: the proposal network (silenv.learning.proposal); pose: the "
+                        "network of the absolute pose that anchors the search (silenv.learning.anchor)")
     p.add_argument("--scene", choices=available_scenes(), default="hand", help="the scene")
     p.add_argument("--steps", type=int, default=None,
                    help="env steps to train (on-policy algorithms round up to whole rollouts; default 20000); for "
-                        "proposal, batches (default 2000)")
+                        "proposal and pose, batches (default 2000; pose 2500)")
     p.add_argument("--cameras", type=cameras_arg, default=None,
-                   help="the cameras (default: the env's, 1; proposal: 2)")
-    p.add_argument("--resolution", default=None, help="WIDTHxHEIGHT (default: the env's; proposal: 80x60)")
+                   help="the cameras (default: the env's, 1; proposal and pose: 2)")
+    p.add_argument("--resolution", default=None, help="WIDTHxHEIGHT (default: the env's; proposal and pose: 80x60)")
     p.add_argument("--out", required=True, help="folder to write; refused if it holds a training, unless --overwrite")
     p.add_argument("--envs", type=int, default=_RL_DEFAULTS["envs"],
                    help="envs stepped in parallel (more than 1: one process each)")
@@ -130,7 +148,8 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
                         "renders_per_frame, noise, ...), discrete, curriculum, max_steps, max_episode_steps")
     p.add_argument("--options", type=json_object, default={},
                    help="the algorithm's options as JSON, e.g. '{\"n_steps\": 256, \"learning_rate\": 0.0001}'; "
-                        "proposal: " + ", ".join(_PROPOSAL_OPTIONS))
+                        "proposal: " + ", ".join(_NETWORK_OPTIONS["proposal"]) + "; pose: " +
+                        ", ".join(_NETWORK_OPTIONS["pose"]))
     p.add_argument("--clone-pairs", type=int, default=0,
                    help="first warm-start the policy (ppo, a2c) by behaviour cloning of the true correction over "
                         "this many env steps (DAgger, silenv.learning.cloning; 0: none)")

@@ -26,10 +26,8 @@ correction error in steps before any prediction, after one iteration and after `
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -39,26 +37,31 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from silenv.core.checks import is_finite_number, whole
-from silenv.core.exceptions import InputError, OptionError, OutputError
+from silenv.core.exceptions import InputError, OptionError
 from silenv.core.limits import check_memory
-from silenv.core.threads import default_threads
 from silenv.core.version import __version__
 from silenv.input.sequences import DEFAULT_FPS, random_trajectory
+from silenv.learning.anchor import AnchorModel, PoseNet, net_from_settings
 from silenv.learning.corrections import CorrectionBatch, CorrectionStream, check_scales, perturbation, spread_per_dof
-from silenv.learning.evaluation import POLICY_FILES
-from silenv.model.scene import load_scene
-from silenv.output.files import atomic_path, prepare_run_folder, remove_if_made_empty, to_json, write_text_atomic
-from silenv.rendering import Renderer, backend_takes, make_renderer, resolve_backend
+from silenv.learning.network_folder import (
+    CURVE_WINDOW,
+    NETWORK_FILES,
+    PROPOSAL_FILES,
+    TrainedNetwork,
+    learning_curve,
+    network_training,
+    save_network,
+    training_renderer,
+)
+from silenv.rendering import Renderer
 from silenv.tracking.tracker import RunView
 
 __all__ = ["ProposalNet", "ProposalModel", "ProposalResult", "PROPOSAL_FILES", "NETWORK_FILES", "train_proposal",
            "load_proposal", "check_proposal_folder", "LearnedGuess", "shipped_networks", "network_folder", "SHIPPED",
-           "held_out_pairs", "batch_on_dofs", "evaluate_proposal", "check_proposal_fits", "network_files"]
+           "held_out_pairs", "batch_on_dofs", "evaluate_proposal", "check_proposal_fits", "network_files",
+           "network_search"]
 
-NETWORK_FILES = ("proposal.json", "proposal.pt")  # what a network is loaded from: its description, its weights
-PROPOSAL_FILES = (*NETWORK_FILES, "learning_curve.csv", "learning_curve.png")
 SHIPPED = Path(__file__).parent / "networks"  # the networks that come with the package, one folder each
-_CURVE_WINDOW = 50  # steps in the learning curve's moving mean
 _EVAL_FRAMES = 200  # frames of each held-back random motion the evaluation draws poses from
 
 
@@ -143,10 +146,7 @@ class ProposalModel:
 
     def save(self, folder: str | Path) -> None:
         """Write ``proposal.pt`` then ``proposal.json`` into ``folder`` (which must exist)."""
-        folder = Path(folder)
-        with atomic_path(folder / "proposal.pt") as temp:
-            torch.save(self.net.state_dict(), temp)
-        write_text_atomic(folder / "proposal.json", to_json(self.settings) + "\n")
+        save_network(folder, self.net.state_dict(), self.settings)
 
 
 def shipped_networks() -> list[str]:
@@ -161,6 +161,21 @@ def network_folder(folder: str | Path) -> Path:
     if not path.exists() and str(folder) in shipped_networks():
         return SHIPPED / str(folder)
     return path
+
+
+def network_search(folder: str | Path) -> tuple[str, str | None] | None:
+    """The search (name, preset) the network in ``folder`` (or shipped under that name) names for ``learned:`` to
+    run after it, where it names one (a pose network does); None where it names none or cannot be read (whose
+    refusal is :func:`check_proposal_folder`'s)."""
+    path = network_folder(folder) / "proposal.json"
+    try:
+        search = json.loads(path.read_text()).get("search")
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+        return None
+    if not (isinstance(search, list) and len(search) == 2 and isinstance(search[0], str)
+            and (search[1] is None or isinstance(search[1], str))):
+        return None
+    return search[0], search[1]
 
 
 def network_files(folder: str | Path) -> list[Path]:
@@ -258,7 +273,7 @@ def check_proposal_fits(folder: str | Path, seen: RunView | None) -> None:
         _refuse_other_views(path.parent, _read_settings(path), seen)
 
 
-def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel:
+def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel | AnchorModel:
     """The network saved in ``folder`` by :func:`train_proposal`, for a run seen like ``renderer``.
 
     InputError for a folder that holds no network; OptionError for one trained on another scene, other
@@ -270,8 +285,13 @@ def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel:
     _refuse_other_views(folder, settings, RunView.of(renderer))
     try:
         arch = settings["architecture"]
-        net = ProposalNet(len(settings["cameras"]), len(settings["dof_names"]), arch["channels"], arch["grid"],
-                          arch["hidden"])
+        anchoring = arch["class"] == "PoseNet"
+        net: nn.Module = net_from_settings(settings) if anchoring else ProposalNet(
+            len(settings["cameras"]), len(settings["dof_names"]), arch["channels"], arch["grid"], arch["hidden"])
+        if anchoring:
+            unknown = [n for n in settings["anchor"]["dofs"] if n not in settings["dof_names"]]
+            if unknown or not is_finite_number(settings["anchor"]["weight"]) or settings["anchor"]["weight"] <= 0:
+                raise TypeError(f"anchor {settings['anchor']!r}: DOFs of the scene and a positive weight expected")
     except (KeyError, TypeError) as exc:
         raise InputError(f"cannot read {path} as a proposal network's description: {exc!r}") from None
     try:
@@ -279,6 +299,10 @@ def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel:
     except (OSError, RuntimeError, EOFError) as exc:
         raise InputError(f"cannot load {folder / 'proposal.pt'} ({type(exc).__name__}: {exc}); train again with "
                          "--overwrite") from None
+    if anchoring:
+        assert isinstance(net, PoseNet)
+        return AnchorModel(net, renderer, settings)
+    assert isinstance(net, ProposalNet)
     return ProposalModel(net, renderer, settings)
 
 
@@ -329,57 +353,12 @@ def evaluate_proposal(proposal: ProposalModel, pairs: CorrectionBatch, iteration
 
 
 # --- training -------------------------------------------------------------------------------------------
-@dataclass
-class ProposalResult:
-    """What :func:`train_proposal` wrote and measured."""
-
-    out: Path
-    proposal: ProposalModel
-    files: dict[str, Path]
-    settings: dict[str, Any]  # the content of proposal.json
+class ProposalResult(TrainedNetwork):
+    """What :func:`train_proposal` wrote and measured; ``proposal`` is its network."""
 
     @property
-    def evaluation(self) -> dict[str, float]:
-        return dict(self.settings["evaluation"])
-
-
-def _prepare_folder(out: str | Path, overwrite: bool) -> Path:
-    """``out``, created; refused if it holds a proposal network, unless ``overwrite`` (its files are then replaced as
-    the new network is written), and if it holds an RL policy even with ``overwrite``. The rest (an empty name, a
-    file, no permission, a tracking run in it) is :func:`~silenv.output.files.prepare_run_folder`'s, as for the RL
-    trainings."""
-    path = Path(out)
-    if str(out).strip() and path.is_dir() and os.access(path, os.R_OK | os.X_OK):
-        names = sorted(p.name for p in path.iterdir())
-        present, policy = [n for n in names if n in PROPOSAL_FILES], [n for n in names if n in POLICY_FILES]
-        if policy:  # --overwrite replaces a network, not an RL policy: the folder would then hold both
-            raise OutputError(f"--out {path} holds an RL policy ({', '.join(policy)}); give another folder for the "
-                              "proposal network")
-        if present and not overwrite:
-            what = "a proposal network" if "proposal.json" in present else "a training's files"
-            raise OutputError(f"--out {path} already holds {what} ({', '.join(present)}); give another "
-                              "folder, or --overwrite to replace it")
-    return prepare_run_folder(out, overwrite=overwrite)
-
-
-def _learning_curve(losses: list[float], csv_path: Path, png_path: Path, title: str) -> None:
-    from matplotlib.figure import Figure
-
-    loss = np.asarray(losses)
-    mean = np.convolve(loss, np.ones(_CURVE_WINDOW), "full")[: len(loss)] / np.minimum(
-        np.arange(1, len(loss) + 1), _CURVE_WINDOW)
-    with atomic_path(csv_path) as temp:
-        temp.write_text("step,loss,loss_mean\n" + "".join(f"{i + 1},{a:.6g},{b:.6g}\n"
-                                                          for i, (a, b) in enumerate(zip(loss, mean, strict=True))))
-    fig = Figure(figsize=(7, 4), layout="constrained")
-    ax = fig.subplots()
-    steps = np.arange(1, len(loss) + 1)
-    ax.plot(steps, loss, color="tab:blue", alpha=0.25, label="batch")
-    ax.plot(steps, mean, color="tab:blue", label=f"mean of the last {_CURVE_WINDOW}")
-    ax.set(xlabel="training step", ylabel="Huber loss (DOF steps)", yscale="log", title=title)
-    ax.legend(loc="best")
-    with atomic_path(png_path) as temp:
-        fig.savefig(temp, dpi=100)
+    def proposal(self) -> ProposalModel:
+        return self.model
 
 
 def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | list[str] = 2,
@@ -414,10 +393,7 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
                           "other")
     if not is_finite_number(learning_rate) or learning_rate <= 0:
         raise OptionError(f"learning_rate must be a positive number, got {learning_rate!r}")
-    n_threads = default_threads() if threads is None else whole(threads, "threads", 1)
-    world = load_scene(scene, cameras=cameras)
-    takes_threads = backend_takes(resolve_backend(world, backend), "threads")
-    renderer = make_renderer(world, backend, resolution, **({"threads": n_threads} if takes_threads else {}))
+    renderer, n_threads = training_renderer(scene, cameras, resolution, backend, threads)
     space = renderer.scene.pose_space
     picked: list[int] | None = None
     if dofs is not None:
@@ -430,12 +406,7 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
     check_memory(f"a batch of {batch:,} pairs", 2.0 * batch * per_pair, "train with a smaller batch")
     check_memory(f"{eval_pairs:,} held-out pairs", 2.0 * eval_pairs * per_pair, "hold out fewer pairs (eval_pairs)")
     stream = CorrectionStream(renderer, motion=motion, batch=batch, spread=spread, scales=scales, seed=seed)
-    existed = Path(out).exists()
-    folder = _prepare_folder(out, overwrite)
-    torch_threads = torch.get_num_threads()
-    torch.manual_seed(seed)
-    torch.set_num_threads(n_threads)
-    try:
+    with network_training(out, overwrite, seed, n_threads) as folder:
         channels, grid, hidden = [16, 32, 64, 64], [4, 5], 256
         net = ProposalNet(len(renderer.rig), space.n_dof, channels, grid, hidden)
         settings: dict[str, Any] = {
@@ -473,21 +444,16 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
             schedule.step()
             losses.append(loss.item())
             bar.update(1)
-            bar.set_postfix(loss=f"{np.mean(losses[-_CURVE_WINDOW:]):.4f}")
+            bar.set_postfix(loss=f"{np.mean(losses[-CURVE_WINDOW:]):.4f}")
         seconds = time.perf_counter() - start
         bar.close()
         net.eval()
         held_out = held_out_pairs(renderer, eval_pairs, spread, picked, scales=scales)
         evaluation = evaluate_proposal(proposal, held_out, iterations, picked)
-    except BaseException:
-        remove_if_made_empty(folder, existed)
-        raise
-    finally:
-        torch.set_num_threads(torch_threads)
     settings.update(training_seconds=seconds, pairs_per_second=steps * batch / seconds,
                     data_seconds=data_seconds, evaluation=evaluation, losses=losses)
     files = {name.replace(".", "_"): folder / name for name in PROPOSAL_FILES}
-    _learning_curve(losses, files["learning_curve_csv"], files["learning_curve_png"],
+    learning_curve(losses, files["learning_curve_csv"], files["learning_curve_png"],
                     f"proposal network, {scene}, {len(renderer.rig)} camera(s) at {renderer.width}x{renderer.height}")
     proposal.save(folder)
     return ProposalResult(folder, proposal, files, settings)

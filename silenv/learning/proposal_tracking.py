@@ -11,6 +11,12 @@ searches'. Each frame:
 2. the best estimate becomes the search's start only if its error is below the carried pose's;
 3. a search (:class:`~silenv.tracking.loop.FrameSearch`) spends the rest of the frame's renders from there.
 
+A pose network (:mod:`silenv.learning.anchor`, ``silenv train --algo pose``; the shipped ``learned:body``) has no
+rounds: it anchors each frame the session shows instead (:attr:`TrackingSession.anchors`, the network's guess from
+the frame's target as an :class:`~silenv.tracking.objective.Anchor`), and the search ranks poses by their error
+plus the anchor's cost. Through ``env.step``, :class:`ProposalPolicy` sets the env's session to anchor each frame
+it shows from then on: make the policy before ``env.reset()``, or the frame already shown is not anchored.
+
 The search is named after an ``@``: ``learned:FOLDER@hierarchical-greedy/paper`` (``OPTIMIZER`` or
 ``OPTIMIZER/PRESET``; default ``hierarchical-greedy/spend``). Like ``sb3:``, the plug-in takes no preset,
 options or hooks of the run.
@@ -34,12 +40,14 @@ import torch
 import silenv.optimizers as optimizers
 from silenv.core.exceptions import OptionError
 from silenv.input.sequences import TargetSequence
+from silenv.learning.anchor import AnchorModel
 from silenv.learning.policies import OptimizerPolicy
 from silenv.learning.proposal import (
     ProposalModel,
     check_proposal_fits,
     load_proposal,
     network_files,
+    network_search,
     shipped_networks,
 )
 from silenv.rendering import Renderer
@@ -68,14 +76,16 @@ def parse_learned(optimizer: str) -> tuple[Path, str, str | None]:
     """The folder, the refining search and its preset a ``learned:FOLDER[@OPTIMIZER[/PRESET]]`` setting names.
 
     A folder that exists is taken whole, ``@`` and all; otherwise the text after the last ``@`` names the search.
+    Without one, the search the network names (a pose network's, :data:`silenv.learning.anchor.SEARCH`), else
+    :data:`DEFAULT_SEARCH`.
     """
     folder, search = _split(optimizer)
     search = search[1:]
     if not folder.strip():
         raise OptionError("optimizer 'learned:' names no network; give learned:FOLDER (a folder silenv train "
-                          "--algo proposal wrote)")
+                          "--algo proposal or --algo pose wrote)")
     if not search:
-        return Path(folder), *DEFAULT_SEARCH
+        return Path(folder), *(network_search(folder) or DEFAULT_SEARCH)
     name, slash, preset = search.partition("/")
     if not name or (slash and not preset):
         raise OptionError(f"optimizer {optimizer!r}: after '@' give OPTIMIZER or OPTIMIZER/PRESET, e.g. "
@@ -140,12 +150,16 @@ class ProposalTracker(BaseTracker):
 
     def _settings(self) -> dict[str, Any]:
         search = self.search.optimizer
+        anchor = self.proposal.settings["anchor"] if isinstance(self.proposal, AnchorModel) else None
         return {"optimizer_options": search.options, "preset": search.preset_name, "hooks": [],
-                "proposal_iterations": self.iterations, "refine_optimizer": search.name}
+                "proposal_iterations": self.iterations, "refine_optimizer": search.name,
+                **({"anchor_dofs": anchor["dofs"], "anchor_weight": anchor["weight"]} if anchor else {})}
 
     def propose(self, session: TrackingSession) -> None:
         """Iterative error feedback from the carried pose (until an estimate repeats itself); the best estimate
         becomes the session's pose if it beats the carried one."""
+        if not isinstance(self.proposal, ProposalModel):
+            return  # a pose network anchors the frame instead (the session's anchors)
         carried_error = session.error
         estimate, best, best_error = session.pose, session.pose, carried_error
         for _ in range(self.iterations):
@@ -165,6 +179,8 @@ class ProposalTracker(BaseTracker):
 
     def _track(self, sequence: TargetSequence, start: np.ndarray, closed: Callable[[FrameRecord], None]) -> None:
         session = TrackingSession(sequence, self.renderer, self.renders_per_frame, self.error, self.realtime_hz)
+        if isinstance(self.proposal, AnchorModel):
+            session.anchors = self.proposal.anchor
         search = self.search
         search.reset()
         session.add_listener(search.end_frame)
@@ -211,8 +227,10 @@ class ProposalPolicy(OptimizerPolicy):
             raise OptionError(f"ProposalPolicy plays a proposal network, learned:FOLDER[@OPTIMIZER[/PRESET]]; "
                               f"got optimizer {optimizer!r} ({other})")
         path, search, preset = parse_learned(optimizer)
-        self.proposal: ProposalModel = load_proposal(path, base.session.renderer)
+        self.proposal: ProposalModel | AnchorModel = load_proposal(path, base.session.renderer)
         super().__init__(env, search, seed, preset, hooks=())
+        if isinstance(self.proposal, AnchorModel):  # each frame the env shows from here on is anchored
+            base.session.anchors = self.proposal.anchor
         self._rounds: _Rounds | None = None
 
     def __call__(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
@@ -234,7 +252,7 @@ class ProposalPolicy(OptimizerPolicy):
         rounds = self._rounds
         assert rounds is not None
         pose = info["pose"]
-        if rounds.left > 0:
+        if rounds.left > 0 and isinstance(self.proposal, ProposalModel):  # (a pose network has no rounds)
             rounds.left -= 1
             estimate = next_estimate(self.proposal, self.session.objective, pose)
             if not np.array_equal(estimate, pose):  # (the same estimate again: the rounds are over)

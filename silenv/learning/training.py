@@ -55,6 +55,7 @@ from silenv.learning.algorithms import REPLAY_BUFFER, Algorithm, algorithm, vers
 from silenv.learning.cloning import CLONE_ROUNDS, CLONEABLE, check_rounds, clone_expert
 from silenv.learning.envs import make_env, tracking_env, training_env_kwargs, vec_env
 from silenv.learning.evaluation import POLICY_FILES, evaluate_model
+from silenv.learning.network_folder import NETWORK_FILES
 from silenv.output.files import atomic_path, prepare_run_folder, remove_if_made_empty, to_json, write_text_atomic
 
 if TYPE_CHECKING:  # torch and SB3 load on first use: the command line builds its parser without them
@@ -66,7 +67,6 @@ __all__ = ["TRAIN_FILES", "TrainResult", "train"]
 
 # what a training writes into its folder (overwrite removes exactly these first)
 TRAIN_FILES = (*POLICY_FILES, "evaluation.json", "learning_curve.csv", "learning_curve.png")
-_NETWORK_FILES = ("proposal.json", "proposal.pt")  # a proposal network's (silenv.learning.proposal.NETWORK_FILES)
 _TRAIN_FOLDERS = ("monitor", "tb")
 _EVAL_SEED_OFFSET = 1000
 _CLONE_SEED_OFFSET = 2000
@@ -105,7 +105,7 @@ def _prepare_folder(out: str | Path, overwrite: bool) -> Path:
     if path.is_dir() and os.access(path, os.R_OK | os.X_OK):
         names = sorted(p.name for p in path.iterdir())
         present = [n for n in names if n in TRAIN_FILES or n in _TRAIN_FOLDERS or ".tmp-" in n]
-        network = [n for n in names if n in _NETWORK_FILES]
+        network = [n for n in names if n in NETWORK_FILES]
     if network:  # --overwrite replaces a policy, not a proposal network: the folder would then hold both
         raise OutputError(f"{_FLAG} {path} holds a proposal network ({', '.join(network)}); give another folder for "
                           "the policy")

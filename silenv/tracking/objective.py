@@ -10,6 +10,11 @@ What it keeps per evaluated pose is the error and the pixel counts (model pixels
 target), from which IoU and the XOR count follow; silhouette images are kept only for poses evaluated
 with ``keep_silhouettes=True`` (a few per frame). :meth:`silhouettes` of any other pose evaluated in
 the frame draws it again, which costs time but no budget.
+
+A frame may be given an :class:`Anchor` (a Gaussian prior on the pose, such as a network's guess from the target
+silhouettes: :mod:`silenv.learning.anchor`): each pose's error is then its measure plus the anchor's cost, so
+every search, the best pose and the frame's recorded error rank by both; :meth:`pixel_error` and :meth:`iou`
+stay the silhouettes' own.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ from silenv.rendering import Renderer
 from silenv.rendering.counts import Target, binary_silhouettes, iou_from_counts, xor_from_counts
 from silenv.tracking.measures import ErrorMeasure, make_error
 
-__all__ = ["Objective", "BudgetExhausted"]
+__all__ = ["Objective", "BudgetExhausted", "Anchor"]
 
 _KEY_QUANTUM = 1e-9
 _UNBUDGETED_CACHE = 4096  # entries kept when there is no per-frame budget to bound the cache
@@ -47,6 +52,33 @@ def _keys(poses: np.ndarray) -> list[bytes]:
     raw = np.rint(poses * (1.0 / _KEY_QUANTUM)).astype(np.int64).tobytes()
     width = 8 * poses.shape[1]
     return [raw[i : i + width] for i in range(0, len(raw), width)]
+
+
+class Anchor(NamedTuple):
+    """A Gaussian prior on one frame's pose: a pose costs ``weight * sum(((pose - mean) / spread) ** 2)`` on top of
+    its error, in the error's units (pixels for ``xor``). A DOF whose spread is infinite is not anchored."""
+
+    mean: np.ndarray  # (n_dof,)
+    spread: np.ndarray  # (n_dof,), positive; inf: not anchored
+    weight: float = 1.0
+
+    def cost(self, poses: np.ndarray) -> np.ndarray:
+        """The anchor's cost of each of ``poses`` ``(B, n_dof)``: ``(B,)``."""
+        return self.weight * (((poses - self.mean) / self.spread) ** 2).sum(axis=1)
+
+    def checked(self, n_dof: int) -> Anchor:
+        """This anchor as float arrays; OptionError for shapes other than ``(n_dof,)``, a mean that is not finite, a
+        spread that is not positive, or a weight that is negative or not finite."""
+        mean, spread = np.asarray(self.mean, dtype=np.float64), np.asarray(self.spread, dtype=np.float64)
+        if mean.shape != (n_dof,) or spread.shape != (n_dof,):
+            raise OptionError(f"an anchor's mean and spread are one value per DOF, shape ({n_dof},); got "
+                              f"{mean.shape} and {spread.shape}")
+        if not np.all(np.isfinite(mean)) or not np.all(spread > 0):
+            raise OptionError("an anchor's mean must be finite and its spread positive (inf: that DOF is not "
+                              "anchored)")
+        if not np.isfinite(self.weight) or self.weight < 0:
+            raise OptionError(f"an anchor's weight must be a finite number of at least 0, got {self.weight!r}")
+        return Anchor(mean, spread, float(self.weight))
 
 
 class Objective:
@@ -77,13 +109,14 @@ class Objective:
         self._best_key: bytes | None = None
         self._last_lookup: tuple[bytes, bytes] = (b"", b"")
         self._geometry = renderer.scene.shape.version  # what the cached errors were rendered with
+        self.anchor: Anchor | None = None  # this frame's (set_target)
 
     # --- frames ------------------------------------------------------------------------------------------
-    def set_target(self, target: np.ndarray, carry: np.ndarray | None = None) -> None:
+    def set_target(self, target: np.ndarray, carry: np.ndarray | None = None, anchor: Anchor | None = None) -> None:
         """Start a frame with ``target`` silhouettes ``(n_cameras, H, W)``; reset the counter and the cache.
 
         ``carry``: a pose evaluated in the previous frame; it is evaluated against the new target at no
-        cost to the budget.
+        cost to the budget. ``anchor``: this frame's :class:`Anchor` (None: none), added to every error.
         """
         target = np.asarray(target)
         if target.shape != self.renderer.image_shape:
@@ -95,6 +128,7 @@ class Objective:
             carry = np.asarray(carry, dtype=np.float64)
             if _keys(carry[None])[0] in self._cache:
                 carried = carry
+        self.anchor = None if anchor is None else Anchor(*anchor).checked(self.pose_space.n_dof)
         self._target = binary_silhouettes(target)
         self._prepared_target = self.measure.prepare(self._target)
         self._target_area = self._prepared_target.total_area
@@ -211,9 +245,10 @@ class Objective:
 
         Budget and cache as :meth:`evaluate_affordable` (the poses seen before in this frame cost no render but
         are drawn again for their split). None in place of the split where the renderer cannot count by group
-        or the error measure needs the images; the errors are then those of :meth:`evaluate_affordable`.
+        or the error measure needs the images, or the frame has an :class:`Anchor` (whose cost falls to no chain); the
+        errors are then those of :meth:`evaluate_affordable`.
         """
-        if not (self.renderer.counts_groups and self.measure.uses_counts):
+        if not (self.renderer.counts_groups and self.measure.uses_counts) or self.anchor is not None:
             return self.evaluate_affordable(poses), None
         arr, _, keys, new = self._prepare_batch(poses)
         n = self._affordable(new, len(keys))
@@ -279,6 +314,8 @@ class Objective:
             assert images is not None
             errors = np.asarray(measure.score(images, prepared), dtype=np.float64)
         errors = np.asarray(errors, dtype=np.float64)
+        if self.anchor is not None:
+            errors = errors + self.anchor.cost(poses)
         self._store(poses, keys, errors, counts.area, counts.inter)
         if images is not None and keep:
             for i, k in enumerate(keys):

@@ -27,7 +27,7 @@ from silenv.input.sequences import TargetSequence
 from silenv.model.scene import Scene
 from silenv.rendering import Renderer
 from silenv.tracking.measures import ErrorMeasure
-from silenv.tracking.objective import Objective
+from silenv.tracking.objective import Anchor, Objective
 
 __all__ = ["TrackingSession", "FrameRecord", "initial_pose", "check_first_frame"]
 
@@ -99,6 +99,9 @@ class TrackingSession:
         self.pose = renderer.scene.pose_space.default.copy()
         self.error = np.inf
         self._t0 = self._frame_start = 0.0
+        # each shown frame's anchor from its target silhouettes (Objective's Anchor; None: no anchors), set by the
+        # tracker that drives the session, before start()
+        self.anchors: Callable[[np.ndarray], Anchor | None] | None = None
 
     def add_listener(self, callback: Callable[[FrameRecord], None]) -> None:
         """Call ``callback(record)`` for every frame the session closes, skipped ones included, as it closes it.
@@ -148,8 +151,13 @@ class TrackingSession:
 
     def _show(self, frame: int, carry: np.ndarray | None) -> None:
         self.frame = frame
-        self.objective.set_target(self.sequence.target(frame), carry=carry)
-        self._frame_start = self._clock()
+        target = self.sequence.target(frame)
+        if self.anchors is None:
+            self.objective.set_target(target, carry=carry)
+            self._frame_start = self._clock()
+            return
+        self._frame_start = self._clock()  # the anchor is the tracker's work: its time counts in the frame's slot
+        self.objective.set_target(target, carry=carry, anchor=self.anchors(target))
 
     def _slot_end(self) -> float:
         assert self.realtime_hz is not None

@@ -1,0 +1,213 @@
+"""Anchors (issue 21): a frame's Gaussian prior on the pose adds its exact cost to every error the searches rank by;
+the pose network (silenv.learning.anchor) learns where the root is from the target silhouettes, saves and reloads
+to the same guesses, and ``learned:FOLDER`` anchors each frame through both doors and ``silenv train --algo pose``."""
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+from doors import assert_same_through_both_doors
+
+import silenv
+from silenv.cli.train import add_train_parser
+from silenv.core.exceptions import OptionError
+from silenv.learning.anchor import AnchorModel, moments, motion_poses, train_anchor
+from silenv.learning.proposal import load_proposal
+from silenv.learning.proposal_tracking import ProposalTracker
+from silenv.tracking.objective import Anchor, Objective
+from silenv.tracking.session import TrackingSession
+
+
+@pytest.fixture(scope="module")
+def hand1():
+    return silenv.make_renderer(silenv.load_scene("hand", cameras=1), resolution=(40, 30), threads=1)
+
+
+@pytest.fixture(scope="module")
+def root_net(tmp_path_factory):
+    """A pose network of the hand's root (1 camera, 40x30): about 10 s on one core."""
+    out = tmp_path_factory.mktemp("anchor") / "net"
+    return train_anchor(out, cameras=1, resolution="40x30", steps=200, batch=32, motions=20, levels=1, threads=1,
+                        progress=False)
+
+
+def test_an_anchor_costs_its_weight_times_the_squared_distance_in_spreads():
+    anchor = Anchor(np.array([0.0, 1.0, 5.0]), np.array([1.0, 0.5, np.inf]), 2.0)
+    poses = np.array([[0.0, 1.0, 0.0], [1.0, 2.0, -30.0]])
+    np.testing.assert_allclose(anchor.cost(poses), [0.0, 2.0 * (1.0 + 4.0)])  # no pull on the DOF of infinite spread
+    for bad, match in [(Anchor(np.zeros(2), np.ones(3)), r"shape \(3,\); got \(2,\) and \(3,\)"),
+                       (Anchor(np.zeros(3), np.array([1.0, 0.0, 1.0])), "spread positive"),
+                       (Anchor(np.array([0.0, np.nan, 0.0]), np.ones(3)), "mean must be finite"),
+                       (Anchor(np.zeros(3), np.ones(3), -1.0), "weight must be a finite number of at least 0")]:
+        with pytest.raises(OptionError, match=match):
+            bad.checked(3)
+
+
+def test_the_objective_ranks_by_pixels_plus_the_anchor_and_keeps_the_pixels_apart(hand1):
+    space = hand1.scene.pose_space
+    truth = space.default.copy()
+    target = hand1.render(truth)
+    poses = np.stack([truth, truth + 3 * space.steps * (np.arange(space.n_dof) == 0)])
+    plain = Objective(hand1, "xor", None)
+    plain.set_target(target)
+    pixels = plain.evaluate(poses)
+    anchor = Anchor(poses[1], np.full(space.n_dof, 2.0 * space.steps[0]), 100.0)  # pulls towards the second pose
+    anchored = Objective(hand1, "xor", None)
+    anchored.set_target(target, anchor=anchor)
+    errors = anchored.evaluate(poses)
+    np.testing.assert_allclose(errors, pixels + anchor.cost(poses))
+    assert errors[0] > errors[1] and pixels[0] < pixels[1]  # the anchor outweighs the pixels: the second is best
+    np.testing.assert_array_equal(anchored.best_pose, poses[1])
+    assert anchored.pixel_error(poses[1]) == pixels[1] and anchored.iou(truth) == 1.0
+    by_chain = anchored.evaluate_affordable_by_chain(poses)
+    np.testing.assert_allclose(by_chain[0], errors)
+    assert by_chain[1] is None  # the anchor's cost falls to no chain
+    anchored.set_target(target, anchor=anchor._replace(weight=0.0))
+    np.testing.assert_allclose(anchored.evaluate(poses), pixels)
+    anchored.set_target(target)  # the next frame without one
+    assert anchored.anchor is None
+
+
+def test_the_session_anchors_each_frame_it_shows_from_that_frames_target(hand1):
+    sequence = silenv.make_sequence("random", hand1, frames=3, seed=2)
+    session = TrackingSession(sequence, hand1, 20)
+    space = hand1.scene.pose_space
+    seen = []
+
+    def anchors(target):
+        seen.append(target.copy())
+        return Anchor(space.default, np.full(space.n_dof, np.inf))
+
+    session.anchors = anchors
+    session.start(space.default)
+    while not session.done:
+        assert session.objective.anchor is not None
+        session.advance()
+    assert len(seen) == 3
+    for frame, target in enumerate(seen):
+        np.testing.assert_array_equal(target, sequence.target(frame))
+
+
+def test_moments_of_a_rectangle_and_of_an_empty_image():
+    masks = np.zeros((2, 2, 60, 80), dtype=bool)
+    masks[0, 0, 10:20, 20:40] = True  # 10 rows, 20 columns
+    out = moments(masks, chunk=1).reshape(2, 2, 6)
+    area, cx, cy, sx, sy, sxy = out[0, 0]
+    assert area == pytest.approx(200 / 4800)
+    assert cx == pytest.approx(30 / 80 - 0.5) and cy == pytest.approx(15 / 60 - 0.5)
+    assert sx == pytest.approx(np.sqrt((20 ** 2 - 1) / 12) / 80, rel=1e-4)  # a uniform run of 20 pixels
+    assert sy == pytest.approx(np.sqrt((10 ** 2 - 1) / 12) / 60, rel=1e-4)
+    assert sxy == pytest.approx(0.0, abs=1e-6)
+    np.testing.assert_array_equal(out[0, 1], 0.0)
+    np.testing.assert_array_equal(out[1], 0.0)
+
+
+def test_a_tiny_training_learns_where_the_root_is_and_reloads_to_the_same_guesses(root_net, hand1):
+    ev = root_net.evaluation
+    # across the image, the DOF that 200 small batches learn first: measured 0.34 of the motions' own spread
+    assert ev["error_steps"]["root_tx"] < 0.5 * ev["motion_spread_steps"]["root_tx"]
+    assert root_net.settings["anchor"] == {"dofs": list(hand1.scene.pose_space.names[:6]), "weight": 3.0, "levels": 1}
+    assert {p.name for p in root_net.out.iterdir()} == {"proposal.pt", "proposal.json", "learning_curve.csv",
+                                                        "learning_curve.png"}
+    poses = motion_poses(hand1.scene, 5, 1, 4)
+    masks = hand1.render(poses)
+    loaded = load_proposal(root_net.out, hand1)
+    assert isinstance(loaded, AnchorModel)
+    # saved in half precision: the reloaded guesses are the trained network's to within its rounding
+    np.testing.assert_allclose(loaded.guess(masks)[0], root_net.model.guess(masks)[0], atol=0.02 * 0.1 * np.ptp(
+        [hand1.scene.pose_space.scene_lower, hand1.scene.pose_space.scene_upper], axis=0).max())
+    anchor = loaded.anchor(masks[0])
+    assert np.isfinite(anchor.spread[:6]).all() and np.isinf(anchor.spread[6:]).all() and anchor.weight == 3.0
+
+
+def test_a_seeded_training_repeats(tmp_path, hand1):
+    runs = [train_anchor(tmp_path / name, cameras=1, resolution="40x30", steps=5, batch=8, motions=2, threads=1,
+                         progress=False, seed=3) for name in ("a", "b")]
+    masks = hand1.render(motion_poses(hand1.scene, 5, 1, 3))
+    np.testing.assert_array_equal(runs[0].model.guess(masks)[0], runs[1].model.guess(masks)[0])
+    assert runs[0].settings["losses"] == runs[1].settings["losses"]
+
+
+def test_bad_training_settings_are_refused_before_any_folder(tmp_path):
+    for kwargs, match in [({"levels": 9}, "levels must be from 1 to 3"), ({"weight": 0}, "weight must be a positive"),
+                          ({"motions": 0}, "motions must be a whole number of at least 1"),
+                          ({"motions": 10**9}, "would take .* GiB.*train on fewer motions")]:
+        with pytest.raises(OptionError, match=match):
+            train_anchor(tmp_path / "x", cameras=1, resolution="40x30", steps=2, progress=False, **kwargs)
+    assert not (tmp_path / "x").exists()
+
+
+def test_learned_anchors_every_frame_within_its_budget_and_repeats(root_net, hand1):
+    sequence = silenv.make_sequence("random", hand1, frames=4, seed=3)
+    tracker = ProposalTracker(hand1, f"learned:{root_net.out}", renders_per_frame=45, seed=1)
+    result = tracker.run(sequence, init_noise=2.0)
+    assert max(result.renders) <= 45 and tracker.iterations == 0 and tracker.search.optimizer.preset_name == "paper"
+    for record in result.records:  # the recorded error is the pixels plus the best pose's anchor cost
+        anchor = tracker.proposal.anchor(sequence.target(record.frame))  # the weights as loaded
+        assert record.error == pytest.approx(record.pixel_error + anchor.cost(record.pose[None])[0])
+    again = ProposalTracker(hand1, f"learned:{root_net.out}", renders_per_frame=45, seed=1).run(sequence,
+                                                                                                init_noise=2.0)
+    np.testing.assert_array_equal(result.poses, again.poses)
+
+
+def test_learned_anchors_visit_the_same_poses_through_both_doors(root_net):
+    from silenv.learning.env import SilhouetteTrackingEnv
+    from silenv.learning.proposal_tracking import ProposalPolicy
+
+    env = SilhouetteTrackingEnv(resolution="40x30", cameras=1, sequence="random", frames=4, init_noise=2.0,
+                                renders_per_frame=45, error="xor", seed=3)
+    name = f"learned:{root_net.out}"
+    policy = ProposalPolicy(env, name, seed=1)  # before reset: the episode's first frame is anchored too
+    tracker = ProposalTracker(env.renderer, name, renders_per_frame=45, seed=1)
+    for _ in range(2):
+        assert_same_through_both_doors(env, policy, tracker, 45)
+    assert env.session.objective.anchor is not None
+
+
+def test_the_command_line_trains_a_pose_network_and_refuses_what_it_does_not_take(tmp_path, capsys):
+    parser = argparse.ArgumentParser(prog="silenv")
+    add_train_parser(parser.add_subparsers(dest="command", required=True))
+    out = tmp_path / "cli"
+    base = ["train", "--algo", "pose", "--cameras", "1", "--resolution", "40x30", "--out", str(out), "--quiet"]
+    args = parser.parse_args([*base, "--steps", "3", "--options", '{"motions": 2, "batch": 8, "threads": 1}'])
+    assert args.func(args) == 0
+    printed = capsys.readouterr().out
+    assert "trained the pose network for 3 steps of 8 poses of 2 random motions" in printed
+    assert "mean absolute error of the anchored DOFs (root_tx, root_ty" in printed
+    assert json.loads((out / "proposal.json").read_text())["architecture"]["class"] == "PoseNet"
+    for extra, match in [(["--options", '{"spread": 2}'], r"--options \['spread'\] not taken by --algo pose"),
+                         (["--envs", "2"], "--envs set an RL training; --algo pose takes"),
+                         (["--overwrite", "--env", '{"frames": 3}'], "--env sets the RL env; --algo pose")]:
+        args = parser.parse_args([*base, *extra])
+        with pytest.raises(OptionError, match=match):
+            args.func(args)
+
+
+def test_the_shipped_body_network_anchors_the_root_and_trunk_and_tracks_better_than_the_greedy_search():
+    from silenv.tracking.build import build
+
+    settings = {"scene": "body", "cameras": 3, "resolution": "80x60", "renders_per_frame": 60, "sequence": "random",
+                "frames": 20, "seed": 12, "threads": 1}
+    run = build(optimizer="learned:body", **settings)
+    model = run.tracker.proposal
+    assert isinstance(model, AnchorModel) and model.settings["anchor"]["dofs"] == [
+        "root_tx", "root_ty", "root_tz", "root_rx", "root_ry", "root_rz", "trunk_flex", "trunk_lat", "trunk_rot"]
+    learned = run.track().summary()
+    greedy = build(optimizer="hierarchical-greedy", **settings).track().summary()
+    assert learned["mean_renders_used"] <= 60 and learned["refine_optimizer"] == "hierarchical-greedy"
+    # measured 14.4 mm against 20.3, IoU 0.933 against 0.902 (README: 0.81x over seeds 10-19 of 60 frames)
+    assert learned["mean_joint_error_mm"] < 0.85 * greedy["mean_joint_error_mm"]
+    assert learned["mean_iou"] > greedy["mean_iou"]
+
+
+def test_as_a_first_guess_a_pose_network_sets_the_anchored_dofs_to_its_guess(root_net, hand1):
+    from silenv.learning.proposal import LearnedGuess
+
+    space = hand1.scene.pose_space
+    pose = space.default + space.steps  # every DOF a step off the default
+    target = hand1.render(motion_poses(hand1.scene, 7, 1, 1))[0]
+    moved = LearnedGuess(hand1, str(root_net.out))(target, hand1.render(pose), pose)
+    guess = load_proposal(root_net.out, hand1).guess(target[None])[0][0]
+    np.testing.assert_allclose(moved[:6], space.clip(guess[None])[0][:6])  # the root, its anchored level
+    np.testing.assert_array_equal(moved[6:], pose[6:])  # the rest as it was
