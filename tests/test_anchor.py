@@ -11,7 +11,7 @@ from doors import assert_same_through_both_doors
 
 import silenv
 from silenv.cli.train import add_train_parser
-from silenv.core.exceptions import OptionError
+from silenv.core.exceptions import InputError, OptionError, SilenvWarning
 from silenv.learning.anchor import AnchorModel, moments, motion_poses, train_anchor
 from silenv.learning.proposal import load_proposal
 from silenv.learning.proposal_tracking import ProposalTracker
@@ -114,9 +114,8 @@ def test_a_tiny_training_learns_where_the_root_is_and_reloads_to_the_same_guesse
     masks = hand1.render(poses)
     loaded = load_proposal(root_net.out, hand1)
     assert isinstance(loaded, AnchorModel)
-    # saved in half precision: the reloaded guesses are the trained network's to within its rounding
-    np.testing.assert_allclose(loaded.guess(masks)[0], root_net.model.guess(masks)[0], atol=0.02 * 0.1 * np.ptp(
-        [hand1.scene.pose_space.scene_lower, hand1.scene.pose_space.scene_upper], axis=0).max())
+    # saved in half precision, to which the training rounded its weights before its evaluation: the same guesses
+    np.testing.assert_array_equal(loaded.guess(masks)[0], root_net.model.guess(masks)[0])
     anchor = loaded.anchor(masks[0])
     assert np.isfinite(anchor.spread[:6]).all() and np.isinf(anchor.spread[6:]).all() and anchor.weight == 3.0
 
@@ -211,3 +210,72 @@ def test_as_a_first_guess_a_pose_network_sets_the_anchored_dofs_to_its_guess(roo
     guess = load_proposal(root_net.out, hand1).guess(target[None])[0][0]
     np.testing.assert_allclose(moved[:6], space.clip(guess[None])[0][:6])  # the root, its anchored level
     np.testing.assert_array_equal(moved[6:], pose[6:])  # the rest as it was
+
+
+def test_a_frame_with_an_empty_camera_is_left_to_the_silhouettes(root_net, hand1):
+    target = hand1.render(motion_poses(hand1.scene, 7, 1, 1))[0]
+    assert root_net.model.anchor(target) is not None
+    assert root_net.model.anchor(np.zeros_like(target)) is None  # a view the network never saw
+
+
+def test_a_pose_network_is_refused_under_another_error_measure(root_net, hand1):
+    from silenv.learning.env import SilhouetteTrackingEnv
+    from silenv.learning.proposal_tracking import ProposalPolicy
+
+    with pytest.raises(OptionError, match=r"weight in pixels; this run's error is 'iou', not a count of them"):
+        ProposalTracker(hand1, f"learned:{root_net.out}", renders_per_frame=45, error="iou")
+    env = SilhouetteTrackingEnv(resolution="40x30", cameras=1, frames=2, error="chamfer")
+    with pytest.raises(OptionError, match="this run's error is 'chamfer'"):
+        ProposalPolicy(env, f"learned:{root_net.out}")
+    objective = Objective(hand1, "iou", None)
+    with pytest.raises(OptionError, match="error measure 'iou' is not a count of them"):
+        objective.set_target(hand1.render(hand1.scene.pose_space.default),
+                             anchor=Anchor(np.zeros(21), np.ones(21)))
+
+
+def test_under_the_normalized_error_an_anchor_costs_its_pixels_over_the_targets_area(hand1):
+    space = hand1.scene.pose_space
+    target = hand1.render(space.default)
+    pose = space.default[None] + space.steps
+    anchor = Anchor(space.default, np.full(space.n_dof, np.inf), 4.0)._replace(spread=np.where(
+        np.arange(space.n_dof) == 0, space.steps[0], np.inf))  # one step off on root_tx: 4 pixels
+    plain, anchored = Objective(hand1, "normalized", None), Objective(hand1, "normalized", None)
+    plain.set_target(target)
+    anchored.set_target(target, anchor=anchor)
+    assert anchored.evaluate(pose) == pytest.approx(plain.evaluate(pose) + 4.0 / target.sum())
+
+
+def test_the_env_is_anchored_only_while_a_pose_networks_policy_plays_it(root_net):
+    import gc
+
+    from silenv.learning.env import SilhouetteTrackingEnv
+    from silenv.learning.policies import OptimizerPolicy
+    from silenv.learning.proposal_tracking import ProposalPolicy
+
+    env = SilhouetteTrackingEnv(resolution="40x30", cameras=1, frames=2, renders_per_frame=45)
+    policy = ProposalPolicy(env, f"learned:{root_net.out}")
+    env.reset(seed=0)
+    assert env.session.objective.anchor is not None
+    del policy
+    gc.collect()
+    env.reset(seed=0)
+    assert env.session.anchors is None and env.session.objective.anchor is None  # it lapsed with the policy
+    with pytest.warns(SilenvWarning, match=r"frame 0 is shown already and is not anchored.*before env.reset\(\)"):
+        policy = ProposalPolicy(env, f"learned:{root_net.out}")
+    OptimizerPolicy(env, "hierarchical-greedy")  # a search played on the env ranks by the silhouettes alone
+    env.reset(seed=0)
+    assert env.session.objective.anchor is None and policy.proposal.iterations == 0
+
+
+def test_a_network_of_an_unknown_class_or_search_is_refused(root_net, hand1, tmp_path):
+    from silenv.learning.proposal_tracking import parse_learned
+
+    settings = json.loads((root_net.out / "proposal.json").read_text())
+    for change, match in [({"architecture": {**settings["architecture"], "class": "Other"}}, "ProposalNet or PoseNet"),
+                          ({"search": "greedy"}, r"its search must be \[OPTIMIZER, PRESET or null\]")]:
+        folder = tmp_path / str(len(list(tmp_path.iterdir())))
+        folder.mkdir()
+        (folder / "proposal.pt").write_bytes((root_net.out / "proposal.pt").read_bytes())
+        (folder / "proposal.json").write_text(json.dumps({**settings, **change}))
+        with pytest.raises(InputError, match=match):
+            load_proposal(folder, hand1) if "architecture" in change else parse_learned(f"learned:{folder}")

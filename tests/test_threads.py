@@ -125,6 +125,7 @@ def test_the_learning_layer_makes_openmp_threads_wait_without_spinning_unless_to
     env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
     if given:
         env["OMP_WAIT_POLICY"] = given
-    code = "import os, silenv.learning, torch; print(os.environ['OMP_WAIT_POLICY'])"
+    code = ("import os, sys, silenv.learning; assert 'torch' not in sys.modules; import torch; "
+            "print(os.environ['OMP_WAIT_POLICY'])")  # set before PyTorch loads: OpenMP reads it once, then
     done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert done.stdout.strip() == expected

@@ -361,7 +361,7 @@ def test_a_folder_holding_a_proposal_network_is_refused_even_with_overwrite(tmp_
     out.mkdir()
     (out / "proposal.json").write_text("{}")
     for overwrite in (False, True):
-        with pytest.raises(OutputError, match=r"holds a proposal network \(proposal.json\); give another folder"):
+        with pytest.raises(OutputError, match=r"holds a network \(proposal.json\); give another folder"):
             train(out, "ppo", steps=64, env_kwargs=ENV, progress=False, eval_episodes=0, algo_kwargs=PPO,
                   overwrite=overwrite)
     assert sorted(p.name for p in out.iterdir()) == ["proposal.json"]

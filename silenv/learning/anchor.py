@@ -148,10 +148,15 @@ class AnchorModel:
         guess = mean.numpy().astype(np.float64) * self._scale + self._default
         return guess, np.exp(0.5 * log_var.numpy().astype(np.float64)) * self._scale
 
-    def anchor(self, target: np.ndarray) -> Anchor:
+    def anchor(self, target: np.ndarray) -> Anchor | None:
         """The anchor of a frame whose target silhouettes are ``target`` ``(n_cameras, H, W)``: the guess and spread
-        of the anchored DOFs (an infinite spread, so no pull, on the others), with the trained weight."""
-        guess, spread = self.guess(np.asarray(target)[None])
+        of the anchored DOFs (an infinite spread, so no pull, on the others), with the trained weight. None where a
+        camera's silhouette is empty: the network never saw such a view (its guess then moves by up to 24 steps
+        while its spread barely widens), so the frame is left to the silhouettes."""
+        target = np.asarray(target, dtype=bool)
+        if not target.any(axis=(1, 2)).all():
+            return None
+        guess, spread = self.guess(target[None])
         out = np.full(self.space.n_dof, np.inf)
         out[self.dofs] = spread[0, self.dofs]
         return Anchor(self.space.clip(guess)[0], out, self.weight)
@@ -172,7 +177,8 @@ class AnchorModel:
 
     def save(self, folder: str | Path) -> None:
         """Write ``proposal.pt`` (the weights in half precision, which loading widens again: half the size, for the
-        networks that ship) then ``proposal.json`` into ``folder`` (which must exist)."""
+        networks that ship; :func:`train_anchor` rounds them so before its evaluation) then ``proposal.json`` into
+        ``folder`` (which must exist)."""
         weights = {k: v.half() if v.is_floating_point() else v for k, v in self.net.state_dict().items()}
         save_network(folder, weights, self.settings)
 
@@ -192,9 +198,9 @@ def motion_poses(scene: Scene, first_seed: int, motions: int, frames: int = MOTI
 
 def train_anchor(out: str | Path, scene: str = "hand", cameras: int | str | list[str] = 2,
                  resolution: str = "80x60", steps: int = 2500, batch: int = 128, motions: int = 1000,
-                 levels: int = 2, weight: float = 3.0, learning_rate: float = 1e-3, seed: int = 0,
-                 threads: int | None = None, backend: str = "auto", progress: bool = True,
-                 overwrite: bool = False) -> TrainedNetwork:
+                 levels: int = 2, weight: float = 3.0,
+                 learning_rate: float = 1e-3, seed: int = 0, threads: int | None = None, backend: str = "auto",
+                 progress: bool = True, overwrite: bool = False) -> TrainedNetwork:
     """Train a :class:`PoseNet` for ``steps`` batches of ``batch`` poses of ``motions`` random motions, and write
     ``out`` (see the module). ``levels``: the anchored DOFs are those of the parameter tree's first ``levels``
     levels; ``weight``: the anchor's weight, in error units (pixels) per squared spread. ``threads``: PyTorch's and
@@ -253,6 +259,10 @@ def train_anchor(out: str | Path, scene: str = "hand", cameras: int | str | list
         bar.close()
         seconds = time.perf_counter() - start
         net.eval()
+        with torch.no_grad():  # as saved (half precision), so that the evaluation is of the weights that ship
+            for tensor in net.state_dict().values():
+                if tensor.is_floating_point():
+                    tensor.copy_(tensor.half())
         held_poses = motion_poses(renderer.scene, HELD_OUT_MOTIONS, *_HELD_OUT)
         error = model.held_out_error(renderer.render(held_poses), held_poses)
         own = (np.abs(held_poses - space.default) / space.steps).mean(axis=0)

@@ -50,6 +50,7 @@ class OptimizerPolicy:
         self.search = FrameSearch.for_session(self.session, optimizer, config.seed if seed is None else seed, hooks,
                                               preset, **options)
         self.session.add_listener(self.search.end_frame)  # every closed frame, the last one too
+        self.session.anchors = None  # a search ranks by the silhouettes alone (a ProposalPolicy may anchor them)
         self._frame: int | None = None
         self._batch: np.ndarray | None = None
         self._errors: list[float] = []

@@ -169,12 +169,16 @@ def network_search(folder: str | Path) -> tuple[str, str | None] | None:
     refusal is :func:`check_proposal_folder`'s)."""
     path = network_folder(folder) / "proposal.json"
     try:
-        search = json.loads(path.read_text()).get("search")
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+        settings = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return None
+    if not isinstance(settings, dict) or "search" not in settings:
+        return None
+    search = settings["search"]
     if not (isinstance(search, list) and len(search) == 2 and isinstance(search[0], str)
             and (search[1] is None or isinstance(search[1], str))):
-        return None
+        raise InputError(f"cannot read {path} as a network's description: its search must be [OPTIMIZER, PRESET or "
+                         f"null], got {search!r}; train again with --overwrite, or name the search after an @")
     return search[0], search[1]
 
 
@@ -201,11 +205,11 @@ def check_proposal_folder(folder: str | Path) -> Path:
     path = network_folder(folder) / "proposal.json"
     if not path.is_file():
         raise InputError(f"{folder} holds no proposal network (no proposal.json); train one with silenv train "
-                         f"--algo proposal --out {folder}, or name a shipped one ({', '.join(shipped_networks())})"
-                         f"{_hidden_hint(folder)}")
+                         f"--algo proposal (or --algo pose) --out {folder}, or name a shipped one "
+                         f"({', '.join(shipped_networks())}){_hidden_hint(folder)}")
     if not (path.parent / "proposal.pt").is_file():
         raise InputError(f"{folder} holds proposal.json but not the network's weights (proposal.pt); train again with "
-                         f"silenv train --algo proposal --out {folder} --overwrite{_hidden_hint(folder)}")
+                         f"silenv train --algo proposal (or pose) --out {folder} --overwrite{_hidden_hint(folder)}")
     return path
 
 
@@ -285,6 +289,8 @@ def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel | Anc
     _refuse_other_views(folder, settings, RunView.of(renderer))
     try:
         arch = settings["architecture"]
+        if arch["class"] not in ("ProposalNet", "PoseNet"):
+            raise TypeError(f"architecture class {arch['class']!r}: ProposalNet or PoseNet expected")
         anchoring = arch["class"] == "PoseNet"
         net: nn.Module = net_from_settings(settings) if anchoring else ProposalNet(
             len(settings["cameras"]), len(settings["dof_names"]), arch["channels"], arch["grid"], arch["hidden"])

@@ -14,12 +14,13 @@ searches'. Each frame:
 A pose network (:mod:`silenv.learning.anchor`, ``silenv train --algo pose``; the shipped ``learned:body``) has no
 rounds: it anchors each frame the session shows instead (:attr:`TrackingSession.anchors`, the network's guess from
 the frame's target as an :class:`~silenv.tracking.objective.Anchor`), and the search ranks poses by their error
-plus the anchor's cost. Through ``env.step``, :class:`ProposalPolicy` sets the env's session to anchor each frame
-it shows from then on: make the policy before ``env.reset()``, or the frame already shown is not anchored.
+plus the anchor's cost (the anchor's weight is in pixels: runs whose error is ``iou`` or ``chamfer`` are refused).
+Through ``env.step``, :class:`ProposalPolicy` sets the env's session to anchor each frame it shows while the policy
+lives: make the policy before ``env.reset()``, or the frame already shown is not anchored (it warns).
 
 The search is named after an ``@``: ``learned:FOLDER@hierarchical-greedy/paper`` (``OPTIMIZER`` or
-``OPTIMIZER/PRESET``; default ``hierarchical-greedy/spend``). Like ``sb3:``, the plug-in takes no preset,
-options or hooks of the run.
+``OPTIMIZER/PRESET``; default: the network's own, a pose network's ``hierarchical-greedy`` with its default preset,
+else ``hierarchical-greedy/spend``). Like ``sb3:``, the plug-in takes no preset, options or hooks of the run.
 
 :class:`ProposalPolicy` is its Gymnasium door: the same rounds and the same search played through
 ``env.step``, one pose per step, visiting the same poses with the same renders as the Tracker's door (a frame the rounds
@@ -28,6 +29,7 @@ spend in full is searched by neither).
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,7 +40,7 @@ import numpy as np
 import torch
 
 import silenv.optimizers as optimizers
-from silenv.core.exceptions import OptionError
+from silenv.core.exceptions import OptionError, SilenvWarning
 from silenv.input.sequences import TargetSequence
 from silenv.learning.anchor import AnchorModel
 from silenv.learning.policies import OptimizerPolicy
@@ -52,6 +54,7 @@ from silenv.learning.proposal import (
 )
 from silenv.rendering import Renderer
 from silenv.tracking.loop import FrameSearch
+from silenv.tracking.measures import ErrorMeasure, make_error
 from silenv.tracking.objective import Objective
 from silenv.tracking.session import FrameRecord, TrackingSession
 from silenv.tracking.tracker import BaseTracker, RunView, tracker_plugin
@@ -107,6 +110,17 @@ def next_estimate(proposal: ProposalModel, objective: Objective, pose: np.ndarra
         torch.set_num_threads(threads)
 
 
+def check_anchor_measure(folder: Path, error: str | ErrorMeasure) -> None:
+    """OptionError, before any run, where a run's error measure is not a count of pixels scaled (``xor``,
+    ``normalized``): a pose network's anchor is weighted in pixels (:class:`~silenv.tracking.objective.Anchor`)."""
+    measure = make_error(error)
+    probe = measure.prepare(np.zeros((1, 2, 2), dtype=bool))
+    if measure.per_pixel(probe) is None:
+        raise OptionError(f"the pose network in {folder} anchors the search with a weight in pixels; this run's "
+                          f"error is {measure.name!r}, not a count of them: track with error 'xor' or 'normalized', "
+                          "or name a proposal network")
+
+
 class ProposalTracker(BaseTracker):
     """Tracks sequences with a proposal network, then a search, within each frame's budget (see the module)."""
 
@@ -136,6 +150,8 @@ class ProposalTracker(BaseTracker):
         self.optimizer = optimizer if optimizer.startswith(PREFIX) else PREFIX + optimizer
         self.path, search, preset = parse_learned(optimizer)
         self.proposal = load_proposal(self.path, renderer)
+        if isinstance(self.proposal, AnchorModel):
+            check_anchor_measure(self.path, error)
         self.iterations = self.proposal.iterations
         # refuses a search, preset or budget that cannot work, before any run
         self.search = FrameSearch(search, renderer.scene.pose_space,
@@ -209,7 +225,9 @@ class ProposalPolicy(OptimizerPolicy):
     """``policy(obs, info) -> action`` playing ``learned:FOLDER[@OPTIMIZER[/PRESET]]`` through ``env.step`` for
     a :class:`~silenv.learning.env.SilhouetteTrackingEnv` (or its wrappers): in each frame the network's rounds
     of error feedback from the pose carried in, one step each, a step back to the carried pose if none beat it,
-    then the search's asks as :class:`~silenv.learning.policies.OptimizerPolicy` plays them.
+    then the search's asks as :class:`~silenv.learning.policies.OptimizerPolicy` plays them. A pose network plays
+    no rounds: it anchors each frame the env shows while this policy lives (see the module), and the search's asks
+    follow.
 
     ``optimizer`` defaults to the env's own ``optimizer`` setting; ``seed`` to its ``seed``. The network is
     refused, naming both, where it was trained on another scene, cameras, resolution or DOFs than the env's.
@@ -230,7 +248,12 @@ class ProposalPolicy(OptimizerPolicy):
         self.proposal: ProposalModel | AnchorModel = load_proposal(path, base.session.renderer)
         super().__init__(env, search, seed, preset, hooks=())
         if isinstance(self.proposal, AnchorModel):  # each frame the env shows from here on is anchored
+            check_anchor_measure(path, base.config.error)
             base.session.anchors = self.proposal.anchor
+            if base.session.frame >= 0 and not base.session.done:
+                warnings.warn(f"ProposalPolicy: frame {base.session.frame} is shown already and is not anchored by "
+                              f"the pose network in {path}; make the policy before env.reset() to anchor every frame "
+                              "(the Tracker door does)", SilenvWarning, stacklevel=2)
         self._rounds: _Rounds | None = None
 
     def __call__(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:

@@ -106,8 +106,8 @@ def _prepare_folder(out: str | Path, overwrite: bool) -> Path:
         names = sorted(p.name for p in path.iterdir())
         present = [n for n in names if n in TRAIN_FILES or n in _TRAIN_FOLDERS or ".tmp-" in n]
         network = [n for n in names if n in NETWORK_FILES]
-    if network:  # --overwrite replaces a policy, not a proposal network: the folder would then hold both
-        raise OutputError(f"{_FLAG} {path} holds a proposal network ({', '.join(network)}); give another folder for "
+    if network:  # --overwrite replaces a policy, not a network: the folder would then hold both
+        raise OutputError(f"{_FLAG} {path} holds a network ({', '.join(network)}); give another folder for "
                           "the policy")
     if present and not overwrite:
         what = "a policy" if set(POLICY_FILES) & set(present) else "a training's files"

@@ -44,6 +44,12 @@ class ErrorMeasure:
         """Whether this measure works from pixel counts alone (it overrides :meth:`from_counts`)."""
         return type(self).from_counts is not ErrorMeasure.from_counts
 
+    def per_pixel(self, prepared: Target) -> float | None:
+        """What one more differing pixel (target XOR model) adds to this measure, where the measure is that count
+        scaled (an :class:`~silenv.tracking.objective.Anchor`'s weight, in pixels, is converted by it); None for
+        a measure that is not (the default)."""
+        return None
+
     def from_counts(self, counts: PixelCounts, prepared: Target) -> np.ndarray:
         """Errors ``(B,)`` from the counts of a batch of model silhouettes."""
         raise NotImplementedError(f"error measure {self.name!r} works on images: use score()")
@@ -61,12 +67,18 @@ class ErrorMeasure:
 class XorError(ErrorMeasure):
     name = "xor"
 
+    def per_pixel(self, prepared: Target) -> float | None:
+        return 1.0
+
     def from_counts(self, counts: PixelCounts, prepared: Target) -> np.ndarray:
         return counts.xor.astype(np.float64)
 
 
 class NormalizedError(ErrorMeasure):
     name = "normalized"
+
+    def per_pixel(self, prepared: Target) -> float | None:
+        return 1.0 / max(prepared.total_area, 1)
 
     def from_counts(self, counts: PixelCounts, prepared: Target) -> np.ndarray:
         return counts.xor / max(prepared.total_area, 1)

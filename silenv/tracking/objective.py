@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from silenv.core.checks import is_whole
+from silenv.core.checks import is_finite_number, is_whole
 from silenv.core.exceptions import BudgetExhausted, InputError, OptionError, UsageError
 from silenv.core.limits import MAX_RENDERS_PER_FRAME
 from silenv.rendering import Renderer
@@ -55,8 +55,10 @@ def _keys(poses: np.ndarray) -> list[bytes]:
 
 
 class Anchor(NamedTuple):
-    """A Gaussian prior on one frame's pose: a pose costs ``weight * sum(((pose - mean) / spread) ** 2)`` on top of
-    its error, in the error's units (pixels for ``xor``). A DOF whose spread is infinite is not anchored."""
+    """A Gaussian prior on one frame's pose: a pose costs ``weight * sum(((pose - mean) / spread) ** 2)`` pixels on top
+    of its error (an :class:`Objective` converts them to its measure where that is a count of pixels scaled:
+    ``ErrorMeasure.per_pixel``; ``normalized`` divides by the target's area). A DOF whose spread is infinite is not
+    anchored."""
 
     mean: np.ndarray  # (n_dof,)
     spread: np.ndarray  # (n_dof,), positive; inf: not anchored
@@ -69,15 +71,16 @@ class Anchor(NamedTuple):
     def checked(self, n_dof: int) -> Anchor:
         """This anchor as float arrays; OptionError for shapes other than ``(n_dof,)``, a mean that is not finite, a
         spread that is not positive, or a weight that is negative or not finite."""
-        mean, spread = np.asarray(self.mean, dtype=np.float64), np.asarray(self.spread, dtype=np.float64)
+        mean, spread = np.array(self.mean, dtype=np.float64), np.array(self.spread, dtype=np.float64)  # copies
         if mean.shape != (n_dof,) or spread.shape != (n_dof,):
             raise OptionError(f"an anchor's mean and spread are one value per DOF, shape ({n_dof},); got "
                               f"{mean.shape} and {spread.shape}")
         if not np.all(np.isfinite(mean)) or not np.all(spread > 0):
             raise OptionError("an anchor's mean must be finite and its spread positive (inf: that DOF is not "
                               "anchored)")
-        if not np.isfinite(self.weight) or self.weight < 0:
+        if not is_finite_number(self.weight) or self.weight < 0:
             raise OptionError(f"an anchor's weight must be a finite number of at least 0, got {self.weight!r}")
+        mean.flags.writeable = spread.flags.writeable = False  # the frame's cached errors were scored with them
         return Anchor(mean, spread, float(self.weight))
 
 
@@ -116,21 +119,26 @@ class Objective:
         """Start a frame with ``target`` silhouettes ``(n_cameras, H, W)``; reset the counter and the cache.
 
         ``carry``: a pose evaluated in the previous frame; it is evaluated against the new target at no
-        cost to the budget. ``anchor``: this frame's :class:`Anchor` (None: none), added to every error.
+        cost to the budget. ``anchor``: this frame's :class:`Anchor` (None: none), added to every error;
+        :attr:`anchor` holds it with its weight in the measure's units. OptionError for an anchor under a measure
+        that is not a count of pixels (``iou``, ``chamfer``).
         """
-        target = np.asarray(target)
-        if target.shape != self.renderer.image_shape:
-            raise InputError(
-                f"target silhouettes must have shape {self.renderer.image_shape} (cameras, H, W), got {target.shape}"
-            )
+        target = self.check_target(target)
         carried = None
         if carry is not None:
             carry = np.asarray(carry, dtype=np.float64)
             if _keys(carry[None])[0] in self._cache:
                 carried = carry
-        self.anchor = None if anchor is None else Anchor(*anchor).checked(self.pose_space.n_dof)
+        checked = None if anchor is None else Anchor(*anchor).checked(self.pose_space.n_dof)
         self._target = binary_silhouettes(target)
         self._prepared_target = self.measure.prepare(self._target)
+        self.anchor = None
+        if checked is not None:
+            per_pixel = self.measure.per_pixel(self._prepared_target)
+            if per_pixel is None:
+                raise OptionError(f"an anchor's weight is in pixels and error measure {self.measure.name!r} is not a "
+                                  "count of them: anchor runs whose error is xor or normalized")
+            self.anchor = checked._replace(weight=checked.weight * per_pixel)  # in the measure's units
         self._target_area = self._prepared_target.total_area
         self._geometry = self.renderer.scene.shape.version
         self._cache = {}
@@ -141,6 +149,16 @@ class Objective:
         self.best_pose, self.best_error, self._best_key = None, np.inf, None
         if carried is not None:
             self._render(carried[None].copy(), _keys(carried[None]), False)
+
+    def check_target(self, target: np.ndarray) -> np.ndarray:
+        """``target`` as an array; InputError where it is not ``(n_cameras, H, W)`` silhouettes for this renderer
+        (:meth:`set_target` then also refuses values that are not binary)."""
+        target = np.asarray(target)
+        if target.shape != self.renderer.image_shape:
+            raise InputError(
+                f"target silhouettes must have shape {self.renderer.image_shape} (cameras, H, W), got {target.shape}"
+            )
+        return target
 
     @property
     def target(self) -> np.ndarray:

@@ -38,7 +38,7 @@ class FrameRecord:
 
     frame: int
     pose: np.ndarray
-    error: float  # in the run's error measure
+    error: float  # in the run's error measure, plus the frame's anchor cost where it was anchored
     pixel_error: int  # XOR count, whatever the measure
     iou: float
     renders: int
@@ -99,9 +99,7 @@ class TrackingSession:
         self.pose = renderer.scene.pose_space.default.copy()
         self.error = np.inf
         self._t0 = self._frame_start = 0.0
-        # each shown frame's anchor from its target silhouettes (Objective's Anchor; None: no anchors), set by the
-        # tracker that drives the session, before start()
-        self.anchors: Callable[[np.ndarray], Anchor | None] | None = None
+        self._anchors: Callable[[], Callable[[np.ndarray], Anchor | None] | None] | None = None  # see anchors
 
     def add_listener(self, callback: Callable[[FrameRecord], None]) -> None:
         """Call ``callback(record)`` for every frame the session closes, skipped ones included, as it closes it.
@@ -149,15 +147,35 @@ class TrackingSession:
         self._t0 = self._frame_start
         return self.error
 
-    def _show(self, frame: int, carry: np.ndarray | None) -> None:
+    def _show(self, frame: int, carry: np.ndarray | None, searched: bool = True) -> None:
+        """Show ``frame``, anchored where :attr:`anchors` is set and the frame is ``searched`` (not skipped)."""
         self.frame = frame
         target = self.sequence.target(frame)
-        if self.anchors is None:
+        anchors = self.anchors if searched else None
+        if anchors is None:
             self.objective.set_target(target, carry=carry)
             self._frame_start = self._clock()
             return
         self._frame_start = self._clock()  # the anchor is the tracker's work: its time counts in the frame's slot
-        self.objective.set_target(target, carry=carry, anchor=self.anchors(target))
+        self.objective.set_target(target, carry=carry, anchor=anchors(self.objective.check_target(target)))
+
+    @property
+    def anchors(self) -> Callable[[np.ndarray], Anchor | None] | None:
+        """Each shown frame's :class:`~silenv.tracking.objective.Anchor` from its target silhouettes (None from it:
+        that frame is not anchored), or None: no anchors. Set by the tracker that drives the session; from the next
+        frame shown. A bound method is held weakly, as listeners are: it lapses with its object (a policy's
+        network), so a session is not left anchored by a policy that is gone."""
+        held = self._anchors
+        return None if held is None else held()
+
+    @anchors.setter
+    def anchors(self, anchors: Callable[[np.ndarray], Anchor | None] | None) -> None:
+        if anchors is None:
+            self._anchors = None
+        elif inspect.ismethod(anchors):
+            self._anchors = weakref.WeakMethod(anchors)
+        else:
+            self._anchors = lambda: anchors
 
     def _slot_end(self) -> float:
         assert self.realtime_hz is not None
@@ -229,7 +247,7 @@ class TrackingSession:
             if following < self.sequence.n_frames and now < following / self.realtime_hz:
                 self._sleep(following / self.realtime_hz - now)  # the next frame has not been filmed yet
         for skipped in range(self.frame + 1, min(following, self.sequence.n_frames)):
-            self._show(skipped, carry=best)
+            self._show(skipped, carry=best, searched=False)  # (no anchor: nothing searches it)
             err = float(obj.evaluate(best))
             closed.append(FrameRecord(skipped, best.copy(), err, obj.pixel_error(best), obj.iou(best), 0, 0, 0.0,
                                       self.truth(), True, len(obj.empty_cameras), obj.camera_ious(best)))
