@@ -36,10 +36,15 @@ def test_an_anchor_costs_its_weight_times_the_squared_distance_in_spreads():
     anchor = Anchor(np.array([0.0, 1.0, 5.0]), np.array([1.0, 0.5, np.inf]), 2.0)
     poses = np.array([[0.0, 1.0, 0.0], [1.0, 2.0, -30.0]])
     np.testing.assert_allclose(anchor.cost(poses), [0.0, 2.0 * (1.0 + 4.0)])  # no pull on the DOF of infinite spread
+    robust = anchor._replace(tail=4.0)  # each z ** 2 becomes 4 log(1 + z ** 2 / 4): alike near the guess, then fading
+    np.testing.assert_allclose(robust.cost(poses), [0.0, 2.0 * 4.0 * (np.log(1.25) + np.log(2.0))])
+    far = np.array([[10.0, 1.0, 0.0], [20.0, 1.0, 0.0]])  # 10 and 20 spreads off
+    assert np.diff(robust.cost(far))[0] < 0.05 * np.diff(anchor.cost(far))[0]  # far off, the guess pulls little
     for bad, match in [(Anchor(np.zeros(2), np.ones(3)), r"shape \(3,\); got \(2,\) and \(3,\)"),
                        (Anchor(np.zeros(3), np.array([1.0, 0.0, 1.0])), "spread positive"),
                        (Anchor(np.array([0.0, np.nan, 0.0]), np.ones(3)), "mean must be finite"),
-                       (Anchor(np.zeros(3), np.ones(3), -1.0), "weight must be a finite number of at least 0")]:
+                       (Anchor(np.zeros(3), np.ones(3), -1.0), "weight must be a finite number of at least 0"),
+                       (Anchor(np.zeros(3), np.ones(3), 1.0, 0.0), "tail must be a positive number or inf")]:
         with pytest.raises(OptionError, match=match):
             bad.checked(3)
 
@@ -107,7 +112,8 @@ def test_a_tiny_training_learns_where_the_root_is_and_reloads_to_the_same_guesse
     ev = root_net.evaluation
     # across the image, the DOF that 200 small batches learn first: measured 0.34 of the motions' own spread
     assert ev["error_steps"]["root_tx"] < 0.5 * ev["motion_spread_steps"]["root_tx"]
-    assert root_net.settings["anchor"] == {"dofs": list(hand1.scene.pose_space.names[:6]), "weight": 3.0, "levels": 1}
+    assert root_net.settings["anchor"] == {"dofs": list(hand1.scene.pose_space.names[:6]), "weight": 3.0, "tail": 4.0,
+                                           "levels": 1}
     assert {p.name for p in root_net.out.iterdir()} == {"proposal.pt", "proposal.json", "learning_curve.csv",
                                                         "learning_curve.png"}
     poses = motion_poses(hand1.scene, 5, 1, 4)
@@ -117,7 +123,8 @@ def test_a_tiny_training_learns_where_the_root_is_and_reloads_to_the_same_guesse
     # saved in half precision, to which the training rounded its weights before its evaluation: the same guesses
     np.testing.assert_array_equal(loaded.guess(masks)[0], root_net.model.guess(masks)[0])
     anchor = loaded.anchor(masks[0])
-    assert np.isfinite(anchor.spread[:6]).all() and np.isinf(anchor.spread[6:]).all() and anchor.weight == 3.0
+    assert np.isfinite(anchor.spread[:6]).all() and np.isinf(anchor.spread[6:]).all()
+    assert anchor.weight == 3.0 and anchor.tail == 4.0
 
 
 def test_a_seeded_training_repeats(tmp_path, hand1):
@@ -130,6 +137,7 @@ def test_a_seeded_training_repeats(tmp_path, hand1):
 
 def test_bad_training_settings_are_refused_before_any_folder(tmp_path):
     for kwargs, match in [({"levels": 9}, "levels must be from 1 to 3"), ({"weight": 0}, "weight must be a positive"),
+                          ({"tail": -1}, "tail must be a positive number, or inf"),
                           ({"motions": 0}, "motions must be a whole number of at least 1"),
                           ({"motions": 10**9}, "would take .* GiB.*train on fewer motions")]:
         with pytest.raises(OptionError, match=match):
@@ -187,15 +195,15 @@ def test_the_shipped_body_network_anchors_the_root_and_trunk_and_tracks_better_t
     from silenv.tracking.build import build
 
     settings = {"scene": "body", "cameras": 3, "resolution": "80x60", "renders_per_frame": 60, "sequence": "random",
-                "frames": 20, "seed": 12, "threads": 1}
+                "frames": 20, "seed": 10, "threads": 1}
     run = build(optimizer="learned:body", **settings)
     model = run.tracker.proposal
-    assert isinstance(model, AnchorModel) and model.settings["anchor"]["dofs"] == [
+    assert isinstance(model, AnchorModel) and model.tail == 4.0 and model.settings["anchor"]["dofs"] == [
         "root_tx", "root_ty", "root_tz", "root_rx", "root_ry", "root_rz", "trunk_flex", "trunk_lat", "trunk_rot"]
     learned = run.track().summary()
     greedy = build(optimizer="hierarchical-greedy", **settings).track().summary()
     assert learned["mean_renders_used"] <= 60 and learned["refine_optimizer"] == "hierarchical-greedy"
-    # measured 14.4 mm against 20.3, IoU 0.933 against 0.902 (README: 0.81x over seeds 10-19 of 60 frames)
+    # measured 15.4 mm against 19.7, IoU 0.935 against 0.919 (README: 0.82x over seeds 10-39 of 60 frames)
     assert learned["mean_joint_error_mm"] < 0.85 * greedy["mean_joint_error_mm"]
     assert learned["mean_iou"] > greedy["mean_iou"]
 

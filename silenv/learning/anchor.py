@@ -127,6 +127,8 @@ class AnchorModel:
         self._default = self.space.default.copy()
         self.dofs = np.array([self.space.index(n) for n in settings["anchor"]["dofs"]], dtype=int)
         self.weight = float(settings["anchor"]["weight"])
+        tail = settings["anchor"].get("tail")
+        self.tail = np.inf if tail is None else float(tail)  # (None: a Gaussian anchor; JSON has no infinity)
 
     def labels(self, poses: np.ndarray) -> np.ndarray:
         """What the network learns for ``poses``: their offsets from the default pose in its units."""
@@ -159,7 +161,7 @@ class AnchorModel:
         guess, spread = self.guess(target[None])
         out = np.full(self.space.n_dof, np.inf)
         out[self.dofs] = spread[0, self.dofs]
-        return Anchor(self.space.clip(guess)[0], out, self.weight)
+        return Anchor(self.space.clip(guess)[0], out, self.weight, self.tail)
 
     def first_guess(self, target: np.ndarray, model: np.ndarray, pose: np.ndarray) -> np.ndarray:
         """One proposal for the initialisation and loss recovery (a
@@ -198,18 +200,22 @@ def motion_poses(scene: Scene, first_seed: int, motions: int, frames: int = MOTI
 
 def train_anchor(out: str | Path, scene: str = "hand", cameras: int | str | list[str] = 2,
                  resolution: str = "80x60", steps: int = 2500, batch: int = 128, motions: int = 1000,
-                 levels: int = 2, weight: float = 3.0,
-                 learning_rate: float = 1e-3, seed: int = 0, threads: int | None = None, backend: str = "auto",
-                 progress: bool = True, overwrite: bool = False) -> TrainedNetwork:
+                 levels: int = 2, weight: float = 3.0, tail: float = 4.0, learning_rate: float = 1e-3,
+                 seed: int = 0, threads: int | None = None, backend: str = "auto", progress: bool = True,
+                 overwrite: bool = False) -> TrainedNetwork:
     """Train a :class:`PoseNet` for ``steps`` batches of ``batch`` poses of ``motions`` random motions, and write
     ``out`` (see the module). ``levels``: the anchored DOFs are those of the parameter tree's first ``levels``
-    levels; ``weight``: the anchor's weight, in error units (pixels) per squared spread. ``threads``: PyTorch's and
-    the renderer's (default: :func:`~silenv.core.threads.default_threads`)."""
+    levels; ``weight``: the anchor's weight, in pixels per squared spread; ``tail``: its
+    :class:`~silenv.tracking.objective.Anchor`'s tail (4: the pull fades beyond about two spreads; on real captures
+    a Gaussian's pulled the body off where the network's guess was wrong). ``threads``: PyTorch's and the
+    renderer's (default: :func:`~silenv.core.threads.default_threads`)."""
     steps, batch, motions = whole(steps, "steps", 1), whole(batch, "batch", 1), whole(motions, "motions", 1)
     levels, seed = whole(levels, "levels", 1), whole(seed, "seed", 0)
     for name, value in (("weight", weight), ("learning_rate", learning_rate)):
         if not is_finite_number(value) or value <= 0:
             raise OptionError(f"{name} must be a positive number, got {value!r}")
+    if not (is_finite_number(tail) or tail == float("inf")) or tail <= 0:
+        raise OptionError(f"tail must be a positive number, or inf for a Gaussian anchor, got {tail!r}")
     renderer, n_threads = training_renderer(scene, cameras, resolution, backend, threads)
     space = renderer.scene.pose_space
     if levels > len(space.levels):
@@ -224,7 +230,8 @@ def train_anchor(out: str | Path, scene: str = "hand", cameras: int | str | list
         settings: dict[str, Any] = {
             **RunView.of(renderer).describe(), "n_dof": space.n_dof,
             "architecture": {"class": "PoseNet", "channels": channels, "grid": grid, "hidden": hidden},
-            "anchor": {"dofs": anchored, "weight": float(weight), "levels": levels},
+            "anchor": {"dofs": anchored, "weight": float(weight), "tail": None if tail == float("inf") else float(tail),
+                       "levels": levels},
             "search": list(SEARCH),
             "training": {"steps": steps, "batch": batch, "motions": motions, "motion_frames": MOTION_FRAMES,
                          "first_motion_seed": TRAINING_MOTIONS, "learning_rate": learning_rate, "seed": seed,

@@ -296,8 +296,11 @@ def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel | Anc
             len(settings["cameras"]), len(settings["dof_names"]), arch["channels"], arch["grid"], arch["hidden"])
         if anchoring:
             unknown = [n for n in settings["anchor"]["dofs"] if n not in settings["dof_names"]]
-            if unknown or not is_finite_number(settings["anchor"]["weight"]) or settings["anchor"]["weight"] <= 0:
-                raise TypeError(f"anchor {settings['anchor']!r}: DOFs of the scene and a positive weight expected")
+            anchor, tail = settings["anchor"], settings["anchor"].get("tail")
+            if unknown or not is_finite_number(anchor["weight"]) or anchor["weight"] <= 0 or not (
+                    tail is None or (is_finite_number(tail) and tail > 0)):
+                raise TypeError(f"anchor {anchor!r}: DOFs of the scene, a positive weight and a positive tail (or "
+                                "null) expected")
     except (KeyError, TypeError) as exc:
         raise InputError(f"cannot read {path} as a proposal network's description: {exc!r}") from None
     try:

@@ -169,7 +169,8 @@ class ProposalTracker(BaseTracker):
         anchor = self.proposal.settings["anchor"] if isinstance(self.proposal, AnchorModel) else None
         return {"optimizer_options": search.options, "preset": search.preset_name, "hooks": [],
                 "proposal_iterations": self.iterations, "refine_optimizer": search.name,
-                **({"anchor_dofs": anchor["dofs"], "anchor_weight": anchor["weight"]} if anchor else {})}
+                **({"anchor_dofs": anchor["dofs"], "anchor_weight": anchor["weight"], "anchor_tail": anchor.get("tail")}
+                   if anchor else {})}
 
     def propose(self, session: TrackingSession) -> None:
         """Iterative error feedback from the carried pose (until an estimate repeats itself); the best estimate

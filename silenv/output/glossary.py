@@ -89,8 +89,9 @@ CONFIG_FIELDS: tuple[Entry, ...] = (
     Entry("model_shape", "", "shape parameters of the model being fitted"),
     Entry("optimizer", "", "optimiser name (see `silenv.optimizers.available()`), nevergrad:NAME for any nevergrad "
                            "optimiser, sb3:FOLDER for a policy trained by `silenv train`, or "
-                           "learned:FOLDER[@SEARCH] for a proposal network trained by `silenv train --algo proposal` "
-                           "(learned:hand: the one shipped for the hand, 2 cameras at 80x60)"),
+                           "learned:FOLDER[@SEARCH] for a network trained by `silenv train --algo proposal` or "
+                           "`--algo pose` (learned:hand: the one shipped for the hand, 2 cameras at 80x60; "
+                           "learned:body: the pose network shipped for the body, 3 cameras at 80x60)"),
     Entry("preset", "", "optimiser preset, e.g. paper or fast for hierarchical-greedy (null: the optimiser's "
                         "defaults)"),
     Entry("optimizer_options", "", "optimiser options, e.g. {\"refine\": true}", flag="--options"),

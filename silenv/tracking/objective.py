@@ -63,10 +63,17 @@ class Anchor(NamedTuple):
     mean: np.ndarray  # (n_dof,)
     spread: np.ndarray  # (n_dof,), positive; inf: not anchored
     weight: float = 1.0
+    tail: float = np.inf  # inf: Gaussian; else each DOF's term is tail * log(1 + z ** 2 / tail) (see cost)
 
     def cost(self, poses: np.ndarray) -> np.ndarray:
-        """The anchor's cost of each of ``poses`` ``(B, n_dof)``: ``(B,)``."""
-        return self.weight * (((poses - self.mean) / self.spread) ** 2).sum(axis=1)
+        """The anchor's cost of each of ``poses`` ``(B, n_dof)``: ``(B,)``. With a finite ``tail`` each DOF's
+        ``z ** 2`` (its distance in spreads, squared) becomes ``tail * log(1 + z ** 2 / tail)``: the same near the
+        guess, but a pull that fades beyond about ``sqrt(tail)`` spreads (a Student-t's shape), so that silhouettes
+        the guess does not fit (a pose far from any it was trained on) can overrule it."""
+        z2 = ((poses - self.mean) / self.spread) ** 2
+        if np.isinf(self.tail):
+            return self.weight * z2.sum(axis=1)
+        return self.weight * (self.tail * np.log1p(z2 / self.tail)).sum(axis=1)
 
     def checked(self, n_dof: int) -> Anchor:
         """This anchor as float arrays; OptionError for shapes other than ``(n_dof,)``, a mean that is not finite, a
@@ -80,8 +87,10 @@ class Anchor(NamedTuple):
                               "anchored)")
         if not is_finite_number(self.weight) or self.weight < 0:
             raise OptionError(f"an anchor's weight must be a finite number of at least 0, got {self.weight!r}")
+        if not (is_finite_number(self.tail) or self.tail == np.inf) or self.tail <= 0:
+            raise OptionError(f"an anchor's tail must be a positive number or inf (Gaussian), got {self.tail!r}")
         mean.flags.writeable = spread.flags.writeable = False  # the frame's cached errors were scored with them
-        return Anchor(mean, spread, float(self.weight))
+        return Anchor(mean, spread, float(self.weight), float(self.tail))
 
 
 class Objective:
