@@ -128,8 +128,9 @@ def test_a_tiny_training_learns_where_the_root_is_and_reloads_to_the_same_guesse
 
 
 def test_a_seeded_training_repeats(tmp_path, hand1):
-    runs = [train_anchor(tmp_path / name, cameras=1, resolution="40x30", steps=5, batch=8, motions=2, threads=1,
-                         progress=False, seed=3) for name in ("a", "b")]
+    with pytest.warns(SilenvWarning, match="guesses the anchored DOFs worse than the default pose"):  # 5 steps
+        runs = [train_anchor(tmp_path / name, cameras=1, resolution="40x30", steps=5, batch=8, motions=2, threads=1,
+                             progress=False, seed=3) for name in ("a", "b")]
     masks = hand1.render(motion_poses(hand1.scene, 5, 1, 3))
     np.testing.assert_array_equal(runs[0].model.guess(masks)[0], runs[1].model.guess(masks)[0])
     assert runs[0].settings["losses"] == runs[1].settings["losses"]
@@ -178,7 +179,8 @@ def test_the_command_line_trains_a_pose_network_and_refuses_what_it_does_not_tak
     out = tmp_path / "cli"
     base = ["train", "--algo", "pose", "--cameras", "1", "--resolution", "40x30", "--out", str(out), "--quiet"]
     args = parser.parse_args([*base, "--steps", "3", "--options", '{"motions": 2, "batch": 8, "threads": 1}'])
-    assert args.func(args) == 0
+    with pytest.warns(SilenvWarning, match="worse than the default pose"):  # 3 steps learn nothing
+        assert args.func(args) == 0
     printed = capsys.readouterr().out
     assert "trained the pose network for 3 steps of 8 poses of 2 random motions" in printed
     assert "mean absolute error of the anchored DOFs (root_tx, root_ty" in printed
@@ -287,3 +289,44 @@ def test_a_network_of_an_unknown_class_or_search_is_refused(root_net, hand1, tmp
         (folder / "proposal.json").write_text(json.dumps({**settings, **change}))
         with pytest.raises(InputError, match=match):
             load_proposal(folder, hand1) if "architecture" in change else parse_learned(f"learned:{folder}")
+
+
+def test_a_diverged_training_writes_nothing_and_bad_anchor_settings_are_named(root_net, hand1, tmp_path):
+    from silenv.learning.proposal_tracking import parse_learned
+
+    with pytest.raises(OptionError, match="the training diverged: its loss is nan at step .*smaller learning_rate"):
+        train_anchor(tmp_path / "x", cameras=1, resolution="40x30", steps=3, batch=8, motions=2, threads=1,
+                     learning_rate=1e12, progress=False)
+    assert not (tmp_path / "x").exists()
+    with pytest.raises(OptionError, match=r"a batch of 1,000,000,000 poses would take .* GiB"):
+        train_anchor(tmp_path / "x", cameras=1, resolution="40x30", steps=3, batch=10**9, progress=False)
+    with pytest.raises(OptionError, match="after '@' give OPTIMIZER"):
+        parse_learned(f"learned:{root_net.out}@")
+    settings = json.loads((root_net.out / "proposal.json").read_text())
+    for anchor, match in [({**settings["anchor"], "dofs": []}, "anchor's dofs must name one or more"),
+                          ({**settings["anchor"], "weight": -1}, "anchor's weight must be a positive number, got -1"),
+                          ({**settings["anchor"], "tail": 0}, "anchor's tail must be a positive number or null"),
+                          (None, "anchor must be an object")]:
+        folder = tmp_path / f"t{len(list(tmp_path.iterdir()))}"
+        folder.mkdir()
+        (folder / "proposal.pt").write_bytes((root_net.out / "proposal.pt").read_bytes())
+        (folder / "proposal.json").write_text(json.dumps({**settings, "anchor": anchor}))
+        with pytest.raises(InputError, match=match):
+            load_proposal(folder, hand1)
+    del settings["anchor"]
+    (folder / "proposal.json").write_text(json.dumps(settings))
+    with pytest.raises(InputError, match="has no 'anchor'"):
+        load_proposal(folder, hand1)
+
+
+def test_a_refused_anchor_leaves_the_objectives_frame_as_it_was(hand1):
+    space = hand1.scene.pose_space
+    objective = Objective(hand1, "iou", None)
+    first = hand1.render(space.default)
+    objective.set_target(first)
+    before = objective.evaluate(space.default + space.steps)
+    with pytest.raises(OptionError, match="not a count of them"):
+        objective.set_target(hand1.render(space.default + 5 * space.steps), anchor=Anchor(space.default,
+                                                                                          np.ones(space.n_dof)))
+    np.testing.assert_array_equal(objective.target, first)
+    assert objective.evaluate(space.default + space.steps) == before

@@ -20,6 +20,7 @@ the architecture's class tells the two apart), with the held-out error per DOF i
 from __future__ import annotations
 
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -29,13 +30,14 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from silenv.core.checks import is_finite_number, whole
-from silenv.core.exceptions import OptionError
+from silenv.core.exceptions import OptionError, SilenvWarning
 from silenv.core.limits import check_memory
 from silenv.core.version import __version__
 from silenv.input.sequences import random_trajectory
 from silenv.learning.network_folder import (
     PROPOSAL_FILES,
     TrainedNetwork,
+    check_loss,
     learning_curve,
     network_training,
     save_network,
@@ -224,6 +226,8 @@ def train_anchor(out: str | Path, scene: str = "hand", cameras: int | str | list
     n_cam, height, width = renderer.image_shape
     check_memory(f"the silhouettes of {motions:,} motions of {MOTION_FRAMES} frames",
                  float(motions) * MOTION_FRAMES * n_cam * height * width, "train on fewer motions")
+    check_memory(f"a batch of {batch:,} poses", float(batch) * n_cam * height * width * (1 + 4),
+                 "train with a smaller batch")  # its silhouettes, and their float32 copies
     with network_training(out, overwrite, seed, n_threads) as folder:
         channels, grid, hidden = [32, 64, 128, 128], [4, 5], 512
         anchored = [space.names[d] for level in space.levels[:levels] for d in level]
@@ -262,6 +266,7 @@ def train_anchor(out: str | Path, scene: str = "hand", cameras: int | str | list
             optimiser.step()
             schedule.step()
             losses.append(loss.item())
+            check_loss(losses[-1], step, learning_rate)
             bar.update(1)
         bar.close()
         seconds = time.perf_counter() - start
@@ -273,6 +278,11 @@ def train_anchor(out: str | Path, scene: str = "hand", cameras: int | str | list
         held_poses = motion_poses(renderer.scene, HELD_OUT_MOTIONS, *_HELD_OUT)
         error = model.held_out_error(renderer.render(held_poses), held_poses)
         own = (np.abs(held_poses - space.default) / space.steps).mean(axis=0)
+    if not np.isfinite(error).all() or error[model.dofs].mean() > own[model.dofs].mean():
+        warnings.warn(f"the pose network in {folder} guesses the anchored DOFs worse than the default pose does, held "
+                      f"out ({error[model.dofs].mean():.3g} steps against {own[model.dofs].mean():.3g}): it will pull "
+                      "the search off; train longer, on more motions or with a smaller learning_rate", SilenvWarning,
+                      stacklevel=2)
     evaluation = {"motions": _HELD_OUT[0], "frames": _HELD_OUT[1], "first_motion_seed": HELD_OUT_MOTIONS,
                   "error_steps": dict(zip(space.names, error.round(4).tolist(), strict=True)),
                   "motion_spread_steps": dict(zip(space.names, own.round(4).tolist(), strict=True)),

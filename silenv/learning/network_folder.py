@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from silenv.core.checks import whole
-from silenv.core.exceptions import OutputError
+from silenv.core.exceptions import OptionError, OutputError
 from silenv.core.threads import default_threads
 from silenv.learning.evaluation import POLICY_FILES
 from silenv.model.scene import load_scene
@@ -23,7 +23,7 @@ from silenv.output.files import atomic_path, prepare_run_folder, remove_if_made_
 from silenv.rendering import Renderer, backend_takes, make_renderer, resolve_backend
 
 __all__ = ["NETWORK_FILES", "PROPOSAL_FILES", "CURVE_WINDOW", "prepare_network_folder", "learning_curve",
-           "training_renderer", "network_training", "save_network", "TrainedNetwork"]
+           "training_renderer", "network_training", "save_network", "TrainedNetwork", "check_loss"]
 
 NETWORK_FILES = ("proposal.json", "proposal.pt")  # what a network is loaded from: its description, its weights
 PROPOSAL_FILES = (*NETWORK_FILES, "learning_curve.csv", "learning_curve.png")
@@ -100,6 +100,13 @@ def network_training(out: str | Path, overwrite: bool, seed: int, threads: int) 
         raise
     finally:
         torch.set_num_threads(torch_threads)
+
+
+def check_loss(loss: float, step: int, learning_rate: float) -> None:
+    """OptionError where a training's loss is no longer a finite number (it diverged): nothing is written then."""
+    if not np.isfinite(loss):
+        raise OptionError(f"the training diverged: its loss is {loss} at step {step + 1}; train with a smaller "
+                          f"learning_rate (it was {learning_rate:g})")
 
 
 def save_network(folder: str | Path, weights: dict[str, Any], settings: dict[str, Any]) -> None:

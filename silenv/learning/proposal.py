@@ -48,6 +48,7 @@ from silenv.learning.network_folder import (
     NETWORK_FILES,
     PROPOSAL_FILES,
     TrainedNetwork,
+    check_loss,
     learning_curve,
     network_training,
     save_network,
@@ -264,7 +265,7 @@ def _refuse_other_views(folder: Path, settings: dict[str, Any], seen: RunView) -
     given = seen.describe()
     for key, what in _VIEW_KEYS.items():
         if settings[key] != given[key]:
-            raise OptionError(f"the proposal network in {folder} was trained on {what} {settings[key]}; this run has "
+            raise OptionError(f"the network in {folder} was trained on {what} {settings[key]}; this run has "
                               f"{given[key]}: track with the {what} it was trained on, or train another"
                               f"{_hidden_hint(folder)}")
 
@@ -275,6 +276,19 @@ def check_proposal_fits(folder: str | Path, seen: RunView | None) -> None:
     path = check_proposal_folder(folder)
     if seen is not None:
         _refuse_other_views(path.parent, _read_settings(path), seen)
+
+
+def _check_anchor_settings(anchor: Any, dof_names: list[str]) -> None:
+    """ValueError, naming the field, for a pose network's ``anchor`` settings that cannot anchor a search."""
+    if not isinstance(anchor, dict):
+        raise ValueError(f"its anchor must be an object, got {anchor!r}")
+    dofs, weight, tail = anchor["dofs"], anchor["weight"], anchor.get("tail")
+    if not isinstance(dofs, list) or not dofs or any(n not in dof_names for n in dofs):
+        raise ValueError(f"its anchor's dofs must name one or more of its DOFs, got {dofs!r}")
+    if not is_finite_number(weight) or weight <= 0:
+        raise ValueError(f"its anchor's weight must be a positive number, got {weight!r}")
+    if not (tail is None or (is_finite_number(tail) and tail > 0)):
+        raise ValueError(f"its anchor's tail must be a positive number or null (a Gaussian), got {tail!r}")
 
 
 def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel | AnchorModel:
@@ -290,24 +304,22 @@ def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel | Anc
     try:
         arch = settings["architecture"]
         if arch["class"] not in ("ProposalNet", "PoseNet"):
-            raise TypeError(f"architecture class {arch['class']!r}: ProposalNet or PoseNet expected")
+            raise ValueError(f"its architecture class is {arch['class']!r}, not ProposalNet or PoseNet")
         anchoring = arch["class"] == "PoseNet"
         net: nn.Module = net_from_settings(settings) if anchoring else ProposalNet(
             len(settings["cameras"]), len(settings["dof_names"]), arch["channels"], arch["grid"], arch["hidden"])
         if anchoring:
-            unknown = [n for n in settings["anchor"]["dofs"] if n not in settings["dof_names"]]
-            anchor, tail = settings["anchor"], settings["anchor"].get("tail")
-            if unknown or not is_finite_number(anchor["weight"]) or anchor["weight"] <= 0 or not (
-                    tail is None or (is_finite_number(tail) and tail > 0)):
-                raise TypeError(f"anchor {anchor!r}: DOFs of the scene, a positive weight and a positive tail (or "
-                                "null) expected")
-    except (KeyError, TypeError) as exc:
-        raise InputError(f"cannot read {path} as a proposal network's description: {exc!r}") from None
+            _check_anchor_settings(settings["anchor"], settings["dof_names"])
+    except KeyError as exc:
+        raise InputError(f"cannot read {path} as a network's description: it has no {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"cannot read {path} as a network's description: {exc}") from None
     try:
         net.load_state_dict(torch.load(folder / "proposal.pt", map_location="cpu", weights_only=True))
     except (OSError, RuntimeError, EOFError) as exc:
-        raise InputError(f"cannot load {folder / 'proposal.pt'} ({type(exc).__name__}: {exc}); train again with "
-                         "--overwrite") from None
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(f"cannot load {folder / 'proposal.pt'}: the weights do not fit the architecture in "
+                         f"proposal.json, or the file is damaged ({first}); train again with --overwrite") from None
     if anchoring:
         assert isinstance(net, PoseNet)
         return AnchorModel(net, renderer, settings)
@@ -452,6 +464,7 @@ def train_proposal(out: str | Path, scene: str = "hand", cameras: int | str | li
             optimiser.step()
             schedule.step()
             losses.append(loss.item())
+            check_loss(losses[-1], step, learning_rate)
             bar.update(1)
             bar.set_postfix(loss=f"{np.mean(losses[-CURVE_WINDOW:]):.4f}")
         seconds = time.perf_counter() - start

@@ -83,6 +83,9 @@ def parse_learned(optimizer: str) -> tuple[Path, str, str | None]:
     :data:`DEFAULT_SEARCH`.
     """
     folder, search = _split(optimizer)
+    if search == "@":
+        raise OptionError(f"optimizer {optimizer!r}: after '@' give OPTIMIZER or OPTIMIZER/PRESET, e.g. "
+                          "@hierarchical-greedy/paper, or leave out the '@' for the network's own search")
     search = search[1:]
     if not folder.strip():
         raise OptionError("optimizer 'learned:' names no network; give learned:FOLDER (a folder silenv train "

@@ -104,7 +104,8 @@ CONFIG_FIELDS: tuple[Entry, ...] = (
                               "(silenv.tracking.recovery)"),
     Entry("recovery_guess", "", "a learned guess that refines loss recovery's hypotheses by rounds of error feedback: "
                                 "learned:FOLDER, a proposal network (silenv train "
-                                "--algo proposal), or learned:hand-recovery / learned:body-recovery, shipped for 2 "
+                                "--algo proposal; a pose network, --algo pose, sets its anchored DOFs to its guess "
+                                "instead), or learned:hand-recovery / learned:body-recovery, shipped for 2 "
                                 "cameras at 80x60 (null: the hypotheses alone; needs recovery)"),
     Entry("frame_differences", "bool", "hold still the DOFs whose parts lie only where the input did not change "
                                        "since the previous frame, so no budget goes on them "
@@ -120,8 +121,8 @@ CONFIG_FIELDS: tuple[Entry, ...] = (
     Entry("init_guess", "", "a learned first guess for init auto/auto-pose: the grid is coarser (60-degree "
                             "steps), the network moves its best orientations, of which the best four are then "
                             "searched over the root: learned:FOLDER, a proposal network trained on the root's "
-                            "corrections (silenv train --algo proposal; null: the grid alone, each of its best "
-                            "searched)"),
+                            "corrections (silenv train --algo proposal; a pose network, --algo pose, sets its "
+                            "anchored DOFs to its guess instead; null: the grid alone, each of its best searched)"),
     Entry("init_noise", "steps", "start pose offset (init truth or default), standard deviation in steps per "
                                  "DOF"),
     Entry("segmentation", "", "options of the video segmentation (video:FILE), e.g. {\"method\": \"knn\", "

@@ -139,15 +139,15 @@ class Objective:
             if _keys(carry[None])[0] in self._cache:
                 carried = carry
         checked = None if anchor is None else Anchor(*anchor).checked(self.pose_space.n_dof)
-        self._target = binary_silhouettes(target)
-        self._prepared_target = self.measure.prepare(self._target)
-        self.anchor = None
-        if checked is not None:
-            per_pixel = self.measure.per_pixel(self._prepared_target)
-            if per_pixel is None:
-                raise OptionError(f"an anchor's weight is in pixels and error measure {self.measure.name!r} is not a "
-                                  "count of them: anchor runs whose error is xor or normalized")
-            self.anchor = checked._replace(weight=checked.weight * per_pixel)  # in the measure's units
+        binary = binary_silhouettes(target)
+        prepared = self.measure.prepare(binary)
+        per_pixel = None if checked is None else self.measure.per_pixel(prepared)
+        if checked is not None and per_pixel is None:  # refused before anything changes: the frame stays as it was
+            raise OptionError(f"an anchor's weight is in pixels and error measure {self.measure.name!r} is not a "
+                              "count of them: anchor runs whose error is xor or normalized")
+        self._target, self._prepared_target = binary, prepared
+        self.anchor = None if checked is None or per_pixel is None else checked._replace(
+            weight=checked.weight * per_pixel)  # in the measure's units
         self._target_area = self._prepared_target.total_area
         self._geometry = self.renderer.scene.shape.version
         self._cache = {}
