@@ -235,8 +235,10 @@ def test_a_pose_network_is_refused_under_another_error_measure(root_net, hand1):
     with pytest.raises(OptionError, match=r"weight in pixels; this run's error is 'iou', not a count of them"):
         ProposalTracker(hand1, f"learned:{root_net.out}", renders_per_frame=45, error="iou")
     env = SilhouetteTrackingEnv(resolution="40x30", cameras=1, frames=2, error="chamfer")
+    listeners = len(env.session._listeners)
     with pytest.raises(OptionError, match="this run's error is 'chamfer'"):
         ProposalPolicy(env, f"learned:{root_net.out}")
+    assert len(env.session._listeners) == listeners  # refused before its search listened to the session
     objective = Objective(hand1, "iou", None)
     with pytest.raises(OptionError, match="error measure 'iou' is not a count of them"):
         objective.set_target(hand1.render(hand1.scene.pose_space.default),

@@ -250,9 +250,10 @@ class ProposalPolicy(OptimizerPolicy):
                               f"got optimizer {optimizer!r} ({other})")
         path, search, preset = parse_learned(optimizer)
         self.proposal: ProposalModel | AnchorModel = load_proposal(path, base.session.renderer)
+        if isinstance(self.proposal, AnchorModel):  # refused before the search listens to the session
+            check_anchor_measure(path, base.config.error)
         super().__init__(env, search, seed, preset, hooks=())
         if isinstance(self.proposal, AnchorModel):  # each frame the env shows from here on is anchored
-            check_anchor_measure(path, base.config.error)
             base.session.anchors = self.proposal.anchor
             if base.session.frame >= 0 and not base.session.done:
                 warnings.warn(f"ProposalPolicy: frame {base.session.frame} is shown already and is not anchored by "
