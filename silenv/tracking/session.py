@@ -18,6 +18,7 @@ import time
 import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -30,6 +31,17 @@ from silenv.tracking.measures import ErrorMeasure
 from silenv.tracking.objective import Anchor, Objective
 
 __all__ = ["TrackingSession", "FrameRecord", "initial_pose", "check_first_frame"]
+
+
+def _hold(callback: Callable[..., Any]) -> weakref.WeakMethod | Callable[..., Any]:
+    """How the session keeps a callback: a bound method weakly (its owner, a policy, may go away without
+    unsubscribing), anything else as it is; :func:`_held` gives it back."""
+    return weakref.WeakMethod(callback) if inspect.ismethod(callback) else callback
+
+
+def _held(entry: weakref.WeakMethod | Callable[..., Any]) -> Callable[..., Any] | None:
+    """The callback :func:`_hold` kept, or None where it was a bound method whose owner is gone."""
+    return entry() if isinstance(entry, weakref.WeakMethod) else entry
 
 
 @dataclass
@@ -99,19 +111,19 @@ class TrackingSession:
         self.pose = renderer.scene.pose_space.default.copy()
         self.error = np.inf
         self._t0 = self._frame_start = 0.0
-        self._anchors: Callable[[], Callable[[np.ndarray], Anchor | None] | None] | None = None  # see anchors
+        self._anchors: weakref.WeakMethod | Callable[[np.ndarray], Anchor | None] | None = None  # see anchors
 
     def add_listener(self, callback: Callable[[FrameRecord], None]) -> None:
         """Call ``callback(record)`` for every frame the session closes, skipped ones included, as it closes it.
 
         A bound method is held weakly, so a listener's owner (a policy) may go away without unsubscribing.
         """
-        self._listeners.append(weakref.WeakMethod(callback) if inspect.ismethod(callback) else callback)
+        self._listeners.append(_hold(callback))
 
     def _notify(self, record: FrameRecord) -> None:
         alive = []
         for entry in self._listeners:
-            callback = entry() if isinstance(entry, weakref.WeakMethod) else entry
+            callback = _held(entry)
             if callback is not None:
                 callback(record)
                 alive.append(entry)
@@ -165,17 +177,11 @@ class TrackingSession:
         that frame is not anchored), or None: no anchors. Set by the tracker that drives the session; from the next
         frame shown. A bound method is held weakly, as listeners are: it lapses with its object (a policy's
         network), so a session is not left anchored by a policy that is gone."""
-        held = self._anchors
-        return None if held is None else held()
+        return None if self._anchors is None else _held(self._anchors)
 
     @anchors.setter
     def anchors(self, anchors: Callable[[np.ndarray], Anchor | None] | None) -> None:
-        if anchors is None:
-            self._anchors = None
-        elif inspect.ismethod(anchors):
-            self._anchors = weakref.WeakMethod(anchors)
-        else:
-            self._anchors = lambda: anchors
+        self._anchors = None if anchors is None else _hold(anchors)
 
     def _slot_end(self) -> float:
         assert self.realtime_hz is not None
