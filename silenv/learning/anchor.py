@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +42,7 @@ from silenv.learning.network_folder import (
     learning_curve,
     network_training,
     save_network,
+    torch_threads,
     training_renderer,
 )
 from silenv.model.scene import Scene
@@ -120,7 +122,6 @@ class AnchorModel:
     # anchor alone's 25.9, README "Learned proposals")
     iterations = 0
 
-
     def __init__(self, net: PoseNet, renderer: Renderer, settings: dict[str, Any]):
         self.net, self.renderer, self.settings = net.eval(), renderer, settings
         self.space = renderer.scene.pose_space
@@ -140,15 +141,8 @@ class AnchorModel:
         """Each DOF's guess and spread ``(B, n_dof)`` for target silhouettes ``(B, C, H, W)``, on one PyTorch
         thread for a single frame (more would only wait)."""
         masks = np.asarray(masks, dtype=bool)
-        threads = torch.get_num_threads()
-        if len(masks) == 1:
-            torch.set_num_threads(1)
-        try:
-            with torch.no_grad():
-                mean, log_var = self.net(torch.from_numpy(masks.astype(np.float32)),
-                                         torch.from_numpy(moments(masks)))
-        finally:
-            torch.set_num_threads(threads)
+        with torch_threads(1) if len(masks) == 1 else nullcontext(), torch.no_grad():
+            mean, log_var = self.net(torch.from_numpy(masks.astype(np.float32)), torch.from_numpy(moments(masks)))
         guess = mean.numpy().astype(np.float64) * self._scale + self._default
         return guess, np.exp(0.5 * log_var.numpy().astype(np.float64)) * self._scale
 

@@ -1,7 +1,7 @@
 """The folder a network's training writes (a proposal network, :mod:`silenv.learning.proposal`, or a pose network,
 :mod:`silenv.learning.anchor`): its file names, the refusals before a training writes into one, and its learning
-curve. Free of PyTorch, so that the RL training (:mod:`silenv.learning.training`) can refuse a network's folder
-without loading it."""
+curve; and PyTorch's threads for a block (:func:`torch_threads`). Free of PyTorch at import, so that the RL training
+(:mod:`silenv.learning.training`) can refuse a network's folder without loading it."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ from silenv.output.files import atomic_path, prepare_run_folder, remove_if_made_
 from silenv.rendering import Renderer, backend_takes, make_renderer, resolve_backend
 
 __all__ = ["NETWORK_FILES", "PROPOSAL_FILES", "CURVE_WINDOW", "prepare_network_folder", "learning_curve",
-           "training_renderer", "network_training", "save_network", "TrainedNetwork", "check_loss"]
+           "training_renderer", "network_training", "save_network", "TrainedNetwork", "check_loss", "torch_threads"]
 
 NETWORK_FILES = ("proposal.json", "proposal.pt")  # what a network is loaded from: its description, its weights
 PROPOSAL_FILES = (*NETWORK_FILES, "learning_curve.csv", "learning_curve.png")
@@ -82,6 +82,19 @@ def training_renderer(scene: str, cameras: int | str | list[str], resolution: st
 
 
 @contextmanager
+def torch_threads(threads: int) -> Iterator[None]:
+    """PyTorch on ``threads`` threads until the block ends, then on its own number again."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+@contextmanager
 def network_training(out: str | Path, overwrite: bool, seed: int, threads: int) -> Iterator[Path]:
     """The folder a training writes (:func:`prepare_network_folder`), with PyTorch seeded with ``seed`` and on
     ``threads`` threads until the block ends (then its own again); a block that fails or is stopped removes the folder
@@ -90,16 +103,13 @@ def network_training(out: str | Path, overwrite: bool, seed: int, threads: int) 
 
     existed = Path(out).exists()
     folder = prepare_network_folder(out, overwrite)
-    torch_threads = torch.get_num_threads()
     torch.manual_seed(seed)
-    torch.set_num_threads(threads)
-    try:
-        yield folder
-    except BaseException:
-        remove_if_made_empty(folder, existed)
-        raise
-    finally:
-        torch.set_num_threads(torch_threads)
+    with torch_threads(threads):
+        try:
+            yield folder
+        except BaseException:
+            remove_if_made_empty(folder, existed)
+            raise
 
 
 def check_loss(loss: float, step: int, learning_rate: float) -> None:

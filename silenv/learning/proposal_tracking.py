@@ -37,12 +37,12 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import torch
 
 import silenv.optimizers as optimizers
 from silenv.core.exceptions import OptionError, SilenvWarning
 from silenv.input.sequences import TargetSequence
 from silenv.learning.anchor import AnchorModel
+from silenv.learning.network_folder import torch_threads
 from silenv.learning.policies import OptimizerPolicy
 from silenv.learning.proposal import (
     ProposalModel,
@@ -103,14 +103,10 @@ def next_estimate(proposal: ProposalModel, objective: Objective, pose: np.ndarra
     """One round of error feedback: ``pose`` (evaluated in ``objective``'s frame, so its silhouettes are drawn
     again, no render counted) moved by the network's correction, clipped into the bounds. Both doors' step, on
     one PyTorch thread (one image pair per call: more threads would only wait)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
+    with torch_threads(1):
         batch = pose[None]
         return proposal.apply(batch, proposal.predict(objective.target[None], objective.silhouettes(pose)[None],
                                                       batch))[0]
-    finally:
-        torch.set_num_threads(threads)
 
 
 def check_anchor_measure(folder: Path, error: str | ErrorMeasure) -> None:
