@@ -15,6 +15,17 @@ search would leave: it restarts the descent from the best pose so far perturbed 
 ``restart_spread`` steps on a random ``restart_fraction`` of the DOFs (at least one), with steps
 ``restart_scale`` times the usual (coarser), refined as before, until the frame's budget is spent (the
 ``spend`` preset: refinement, momentum and restarts, probing both ways).
+
+``parallel_chains`` (the ``chains`` preset: the paper's search otherwise) probes the DOFs of different leaf chains
+(a body's head, arms and legs; a hand's fingers) at once where a level holds several: the k-th DOF of each leaf
+chain in the level is moved one step up in one render and one step down in another, and each DOF takes the way
+that lowers the differing pixels of its own chain (the driver's errors by chain,
+:class:`~silenv.optimizers.base.ByChain`); the DOFs that gain move together, and keep moving one step a render
+while their chains' pixels fall, each move kept only if the whole error falls. A level's DOFs outside the leaf
+chains (a root, a trunk) are probed one at a time as the paper does. A sweep of the body's 28 DOFs then takes
+about 30 renders instead of 56, where the limbs do not overlap in the images. Where the driver gives no errors by
+chain (a renderer that cannot count by group, an error measure that needs the images) the DOFs are probed one at
+a time, in the paper's order.
 """
 
 from __future__ import annotations
@@ -23,7 +34,15 @@ from collections.abc import Generator
 from typing import Any
 
 import numpy as np
-from silenv.optimizers.base import OptionError, Problem, Search, SequentialOptimizer, check_flags, check_positive
+from silenv.optimizers.base import (
+    ByChain,
+    OptionError,
+    Problem,
+    Search,
+    SequentialOptimizer,
+    check_flags,
+    check_positive,
+)
 from silenv.optimizers.registry import register
 
 __all__ = ["HierarchicalGreedy", "CoordinateDescent"]
@@ -35,20 +54,25 @@ class HierarchicalGreedy(SequentialOptimizer):
 
     defaults = {"step_scale": 1.0, "probe": "both", "reiterate_levels": True, "restart": True, "refine": False,
                 "min_step": 0.125, "momentum": False, "restarts": False, "restart_spread": 2.0,
-                "restart_fraction": 0.3, "restart_scale": 2.0}
+                "restart_fraction": 0.3, "restart_scale": 2.0, "parallel_chains": False}
     presets = {"paper": {}, "fast": {"refine": True, "momentum": True, "probe": "first"},
-               "spend": {"refine": True, "momentum": True, "restarts": True}}
+               "spend": {"refine": True, "momentum": True, "restarts": True}, "chains": {"parallel_chains": True}}
 
     def __init__(self, preset: str | None = None, **options):
         super().__init__(preset, **options)
         check_positive(self.name, self.options, ["step_scale", "min_step", "restart_spread", "restart_scale"])
-        check_flags(self.name, self.options, ["reiterate_levels", "restart", "refine", "momentum", "restarts"])
+        check_flags(self.name, self.options, ["reiterate_levels", "restart", "refine", "momentum", "restarts",
+                                              "parallel_chains"])
         if not 0 < self.options["restart_fraction"] <= 1:
             raise OptionError(f"{self.name}: restart_fraction is a share of the DOFs in (0, 1], got "
                               f"{self.options['restart_fraction']!r}")
         if self.options["probe"] not in ("both", "first"):
             raise OptionError(f"{self.name}: probe must be 'both' or 'first', got {self.options['probe']!r}")
         self._previous_start: np.ndarray | None = None
+        self._plan: list[tuple[np.ndarray, np.ndarray, list[np.ndarray]]] = []
+        self._chain_of = np.zeros(0, dtype=np.int64)
+        self._split: tuple[bytes, np.ndarray] | None = None  # the current pose's errors by chain, where known
+        self._splits = True  # whether the driver gives errors by chain (False once it gave none)
 
     def min_renders_per_frame(self, problem: Problem) -> int:
         return 2 * problem.n_dof
@@ -60,6 +84,23 @@ class HierarchicalGreedy(SequentialOptimizer):
         super().setup(problem, renders_per_frame)
         self._previous_start = None
         self._asked = 0
+        self._chain_of = np.full(problem.n_dof, -1, dtype=np.int64)
+        for c in problem.leaf_chains:
+            self._chain_of[problem.chains[c]] = c
+        self._plan = [self._level_plan(level) for level in self._levels()]
+        self._split, self._splits = None, True
+
+    def _level_plan(self, level: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+        """A level, its DOFs probed one at a time and its groups probed at once (``parallel_chains``, where the
+        driver gives errors by chain): the k-th DOF of each leaf chain the level holds, where it holds DOFs of two
+        leaf chains or more."""
+        chain = self._chain_of[level]
+        leaves = list(dict.fromkeys(int(c) for c in chain if c >= 0))
+        if not self.options["parallel_chains"] or len(leaves) < 2:
+            return level, level, []
+        own = [level[chain == c] for c in leaves]
+        groups = [np.array([d[k] for d in own if k < len(d)]) for k in range(max(map(len, own)))]
+        return level, level[chain < 0], groups
 
     def _tell(self, X: np.ndarray, f: np.ndarray) -> None:
         self._asked += len(X)  # candidates asked in this frame (restarts spend what the budget leaves)
@@ -72,6 +113,7 @@ class HierarchicalGreedy(SequentialOptimizer):
         o, p = self.options, self.problem
         fx = float(fx)
         self._asked = 0
+        self._split = None  # a new frame: a new target
         previous, self._previous_start = self._previous_start, x.copy()
         if o["momentum"] and previous is not None:
             y = p.clip(2 * x - previous)
@@ -97,11 +139,16 @@ class HierarchicalGreedy(SequentialOptimizer):
         steps = base_steps.copy()
         while True:
             sweep_improved = False
-            for level in self._levels():
+            for level, alone, groups in self._plan:
                 while True:
                     level_improved = False
-                    for i in level:
+                    # the split of the pose at hand costs no render; without one, the paper's order
+                    parallel = bool(groups) and (yield from self._split_of(x)) is not None
+                    for i in alone if parallel else level:
                         moved, x, fx = yield from self._descend(x, fx, int(i), float(steps[i]))
+                        level_improved |= moved
+                    for group in groups if parallel else ():
+                        moved, x, fx = yield from self._descend_chains(x, fx, group, steps)
                         level_improved |= moved
                     sweep_improved |= level_improved
                     if not (level_improved and o["reiterate_levels"]):
@@ -160,6 +207,86 @@ class HierarchicalGreedy(SequentialOptimizer):
                 break
             x, fx = z, fz
         return True, x, fx
+
+
+    def _split_of(self, x: np.ndarray) -> Generator[ByChain, Any, np.ndarray | None]:
+        """``x``'s differing pixels by chain (asked for where not known: ``x`` was evaluated, so it costs no
+        render), or None where the driver gives none."""
+        key = x.tobytes()
+        if self._split is not None and self._split[0] == key:
+            return self._split[1]
+        if not self._splits:
+            return None
+        f, split = yield ByChain(x[None])
+        if split is None:
+            self._splits = not len(f)  # a driver that answered without a split gives none (a frame over may)
+            return None
+        self._split = (key, split[0])
+        return split[0]
+
+    def _descend_chains(self, x: np.ndarray, fx: float, dofs: np.ndarray,
+                        steps: np.ndarray) -> Generator[np.ndarray | ByChain, Any, tuple[bool, np.ndarray, float]]:
+        """Probe ``dofs`` (one per leaf chain) at once both ways, each scored by its own chain's pixels, then keep
+        moving those that gain (see the module); one at a time where the driver gives no errors by chain (a driver
+        of its own may give them for some asks only), or where their moves together do not lower the whole
+        error."""
+        split = yield from self._split_of(x)
+        if split is None:
+            return (yield from self._descend_each(x, fx, dofs, steps))
+        p = self.problem
+        chains, step = self._chain_of[dofs], steps[dofs]
+        probes = np.repeat(x[None], 2, axis=0)
+        probes[0, dofs] = np.minimum(x[dofs] + step, p.upper[dofs])
+        probes[1, dofs] = np.maximum(x[dofs] - step, p.lower[dofs])
+        f, chain_errors = yield ByChain(probes)
+        if len(f) < 2 or chain_errors is None:  # the frame is over (its budget ran out), or a driver gave no split
+            return False, x, fx
+        # (2, k): the pixels each DOF's chain saves, up and down
+        gain = (split[chains] - chain_errors[:, chains]).astype(np.float64)
+        gain[probes[:, dofs] == x[dofs]] = -np.inf  # at a bound that way
+        up = gain[0] >= gain[1]  # the upward probe on a tie, as _descend
+        direction = np.where(up, 1.0, -1.0)
+        moving = gain.max(axis=0) > 0
+        candidate = x.copy()
+        candidate[dofs[moving]] = np.where(up, probes[0, dofs], probes[1, dofs])[moving]
+        moved = False
+        while moving.any():
+            same = np.flatnonzero((probes == candidate).all(axis=1))
+            if same.size:
+                fy, errors_y = float(f[same[0]]), chain_errors[same[0]]
+            else:
+                fc, ec = yield ByChain(candidate[None])
+                if not len(fc) or ec is None:
+                    break
+                fy, errors_y = float(fc[0]), ec[0]
+            if not fy < fx:
+                if not moved:  # the chains' moves interfere: each on its own
+                    return (yield from self._descend_each(x, fx, dofs[moving], steps))
+                break
+            x, fx, split, moved = candidate, fy, errors_y, True
+            self._split = (x.tobytes(), split)
+            probes = x.copy()[None]
+            probes[0, dofs[moving]] = np.minimum(np.maximum(x[dofs] + direction * step, p.lower[dofs]),
+                                                 p.upper[dofs])[moving]
+            moving &= probes[0, dofs] != x[dofs]
+            if not moving.any():
+                break
+            f, chain_errors = yield ByChain(probes)
+            if not len(f) or chain_errors is None:
+                break
+            moving &= chain_errors[0, chains] < split[chains]
+            candidate = x.copy()
+            candidate[dofs[moving]] = probes[0, dofs[moving]]
+        return moved, x, fx
+
+    def _descend_each(self, x: np.ndarray, fx: float, dofs: np.ndarray,
+                      steps: np.ndarray) -> Generator[np.ndarray, Any, tuple[bool, np.ndarray, float]]:
+        """:meth:`_descend` for each of ``dofs`` in turn."""
+        moved = False
+        for i in dofs:
+            did, x, fx = yield from self._descend(x, fx, int(i), float(steps[i]))
+            moved |= did
+        return moved, x, fx
 
 
 @register("coordinate-descent")

@@ -65,9 +65,9 @@ def test_the_objective_ranks_by_pixels_plus_the_anchor_and_keeps_the_pixels_apar
     assert errors[0] > errors[1] and pixels[0] < pixels[1]  # the anchor outweighs the pixels: the second is best
     np.testing.assert_array_equal(anchored.best_pose, poses[1])
     assert anchored.pixel_error(poses[1]) == pixels[1] and anchored.iou(truth) == 1.0
-    by_chain = anchored.evaluate_affordable_by_chain(poses)
-    np.testing.assert_allclose(by_chain[0], errors)
-    assert by_chain[1] is None  # the anchor's cost falls to no chain
+    by_chain, split = anchored.evaluate_affordable_by_chain(poses)
+    np.testing.assert_allclose(by_chain, errors)
+    np.testing.assert_array_equal(split.sum(axis=1), pixels)  # the split counts pixels: the anchor is in no column
     anchored.set_target(target, anchor=anchor._replace(weight=0.0))
     np.testing.assert_allclose(anchored.evaluate(poses), pixels)
     anchored.set_target(target)  # the next frame without one
@@ -150,7 +150,7 @@ def test_learned_anchors_every_frame_within_its_budget_and_repeats(root_net, han
     sequence = silenv.make_sequence("random", hand1, frames=4, seed=3)
     tracker = ProposalTracker(hand1, f"learned:{root_net.out}", renders_per_frame=45, seed=1)
     result = tracker.run(sequence, init_noise=2.0)
-    assert max(result.renders) <= 45 and tracker.iterations == 0 and tracker.search.optimizer.preset_name == "paper"
+    assert max(result.renders) <= 45 and tracker.iterations == 0 and tracker.search.optimizer.preset_name == "chains"
     for record in result.records:  # the recorded error is the pixels plus the best pose's anchor cost
         anchor = tracker.proposal.anchor(sequence.target(record.frame))  # the weights as loaded
         assert record.error == pytest.approx(record.pixel_error + anchor.cost(record.pose[None])[0])

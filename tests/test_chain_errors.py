@@ -15,7 +15,7 @@ from silenv.model.cameras import Camera, CameraRig
 from silenv.model.pose_space import PoseSpace
 from silenv.rendering.counts import Target
 from silenv.tracking.loop import FrameSearch
-from silenv.tracking.objective import Objective
+from silenv.tracking.objective import Anchor, Objective
 
 RES = (80, 60)
 # a root ball with two arms on hinges about y, seen from the front: chains root, left arm, right arm
@@ -197,11 +197,11 @@ def _displaced_limbs(body_fast):
     return truth, space.clip(start)
 
 
-def _search_frame(body_fast, truth, start, budget, split=True):
-    """One frame of a limbs-stage search through the tracker's door (FrameSearch.run_frame); ``split=False``
-    stands for a door that gives no errors by chain."""
+def _search_frame(body_fast, truth, start, budget, split=True, optimizer=None, anchor=None):
+    """One frame of a limbs-stage search (or ``optimizer``) through the tracker's door (FrameSearch.run_frame);
+    ``split=False`` stands for a door that gives no errors by chain."""
     obj = Objective(body_fast, "xor", budget)
-    obj.set_target(body_fast.render(truth))
+    obj.set_target(body_fast.render(truth), anchor=anchor)
     session = type("Session", (), {})()  # what FrameSearch.run_frame reads of a TrackingSession
     session.frame, session.pose, session.error, session.objective = 0, start, obj.evaluate(start), obj
     session.frame_over = False
@@ -209,7 +209,7 @@ def _search_frame(body_fast, truth, start, budget, split=True):
     session.evaluate_affordable = obj.evaluate_affordable
     session.evaluate_affordable_by_chain = (obj.evaluate_affordable_by_chain if split
                                             else lambda poses: (obj.evaluate_affordable(poses), None))
-    optimizer = silenv.optimizers.make("staged-search", stages=LIMBS, velocity=0.0)
+    optimizer = optimizer or silenv.optimizers.make("staged-search", stages=LIMBS, velocity=0.0)
     FrameSearch(optimizer, body_fast.scene.pose_space, budget, seed=2).run_frame(session)
     return obj
 
@@ -233,3 +233,21 @@ def test_limbs_stage_options_are_checked():
         silenv.optimizers.make("staged-search", stages=[["limbs", 1.0, {"batch": 1}]])
     with pytest.raises(OptionError, match="'spread' must be a positive"):
         silenv.optimizers.make("staged-search", stages=[["limbs", 1.0, {"spread": -1}]])
+
+
+def test_the_greedy_search_probing_the_limbs_at_once_does_more_with_a_frames_renders(body_fast):
+    """From four displaced limbs, 60 renders (about one sweep of the body's 28 DOFs one at a time) of the greedy
+    search's ``chains`` preset land closer to the true pose than its paper preset, anchored or not, and blind to
+    the split it is the paper's search again."""
+    truth, start = _displaced_limbs(body_fast)
+    space = body_fast.scene.pose_space
+    anchor = Anchor(truth, np.where(np.arange(space.n_dof) < 9, space.steps, np.inf), 3.0, 4.0)
+    for frame_anchor in (None, anchor):
+        found = {}
+        for preset, split in (("paper", True), ("chains", True), ("chains", False)):
+            obj = _search_frame(body_fast, truth, start, 60, split, silenv.optimizers.make("hierarchical-greedy",
+                                                                                           preset), frame_anchor)
+            assert obj.renders_used <= 60
+            found[preset, split] = obj.best_error, np.abs(space.difference(obj.best_pose, truth)).mean()
+        assert found["chains", True][0] < found["paper", True][0] and found["chains", True][1] < found["paper", True][1]
+        assert found["chains", False] == found["paper", True], found

@@ -46,7 +46,8 @@ def test_registry_lists_every_family():
     assert paper.options == optimizers.make("hierarchical-greedy").options
     greedy = optimizers.describe("hierarchical-greedy")
     assert greedy["presets"] == {"paper": {}, "fast": {"refine": True, "momentum": True, "probe": "first"},
-                                 "spend": {"refine": True, "momentum": True, "restarts": True}}
+                                 "spend": {"refine": True, "momentum": True, "restarts": True},
+                                 "chains": {"parallel_chains": True}}
     assert greedy["options"]["probe"] == "both" and greedy["name"] == "hierarchical-greedy"
     assert optimizers.describe("pso")["options"] == {"particles": 16, "spread": 3.0, "c1": 2.8, "c2": 1.3,
                                                      "randomize": 0.0, "randomize_every": 3, "hierarchical": False}
@@ -88,6 +89,84 @@ def test_greedy_refuses_a_budget_below_one_probe_per_dof():
     problem = Problem(-np.ones(21), np.ones(21), np.full(21, 0.1))
     with pytest.raises(OptionError, match="needs a budget of at least 42 renders per frame .* got 30"):
         optimizers.make("hierarchical-greedy").setup(problem, 30)
+
+
+# a root DOF (chain 0) and three leaf chains of two DOFs each, the leaves' DOFs on levels 1 and 2
+CHAINS = Problem(-np.ones(7), np.ones(7), np.full(7, 0.1), levels=[[0], [1, 3, 5], [2, 4, 6]],
+                 chains=[[0], [1, 2], [3, 4], [5, 6]], chain_parents=[-1, 0, 0, 0])
+
+
+def run_by_chain(opt, problem, target, x0, budget, cross=0.0):
+    """:func:`run` on a squared distance to ``target`` that a driver splits by chain (columns: the chains, then
+    nothing); ``cross`` adds to each leaf chain's column the squared moves of the next leaf chain, an overlap the
+    whole error does not have."""
+    def split(X):
+        sq = (np.atleast_2d(X) - target) ** 2
+        E = np.stack([sq[:, c].sum(axis=1) for c in problem.chains] + [np.zeros(len(sq))], axis=1)
+        moved = (np.atleast_2d(X) - x0) ** 2
+        for c in (1, 2, 3):
+            E[:, c] += cross * moved[:, problem.chains[c % 3 + 1]].sum(axis=1)
+        return sq.sum(axis=1), E
+    opt.setup(problem, budget)
+    opt.start(x0, float(split(x0)[0][0]), np.random.default_rng(0))
+    asked, used, seen = [], 0, {x0.tobytes()}
+    while used < budget:
+        X = opt.ask()
+        if X is None:
+            break
+        new = [x.tobytes() not in seen for x in X]  # as the Tracker's cache: a pose seen costs nothing
+        X = X[: next((i for i in range(len(X)) if used + sum(new[:i + 1]) > budget), len(X))]
+        used += sum(new[: len(X)])
+        seen.update(x.tobytes() for x in X)
+        asked.append(X)
+        f, E = split(X)
+        opt.tell(X, f, E if opt.wants_chain_errors else None)
+    return np.concatenate(asked), used
+
+
+def test_parallel_chains_probe_the_leaves_at_once_and_reach_the_minimum_in_fewer_renders():
+    target = np.array([0.2, 0.3, -0.2, -0.1, 0.1, 0.0, 0.2])
+    paper, chains = optimizers.make("hierarchical-greedy"), optimizers.make("hierarchical-greedy", preset="chains")
+    _, paper_used = run_by_chain(paper, CHAINS, target, np.zeros(7), 1000)
+    asked, used = run_by_chain(chains, CHAINS, target, np.zeros(7), 1000)
+    np.testing.assert_allclose(chains.best_x, target, atol=1e-12)
+    np.testing.assert_allclose(paper.best_x, target, atol=1e-12)
+    assert used < 0.7 * paper_used, (used, paper_used)
+    # the root alone first (up, down, up again, past the target; its level again, both probes seen), then the
+    # pose at hand for its split (seen: no render), then level 1's three DOFs together up and together down
+    np.testing.assert_allclose(asked[:6, 0], [0.1, -0.1, 0.2, 0.3, 0.3, 0.1])
+    np.testing.assert_allclose(asked[6], [0.2, 0, 0, 0, 0, 0, 0])
+    np.testing.assert_allclose(asked[7], [0.2, 0.1, 0, 0.1, 0, 0.1, 0])
+    np.testing.assert_allclose(asked[8], [0.2, -0.1, 0, -0.1, 0, -0.1, 0])
+    # DOF 1 gains up, DOF 3 down, DOF 5 neither (its chain is at its best): they move together in one render,
+    # then on together while each chain's pixels fall (DOF 3 is past its best: it stays, DOF 1 goes on alone)
+    np.testing.assert_allclose(asked[9], [0.2, 0.1, 0, -0.1, 0, 0, 0])
+    np.testing.assert_allclose(asked[10], [0.2, 0.2, 0, -0.2, 0, 0, 0])
+    np.testing.assert_allclose(asked[11], [0.2, 0.2, 0, -0.1, 0, 0, 0])
+
+
+def test_parallel_chains_without_a_split_or_with_an_overlap_probe_one_dof_at_a_time():
+    target = np.array([0.2, 0.3, -0.2, -0.1, 0.1, 0.0, 0.2])
+    chains = optimizers.make("hierarchical-greedy", preset="chains")
+    paper_asked, _ = run(optimizers.make("hierarchical-greedy"), CHAINS, quadratic(target), np.zeros(7), 1000)
+    asked, _ = run(chains, CHAINS, quadratic(target), np.zeros(7), 1000)  # a driver that gives no split
+    np.testing.assert_allclose(chains.best_x, target, atol=1e-12)
+    # the paper's probes, after one ask of the pose at hand for its split (which this driver does not give)
+    np.testing.assert_array_equal(np.delete(asked, 6, axis=0), paper_asked)
+    # a split whose columns see the other chains' moves (limbs overlapping in the images): the moves together
+    # raise the whole error, so the DOFs go one at a time, and the minimum is still reached
+    overlapped = optimizers.make("hierarchical-greedy", preset="chains")
+    _, overlapped_used = run_by_chain(overlapped, CHAINS, target, np.zeros(7), 1000, cross=-3.0)
+    np.testing.assert_allclose(overlapped.best_x, target, atol=1e-12)
+    assert overlapped_used > run_by_chain(chains, CHAINS, target, np.zeros(7), 1000)[1]
+
+
+def test_parallel_chains_stop_at_the_budget():
+    target = np.array([0.5, 0.5, -0.5, -0.5, 0.5, 0.5, -0.5])
+    for budget in range(14, 40, 5):
+        opt = optimizers.make("hierarchical-greedy", preset="chains")
+        _, used = run_by_chain(opt, CHAINS, target, np.zeros(7), budget)
+        assert used <= budget
 
 
 def test_greedy_respects_bounds():

@@ -236,7 +236,7 @@ def test_the_help_shows_the_defaults_the_code_uses_and_the_choices():
         assert re.search(rf"{flag} \S+ .*?\(default: {re.escape(str(value))}\)", track), flag
     assert f"(default: {d.resolution})" in render and "160x120" not in render
     assert "--backend {auto,fast,mujoco,raycast}" in track and "{chamfer,iou,normalized,xor}" in track
-    assert "hierarchical-greedy: fast, paper" in track and "hand: abduction, flexion" in track
+    assert "hierarchical-greedy: chains, fast, paper" in track and "hand: abduction, flexion" in track
     assert track.count("(default:") >= len(TRACK_FLAGS)
     assert "(default: fast,mujoco,raycast)" in _help("bench")
 

@@ -88,10 +88,12 @@ def test_each_method_is_deterministic_with_a_seed(hand2, name, preset, options, 
     assert not np.array_equal(runs[0], runs[2])
 
 
-@pytest.mark.parametrize("name, preset, options, budget", METHODS, ids=IDS)
+@pytest.mark.parametrize("name, preset, options, budget", [*METHODS, ("hierarchical-greedy", "chains", {}, 60)],
+                         ids=[*IDS, "greedy-chains"])  # (the greedy search draws nothing: no seed to vary above)
 def test_each_method_gives_the_same_poses_through_env_step_and_the_tracker(name, preset, options, budget):
     """Both doors drive one FrameSearch (as tests/test_env.py checks for the shipped searches): the same
-    renders and poses in every frame, the frame's last, partly told batch included."""
+    renders and poses in every frame, the frame's last, partly told batch included, and the errors by chain that
+    the greedy search's ``chains`` preset asks for."""
     # the error both doors minimise is the same measure (the env's default is "normalized"): the staged search's
     # anchor adds pixels per step to it, so unlike the rank-only searches it is not blind to the measure's scale
     env = SilhouetteTrackingEnv(resolution=RES, cameras=2, sequence="flexion", frames=4, init_noise=2.0,

@@ -58,7 +58,9 @@ MOTION_FRAMES = 120  # frames of each training motion
 _HELD_OUT = (10, 60)  # held-out motions and their frames
 MOMENTS = 6  # per silhouette: area, centroid x and y, spread x and y, covariance
 _MOMENT_SCALE = np.array([10.0, 4.0, 4.0, 8.0, 8.0, 30.0], dtype=np.float32)  # each about unit size on the body
-SEARCH = ("hierarchical-greedy", None)  # learned:'s search after a pose network when none is named (the default preset)
+# learned:'s search after a pose network when none is named: the greedy search probing the limbs at once (README
+# "Learned proposals": 23.4 mm against its default preset's 25.0 on 20 development motions, seeds 100-119)
+SEARCH = ("hierarchical-greedy", "chains")
 _LOG_VAR = (-8.0, 4.0)  # the log-variance's range, in units of a tenth of a DOF's span: keeps the likelihood finite
 
 

@@ -54,6 +54,7 @@ class OptimizerPolicy:
         self._frame: int | None = None
         self._batch: np.ndarray | None = None
         self._errors: list[float] = []
+        self._reached: list[np.ndarray] = []  # the poses the batch's steps reached
 
     @property
     def optimizer(self) -> Optimizer:
@@ -66,6 +67,7 @@ class OptimizerPolicy:
             return self._begin(obs, info)
         if self._batch is not None:
             self._errors.append(info["error"])  # the error of the pose our last action reached
+            self._reached.append(info["pose"])
         return self._next(info)
 
     def _frame_begins(self, info: dict[str, Any]) -> bool:
@@ -82,7 +84,7 @@ class OptimizerPolicy:
             if info.get("step_error") is not None and len(self._errors) < len(self._batch):
                 self._errors.append(info["step_error"])
             self.search.tell(self._batch[: len(self._errors)], np.asarray(self._errors))
-        self._batch, self._errors = None, []
+        self._batch, self._errors, self._reached = None, [], []
 
     def _begin(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
         """The first action in a new frame: the search begins from the pose carried in."""
@@ -91,15 +93,14 @@ class OptimizerPolicy:
 
     def _start_search(self, frame: int, pose: np.ndarray, error: float) -> None:
         self.session.grant(self.search.begin_frame(frame, pose, error, self.session.objective.target))
-        self._batch, self._errors = None, []
+        self._batch, self._errors, self._reached = None, [], []
 
     def _next(self, info: dict[str, Any]) -> np.ndarray:
         """The step to the search's next pose (told its batch once complete), or the all-zero wait."""
         pose = info["pose"]
         while True:
             if self._batch is not None and len(self._errors) == len(self._batch):
-                self.search.tell(self._batch, np.asarray(self._errors))
-                self._batch, self._errors = None, []
+                self._tell_batch()
             if self._batch is None:
                 self._batch = self.search.ask()
                 if self._batch is None:
@@ -107,5 +108,17 @@ class OptimizerPolicy:
             candidate = self._batch[len(self._errors)]
             if np.array_equal(candidate, pose):
                 self._errors.append(info["error"])  # already where it wants to be: no step needed
+                self._reached.append(pose)
                 continue
             return candidate - pose
+
+    def _tell_batch(self) -> None:
+        """Tell the search its complete batch, with the poses' differing pixels by chain where it asks for them:
+        the poses the steps reached, seen in this frame, so drawn again for the split at no render (the Tracker's
+        door gives the same)."""
+        assert self._batch is not None
+        split = None
+        if self.search.wants_chain_errors:
+            split = self.session.evaluate_affordable_by_chain(np.array(self._reached))[1]
+        self.search.tell(self._batch, np.asarray(self._errors), split)
+        self._batch, self._errors, self._reached = None, [], []

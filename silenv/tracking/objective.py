@@ -272,10 +272,11 @@ class Objective:
 
         Budget and cache as :meth:`evaluate_affordable` (the poses seen before in this frame cost no render but
         are drawn again for their split). None in place of the split where the renderer cannot count by group
-        or the error measure needs the images, or the frame has an :class:`Anchor` (whose cost falls to no chain); the
-        errors are then those of :meth:`evaluate_affordable`.
+        or the error measure needs the images; the errors are then those of :meth:`evaluate_affordable`. In a frame
+        with an :class:`Anchor` the errors include its cost and the split does not: it stays a count of pixels,
+        which the anchor's cost is not.
         """
-        if not (self.renderer.counts_groups and self.measure.uses_counts) or self.anchor is not None:
+        if not (self.renderer.counts_groups and self.measure.uses_counts):
             return self.evaluate_affordable(poses), None
         arr, _, keys, new = self._prepare_batch(poses)
         n = self._affordable(new, len(keys))
@@ -285,6 +286,8 @@ class Objective:
         counts, by_chain = self.renderer.count_groups_valid(arr, prepared, scene.part_chain,
                                                             len(scene.pose_space.chains))
         errors = np.asarray(self.measure.from_counts(counts, prepared), dtype=np.float64)
+        if self.anchor is not None:
+            errors = errors + self.anchor.cost(arr)
         if new:
             self._trim_unbudgeted(keys, len(new))
             rows = np.asarray(new)
