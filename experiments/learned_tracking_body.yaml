@@ -2,7 +2,7 @@
 # the greedy search at 60 renders per frame (the fewest the greedy search takes for the body's 28 DOFs is 56), on
 # 30 random body motions it was not trained on (seeds 10-39), 3 cameras at 80x60. The network is retrained by
 #   silenv train --algo pose --scene body --cameras 3 --out silenv/learning/networks/body --overwrite
-# (about 8 minutes on 2 cores); the table (about a minute):
+# (about 4 minutes on 2 cores); the table (about a minute):
 #   silenv compare experiments/learned_tracking_body.yaml --out runs/learned_tracking_body
 name: The body's pose network vs the greedy search, 60 renders per frame
 base:

@@ -21,8 +21,9 @@ search would leave: it restarts the descent from the best pose so far perturbed 
 chain in the level is moved one step up in one render and one step down in another, and each DOF takes the way
 that lowers the differing pixels of its own chain (the driver's errors by chain,
 :class:`~silenv.optimizers.base.ByChain`); the DOFs that gain move together, and keep moving one step a render
-while their chains' pixels fall, each move kept only if the whole error falls. A level's DOFs outside the leaf
-chains (a root, a trunk) are probed one at a time as the paper does. A sweep of the body's 28 DOFs then takes
+while their chains' pixels fall, each move kept only if the whole error falls (these probes are always both ways,
+whatever ``probe`` says). A level's DOFs outside the leaf chains (a root, a trunk) are probed one at a time as the
+paper does. A sweep of the body's 28 DOFs then takes
 about 30 renders instead of 56, where the limbs do not overlap in the images. Where the driver gives no errors by
 chain (a renderer that cannot count by group, an error measure that needs the images) the DOFs are probed one at
 a time, in the paper's order.
@@ -113,7 +114,7 @@ class HierarchicalGreedy(SequentialOptimizer):
         o, p = self.options, self.problem
         fx = float(fx)
         self._asked = 0
-        self._split = None  # a new frame: a new target
+        self._split, self._splits = None, True  # a new frame: a new target (and a door that may give splits again)
         previous, self._previous_start = self._previous_start, x.copy()
         if o["momentum"] and previous is not None:
             y = p.clip(2 * x - previous)
@@ -217,9 +218,9 @@ class HierarchicalGreedy(SequentialOptimizer):
             return self._split[1]
         if not self._splits:
             return None
-        f, split = yield ByChain(x[None])
+        _, split = yield ByChain(x[None])
         if split is None:
-            self._splits = not len(f)  # a driver that answered without a split gives none (a frame over may)
+            self._splits = False
             return None
         self._split = (key, split[0])
         return split[0]
@@ -239,10 +240,11 @@ class HierarchicalGreedy(SequentialOptimizer):
         probes[0, dofs] = np.minimum(x[dofs] + step, p.upper[dofs])
         probes[1, dofs] = np.maximum(x[dofs] - step, p.lower[dofs])
         f, chain_errors = yield ByChain(probes)
-        if len(f) < 2 or chain_errors is None:  # the frame is over (its budget ran out), or a driver gave no split
-            return False, x, fx
+        if chain_errors is None:  # a driver that gave the pose's split and not the probes'
+            self._splits = False
+            return (yield from self._descend_each(x, fx, dofs, steps))
         # (2, k): the pixels each DOF's chain saves, up and down
-        gain = (split[chains] - chain_errors[:, chains]).astype(np.float64)
+        gain = split[chains].astype(np.float64) - chain_errors[:, chains]
         gain[probes[:, dofs] == x[dofs]] = -np.inf  # at a bound that way
         up = gain[0] >= gain[1]  # the upward probe on a tie, as _descend
         direction = np.where(up, 1.0, -1.0)
@@ -256,7 +258,7 @@ class HierarchicalGreedy(SequentialOptimizer):
                 fy, errors_y = float(f[same[0]]), chain_errors[same[0]]
             else:
                 fc, ec = yield ByChain(candidate[None])
-                if not len(fc) or ec is None:
+                if ec is None:
                     break
                 fy, errors_y = float(fc[0]), ec[0]
             if not fy < fx:
@@ -272,7 +274,7 @@ class HierarchicalGreedy(SequentialOptimizer):
             if not moving.any():
                 break
             f, chain_errors = yield ByChain(probes)
-            if not len(f) or chain_errors is None:
+            if chain_errors is None:
                 break
             moving &= chain_errors[0, chains] < split[chains]
             candidate = x.copy()

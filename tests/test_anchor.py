@@ -7,12 +7,21 @@ import json
 
 import numpy as np
 import pytest
+import torch
 from doors import assert_same_through_both_doors
 
 import silenv
 from silenv.cli.train import add_train_parser
 from silenv.core.exceptions import InputError, OptionError, SilenvWarning
-from silenv.learning.anchor import AnchorModel, moments, motion_poses, train_anchor
+from silenv.learning.anchor import (
+    AnchorModel,
+    centred,
+    crop_window,
+    default_search,
+    moments,
+    motion_poses,
+    train_anchor,
+)
 from silenv.learning.proposal import load_proposal
 from silenv.learning.proposal_tracking import ProposalTracker
 from silenv.tracking.objective import Anchor, Objective
@@ -108,10 +117,36 @@ def test_moments_of_a_rectangle_and_of_an_empty_image():
     np.testing.assert_array_equal(out[1], 0.0)
 
 
+def test_a_silhouette_is_cut_to_a_window_about_its_centroid():
+    masks = np.zeros((2, 2, 6, 8), dtype=bool)
+    masks[0, 0, 1:3, 5:7] = True  # a 2x2 block: centroid (1.5, 5.5), rounded to even (2, 6)
+    masks[0, 1, 0, 0] = True  # a corner pixel: the window leaves the image
+    out = centred(masks, (4, 4))
+    assert out.shape == (2, 2, 4, 4) and out.dtype == bool
+    np.testing.assert_array_equal(out[0, 0], masks[0, 0, 0:4, 4:8])  # rows 2 - 2 to 2 + 1, columns 6 - 2 to 6 + 1
+    expected = np.zeros((4, 4), dtype=bool)
+    expected[2, 2] = True  # the pixel at the window's centre, the rest outside the image
+    np.testing.assert_array_equal(out[0, 1], expected)
+    assert not out[1].any()  # an empty silhouette: an empty window
+    np.testing.assert_array_equal(centred(masks, (4, 4), chunk=1), out)  # by chunks, the same
+    # a block of 3 rows and 5 columns about its centroid: 1 row above, 2 below (its own row counts below), 2 left,
+    # 3 right: a window twice that, rounded up to a multiple of 8 and at most the image
+    block = np.zeros((1, 1, 30, 40), dtype=bool)
+    block[0, 0, 2:5, 10:15] = True
+    assert crop_window(block) == (8, 8)
+    block[:] = False
+    block[0, 0, 2:10, 10:14] = True  # 8 rows (centroid row 6: 4 above, 4 below) and 4 columns: an exact fit
+    assert crop_window(block) == (8, 8)
+    np.testing.assert_array_equal(centred(block, (8, 8))[0, 0], block[0, 0, 2:10, 8:16])
+    assert crop_window(np.zeros((1, 1, 30, 40), dtype=bool)) == (30, 40)  # nothing seen: the whole image
+    assert crop_window(np.ones((1, 1, 30, 40), dtype=bool)) == (30, 40)
+
+
 def test_a_tiny_training_learns_where_the_root_is_and_reloads_to_the_same_guesses(root_net, hand1):
     ev = root_net.evaluation
-    # across the image, the DOF that 200 small batches learn first: measured 0.34 of the motions' own spread
-    assert ev["error_steps"]["root_tx"] < 0.5 * ev["motion_spread_steps"]["root_tx"]
+    # the DOF that 200 small batches learn first from the silhouettes about their centroids, the rotation about
+    # the hand's long axis: measured 0.67 of the motions' own spread (the other root DOFs 0.83-1.05)
+    assert ev["error_steps"]["root_ry"] < 0.8 * ev["motion_spread_steps"]["root_ry"]
     assert root_net.settings["anchor"] == {"dofs": list(hand1.scene.pose_space.names[:6]), "weight": 3.0, "tail": 4.0,
                                            "levels": 1}
     assert {p.name for p in root_net.out.iterdir()} == {"proposal.pt", "proposal.json", "learning_curve.csv",
@@ -122,9 +157,26 @@ def test_a_tiny_training_learns_where_the_root_is_and_reloads_to_the_same_guesse
     assert isinstance(loaded, AnchorModel)
     # saved in half precision, to which the training rounded its weights before its evaluation: the same guesses
     np.testing.assert_array_equal(loaded.guess(masks)[0], root_net.model.guess(masks)[0])
+    window = root_net.settings["architecture"]["window"]  # the network reads each silhouette about its centroid
+    assert loaded.window == tuple(window) and root_net.settings["architecture"]["grid"] == [-(-window[0] // 16),
+                                                                                          -(-window[1] // 16)]
+    with torch.no_grad():
+        mean, _ = loaded.net(torch.from_numpy(centred(masks, window).astype(np.float32)),
+                             torch.from_numpy(moments(masks)))
+    np.testing.assert_allclose(loaded.guess(masks)[0], mean.numpy() * loaded._scale + loaded._default, rtol=1e-6)
     anchor = loaded.anchor(masks[0])
     assert np.isfinite(anchor.spread[:6]).all() and np.isinf(anchor.spread[6:]).all()
     assert anchor.weight == 3.0 and anchor.tail == 4.0
+
+
+def test_a_pose_network_searches_with_the_chains_preset_only_where_it_anchors_no_leaf_chain(hand1):
+    body = silenv.load_scene("body").pose_space
+    root_and_trunk = np.concatenate(body.levels[:2])
+    assert default_search(body, root_and_trunk) == ("hierarchical-greedy", "chains")
+    hand = hand1.scene.pose_space
+    assert default_search(hand, hand.levels[0]) == ("hierarchical-greedy", "chains")  # the root alone
+    # the hand's second level is the fingers' first DOFs: the anchor's cost is in no finger's pixels
+    assert default_search(hand, np.concatenate(hand.levels[:2])) == ("hierarchical-greedy", None)
 
 
 def test_a_seeded_training_repeats(tmp_path, hand1):
@@ -134,11 +186,17 @@ def test_a_seeded_training_repeats(tmp_path, hand1):
     masks = hand1.render(motion_poses(hand1.scene, 5, 1, 3))
     np.testing.assert_array_equal(runs[0].model.guess(masks)[0], runs[1].model.guess(masks)[0])
     assert runs[0].settings["losses"] == runs[1].settings["losses"]
+    with pytest.warns(SilenvWarning, match="guesses the anchored DOFs worse"):
+        whole = train_anchor(tmp_path / "c", cameras=1, resolution="40x30", steps=5, batch=8, motions=2, threads=1,
+                             progress=False, seed=3, crop=False)
+    assert whole.settings["architecture"]["window"] is None and whole.model.window is None
+    assert whole.settings["architecture"]["grid"] == [2, 3]  # the whole 30x40 image, after four halvings
 
 
 def test_bad_training_settings_are_refused_before_any_folder(tmp_path):
     for kwargs, match in [({"levels": 9}, "levels must be from 1 to 3"), ({"weight": 0}, "weight must be a positive"),
                           ({"tail": -1}, "tail must be a positive number, or inf"),
+                          ({"crop": "yes"}, "crop must be true or false"),
                           ({"motions": 0}, "motions must be a whole number of at least 1"),
                           ({"motions": 10**9}, "would take .* GiB.*train on fewer motions")]:
         with pytest.raises(OptionError, match=match):
@@ -205,7 +263,8 @@ def test_the_shipped_body_network_anchors_the_root_and_trunk_and_tracks_better_t
     learned = run.track().summary()
     greedy = build(optimizer="hierarchical-greedy", **settings).track().summary()
     assert learned["mean_renders_used"] <= 60 and learned["refine_optimizer"] == "hierarchical-greedy"
-    # measured 15.4 mm against 19.7, IoU 0.935 against 0.919 (README: 0.82x over seeds 10-39 of 60 frames)
+    assert learned["preset"] == "chains" and model.window == (56, 48)
+    # measured 15.5 mm against 19.7, IoU 0.936 against 0.919 (README: 0.71x over seeds 10-39 of 60 frames)
     assert learned["mean_joint_error_mm"] < 0.85 * greedy["mean_joint_error_mm"]
     assert learned["mean_iou"] > greedy["mean_iou"]
 
@@ -284,6 +343,10 @@ def test_a_network_of_an_unknown_class_or_search_is_refused(root_net, hand1, tmp
 
     settings = json.loads((root_net.out / "proposal.json").read_text())
     for change, match in [({"architecture": {**settings["architecture"], "class": "Other"}}, "ProposalNet or PoseNet"),
+                          ({"architecture": {**settings["architecture"], "window": [0, 8]}},
+                           r"window must be null or \[height, width\] in pixels"),
+                          ({"architecture": {**settings["architecture"], "window": [100, 8]}},
+                           r"window, 100x8 pixels, is larger than the images, 30x40"),
                           ({"search": "greedy"}, r"its search must be \[OPTIMIZER, PRESET or null\]")]:
         folder = tmp_path / str(len(list(tmp_path.iterdir())))
         folder.mkdir()

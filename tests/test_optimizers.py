@@ -161,12 +161,18 @@ def test_parallel_chains_without_a_split_or_with_an_overlap_probe_one_dof_at_a_t
     assert overlapped_used > run_by_chain(chains, CHAINS, target, np.zeros(7), 1000)[1]
 
 
-def test_parallel_chains_stop_at_the_budget():
+def test_parallel_chains_cut_short_by_the_budget_ask_what_a_longer_frame_asks_first():
+    """The budget ends a frame mid-batch (the driver tells the rows it affords): the search is deterministic, so
+    each budget's asks are the first of a larger budget's, and its best error never rises with the budget."""
     target = np.array([0.5, 0.5, -0.5, -0.5, 0.5, 0.5, -0.5])
+    full, _ = run_by_chain(optimizers.make("hierarchical-greedy", preset="chains"), CHAINS, target, np.zeros(7), 1000)
+    best = []
     for budget in range(14, 40, 5):
         opt = optimizers.make("hierarchical-greedy", preset="chains")
-        _, used = run_by_chain(opt, CHAINS, target, np.zeros(7), budget)
-        assert used <= budget
+        asked, used = run_by_chain(opt, CHAINS, target, np.zeros(7), budget)
+        np.testing.assert_array_equal(asked, full[:len(asked)])
+        best.append(opt.best_f)
+    assert best == sorted(best, reverse=True) and best[-1] < best[0]
 
 
 def test_greedy_respects_bounds():

@@ -214,3 +214,19 @@ def test_paper_preset_is_unchanged():
         "step_scale": 1.0, "probe": "both", "reiterate_levels": True, "restart": True, "refine": False,
         "min_step": 0.125, "momentum": False}
     assert paper.options["restarts"] is False
+
+
+def test_the_greedy_search_probing_the_chains_at_once_gets_their_errors_through_env_step():
+    """OptimizerPolicy gives the ``chains`` preset the errors by chain of the poses its steps reached, so it
+    probes the fingers at once through env.step too (the doors test above checks the poses are the Tracker's)."""
+    env = SilhouetteTrackingEnv(resolution=RES, cameras=2, sequence="flexion", frames=3, init_noise=2.0,
+                                renders_per_frame=60, error="xor")
+    policy = OptimizerPolicy(env, "hierarchical-greedy", seed=5, preset="chains", hooks=())
+    told = []
+    tell = policy.search.tell
+    policy.search.tell = lambda poses, errors, split=None: (told.append(split is not None), tell(poses, errors, split))
+    obs, info = env.reset(seed=4)
+    truncated = False
+    while not truncated:
+        obs, _, _, truncated, info = env.step(policy(obs, info))
+    assert sum(told) > 10 and policy.optimizer._splits

@@ -30,7 +30,7 @@ _RL_DEFAULTS = {"envs": 1, "image": "full", "downsample": 1, "eval_episodes": 3}
 _DEFAULT_STEPS = {"rl": 20000, "proposal": 2000, "pose": 2500}  # env steps for the RL algorithms; batches else
 _NETWORK_OPTIONS = {"proposal": ("batch", "spread", "scales", "learning_rate", "iterations", "motion", "dofs",
                                  "root_steps", "eval_pairs", "threads", "backend"),
-                    "pose": ("batch", "motions", "levels", "weight", "tail", "learning_rate", "threads",
+                    "pose": ("batch", "motions", "levels", "weight", "tail", "crop", "learning_rate", "threads",
                              "backend")}
 NETWORKS = tuple(_NETWORK_OPTIONS)
 

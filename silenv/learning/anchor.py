@@ -1,8 +1,10 @@
 """A network of the absolute pose from the target silhouettes alone, used as a soft anchor of the search.
 
-:class:`PoseNet` reads a frame's target silhouettes and their :func:`moments` and gives each DOF a mean and a
-spread (a Gaussian, trained by its likelihood): as Sharp et al. (2015) re-initialise a tracker every frame, it
-has no drift to inherit. :class:`AnchorModel` turns its guess for a frame into an
+:class:`PoseNet` reads a frame's target silhouettes, each cut to a window centred on its centroid
+(:func:`centred`: the shape without its place in the image, which the network then need not learn at every
+place), and their :func:`moments` (the place and extent), and gives each DOF a mean and a spread (a Gaussian,
+trained by its likelihood): as Sharp et al. (2015) re-initialise a tracker every frame, it has no drift to
+inherit. :class:`AnchorModel` turns its guess for a frame into an
 :class:`~silenv.tracking.objective.Anchor` over the DOFs of the parameter tree's first ``levels`` levels (the
 root and trunk of the body): the objective then ranks each pose by its error plus ``weight * sum(((x - mean) /
 spread) ** 2)``, so the silhouettes can overrule the guess, and a search of any kind is pulled towards it.
@@ -30,7 +32,7 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
-from silenv.core.checks import is_finite_number, whole
+from silenv.core.checks import is_finite_number, is_flag, is_whole, whole
 from silenv.core.exceptions import OptionError, SilenvWarning
 from silenv.core.limits import check_memory
 from silenv.core.version import __version__
@@ -45,22 +47,21 @@ from silenv.learning.network_folder import (
     torch_threads,
     training_renderer,
 )
+from silenv.model.pose_space import PoseSpace
 from silenv.model.scene import Scene
 from silenv.rendering import Renderer
 from silenv.tracking.objective import Anchor
 from silenv.tracking.tracker import RunView
 
-__all__ = ["PoseNet", "AnchorModel", "moments", "train_anchor", "motion_poses",
-           "TRAINING_MOTIONS", "HELD_OUT_MOTIONS", "MOTION_FRAMES", "SEARCH"]
+__all__ = ["PoseNet", "AnchorModel", "moments", "centred", "crop_window", "train_anchor", "motion_poses",
+           "TRAINING_MOTIONS", "HELD_OUT_MOTIONS", "MOTION_FRAMES", "default_search"]
 
 TRAINING_MOTIONS, HELD_OUT_MOTIONS = 2_000_000, 3_000_000  # first seeds of the random motions trained and held out
 MOTION_FRAMES = 120  # frames of each training motion
+_WINDOW_MOTIONS = 25  # the training motions whose silhouettes size the crop window
 _HELD_OUT = (10, 60)  # held-out motions and their frames
 MOMENTS = 6  # per silhouette: area, centroid x and y, spread x and y, covariance
 _MOMENT_SCALE = np.array([10.0, 4.0, 4.0, 8.0, 8.0, 30.0], dtype=np.float32)  # each about unit size on the body
-# learned:'s search after a pose network when none is named: the greedy search probing the limbs at once (README
-# "Learned proposals": 23.4 mm against its default preset's 25.0 on 20 development motions, seeds 100-119)
-SEARCH = ("hierarchical-greedy", "chains")
 _LOG_VAR = (-8.0, 4.0)  # the log-variance's range, in units of a tenth of a DOF's span: keeps the likelihood finite
 
 
@@ -85,9 +86,56 @@ def moments(masks: np.ndarray, chunk: int = 4096) -> np.ndarray:
     return out.reshape(len(masks), -1).astype(np.float32)
 
 
+def crop_window(masks: np.ndarray, share: float = 0.999) -> tuple[int, int]:
+    """The window ``(height, width)`` that holds ``masks``' silhouettes ``(B, C, H, W)`` about their (rounded)
+    centroids: twice the largest extent above, below, left or right of the centroid that ``share`` of the
+    silhouettes keep within, rounded up to a multiple of 8 and at most the image (the body's 3 cameras at 80x60:
+    56x48, where the image is 60x80)."""
+    _, _, h, w = masks.shape
+    flat = masks.reshape(-1, h, w)
+    flat = flat[flat.any(axis=(1, 2))]
+    if not len(flat):
+        return h, w
+    cy, cx = _centroids(flat)
+    rows, cols = np.asarray(flat.any(axis=2)), np.asarray(flat.any(axis=1))
+    top, bottom = rows.argmax(axis=1), h - 1 - rows[:, ::-1].argmax(axis=1)
+    left, right = cols.argmax(axis=1), w - 1 - cols[:, ::-1].argmax(axis=1)
+    half_h = np.quantile(np.maximum(cy - top, bottom - cy + 1), share)
+    half_w = np.quantile(np.maximum(cx - left, right - cx + 1), share)
+    return (min(h, int(8 * np.ceil(2 * half_h / 8))), min(w, int(8 * np.ceil(2 * half_w / 8))))
+
+
+def _centroids(flat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each silhouette's centroid ``(N, H, W)`` -> rows and columns ``(N,)``, rounded (0 for an empty one)."""
+    _, h, w = flat.shape
+    area = np.maximum(flat.sum(axis=(1, 2)), 1)
+    cy = flat.sum(axis=2) @ np.arange(h, dtype=np.float64) / area
+    cx = flat.sum(axis=1) @ np.arange(w, dtype=np.float64) / area
+    return np.rint(cy).astype(np.int64), np.rint(cx).astype(np.int64)
+
+
+def centred(masks: np.ndarray, window: tuple[int, int] | list[int], chunk: int = 4096) -> np.ndarray:
+    """``(B, C, h, w)`` bool for masks ``(B, C, H, W)``: each silhouette in a window of ``window`` (``h, w``) centred
+    on its rounded centroid (row ``h // 2``, column ``w // 2``), empty where the window leaves the image or the
+    silhouette does not fit; an empty silhouette gives an empty window. Taken ``chunk`` silhouettes at a time."""
+    b, c, height, width = masks.shape
+    h, w = int(window[0]), int(window[1])
+    flat = np.asarray(masks, dtype=bool).reshape(b * c, height, width)
+    out = np.empty((b * c, h, w), dtype=bool)
+    for start in range(0, len(flat), chunk):
+        part = flat[start:start + chunk]
+        padded = np.zeros((len(part), height + h, width + w), dtype=bool)
+        padded[:, h // 2:h // 2 + height, w // 2:w // 2 + width] = part
+        cy, cx = _centroids(part)
+        windows = np.lib.stride_tricks.sliding_window_view(padded, (h, w), axis=(1, 2))
+        out[start:start + len(part)] = windows[np.arange(len(part)), cy, cx]
+    return out.reshape(b, c, h, w)
+
+
 class PoseNet(nn.Module):
-    """Target silhouettes ``(B, C, H, W)`` and their :func:`moments` -> each DOF's mean and log-variance, in units
-    of a tenth of the DOF's span about the default pose (``(B, n_dof)`` each).
+    """Target silhouettes ``(B, C, H, W)`` (:func:`centred`, for the networks trained now) and their :func:`moments`
+    -> each DOF's mean and log-variance, in units of a tenth of the DOF's span about the default pose (``(B, n_dof)``
+    each).
 
     Four 3x3 convolutions of stride 2 and an average pool to ``grid`` keep where the parts are; the moments give
     the head the silhouettes' place and extent in a few numbers, which the convolutions learn slowly.
@@ -132,6 +180,8 @@ class AnchorModel:
         self._default = self.space.default.copy()
         self.dofs = np.array([self.space.index(n) for n in settings["anchor"]["dofs"]], dtype=int)
         self.weight = float(settings["anchor"]["weight"])
+        window = settings["architecture"].get("window")  # None: the whole images (trained with crop false)
+        self.window: tuple[int, int] | None = None if window is None else (int(window[0]), int(window[1]))
         tail = settings["anchor"].get("tail")
         self.tail = np.inf if tail is None else float(tail)  # (None: a Gaussian anchor; JSON has no infinity)
 
@@ -143,8 +193,11 @@ class AnchorModel:
         """Each DOF's guess and spread ``(B, n_dof)`` for target silhouettes ``(B, C, H, W)``, on one PyTorch
         thread for a single frame (more would only wait)."""
         masks = np.asarray(masks, dtype=bool)
+        shape = moments(masks)
+        if self.window is not None:
+            masks = centred(masks, self.window)
         with torch_threads(1) if len(masks) == 1 else nullcontext(), torch.no_grad():
-            mean, log_var = self.net(torch.from_numpy(masks.astype(np.float32)), torch.from_numpy(moments(masks)))
+            mean, log_var = self.net(torch.from_numpy(masks.astype(np.float32)), torch.from_numpy(shape))
         guess = mean.numpy().astype(np.float64) * self._scale + self._default
         return guess, np.exp(0.5 * log_var.numpy().astype(np.float64)) * self._scale
 
@@ -183,12 +236,39 @@ class AnchorModel:
         save_network(folder, weights, self.settings)
 
 
+def default_search(space: PoseSpace, anchored: np.ndarray) -> tuple[str, str | None]:
+    """``learned:``'s search after a pose network when none is named, as its training records it: the greedy search
+    probing the leaf chains at once (its ``chains`` preset) where the anchor holds no DOF of a leaf chain (the
+    body's root and trunk), else its default preset (the anchor's cost is in no chain's pixels, by which ``chains``
+    judges a leaf DOF's moves; and on the hand ``chains`` tracked no better, README "Learned proposals"). On the
+    body, ``chains`` after the anchor tracked at 23.4 mm against 25.0 with the default preset on 20 development
+    motions (seeds 100-119)."""
+    leaves = np.concatenate([space.chains[c] for c in space.leaf_chains])
+    return ("hierarchical-greedy", None if np.isin(anchored, leaves).any() else "chains")
+
+
 def net_from_settings(settings: dict[str, Any]) -> PoseNet:
     """A :class:`PoseNet` of the architecture ``settings`` (a ``proposal.json``) describe; KeyError or TypeError
     where they do not."""
     arch = settings["architecture"]
+    window = arch.get("window")
+    if window is not None and not (isinstance(window, list) and len(window) == 2
+                                   and all(is_whole(v) and v >= 1 for v in window)):
+        raise ValueError(f"its architecture's window must be null or [height, width] in pixels, got {window!r}")
     return PoseNet(len(settings["cameras"]), len(settings["dof_names"]), arch["channels"], arch["grid"],
                    arch["hidden"])
+
+
+def _training_inputs(renderer: Renderer, poses: np.ndarray, window: tuple[int, int] | None,
+                     chunk: int = 12_000) -> tuple[np.ndarray, np.ndarray]:
+    """The silhouettes of ``poses`` (:func:`centred` in ``window``, unless None) and their :func:`moments`, rendered
+    ``chunk`` poses at a time (the whole images of a training set need not fit in memory at once)."""
+    masks, shape = [], []
+    for start in range(0, len(poses), chunk):
+        rendered = renderer.render(poses[start:start + chunk])
+        shape.append(moments(rendered))
+        masks.append(rendered if window is None else centred(rendered, window))
+    return np.concatenate(masks), np.concatenate(shape)
 
 
 def motion_poses(scene: Scene, first_seed: int, motions: int, frames: int = MOTION_FRAMES) -> np.ndarray:
@@ -199,14 +279,17 @@ def motion_poses(scene: Scene, first_seed: int, motions: int, frames: int = MOTI
 def train_anchor(out: str | Path, scene: str = "hand", cameras: int | str | list[str] = 2,
                  resolution: str = "80x60", steps: int = 2500, batch: int = 128, motions: int = 1000,
                  levels: int = 2, weight: float = 3.0, tail: float = 4.0, learning_rate: float = 1e-3,
-                 seed: int = 0, threads: int | None = None, backend: str = "auto", progress: bool = True,
-                 overwrite: bool = False) -> TrainedNetwork:
+                 crop: bool = True, seed: int = 0, threads: int | None = None, backend: str = "auto",
+                 progress: bool = True, overwrite: bool = False) -> TrainedNetwork:
     """Train a :class:`PoseNet` for ``steps`` batches of ``batch`` poses of ``motions`` random motions, and write
     ``out`` (see the module). ``levels``: the anchored DOFs are those of the parameter tree's first ``levels``
     levels; ``weight``: the anchor's weight, in pixels per squared spread; ``tail``: its
     :class:`~silenv.tracking.objective.Anchor`'s tail (4: the pull fades beyond about two spreads; on real captures
-    a Gaussian's pulled the body off where the network's guess was wrong). ``threads``: PyTorch's and the
-    renderer's (default: :func:`~silenv.core.threads.default_threads`)."""
+    a Gaussian's pulled the body off where the network's guess was wrong). ``crop``: the network reads each
+    silhouette :func:`centred` in the :func:`crop_window` of the first :data:`_WINDOW_MOTIONS` motions (false: the
+    whole images; on the body's 3 cameras at 80x60 the window is 56x48, and it learned the anchored DOFs to 1.50
+    steps held out in 2,500 batches against 1.78 with the whole images, in half the time). ``threads``: PyTorch's
+    and the renderer's (default: :func:`~silenv.core.threads.default_threads`)."""
     steps, batch, motions = whole(steps, "steps", 1), whole(batch, "batch", 1), whole(motions, "motions", 1)
     levels, seed = whole(levels, "levels", 1), whole(seed, "seed", 0)
     for name, value in (("weight", weight), ("learning_rate", learning_rate)):
@@ -219,23 +302,30 @@ def train_anchor(out: str | Path, scene: str = "hand", cameras: int | str | list
     if levels > len(space.levels):
         raise OptionError(f"levels must be from 1 to {len(space.levels)} (the levels of scene {scene!r}'s parameter "
                           f"tree), got {levels}")
+    if not is_flag(crop):
+        raise OptionError(f"crop must be true or false, got {crop!r}")
     n_cam, height, width = renderer.image_shape
+    window = crop_window(renderer.render(motion_poses(renderer.scene, TRAINING_MOTIONS, _WINDOW_MOTIONS))) \
+        if crop else None
+    seen_h, seen_w = window or (height, width)
     check_memory(f"the silhouettes of {motions:,} motions of {MOTION_FRAMES} frames",
-                 float(motions) * MOTION_FRAMES * n_cam * height * width, "train on fewer motions")
-    check_memory(f"a batch of {batch:,} poses", float(batch) * n_cam * height * width * (1 + 4),
+                 float(motions) * MOTION_FRAMES * n_cam * seen_h * seen_w, "train on fewer motions")
+    check_memory(f"a batch of {batch:,} poses", float(batch) * n_cam * seen_h * seen_w * (1 + 4),
                  "train with a smaller batch")  # its silhouettes, and their float32 copies
     with network_training(out, overwrite, seed, n_threads) as folder:
-        channels, grid, hidden = [32, 64, 128, 128], [4, 5], 512
+        # four convolutions of stride 2: the grid is what they leave of the window
+        channels, grid, hidden = [32, 64, 128, 128], [-(-seen_h // 16), -(-seen_w // 16)], 512
         anchored = [space.names[d] for level in space.levels[:levels] for d in level]
         settings: dict[str, Any] = {
             **RunView.of(renderer).describe(), "n_dof": space.n_dof,
-            "architecture": {"class": "PoseNet", "channels": channels, "grid": grid, "hidden": hidden},
+            "architecture": {"class": "PoseNet", "channels": channels, "grid": grid, "hidden": hidden,
+                             "window": None if window is None else list(window)},
             "anchor": {"dofs": anchored, "weight": float(weight), "tail": None if tail == float("inf") else float(tail),
                        "levels": levels},
-            "search": list(SEARCH),
+            "search": list(default_search(space, np.array([space.index(n) for n in anchored], dtype=int))),
             "training": {"steps": steps, "batch": batch, "motions": motions, "motion_frames": MOTION_FRAMES,
                          "first_motion_seed": TRAINING_MOTIONS, "learning_rate": learning_rate, "seed": seed,
-                         "threads": n_threads, "backend": renderer.name, "iterations": 0,
+                         "threads": n_threads, "backend": renderer.name, "iterations": 0, "crop": crop,
                          "loss": "squared error for the first tenth, then the Gaussian negative log-likelihood",
                          "optimizer": "adam", "schedule": "one cycle"},
             "silenv_version": __version__, "torch_version": torch.__version__,
@@ -244,8 +334,8 @@ def train_anchor(out: str | Path, scene: str = "hand", cameras: int | str | list
         model = AnchorModel(net, renderer, settings)
         start = time.perf_counter()
         poses = motion_poses(renderer.scene, TRAINING_MOTIONS, motions)
-        masks = renderer.render(poses)
-        shape, labels = moments(masks), model.labels(poses)
+        masks, shape = _training_inputs(renderer, poses, window)
+        labels = model.labels(poses)
         data_seconds = time.perf_counter() - start
         optimiser = torch.optim.Adam(net.parameters(), learning_rate)
         schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, learning_rate, total_steps=steps)

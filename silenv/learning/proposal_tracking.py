@@ -19,8 +19,9 @@ Through ``env.step``, :class:`ProposalPolicy` sets the env's session to anchor e
 lives: make the policy before ``env.reset()``, or the frame already shown is not anchored (it warns).
 
 The search is named after an ``@``: ``learned:FOLDER@hierarchical-greedy/paper`` (``OPTIMIZER`` or
-``OPTIMIZER/PRESET``; default: the network's own, a pose network's ``hierarchical-greedy`` with its default preset,
-else ``hierarchical-greedy/spend``). Like ``sb3:``, the plug-in takes no preset, options or hooks of the run.
+``OPTIMIZER/PRESET``; default: the network's own, a pose network's ``hierarchical-greedy`` with its ``chains``
+preset where it anchors no DOF of a leaf chain (``learned:body``), else its default preset, and a proposal
+network's ``hierarchical-greedy/spend``). Like ``sb3:``, the plug-in takes no preset, options or hooks of the run.
 
 :class:`ProposalPolicy` is its Gymnasium door: the same rounds and the same search played through
 ``env.step``, one pose per step, visiting the same poses with the same renders as the Tracker's door (a frame the rounds
@@ -79,7 +80,7 @@ def parse_learned(optimizer: str) -> tuple[Path, str, str | None]:
     """The folder, the refining search and its preset a ``learned:FOLDER[@OPTIMIZER[/PRESET]]`` setting names.
 
     A folder that exists is taken whole, ``@`` and all; otherwise the text after the last ``@`` names the search.
-    Without one, the search the network names (a pose network's, :data:`silenv.learning.anchor.SEARCH`), else
+    Without one, the search the network names (a pose network's, :func:`silenv.learning.anchor.default_search`), else
     :data:`DEFAULT_SEARCH`.
     """
     folder, search = _split(optimizer)
