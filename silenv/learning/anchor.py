@@ -49,7 +49,7 @@ from silenv.learning.network_folder import (
 )
 from silenv.model.pose_space import PoseSpace
 from silenv.model.scene import Scene
-from silenv.rendering import Renderer
+from silenv.rendering import Renderer, parse_resolution
 from silenv.tracking.objective import Anchor
 from silenv.tracking.tracker import RunView
 
@@ -248,13 +248,18 @@ def default_search(space: PoseSpace, anchored: np.ndarray) -> tuple[str, str | N
 
 
 def net_from_settings(settings: dict[str, Any]) -> PoseNet:
-    """A :class:`PoseNet` of the architecture ``settings`` (a ``proposal.json``) describe; KeyError or TypeError
-    where they do not."""
+    """A :class:`PoseNet` of the architecture ``settings`` (a ``proposal.json``) describe; KeyError, TypeError or
+    ValueError where they do not (a window that is not ``[height, width]`` within the images of its
+    ``resolution``)."""
     arch = settings["architecture"]
     window = arch.get("window")
     if window is not None and not (isinstance(window, list) and len(window) == 2
                                    and all(is_whole(v) and v >= 1 for v in window)):
         raise ValueError(f"its architecture's window must be null or [height, width] in pixels, got {window!r}")
+    width, height = parse_resolution(settings["resolution"])
+    if window is not None and (window[0] > height or window[1] > width):
+        raise ValueError(f"its architecture's window, {window[0]}x{window[1]} pixels, is larger than the images, "
+                         f"{height}x{width}")
     return PoseNet(len(settings["cameras"]), len(settings["dof_names"]), arch["channels"], arch["grid"],
                    arch["hidden"])
 

@@ -310,10 +310,6 @@ def load_proposal(folder: str | Path, renderer: Renderer) -> ProposalModel | Anc
             len(settings["cameras"]), len(settings["dof_names"]), arch["channels"], arch["grid"], arch["hidden"])
         if anchoring:
             _check_anchor_settings(settings["anchor"], settings["dof_names"])
-            window, (_, height, width) = arch.get("window"), renderer.image_shape
-            if window is not None and (window[0] > height or window[1] > width):
-                raise ValueError(f"its architecture's window, {window[0]}x{window[1]} pixels, is larger than the "
-                                 f"images, {height}x{width}")
     except KeyError as exc:
         raise InputError(f"cannot read {path} as a network's description: it has no {exc}") from None
     except (TypeError, ValueError) as exc:

@@ -285,9 +285,7 @@ class Objective:
         prepared = self._prepared
         counts, by_chain = self.renderer.count_groups_valid(arr, prepared, scene.part_chain,
                                                             len(scene.pose_space.chains))
-        errors = np.asarray(self.measure.from_counts(counts, prepared), dtype=np.float64)
-        if self.anchor is not None:
-            errors = errors + self.anchor.cost(arr)
+        errors = self._anchored(self.measure.from_counts(counts, prepared), arr)
         if new:
             self._trim_unbudgeted(keys, len(new))
             rows = np.asarray(new)
@@ -334,6 +332,12 @@ class Objective:
         cache = self._cache
         return np.array([float(batch.errors[row]) for batch, row in map(cache.__getitem__, keys)])
 
+    def _anchored(self, errors: np.ndarray, poses: np.ndarray) -> np.ndarray:
+        """The measure's ``errors`` of ``poses`` as float64, plus the frame's anchor's cost where it has one: the
+        error every search ranks by."""
+        errors = np.asarray(errors, dtype=np.float64)
+        return errors if self.anchor is None else errors + self.anchor.cost(poses)
+
     def _render(self, poses: np.ndarray, keys: list[bytes], keep: bool) -> np.ndarray:
         """Render and score validated poses (not counted here), remember them, and return their errors."""
         measure, prepared = self.measure, self._prepared
@@ -342,10 +346,8 @@ class Objective:
             errors = measure.from_counts(counts, prepared)
         else:  # a measure that needs the silhouettes themselves
             assert images is not None
-            errors = np.asarray(measure.score(images, prepared), dtype=np.float64)
-        errors = np.asarray(errors, dtype=np.float64)
-        if self.anchor is not None:
-            errors = errors + self.anchor.cost(poses)
+            errors = measure.score(images, prepared)
+        errors = self._anchored(errors, poses)
         self._store(poses, keys, errors, counts.area, counts.inter)
         if images is not None and keep:
             for i, k in enumerate(keys):
